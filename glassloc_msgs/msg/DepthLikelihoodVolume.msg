@@ -1,0 +1,20 @@
+# The multi-view Depth Likelihood Volume (GlassLoc eq. 1) on a regular world-frame grid.
+
+# stamp: the newest light field used; frame_id: the world frame the grid is defined in.
+std_msgs/Header header
+# Pose of the grid in frame_id: voxel (0, 0, 0) centre at origin.position, grid axes along origin's rotation.
+geometry_msgs/Pose origin
+# Edge length of a cubic voxel (metres).
+float64 voxel_size_m
+# Number of voxels along the grid's x, y, z axes.
+uint32 size_x
+uint32 size_y
+uint32 size_z
+# size_x * size_y * size_z likelihoods, C order over (x, y, z): index = (ix * size_y + iy) * size_z + iz.
+# A voxel that no viewpoint sees is 0.
+float32[] data
+# capture_id of every light field fused, in order.
+string[] capture_ids
+# Whether reflection suppression (GlassLoc eqs. 4-6) was applied, and its variance threshold tau.
+bool reflection_suppressed
+float64 tau

@@ -1,0 +1,1 @@
+"""GlassLoc ROS: grasping transparent objects from multi-view light fields (ROS-free core + nodes)."""

@@ -1,0 +1,1 @@
+"""rosbag2 record and replay of GlassLoc topics (serialized bytes, via rosbags)."""

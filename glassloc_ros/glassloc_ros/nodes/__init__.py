@@ -1,0 +1,1 @@
+"""Thin rclpy nodes: convert messages to core types, call the core, convert back."""
