@@ -72,7 +72,7 @@ class LightFieldCamera:
     def view_centres(self) -> np.ndarray:
         """(grid, grid, 3) optical centres of the views in the centre optical frame (metres)."""
         off = self.view_offsets() * self.baseline_m
-        return np.concatenate([off, np.zeros(off.shape[:-1] + (1,))], axis=-1)
+        return np.concatenate([off, np.zeros((*off.shape[:-1], 1))], axis=-1)
 
     def view_principal_points(self) -> np.ndarray:
         """(grid, grid, 2) principal points (cx, cy) of every view: shifted so disparity is 0 at Z_f."""

@@ -19,7 +19,7 @@ class LightFieldFormatError(ValueError):
     """A light-field file or message is malformed (wrong shapes, missing keys, bad pose)."""
 
 
-def _check_pose(T: np.ndarray, what: str = "T_world_cam") -> np.ndarray:  # noqa: N803 - transform name
+def _check_pose(T: np.ndarray, what: str = "T_world_cam") -> np.ndarray:
     T = np.asarray(T, dtype=np.float64)
     if T.shape != (4, 4):
         raise LightFieldFormatError(f"{what} must be a 4x4 matrix, got shape {T.shape}")
@@ -51,7 +51,7 @@ class LightField:
 
     views: np.ndarray
     camera: LightFieldCamera
-    T_world_cam: np.ndarray = field(default_factory=lambda: np.eye(4))  # noqa: N815 - transform name
+    T_world_cam: np.ndarray = field(default_factory=lambda: np.eye(4))
     stamp_ns: int = 0
     frame_id: str = "lf_camera_optical"
     world_frame_id: str = "world"
