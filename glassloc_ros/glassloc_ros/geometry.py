@@ -1,0 +1,50 @@
+"""Small rigid-transform helpers shared by the core (quaternions are (x, y, z, w), as in ROS messages)."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+def matrix_from_quaternion(q_xyzw: np.ndarray) -> np.ndarray:
+    """(4,) quaternion (x, y, z, w) -> (3, 3) rotation. Raises ValueError for a zero or non-finite quaternion."""
+    q = np.asarray(q_xyzw, dtype=np.float64)
+    n = np.linalg.norm(q)
+    if not np.isfinite(n) or n < 1e-9:
+        raise ValueError(f"quaternion {q.tolist()} is zero or not finite")
+    return Rotation.from_quat(q / n).as_matrix()
+
+
+def quaternion_from_matrix(R: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation -> (4,) unit quaternion (x, y, z, w) with w >= 0."""
+    q = Rotation.from_matrix(np.asarray(R, dtype=np.float64)).as_quat()
+    return -q if q[3] < 0 else q
+
+
+def make_transform(R: np.ndarray | None = None, t: np.ndarray | None = None) -> np.ndarray:
+    """Build a (4, 4) homogeneous transform from a rotation and a translation."""
+    T = np.eye(4)
+    if R is not None:
+        T[:3, :3] = R
+    if t is not None:
+        T[:3, 3] = t
+    return T
+
+
+def invert_transform(T: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid (4, 4) transform without a general matrix inverse."""
+    R, t = T[:3, :3], T[:3, 3]
+    return make_transform(R.T, -R.T @ t)
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0)) -> np.ndarray:
+    """T_world_cam of an optical frame (z forward, x right, y down) at ``eye`` looking at ``target``."""
+    eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
+    z = target - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    if np.linalg.norm(x) < 1e-9:  # looking along up: pick any perpendicular
+        x = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    return make_transform(np.stack([x, y, z], axis=1), eye)
