@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -120,7 +121,7 @@ class LightField:
             with np.load(path, allow_pickle=False) as data:
                 views = data["views"]
                 meta = json.loads(bytes(data["meta_json"]).decode())
-        except (OSError, KeyError, ValueError, EOFError) as err:
+        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as err:
             raise LightFieldFormatError(f"cannot read light field {path}: {err}") from err
         if meta.get("format_version") != FORMAT_VERSION:
             raise LightFieldFormatError(f"{path}: unsupported format_version {meta.get('format_version')}")

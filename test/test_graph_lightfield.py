@@ -1,0 +1,62 @@
+"""Graph test: the installed lightfield_player serves a LightField across processes over Fast DDS."""
+
+import numpy as np
+import pytest
+
+from glassloc_msgs.msg import LightField as LightFieldMsg
+from glassloc_msgs.srv import Capture
+from glassloc_ros.geometry import look_at
+from glassloc_ros.lightfield import LightField, LightFieldCamera
+from glassloc_ros.nodes.conversions import lightfield_from_msg
+from glassloc_ros.nodes.lightfield_player import LIGHT_FIELD_QOS
+
+pytestmark = pytest.mark.graph
+
+
+def write_lightfields(directory, count=2):
+    cam = LightFieldCamera(width=32, height=32, fx=50.0, fy=50.0, cx=15.5, cy=15.5, grid=3)
+    rng = np.random.default_rng(1234)
+    fields = []
+    for i in range(count):
+        lf = LightField(
+            views=rng.random((3, 3, 32, 32, 3), dtype=np.float32),
+            camera=cam,
+            T_world_cam=look_at([0.1 * i, 0.0, 0.6], [0, 0, 0]),
+            stamp_ns=1_000 + i,
+            capture_id=f"cap{i}",
+        )
+        lf.save(directory / f"{i:03d}.npz")
+        fields.append(lf)
+    return fields
+
+
+def test_player_serves_lightfields_over_service_and_topic(graph, tmp_path):
+    fields = write_lightfields(tmp_path)
+    graph.start("glassloc_ros", "lightfield_player", params={"directory": str(tmp_path), "encoding": "32FC3"})
+    response = graph.call(Capture, "/lightfield_player/capture", Capture.Request(label="left"), timeout=60)
+    assert response.success, response.message
+    got = lightfield_from_msg(response.light_field)
+    np.testing.assert_array_equal(got.views, fields[0].views)
+    np.testing.assert_allclose(got.T_world_cam, fields[0].T_world_cam, atol=1e-12)
+    assert got.capture_id == "cap0"
+
+    # The published copy reaches a subscriber in this process too (transient-local keeps it for late joiners).
+    published = graph.wait_for_messages("/light_field", LightFieldMsg, count=1, qos=LIGHT_FIELD_QOS)
+    assert lightfield_from_msg(published[0]).capture_id == "cap0"
+
+    second = graph.call(Capture, "/lightfield_player/capture", Capture.Request(), timeout=30)
+    assert second.success and second.light_field.capture_id == "cap1"
+
+
+def test_player_reports_bad_input_and_keeps_serving(graph, tmp_path):
+    (tmp_path / "000.npz").write_bytes(b"not a light field")
+    write_lightfields(tmp_path, count=1)  # 000.npz is overwritten; add a corrupt one after it
+    (tmp_path / "001.npz").write_bytes(b"corrupt")
+    graph.start("glassloc_ros", "lightfield_player", params={"directory": str(tmp_path), "loop": False})
+    first = graph.call(Capture, "/lightfield_player/capture", Capture.Request())
+    assert first.success
+    bad = graph.call(Capture, "/lightfield_player/capture", Capture.Request())
+    assert not bad.success and "cannot read" in bad.message
+    done = graph.call(Capture, "/lightfield_player/capture", Capture.Request())
+    assert not done.success and "loop is false" in done.message
+    assert graph.processes[0].alive()
