@@ -29,8 +29,8 @@ setup(
             "dlv_builder = glassloc_ros.nodes.dlv_builder:main",
             "grasp_detector = glassloc_ros.nodes.grasp_detector:main",
             "arm_executor = glassloc_ros.nodes.arm_executor:main",
-            "bag_record = glassloc_ros.bag.cli:record_main",
-            "bag_play = glassloc_ros.bag.cli:play_main",
+            "bag_record = glassloc_ros.nodes.bag_record:main",
+            "bag_play = glassloc_ros.nodes.bag_play:main",
         ],
     },
 )

@@ -71,6 +71,7 @@ class NodeProcess:
         self.package = package
         self.executable = executable
         self.name = name or executable
+        self.oneshot = False  # a process expected to finish on its own (exit 0 is not a failure)
         log_dir.mkdir(parents=True, exist_ok=True)
         self.log_path = log_dir / f"{self.name}.log"
         cmd: list[str] = [str(find_executable(package, executable)), *extra_args, "--ros-args"]

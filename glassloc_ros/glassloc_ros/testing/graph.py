@@ -103,8 +103,13 @@ class GraphHarness:
         params_files: Sequence[str | Path] = (),
         remappings: Mapping[str, str] | None = None,
         extra_args: Sequence[str] = (),
+        oneshot: bool = False,
     ) -> NodeProcess:
-        """Start ``install/<package>/lib/<package>/<executable>`` on this harness's domain."""
+        """Start ``install/<package>/lib/<package>/<executable>`` on this harness's domain.
+
+        A ``oneshot`` process (a recorder with a message limit, a player) may exit with status 0; any other exit
+        of any process fails the next wait with its log.
+        """
         proc = NodeProcess(
             package,
             executable,
@@ -116,6 +121,7 @@ class GraphHarness:
             remappings=remappings,
             extra_args=extra_args,
         )
+        proc.oneshot = oneshot
         self.processes.append(proc)
         return proc
 
@@ -124,7 +130,7 @@ class GraphHarness:
         return "\n".join(f"----- {p.name} (pid {p.process.pid}) -----\n{p.log_text()[-tail:]}" for p in self.processes)
 
     def _check_alive(self) -> None:
-        dead = [p for p in self.processes if not p.alive()]
+        dead = [p for p in self.processes if not p.alive() and not (p.oneshot and p.process.returncode == 0)]
         if dead:
             names = ", ".join(f"{p.name} (exit {p.process.returncode})" for p in dead)
             raise GraphError(f"node process died: {names}\n{self.logs()}")
