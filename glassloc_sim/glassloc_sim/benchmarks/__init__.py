@@ -1,0 +1,1 @@
+"""Benchmarks run by glassloc-bench (one module per benchmark)."""
