@@ -1,0 +1,231 @@
+"""One call from light fields to a fused, optionally reflection-suppressed DLV (GlassLoc eqs. 1-6)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from glassloc_ros.dlv.cost import CostVolume, ray_difference_volume
+from glassloc_ros.dlv.errors import DLVInputError, VolumeTooLargeError
+from glassloc_ros.dlv.fusion import ViewProjection, fuse
+from glassloc_ros.dlv.grid import SPACINGS, DepthHypotheses, WorkspaceGrid
+from glassloc_ros.dlv.suppression import SuppressionResult, suppress_reflections
+from glassloc_ros.lightfield import LightField
+
+
+@dataclass(frozen=True)
+class DLVConfig:
+    """Parameters of the DLV build (the node's ROS parameters map onto these one to one).
+
+    ``depth_min_m``/``depth_max_m`` <= 0 mean "automatic": the range of depths of the workspace box corners in
+    each viewpoint (clamped to at least ``min_auto_depth_m``), so the hypotheses cover exactly the workspace.
+    """
+
+    num_depths: int = 100
+    depth_min_m: float = 0.0
+    depth_max_m: float = 0.0
+    depth_spacing: str = "inverse"
+    min_auto_depth_m: float = 0.05
+    gradient_weight: float = 0.5
+    pad_px: int = 8
+    suppress_reflections: bool = True
+    tau: float = 0.05
+    saturation_level: float = 0.98
+    high_likelihood_fraction: float = 0.5
+    device: str = "cpu"
+    memory_budget_bytes: int = 4 * 2**30
+    depth_chunk_bytes: int = 512 * 2**20
+    voxel_chunk: int = 2_000_000
+
+    def validate(self) -> None:
+        """Raise :class:`DLVInputError` on an unusable configuration."""
+        if self.num_depths < 2:
+            raise DLVInputError(f"num_depths must be >= 2, got {self.num_depths}")
+        if self.depth_spacing not in SPACINGS:
+            raise DLVInputError(f"depth_spacing must be one of {SPACINGS}, got {self.depth_spacing!r}")
+        if (self.depth_min_m > 0) != (self.depth_max_m > 0) or (
+            self.depth_min_m > 0 and self.depth_max_m <= self.depth_min_m
+        ):
+            raise DLVInputError("set both depth_min_m < depth_max_m, or neither (<= 0 for automatic)")
+        if not 0.0 <= self.gradient_weight <= 1.0:
+            raise DLVInputError(f"gradient_weight must be in [0, 1], got {self.gradient_weight}")
+        if self.pad_px < 1:
+            raise DLVInputError(f"pad_px must be >= 1, got {self.pad_px}")
+        if not (np.isfinite(self.tau) and self.tau >= 0):
+            raise DLVInputError(f"tau must be finite and >= 0, got {self.tau}")
+        if not 0.0 < self.high_likelihood_fraction <= 1.0:
+            raise DLVInputError("high_likelihood_fraction must be in (0, 1]")
+        try:
+            dev = torch.device(self.device)
+        except RuntimeError as err:
+            raise DLVInputError(f"bad torch device {self.device!r}: {err}") from err
+        if dev.type == "cuda" and not torch.cuda.is_available():
+            raise DLVInputError(f"device {self.device!r} requested but CUDA is not available")
+
+
+@dataclass
+class DLVResult:
+    """The fused volume and what went into it.
+
+    ``volume`` is (nx, ny, nz) float32 in C order over (x, y, z), as in ``glassloc_msgs/DepthLikelihoodVolume``;
+    values are the eq. 1 sum over viewpoints of eq. 3 likelihoods (each in [0, 1)), 0 where no viewpoint sees.
+    """
+
+    volume: np.ndarray
+    grid: WorkspaceGrid
+    seen: np.ndarray
+    capture_ids: list[str]
+    hypotheses: list[DepthHypotheses]
+    reflection_suppressed: bool
+    tau: float
+    volume_before_suppression: np.ndarray | None = None
+    suppression: SuppressionResult | None = None
+    timings_s: dict[str, float] = field(default_factory=dict)
+    cost_volumes: list[CostVolume] = field(default_factory=list)
+
+
+def estimate_memory_bytes(light_fields: Sequence[LightField], grid: WorkspaceGrid, config: DLVConfig) -> int:
+    """Peak memory of a build (bytes): grid volumes plus the per-viewpoint S, Q and eq. 3 volumes."""
+    vol = grid.num_voxels * (4 + 1) * (2 if config.suppress_reflections else 1)
+    per_view = sum(config.num_depths * lf.camera.height * lf.camera.width * 4 * 3 for lf in light_fields)
+    fusion_work = min(grid.num_voxels, config.voxel_chunk) * 64
+    return int(vol + per_view + fusion_work + config.depth_chunk_bytes)
+
+
+def validate_inputs(light_fields: Sequence[LightField], grid: WorkspaceGrid, config: DLVConfig) -> None:
+    """Raise :class:`DLVInputError` for zero views, mixed sizes or frames, and grids over the memory budget."""
+    config.validate()
+    if len(light_fields) == 0:
+        raise DLVInputError("no light fields to fuse (zero viewpoints)")
+    for i, lf in enumerate(light_fields):
+        if not isinstance(lf, LightField):
+            raise DLVInputError(f"light field {i} is a {type(lf).__name__}, not a LightField")
+        if not np.all(np.isfinite(lf.T_world_cam)):
+            raise DLVInputError(f"light field {i} ({lf.capture_id!r}) has a non-finite pose")
+        if lf.camera.grid < 2:
+            raise DLVInputError(f"light field {i} has a single sub-aperture: no ray differences")
+    sizes = {(lf.camera.grid, lf.camera.height, lf.camera.width) for lf in light_fields}
+    if len(sizes) > 1:
+        raise DLVInputError(f"light fields have mismatched view grids/sizes (grid, H, W): {sorted(sizes)}")
+    frames = {lf.world_frame_id for lf in light_fields}
+    if len(frames) > 1 or grid.frame_id not in frames:
+        raise DLVInputError(f"light-field world frames {sorted(frames)} differ from the grid frame {grid.frame_id!r}")
+    need = estimate_memory_bytes(light_fields, grid, config)
+    if need > config.memory_budget_bytes:
+        raise VolumeTooLargeError(
+            f"grid {grid.shape} ({grid.num_voxels / 1e6:.1f} M voxels) with {len(light_fields)} viewpoints needs "
+            f"about {need / 2**20:.0f} MiB, over the budget of {config.memory_budget_bytes / 2**20:.0f} MiB: "
+            "use a larger voxel or a smaller workspace"
+        )
+
+
+def hypotheses_for(lf: LightField, grid: WorkspaceGrid, config: DLVConfig) -> DepthHypotheses:
+    """Depth hypotheses of one viewpoint: fixed from the config, or spanning the workspace corners' depths."""
+    if config.depth_min_m > 0:
+        return DepthHypotheses(config.depth_min_m, config.depth_max_m, config.num_depths, config.depth_spacing)
+    T_cw = np.linalg.inv(lf.T_world_cam)
+    z = grid.corners() @ T_cw[:3, :3].T[:, 2] + T_cw[2, 3]
+    z_max = float(z.max())
+    if z_max <= config.min_auto_depth_m:
+        raise DLVInputError(f"the workspace lies behind viewpoint {lf.capture_id!r} (max depth {z_max:.3f} m)")
+    z_min = max(float(z.min()), config.min_auto_depth_m)
+    return DepthHypotheses(z_min, z_max, config.num_depths, config.depth_spacing)
+
+
+def build_dlv(
+    light_fields: Sequence[LightField],
+    grid: WorkspaceGrid,
+    config: DLVConfig | None = None,
+    *,
+    keep_cost_volumes: bool = False,
+    progress: Callable[[str], None] | None = None,
+) -> DLVResult:
+    """Fuse light fields into a Depth Likelihood Volume over ``grid``.
+
+    Parameters
+    ----------
+    light_fields : sequence of LightField
+        One per viewpoint, poses ``T_world_cam`` in the grid's frame.
+    grid : WorkspaceGrid
+    config : DLVConfig, optional
+    keep_cost_volumes : bool
+        Return the per-viewpoint cost volumes too (for analysis; they are large).
+    progress : callable, optional
+        Receives progress lines.
+
+    Raises
+    ------
+    DLVInputError, VolumeTooLargeError
+        Bad input (see :func:`validate_inputs`).
+    """
+    config = config or DLVConfig()
+    validate_inputs(light_fields, grid, config)
+    say = progress or (lambda _msg: None)
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    views, costs, normalised = [], [], []
+    for i, lf in enumerate(light_fields):
+        hyp = hypotheses_for(lf, grid, config)
+        say(f"viewpoint {i + 1}/{len(light_fields)}: depths {hyp.z_min:.3f}-{hyp.z_max:.3f} m x {hyp.count}")
+        cv = ray_difference_volume(
+            lf,
+            hyp,
+            gradient_weight=config.gradient_weight,
+            pad=config.pad_px,
+            device=config.device,
+            keep_squares=config.suppress_reflections,
+            memory_budget_bytes=config.depth_chunk_bytes,
+            progress=say,
+        )
+        views.append(ViewProjection(lf.camera, lf.T_world_cam, hyp))
+        costs.append(cv)
+        normalised.append(cv.normalised())
+    t1 = time.perf_counter()
+    timings["cost_volumes"] = t1 - t0
+    volume, seen = fuse(normalised, views, grid, voxel_chunk=config.voxel_chunk, progress=say)
+    t2 = time.perf_counter()
+    timings["fusion"] = t2 - t1
+    before, supp = None, None
+    if config.suppress_reflections:
+        supp = suppress_reflections(
+            volume,
+            grid,
+            views,
+            [cv.S for cv in costs],
+            [cv.Q for cv in costs],
+            [lf.centre_view for lf in light_fields],
+            costs[0].num_subapertures,
+            tau=config.tau,
+            saturation_level=config.saturation_level,
+            high_fraction=config.high_likelihood_fraction,
+        )
+        say(
+            f"reflection suppression: {supp.candidates} saturated high-likelihood voxels, "
+            f"{supp.high_variance} above tau, {supp.excluded_rays} rays excluded"
+        )
+        before = volume
+        if supp.excluded_rays:
+            for F, mask in zip(normalised, supp.excluded, strict=True):
+                F[:, torch.as_tensor(mask, device=F.device)] = 0.0
+            volume, seen = fuse(normalised, views, grid, voxel_chunk=config.voxel_chunk)
+        else:
+            volume = before.copy()
+        timings["suppression"] = time.perf_counter() - t2
+    timings["total"] = time.perf_counter() - t0
+    return DLVResult(
+        volume=volume,
+        grid=grid,
+        seen=seen,
+        capture_ids=[lf.capture_id for lf in light_fields],
+        hypotheses=[v.hypotheses for v in views],
+        reflection_suppressed=config.suppress_reflections,
+        tau=config.tau,
+        volume_before_suppression=before,
+        suppression=supp,
+        timings_s=timings,
+        cost_volumes=costs if keep_cost_volumes else [],
+    )

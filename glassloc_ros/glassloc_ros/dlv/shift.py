@@ -1,0 +1,100 @@
+"""Sub-pixel image shifts by frequency-domain phase ramps (Jeon et al., CVPR 2015, sec. 3.1).
+
+A band-limited image sampled on a grid is shifted exactly by multiplying its spectrum by a linear phase:
+``I(x + dx, y + dy) <-> F(kx, ky) exp(2 pi i (kx dx + ky dy))`` (k in cycles per sample). Two details make the
+result a faithful sub-pixel shift rather than a circular one:
+
+* the image is reflect-padded by ``pad`` pixels (to an FFT-friendly size) so its periodic extension has no jump
+  at the borders (a jump would ring across the whole image);
+* for even sizes the Nyquist row/column is zeroed: its phase under a fractional shift is ambiguous (it would make
+  the result complex), and zeroing it keeps the shifted image real and the spectrum Hermitian.
+
+On CPU the FFTs run in ``scipy.fft`` (multi-threaded, faster than torch's pocketfft here); on other torch devices
+(CUDA) in ``torch.fft``. Everything is float32 / complex64.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import scipy.fft
+import torch
+
+
+def padded_size(n: int, pad: int) -> int:
+    """Smallest FFT-friendly length >= n + 2 * pad."""
+    return int(scipy.fft.next_fast_len(n + 2 * pad, real=True))
+
+
+def _workers() -> int:
+    return max(1, min(torch.get_num_threads(), os.cpu_count() or 1))
+
+
+def rfft2(x: torch.Tensor) -> torch.Tensor:
+    """Real 2-D FFT over the last two axes (complex64), scipy on CPU, torch elsewhere."""
+    if x.device.type == "cpu":
+        return torch.from_numpy(scipy.fft.rfft2(x.numpy(), workers=_workers()))
+    return torch.fft.rfft2(x)
+
+
+def irfft2(X: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """Inverse of :func:`rfft2` to real images of ``size`` = (Hp, Wp)."""
+    if X.device.type == "cpu":
+        return torch.from_numpy(scipy.fft.irfft2(X.numpy(), s=size, workers=_workers()))
+    return torch.fft.irfft2(X, s=size)
+
+
+def pad_images(images: torch.Tensor, pad: int) -> tuple[torch.Tensor, int, int]:
+    """Reflect-pad (..., H, W) images to FFT-friendly (Hp, Wp); returns (padded, top, left) offsets."""
+    *lead, H, W = images.shape
+    Hp, Wp = padded_size(H, pad), padded_size(W, pad)
+    top, left = pad, pad
+    bottom, right = Hp - H - top, Wp - W - left
+    if max(top, left, bottom, right) >= min(H, W):
+        raise ValueError(f"pad {pad} too large for {H}x{W} images")
+    flat = images.reshape(-1, 1, H, W)
+    out = torch.nn.functional.pad(flat, (left, right, top, bottom), mode="reflect")
+    return out.reshape(*lead, Hp, Wp), top, left
+
+
+def frequencies(Hp: int, Wp: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """(Hp,) row and (Wp // 2 + 1,) column frequencies in cycles per sample (float64 for exact phases)."""
+    ky = torch.fft.fftfreq(Hp, dtype=torch.float64, device=device)
+    kx = torch.fft.rfftfreq(Wp, dtype=torch.float64, device=device)
+    return ky, kx
+
+
+def spectra(padded: torch.Tensor) -> torch.Tensor:
+    """rfft2 of padded (..., Hp, Wp) float32 images with the Nyquist row/column zeroed (complex64)."""
+    Hp, Wp = padded.shape[-2:]
+    X = rfft2(padded.contiguous())
+    if Hp % 2 == 0:
+        X[..., Hp // 2, :] = 0
+    if Wp % 2 == 0:
+        X[..., :, Wp // 2] = 0
+    return X
+
+
+def phase_ramps(dx: torch.Tensor, dy: torch.Tensor, Hp: int, Wp: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Separable phase ramps of shifts ``dx``, ``dy`` (any equal shape S, pixels).
+
+    Returns ``ey`` (*S, Hp, 1) and ``ex`` (*S, 1, Wp // 2 + 1) complex64 with ``ey * ex`` the ramp of
+    ``I(x + dx, y + dy)``.
+    """
+    ky, kx = frequencies(Hp, Wp, dx.device)
+    two_pi = 2.0 * np.pi
+    ey = torch.polar(torch.ones((), dtype=torch.float64, device=dx.device), two_pi * dy.double()[..., None] * ky)
+    ex = torch.polar(torch.ones((), dtype=torch.float64, device=dx.device), two_pi * dx.double()[..., None] * kx)
+    return ey.to(torch.complex64)[..., :, None], ex.to(torch.complex64)[..., None, :]
+
+
+def subpixel_shift(image: np.ndarray, dx: float, dy: float, *, pad: int = 8) -> np.ndarray:
+    """``I(x + dx, y + dy)`` of a (..., H, W) image by phase shift (a convenience for tests and users)."""
+    t = torch.as_tensor(np.ascontiguousarray(image, dtype=np.float32))
+    H, W = t.shape[-2:]
+    padded, top, left = pad_images(t, pad)
+    Hp, Wp = padded.shape[-2:]
+    ey, ex = phase_ramps(torch.tensor(float(dx)), torch.tensor(float(dy)), Hp, Wp)
+    out = irfft2(spectra(padded) * (ey * ex), (Hp, Wp))
+    return out[..., top : top + H, left : left + W].numpy().copy()
