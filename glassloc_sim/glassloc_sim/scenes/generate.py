@@ -95,7 +95,21 @@ def random_clutter(
     if progress:
         progress(f"settling {n} objects in pybullet")
     settled, _ = settle(spec)
-    # Lift 0.1 mm off the table so that rendering has no coplanar glass/table faces.
-    for o in settled.objects:
-        o.pose = Pose((o.pose.position[0], o.pose.position[1], o.pose.position[2] + 1e-4), o.pose.quaternion_xyzw)
+    ground_objects(settled)
     return settled
+
+
+def ground_objects(spec: SceneSpec, *, clearance: float = 1e-4, max_shift: float = 2e-3) -> None:
+    """Remove pybullet's collision margin (about 1 mm of floating) and leave ``clearance`` to the table top.
+
+    Objects whose lowest point is within ``max_shift`` of the table are moved along the table normal so that it is
+    exactly ``clearance`` above (no coplanar glass/table faces in rendering); others (leaning) keep their pose.
+    """
+    Tt = spec.table.pose.matrix()
+    n, p0 = Tt[:3, 2], Tt[:3, 3]
+    for o in spec.objects:
+        T = o.pose.matrix()
+        v = make_object(o.name).vertices @ T[:3, :3].T + T[:3, 3]
+        gap = float(((v - p0) @ n).min())
+        if gap - clearance < max_shift:
+            o.pose = Pose(tuple(np.array(o.pose.position) - n * (gap - clearance)), o.pose.quaternion_xyzw)

@@ -79,7 +79,7 @@ class TableSpec:
 @dataclass
 class TraySpec:
     size: tuple[float, float, float] = (0.35, 0.25, 0.04)
-    pose: Pose = field(default_factory=lambda: Pose((0.0, 0.28, 0.0)))
+    pose: Pose = field(default_factory=lambda: Pose((0.0, 0.32, 0.0)))
     enabled: bool = True
 
 
