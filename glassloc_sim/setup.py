@@ -1,5 +1,7 @@
 """ament_python build of glassloc_sim: scenes, renderer, camera emulator, Fetch bridge, benchmarks."""
 
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = "glassloc_sim"
@@ -12,6 +14,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
         (f"share/{package_name}", ["package.xml"]),
+        (f"share/{package_name}/config/scenes", glob("../config/scenes/*.yaml") + glob("../config/scenes/*.json")),
     ],
     install_requires=["setuptools"],
     zip_safe=False,
