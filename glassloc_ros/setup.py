@@ -31,6 +31,7 @@ setup(
             "arm_executor = glassloc_ros.nodes.arm_executor:main",
             "bag_record = glassloc_ros.nodes.bag_record:main",
             "bag_play = glassloc_ros.nodes.bag_play:main",
+            "glassloc_launch = glassloc_ros.launcher:launch_main",
         ],
     },
 )

@@ -60,3 +60,16 @@ def test_player_reports_bad_input_and_keeps_serving(graph, tmp_path):
     done = graph.call(Capture, "/lightfield_player/capture", Capture.Request())
     assert not done.success and "loop is false" in done.message
     assert graph.processes[0].alive()
+
+
+def test_launcher_starts_nodes_from_a_launch_file(graph, tmp_path):
+    write_lightfields(tmp_path, count=1)
+    params = tmp_path / "player.yaml"
+    params.write_text(f"lightfield_player:\n  ros__parameters:\n    directory: '{tmp_path}'\n")
+    launch = tmp_path / "graph.yaml"
+    launch.write_text(
+        "nodes:\n  - package: glassloc_ros\n    executable: lightfield_player\n    params_files: [player.yaml]\n"
+    )
+    graph.start("glassloc_ros", "glassloc_launch", extra_args=[str(launch), "--log-dir", str(tmp_path / "logs")])
+    response = graph.call(Capture, "/lightfield_player/capture", Capture.Request(), timeout=60)
+    assert response.success and response.light_field.capture_id == "cap0"

@@ -111,3 +111,64 @@ class NodeProcess:
         code = self.process.wait(timeout=5.0)
         self._log.close()
         return code
+
+
+def load_launch_file(path: Path) -> list[dict[str, Any]]:
+    """Read a launch description: ``nodes: [{package, executable, name?, params_files?, params?, args?,
+    remappings?}]``. Relative params files are resolved against the launch file's folder."""
+    spec = yaml.safe_load(Path(path).read_text()) or {}
+    nodes = spec.get("nodes")
+    if not isinstance(nodes, list) or not nodes:
+        raise ValueError(f"{path}: expected a non-empty 'nodes' list")
+    out = []
+    for i, entry in enumerate(nodes):
+        if not isinstance(entry, dict) or not {"package", "executable"} <= entry.keys():
+            raise ValueError(f"{path}: node #{i} needs 'package' and 'executable'")
+        files = [str((Path(path).parent / f).resolve()) for f in entry.get("params_files", [])]
+        out.append({**entry, "params_files": files})
+    return out
+
+
+def launch_main(argv: Sequence[str] | None = None) -> int:
+    """``glassloc_launch FILE.yaml``: start every node of a launch file, stop them all on Ctrl-C or when one dies."""
+    import argparse
+    import sys
+
+    parser = argparse.ArgumentParser(prog="glassloc_launch", description=launch_main.__doc__)
+    parser.add_argument("launch_file", type=Path)
+    parser.add_argument("--log-dir", type=Path, default=Path("log/launch"))
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--ros-args" in argv:  # ROS arguments belong to the launched nodes' files, not to the launcher
+        argv = argv[: argv.index("--ros-args")]
+    args = parser.parse_args(argv)
+    domain_id = int(os.environ.get("ROS_DOMAIN_ID", "0"))
+    procs = []
+    try:
+        for entry in load_launch_file(args.launch_file):
+            proc = NodeProcess(
+                entry["package"],
+                entry["executable"],
+                log_dir=args.log_dir,
+                domain_id=domain_id,
+                name=entry.get("name"),
+                params=entry.get("params"),
+                params_files=entry["params_files"],
+                remappings=entry.get("remappings"),
+                extra_args=entry.get("args", []),
+            )
+            procs.append(proc)
+            print(f"[launch] started {proc.name} (pid {proc.process.pid}), log {proc.log_path}", flush=True)
+        while all(p.alive() for p in procs):
+            time.sleep(0.2)
+        dead = [p for p in procs if not p.alive()]
+        for p in dead:
+            print(
+                f"[launch] {p.name} exited with {p.process.returncode}; stopping the others\n{p.log_text()[-2000:]}",
+                file=sys.stderr,
+            )
+        return 1
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        for p in reversed(procs):
+            p.stop()
