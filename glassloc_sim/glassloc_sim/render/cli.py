@@ -46,13 +46,14 @@ def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0
     return T
 
 
-def default_viewpoints() -> list[np.ndarray]:
-    """Two capture viewpoints 0.5 m from the table centre, 45 deg down, 20 deg apart in azimuth (paper: 2 views)."""
+def default_viewpoints(target: np.ndarray = (0.0, 0.0, 0.03)) -> list[np.ndarray]:
+    """Two capture viewpoints 0.5 m from ``target``, 45 deg down, 20 deg apart in azimuth (paper: 2 views)."""
+    target = np.asarray(target, dtype=np.float64)
     out = []
     for az in (-10.0, 10.0):
         a = np.radians(az - 90.0)
         eye = 0.5 * np.array([np.cos(a) * np.cos(np.pi / 4), np.sin(a) * np.cos(np.pi / 4), np.sin(np.pi / 4)])
-        out.append(look_at(eye, [0.0, 0.0, 0.03]))
+        out.append(look_at(target + eye, target))
     return out
 
 
@@ -85,7 +86,8 @@ def main(argv: list[str] | None = None) -> int:
     elif spec.viewpoints:
         vps = [p.matrix() for p in spec.viewpoints]
     else:
-        vps = default_viewpoints()
+        centre = np.mean([o.pose.position for o in spec.objects], axis=0) if spec.objects else np.zeros(3)
+        vps = default_viewpoints(centre * [1, 1, 0] + [0, 0, 0.03])
     for k, T in enumerate(vps):
         t0 = time.monotonic()
         print(f"[{spec.name}] viewpoint {k + 1}/{len(vps)}: {cam.grid}x{cam.grid} views of {cam.width}x{cam.height}, spp {spp}")
