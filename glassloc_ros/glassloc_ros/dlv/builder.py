@@ -33,7 +33,7 @@ class DLVConfig:
     gradient_weight: float = 0.5
     pad_px: int = 8
     suppress_reflections: bool = True
-    tau: float = 0.05
+    tau: float = 1.0e-4
     saturation_level: float = 0.98
     high_likelihood_fraction: float = 0.5
     device: str = "cpu"

@@ -114,3 +114,28 @@ def suppress_reflections(
     return SuppressionResult(
         excluded, candidates=int(is_cand.sum()), high_variance=int(high.sum()), variance=var[is_cand].cpu().numpy()
     )
+
+
+def saturated_voxel_mask(
+    grid: WorkspaceGrid,
+    views: list[ViewProjection],
+    centre_views: list[np.ndarray],
+    *,
+    saturation_level: float = 0.98,
+    chunk: int = 2_000_000,
+) -> np.ndarray:
+    """(nx, ny, nz) bool: voxels whose nearest centre-view pixel is saturated in at least one viewpoint.
+
+    The "at specular highlights" region of the suppression measurements.
+    """
+    out = np.zeros(grid.num_voxels, dtype=bool)
+    flat_idx = np.stack(np.unravel_index(np.arange(grid.num_voxels), grid.shape), axis=-1)
+    for i0 in range(0, grid.num_voxels, chunk):
+        pts = torch.as_tensor(grid.index_to_world(flat_idx[i0 : i0 + chunk]), dtype=torch.float32)
+        for view, img in zip(views, centre_views, strict=True):
+            u, v, _, valid = project_points(view, pts)
+            ui = u.round().long().clamp(0, view.camera.width - 1)
+            vi = v.round().long().clamp(0, view.camera.height - 1)
+            sat = torch.as_tensor(img.max(axis=-1) >= saturation_level)[vi, ui] & valid
+            out[i0 : i0 + chunk] |= sat.numpy()
+    return out.reshape(grid.shape)
