@@ -90,7 +90,9 @@ def main(argv: list[str] | None = None) -> int:
         vps = default_viewpoints(centre * [1, 1, 0] + [0, 0, 0.03])
     for k, T in enumerate(vps):
         t0 = time.monotonic()
-        print(f"[{spec.name}] viewpoint {k + 1}/{len(vps)}: {cam.grid}x{cam.grid} views of {cam.width}x{cam.height}, spp {spp}")
+        print(
+            f"[{spec.name}] viewpoint {k + 1}/{len(vps)}: {cam.grid}x{cam.grid} views of {cam.width}x{cam.height}, spp {spp}"
+        )
         lf, gt = render_lightfield(
             spec, cam, T, spp=spp, seed=seed + 1000 * k, include_glass=not args.no_glass,
             capture_id=f"{spec.name}_v{k}", progress=lambda m: print(f"  {m}", flush=True),
