@@ -17,7 +17,7 @@ import numpy as np
 import pinocchio as pin
 
 from glassloc_ros.arm.description import FINGER_MAX_M
-from glassloc_ros.arm.kinematics import ArmInputError, FetchKinematics, check_pose
+from glassloc_ros.arm.kinematics import ArmInputError, FetchKinematics, Obstacle, check_pose
 from glassloc_ros.arm.trajectory import JointTrajectory, TrajectoryLimits, plan_chain, validate_trajectory
 
 
@@ -37,7 +37,7 @@ class GraspPlanConfig:
     retreat_distance_m: float = 0.10
     line_step_m: float = 0.02  # IK waypoint spacing along straight lines
     line_speed_mps: float = 0.08  # nominal speed through straight-line waypoints
-    max_line_deviation_m: float = 0.01
+    max_line_deviation_m: float = 0.02
     open_margin_m: float = 0.02  # open this much wider than the grasp width
     gripper_force_n: float = 40.0
     collision_check_dt: float = 0.04
@@ -147,6 +147,15 @@ class GraspPlanner:
         T_up[2, 3] = max(T_up[2, 3], T_goal[2, 3]) + h
         T_above = T_goal.copy()
         T_above[2, 3] = T_up[2, 3]
+        # (a) joint move to above the goal, then straight down.
+        ik_a = self.kin.solve_ik(T_above, frame=frame, q_seed=q_start, rng=rng, restarts=self.config.ik_restarts)
+        if ik_a.success:
+            across, f_a = self._finish(f"{name} (to hover)", plan_chain([q_start, ik_a.q], self.limits), finger)
+            if f_a is None:
+                down, q_d, f_d, _ = self.line_to(f"{name} (down)", ik_a.q, T_goal, frame=frame, finger=finger)
+                if f_d is None:
+                    return Stage(name, "arm", across.trajectory.then(down.trajectory)), q_d, None
+        # (b) straight up, across, straight down.
         up, q1, f1, _ = self.line_to(f"{name} (up)", q_start, T_up, frame=frame, finger=finger)
         if f1:
             return None, None, fail
@@ -238,6 +247,7 @@ class GraspPlanner:
         *,
         width_m: float,
         rng: np.random.Generator | None = None,
+        target: Obstacle | None = None,
     ) -> GraspPlan:
         """Full pick-and-place plan for a ``grasp_link`` pose and a release pose (both base_link).
 
@@ -245,7 +255,7 @@ class GraspPlanner:
         is symmetric under a half turn about its approach axis; when the grasp as given fails, the flipped one
         (and the correspondingly flipped release pose) is tried, and the first failure is reported if both do.
         """
-        first = self._plan_pick_place(q_current, T_base_grasp, T_base_place, width_m=width_m, rng=rng)
+        first = self._plan_pick_place(q_current, T_base_grasp, T_base_place, width_m=width_m, rng=rng, target=target)
         if first.success:
             return first
         flip = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -263,7 +273,19 @@ class GraspPlanner:
         *,
         width_m: float,
         rng: np.random.Generator | None = None,
+        target: Obstacle | None = None,
     ) -> GraspPlan:
+        """One orientation of :meth:`plan_pick_place`. ``target`` (the object to pick, if known) is an obstacle
+        for the move to the pre-grasp only; the approach and everything after may touch it."""
+        scene = list(self.kin.obstacles)
+        try:
+            if target is not None:
+                self.kin.set_obstacles([*scene, target])
+            return self._plan_stages(q_current, T_base_grasp, T_base_place, width_m=width_m, rng=rng, scene=scene)
+        finally:
+            self.kin.set_obstacles(scene)
+
+    def _plan_stages(self, q_current, T_base_grasp, T_base_place, *, width_m, rng, scene) -> GraspPlan:
         T_base_grasp = check_pose(T_base_grasp, "grasp pose")
         T_base_place = check_pose(T_base_place, "place pose")
         if not (math.isfinite(width_m) and 0 < width_m <= 2 * FINGER_MAX_M):
@@ -288,6 +310,7 @@ class GraspPlanner:
         if fail:
             return fail
         stages.append(stage)
+        self.kin.set_obstacles(scene)  # from here on the fingers may touch the target
         for name, T_goal, finger, before in (
             ("approach", T_base_grasp, f_open, None),
             ("lift", T_lift, f_closed, "close"),

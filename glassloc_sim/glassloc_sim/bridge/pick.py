@@ -56,20 +56,24 @@ def ground_truth_grasp(name: str, T_base_obj: np.ndarray) -> tuple[np.ndarray, f
         G[:3, 0] = [0, 0, -1.0]
         G[:3, 2] = narrow
         G[:3, 1] = np.cross(G[:3, 2], G[:3, 0])
-        G[:3, 3] = [centre[0], centre[1], bottom + 0.5 * h]
+        G[:3, 3] = [centre[0], centre[1], bottom + PALM_SETBACK_M + 0.002]  # pad tips 2 mm above the table
         return G, min(width, 0.1), Obstacle("target", "cylinder", (float(np.abs(xy).max()), h), _at(centre, bottom, h))
-    zg = zmin + 0.5 * h
-    band = np.abs(V[:, 2] - zg) < 0.01
+    # Grasp height: mid-height, but at least 6 cm above the table so the wrist clears it; approach pitched
+    # 15 deg down from horizontal, from the robot's side.
+    zg_rel = max(0.5 * h, min(h - 0.015, 0.06))
+    band = np.abs(V[:, 2] - (zmin + zg_rel)) < 0.01
     r = float(np.linalg.norm(V[band, :2], axis=1).max())
-    approach = np.array([centre[0], centre[1], 0.0])
-    approach /= np.linalg.norm(approach)
+    horiz = np.array([centre[0], centre[1], 0.0])
+    horiz /= np.linalg.norm(horiz)
+    pitch = np.radians(15.0)
+    approach = np.cos(pitch) * horiz + np.array([0, 0, -np.sin(pitch)])
     d = max(0.0, r + 0.01 - PALM_SETBACK_M)  # pad centre set back from the axis towards the robot
     chord = 2 * np.sqrt(max(r * r - d * d, 1e-6))
     G = np.eye(4)
     G[:3, 0] = approach
-    G[:3, 1] = [0, 0, -1.0]  # camera side up
-    G[:3, 2] = np.cross(G[:3, 0], G[:3, 1])
-    G[:3, 3] = [centre[0], centre[1], bottom + 0.5 * h] - d * approach
+    G[:3, 2] = np.cross([0, 0, 1.0], horiz)  # fingers close horizontally
+    G[:3, 1] = np.cross(G[:3, 2], G[:3, 0])  # about -z: the camera side up
+    G[:3, 3] = np.array([centre[0], centre[1], bottom + zg_rel]) - d * horiz
     r_max = float(np.linalg.norm(V[:, :2], axis=1).max())
     return G, float(min(chord, 0.1)), Obstacle("target", "cylinder", (r_max, h), _at(centre, bottom, h))
 

@@ -188,8 +188,11 @@ class FetchSim:
         """Ground-truth ``{key: T_world_obj}`` of every dynamic object."""
         out = {}
         for k, b in self.objects.items():
+            # pybullet reports the base's inertial (centre-of-mass) frame; undo the URDF inertial offset.
             pos, quat = p.getBasePositionAndOrientation(b, physicsClientId=self.client)
-            out[k] = _pose_matrix(pos, quat)
+            info = p.getDynamicsInfo(b, -1, physicsClientId=self.client)
+            T_com_link = np.linalg.inv(_pose_matrix(info[3], info[4]))
+            out[k] = _pose_matrix(pos, quat) @ T_com_link
         return out
 
     # ------------------------------------------------------------------------------------------------ robot
