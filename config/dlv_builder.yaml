@@ -1,0 +1,27 @@
+# Parameters of the dlv_builder node (GlassLoc eqs. 1-6); see docs/dlv.md.
+dlv_builder:
+  ros__parameters:
+    # The workspace grid, in the frame the light-field poses are given in (the scene frame: table top z = 0).
+    world_frame: world
+    workspace_min: [-0.3, -0.3, -0.02]
+    workspace_max: [0.3, 0.3, 0.28]
+    voxel_size_m: 0.002
+    # Depth hypotheses per viewpoint; depth_min_m/depth_max_m <= 0: span the workspace corners' depths.
+    num_depths: 100
+    depth_min_m: 0.0
+    depth_max_m: 0.0
+    depth_spacing: inverse   # inverse (uniform disparity) | linear
+    # Ray difference T = (1 - w) colour + w gradient difference; reflect padding before the FFT (px).
+    gradient_weight: 0.5
+    pad_px: 8
+    # Reflection suppression (eqs. 4-6).
+    suppress_reflections: true
+    tau: 1.0e-4
+    saturation_level: 0.98
+    high_likelihood_fraction: 0.5
+    # torch device (cpu | cuda | cuda:0 ...) and the memory the build may use (MiB).
+    device: cpu
+    memory_budget_mb: 4096
+    max_buffered: 8
+    light_field_topic: light_field
+    volume_topic: dlv

@@ -1,0 +1,254 @@
+"""Node ``dlv_builder``: fuses buffered or given light fields into a Depth Likelihood Volume (GlassLoc eqs. 1-6).
+
+Subscribes ``light_field_topic`` (glassloc_msgs/LightField) and buffers the newest ``max_buffered`` light fields
+(one per capture_id). Service ``~/build_volume`` (glassloc_msgs/BuildVolume) fuses the request's light fields, or
+the buffered ones when the request has none, publishes the volume on ``volume_topic`` (latched) and three
+maximum-intensity projections as mono8 sensor_msgs/Image on ``<volume_topic>/mip_xy``, ``/mip_xz``, ``/mip_yz``
+(PNG-ready: 0-255 scaled to the volume maximum). Service ``~/clear`` (std_srvs/Trigger) empties the buffer.
+Parameters (config/dlv_builder.yaml): the workspace box and voxel size, depth hypotheses, ray-difference and
+suppression settings, the torch ``device`` and the memory budget. Bad input is answered with success=false.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import OrderedDict
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Image
+from std_msgs.msg import Header
+from std_srvs.srv import Trigger
+
+from glassloc_msgs.msg import DepthLikelihoodVolume
+from glassloc_msgs.msg import LightField as LightFieldMsg
+from glassloc_msgs.srv import BuildVolume
+from glassloc_ros.dlv import DLVConfig, DLVInputError, WorkspaceGrid, build_dlv
+from glassloc_ros.dlv.grid import SPACINGS
+from glassloc_ros.lightfield import LightField
+from glassloc_ros.lightfield.lightfield import LightFieldFormatError
+from glassloc_ros.nodes.conversions import lightfield_from_msg, ns_to_stamp, volume_to_msg
+from glassloc_ros.nodes.lightfield_player import LIGHT_FIELD_QOS
+
+VOLUME_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def projections(volume: np.ndarray) -> dict[str, np.ndarray]:
+    """Maximum-intensity projections of an (X, Y, Z) volume as uint8 images scaled to its maximum.
+
+    ``mip_xy`` looks down z (rows = y, columns = x), ``mip_xz`` along y (rows = z from the top), ``mip_yz``
+    along x (rows = z from the top, columns = y).
+    """
+    peak = float(volume.max()) if volume.size else 0.0
+    scale = 255.0 / peak if peak > 0 else 0.0
+
+    def u8(a: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(np.clip(np.round(a * scale), 0, 255).astype(np.uint8))
+
+    return {
+        "mip_xy": u8(volume.max(axis=2).T),
+        "mip_xz": u8(volume.max(axis=1).T[::-1]),
+        "mip_yz": u8(volume.max(axis=0).T[::-1]),
+    }
+
+
+def mono8(img: np.ndarray, header: Header) -> Image:
+    msg = Image(header=header, height=img.shape[0], width=img.shape[1], encoding="mono8", step=img.shape[1])
+    msg.data = img.tobytes()
+    return msg
+
+
+class DLVBuilder(Node):
+    """Buffers light fields and builds Depth Likelihood Volumes on request."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("dlv_builder", **kwargs)
+        defaults = DLVConfig()
+        self.declare_parameter("world_frame", "world")
+        self.declare_parameter("workspace_min", [-0.3, -0.3, -0.02])
+        self.declare_parameter("workspace_max", [0.3, 0.3, 0.28])
+        self.declare_parameter("voxel_size_m", 0.002)
+        self.declare_parameter("num_depths", defaults.num_depths)
+        self.declare_parameter("depth_min_m", defaults.depth_min_m)
+        self.declare_parameter("depth_max_m", defaults.depth_max_m)
+        self.declare_parameter("depth_spacing", defaults.depth_spacing)
+        self.declare_parameter("gradient_weight", defaults.gradient_weight)
+        self.declare_parameter("pad_px", defaults.pad_px)
+        self.declare_parameter("suppress_reflections", defaults.suppress_reflections)
+        self.declare_parameter("tau", defaults.tau)
+        self.declare_parameter("saturation_level", defaults.saturation_level)
+        self.declare_parameter("high_likelihood_fraction", defaults.high_likelihood_fraction)
+        self.declare_parameter("device", defaults.device)
+        self.declare_parameter("memory_budget_mb", defaults.memory_budget_bytes // 2**20)
+        self.declare_parameter("max_buffered", 8)
+        self.declare_parameter("light_field_topic", "light_field")
+        self.declare_parameter("volume_topic", "dlv")
+        self.add_on_set_parameters_callback(self._validate_parameters)
+
+        self._lock = threading.Lock()
+        self._build_lock = threading.Lock()
+        self._buffer: OrderedDict[str, LightField] = OrderedDict()
+        self._received = 0
+        volume_topic = self.get_parameter("volume_topic").value
+        self._volume_pub = self.create_publisher(DepthLikelihoodVolume, volume_topic, VOLUME_QOS)
+        self._image_pubs = {
+            name: self.create_publisher(Image, f"{volume_topic}/{name}", VOLUME_QOS)
+            for name in ("mip_xy", "mip_xz", "mip_yz")
+        }
+        lf_topic = self.get_parameter("light_field_topic").value
+        self.create_subscription(
+            LightFieldMsg, lf_topic, self._on_light_field, LIGHT_FIELD_QOS, callback_group=ReentrantCallbackGroup()
+        )
+        build_group = MutuallyExclusiveCallbackGroup()
+        self.create_service(BuildVolume, "~/build_volume", self._on_build, callback_group=build_group)
+        self.create_service(Trigger, "~/clear", self._on_clear, callback_group=ReentrantCallbackGroup())
+        self.get_logger().info(
+            f"buffering light fields from '{lf_topic}', serving ~/build_volume, publishing '{volume_topic}'"
+        )
+
+    # -- parameters -------------------------------------------------------------------------------------------
+    def _validate_parameters(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name == "depth_spacing" and p.value not in SPACINGS:
+                return SetParametersResult(successful=False, reason=f"depth_spacing must be one of {SPACINGS}")
+            if p.name in ("workspace_min", "workspace_max") and len(p.value) != 3:
+                return SetParametersResult(successful=False, reason=f"{p.name} must have 3 values")
+            if p.name in ("voxel_size_m", "num_depths", "memory_budget_mb", "max_buffered") and not p.value > 0:
+                return SetParametersResult(successful=False, reason=f"{p.name} must be positive")
+        return SetParametersResult(successful=True)
+
+    def _config(self) -> DLVConfig:
+        g = self.get_parameter
+        return DLVConfig(
+            num_depths=int(g("num_depths").value),
+            depth_min_m=float(g("depth_min_m").value),
+            depth_max_m=float(g("depth_max_m").value),
+            depth_spacing=str(g("depth_spacing").value),
+            gradient_weight=float(g("gradient_weight").value),
+            pad_px=int(g("pad_px").value),
+            suppress_reflections=bool(g("suppress_reflections").value),
+            tau=float(g("tau").value),
+            saturation_level=float(g("saturation_level").value),
+            high_likelihood_fraction=float(g("high_likelihood_fraction").value),
+            device=str(g("device").value),
+            memory_budget_bytes=int(g("memory_budget_mb").value) * 2**20,
+        )
+
+    def _grid(self) -> WorkspaceGrid:
+        g = self.get_parameter
+        return WorkspaceGrid.from_box(
+            np.asarray(g("workspace_min").value, dtype=np.float64),
+            np.asarray(g("workspace_max").value, dtype=np.float64),
+            float(g("voxel_size_m").value),
+            frame_id=str(g("world_frame").value),
+        )
+
+    # -- callbacks --------------------------------------------------------------------------------------------
+    def _on_light_field(self, msg: LightFieldMsg) -> None:
+        try:
+            lf = lightfield_from_msg(msg)
+        except (LightFieldFormatError, ValueError) as err:
+            self.get_logger().error(f"dropped light field '{msg.capture_id}': {err}")
+            return
+        key = lf.capture_id or f"unnamed-{self._received}"
+        with self._lock:
+            self._received += 1
+            self._buffer.pop(key, None)
+            self._buffer[key] = lf
+            while len(self._buffer) > int(self.get_parameter("max_buffered").value):
+                dropped, _ = self._buffer.popitem(last=False)
+                self.get_logger().warning(f"buffer full: dropped the oldest light field '{dropped}'")
+            n = len(self._buffer)
+        self.get_logger().info(f"buffered light field '{key}' ({n} in buffer)")
+
+    def _on_clear(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        with self._lock:
+            n = len(self._buffer)
+            self._buffer.clear()
+        response.success, response.message = True, f"cleared {n} buffered light field(s)"
+        self.get_logger().info(response.message)
+        return response
+
+    def _fail(self, response: BuildVolume.Response, message: str) -> BuildVolume.Response:
+        response.success, response.message = False, message
+        self.get_logger().error(f"build_volume failed: {message}")
+        return response
+
+    def _on_build(self, request: BuildVolume.Request, response: BuildVolume.Response) -> BuildVolume.Response:
+        t0 = time.perf_counter()
+        try:
+            if request.light_fields:
+                fields = [lightfield_from_msg(m) for m in request.light_fields]
+                source = "request"
+            else:
+                with self._lock:
+                    fields = list(self._buffer.values())
+                source = "buffer"
+            grid = self._grid()
+            config = self._config()
+        except (LightFieldFormatError, DLVInputError, ValueError) as err:
+            return self._fail(response, f"bad input: {err}")
+        if not fields:
+            return self._fail(response, "no light fields: none in the request and none buffered (zero viewpoints)")
+        self.get_logger().info(f"building DLV from {len(fields)} light field(s) ({source}) over grid {grid.shape}")
+        try:
+            with self._build_lock:
+                result = build_dlv(fields, grid, config, progress=lambda m: self.get_logger().info(m))
+        except DLVInputError as err:
+            return self._fail(response, str(err))
+        except (MemoryError, RuntimeError) as err:  # torch allocation failures surface as RuntimeError
+            return self._fail(response, f"build ran out of resources: {err}")
+        stamp = max(lf.stamp_ns for lf in fields)
+        msg = volume_to_msg(
+            result.volume,
+            T_world_grid=grid.T_world_grid,
+            voxel_size_m=grid.voxel_size_m,
+            frame_id=grid.frame_id,
+            stamp_ns=stamp,
+            capture_ids=result.capture_ids,
+            reflection_suppressed=result.reflection_suppressed,
+            tau=result.tau,
+        )
+        self._volume_pub.publish(msg)
+        header = Header(stamp=ns_to_stamp(stamp), frame_id=grid.frame_id)
+        for name, img in projections(result.volume).items():
+            self._image_pubs[name].publish(mono8(img, header))
+        if request.clear_buffer and source == "buffer":
+            with self._lock:
+                for lf in fields:
+                    self._buffer.pop(lf.capture_id, None)
+        response.success = True
+        response.volume = msg
+        response.build_seconds = time.perf_counter() - t0
+        supp = result.suppression
+        response.message = (
+            f"fused {len(fields)} viewpoint(s) into {grid.shape} voxels in {response.build_seconds:.1f} s"
+            + (f"; reflection suppression excluded {supp.excluded_rays} rays" if supp is not None else "")
+        )
+        self.get_logger().info(response.message)
+        return response
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = DLVBuilder()
+    executor = MultiThreadedExecutor(num_threads=3)
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
