@@ -37,7 +37,7 @@ def test_validator_catches_each_limit(limits):
     r = plan_segment(np.zeros(8), np.full(8, 0.3), limits)
     t = r.trajectory
     fast = JointTrajectory(t.times * 0.5, t.positions, t.velocities * 2, t.accelerations * 4)
-    kinds = {v.kind for v in validate_trajectory(fast, limits).violations}
+    kinds = {v.kind for v in validate_trajectory(fast, limits, max_violations=10**6).violations}
     assert {"velocity", "acceleration", "mean velocity"} <= kinds
     jerky = JointTrajectory(t.times, t.positions, t.velocities, t.accelerations.copy())
     jerky.accelerations[10:, 1] = 0.9 * limits.acceleration[1]
