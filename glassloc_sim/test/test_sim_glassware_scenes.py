@@ -64,7 +64,7 @@ def test_cup_stays_hollow_and_upright_in_pybullet(tmp_path):
         assert p.getDynamicsInfo(b, -1, physicsClientId=c)[0] == pytest.approx(cup.mass, rel=1e-4)
         for _ in range(240):
             p.stepSimulation(physicsClientId=c)
-        pos, q = p.getBasePositionAndOrientation(b, physicsClientId=c)
+        pos, _ = p.getBasePositionAndOrientation(b, physicsClientId=c)
         assert abs(pos[2] - cup.com[2]) < 0.003  # resting on its base
         # A ray down the cup's axis hits the inner floor (hollow), not the rim height.
         hit = p.rayTest([0, 0, 0.3], [0, 0, -0.1], physicsClientId=c)[0]

@@ -57,7 +57,7 @@ def test_ground_truth_depth_of_tilted_plane_is_analytic():
     T = look_at([0.1, -0.3, 0.35], [0.0, 0.0, 0.0])
     spec = _empty_table()
     spec.table.size_xy = (3.0, 3.0)
-    lf, gt = render_lightfield(spec, cam, T, spp=1, seed=0)
+    _, gt = render_lightfield(spec, cam, T, spp=1, seed=0)
     for s, t in [(0, 0), (1, 1), (2, 1)]:
         o, d = cam.pixel_rays(s, t)
         o_w = T[:3, :3] @ o + T[:3, 3]
@@ -139,8 +139,10 @@ def test_glass_sphere_displaces_edge_as_snell_predicts():
         {
             "type": "scene",
             "integrator": {"type": "path", "max_depth": 8},
-            "ball": {"type": "sphere", "center": [0, 0, zc], "radius": r, "bsdf": {"type": "dielectric", "int_ior": ior}},
-            "edge": {"type": "rectangle", "to_world": mi.ScalarTransform4f(lamp.tolist()), "emitter": {"type": "area"}},
+            "ball": {"type": "sphere", "center": [0, 0, zc], "radius": r,
+                "bsdf": {"type": "dielectric", "int_ior": ior}},
+            "edge": {"type": "rectangle", "to_world": mi.ScalarTransform4f(lamp.tolist()),
+                "emitter": {"type": "area"}},
         }
     )  # fmt: skip
     sensor = mi.load_dict(view_sensor_dict(cam, np.eye(4), 0, 0, spp=256))

@@ -12,6 +12,7 @@ convex piece as a compound of convex hulls.
 
 from __future__ import annotations
 
+import itertools
 import os
 import tempfile
 from dataclasses import dataclass, field
@@ -91,15 +92,17 @@ class GlassObject:
         d.mkdir(parents=True, exist_ok=True)
         self.write_obj(d / f"{self.name}.obj")
         self.write_collision_obj(d / f"{self.name}_collision.obj")
-        I = self.inertia
+        inr = self.inertia
         urdf = f"""<?xml version="1.0"?>
 <robot name="{self.name}">
   <link name="base_link">
-    <contact><lateral_friction value="0.6"/><rolling_friction value="0.0001"/><spinning_friction value="0.0001"/></contact>
+    <contact><lateral_friction value="0.6"/><rolling_friction value="0.0001"/>
+      <spinning_friction value="0.0001"/></contact>
     <inertial>
       <origin xyz="{self.com[0]:.6g} {self.com[1]:.6g} {self.com[2]:.6g}" rpy="0 0 0"/>
       <mass value="{self.mass:.6g}"/>
-      <inertia ixx="{I[0, 0]:.6g}" ixy="{I[0, 1]:.6g}" ixz="{I[0, 2]:.6g}" iyy="{I[1, 1]:.6g}" iyz="{I[1, 2]:.6g}" izz="{I[2, 2]:.6g}"/>
+      <inertia ixx="{inr[0, 0]:.6g}" ixy="{inr[0, 1]:.6g}" ixz="{inr[0, 2]:.6g}"
+               iyy="{inr[1, 1]:.6g}" iyz="{inr[1, 2]:.6g}" izz="{inr[2, 2]:.6g}"/>
     </inertial>
     <visual><geometry><mesh filename="{self.name}.obj"/></geometry>
       <material name="glass"><color rgba="0.8 0.9 1.0 0.3"/></material></visual>
@@ -190,8 +193,8 @@ def _strip_pieces(outer: np.ndarray, inner: np.ndarray, *, sectors: int = 12, ma
     idx = np.unique(np.round(np.linspace(0, n - 1, min(n, max_quads + 1))).astype(int))
     ang = np.linspace(0.0, 2 * np.pi, sectors + 1)
     pieces = []
-    for a0, a1 in zip(ang[:-1], ang[1:], strict=True):
-        for i0, i1 in zip(idx[:-1], idx[1:], strict=True):
+    for a0, a1 in itertools.pairwise(ang):
+        for i0, i1 in itertools.pairwise(idx):
             rz = np.vstack([outer[i0 : i1 + 1], inner[i0 : i1 + 1]])
             # Sweep with the outer radius slightly enlarged so the polygonal hull does not cut inside the wall.
             scale = 1.0 / np.cos(0.5 * (a1 - a0))
@@ -263,7 +266,7 @@ def _wine_cup(n: int = 40):
             np.vstack([[foot_r - 0.002, foot_t], stem_o, curve[start]]),
             np.stack([np.zeros(10), np.r_[foot_t, zs, curve_in[0, 1]]], -1),
         ),
-        (curve[start:], np.vstack([np.zeros((1, 2)) + [0.0, curve_in[0, 1]], curve_in[start + 1 :]])),
+        (curve[start:], np.vstack([[0.0, curve_in[0, 1]], curve_in[start + 1 :]])),
     ]
     return outer, inner, strips
 
@@ -304,7 +307,7 @@ def _spoon(stations: int = 72, ring: int = 32) -> GlassObject:
     idx = np.unique(np.round(np.linspace(0, stations - 1, 15)).astype(int))
     bins = np.digitize(np.cos(phi), [-0.5, 0.0, 0.5])
     pieces = []
-    for i0, i1 in zip(idx[:-1], idx[1:], strict=True):
+    for i0, i1 in itertools.pairwise(idx):
         for b in range(4):
             sel = bins == b
             ext = sel | np.roll(sel, 1) | np.roll(sel, -1)  # overlap neighbours so pieces touch

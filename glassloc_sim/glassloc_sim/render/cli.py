@@ -91,7 +91,8 @@ def main(argv: list[str] | None = None) -> int:
     for k, T in enumerate(vps):
         t0 = time.monotonic()
         print(
-            f"[{spec.name}] viewpoint {k + 1}/{len(vps)}: {cam.grid}x{cam.grid} views of {cam.width}x{cam.height}, spp {spp}"
+            f"[{spec.name}] viewpoint {k + 1}/{len(vps)}: {cam.grid}x{cam.grid} views of "
+            f"{cam.width}x{cam.height}, spp {spp}"
         )
         lf, gt = render_lightfield(
             spec, cam, T, spp=spp, seed=seed + 1000 * k, include_glass=not args.no_glass,

@@ -12,7 +12,7 @@ import numpy as np
 
 from glassloc_ros.lightfield import LightFieldCamera
 from glassloc_sim.glassware import make_object
-from glassloc_sim.render.mitsuba_scene import ID_NONE, ShapeInfo, _shape_key
+from glassloc_sim.render.mitsuba_scene import ID_NONE, ShapeInfo
 from glassloc_sim.scenes.spec import SceneSpec
 
 GT_FORMAT_VERSION = 1

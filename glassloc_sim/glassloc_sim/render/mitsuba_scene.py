@@ -117,7 +117,7 @@ def scene_dict(spec: SceneSpec, *, include_glass: bool = True, max_depth: int = 
     if spec.tray.enabled:
         Tr = Tt @ spec.tray.pose.matrix()
         for k, (v, f) in enumerate(Tray(size=tuple(spec.tray.size)).meshes()):
-            m = _mesh(f"tray_{k}", _transform(Tr, v + [0, 0, 1e-4]), f, smooth=False)
+            m = _mesh(f"tray_{k}", _transform(Tr, v + np.array([0.0, 0.0, 1e-4])), f, smooth=False)
             m.set_bsdf(mi.load_dict({"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.15, 0.2, 0.3]}}))
             d[f"tray_{k}"] = m
             infos.append(ShapeInfo(ID_TRAY, False, f"tray_{k}"))

@@ -46,7 +46,7 @@ def epi(views: np.ndarray, *, row: int | None = None, zoom: int = 4, stretch: in
     Rows of the EPI are views t = 0..g-1; each is repeated ``stretch`` times and the image is upsampled ``zoom``
     times (cubic) so that sub-pixel parallax shows as slanted lines.
     """
-    g, _, H, W, _ = views.shape
+    g, _, H, _, _ = views.shape
     c = (g - 1) // 2
     row = H // 2 if row is None else row
     strip = views[c, :, row]  # (g, W, 3)
@@ -55,7 +55,7 @@ def epi(views: np.ndarray, *, row: int | None = None, zoom: int = 4, stretch: in
 
 
 def write_pictures(lf: LightField, gt: GroundTruth | None, out_dir: str | Path, stem: str) -> list[Path]:
-    """Write ``<stem>_centre.png``, ``_mosaic.png``, ``_epi.png`` and, with ground truth, ``_depth.png``, ``_glass.png``."""
+    """Write ``<stem>_centre.png``, ``_mosaic.png``, ``_epi.png`` (+ ``_depth.png``, ``_glass.png`` with GT)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     c = lf.camera.centre

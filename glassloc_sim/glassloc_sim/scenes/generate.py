@@ -45,7 +45,7 @@ def settle(spec: SceneSpec, *, seconds: float = 2.0, drop_height: float = 0.01) 
             local = p.getDynamicsInfo(b, -1, physicsClientId=c)[3]
             R = Rotation.from_quat(com_q)
             link_pos = np.array(com_pos) - R.apply(local)
-            v, w = p.getBaseVelocity(b, physicsClientId=c)
+            v, _ = p.getBaseVelocity(b, physicsClientId=c)
             speed = max(speed, float(np.linalg.norm(v)))
             settled.append(ObjectSpec(o.name, Pose(tuple(link_pos), tuple(R.as_quat())), o.id))
     finally:
