@@ -41,7 +41,7 @@ def test_follows_trajectory_and_publishes_state(q_view):
     limits = TrajectoryLimits.fetch()
     with FetchSim() as sim:
         sim.set_arm_positions(q_view)
-        goal = np.clip(q_view + [-0.1, 0.2, -0.1, 0.3, 0.2, -0.3, -0.2, 0.5], limits.lower, limits.upper)
+        goal = np.clip([*q_view, -0.1, 0.2, -0.1, 0.3, 0.2, -0.3, -0.2, 0.5], limits.lower, limits.upper)
         traj = plan_segment(q_view, goal, limits).trajectory
         sim.follow(traj.times, traj.positions, traj.velocities)
         err = 0.0
@@ -87,7 +87,9 @@ def test_grasp_on_empty_air_reports_gripper_empty(kin, q_view):
         T_obj = np.eye(4)
         T_obj[:3, 3] = (Tbw @ np.array([0.03, 0.02, 0.0, 1.0]))[:3]  # where a cup would be: nothing there
         G, width, _ = ground_truth_grasp("short_cup", T_obj)
-        plan = GraspPlanner(kin, limits).plan_pick_place(sim.arm_positions(), G, place_pose(sim, G, T_obj), width_m=width)
+        plan = GraspPlanner(kin, limits).plan_pick_place(
+            sim.arm_positions(), G, place_pose(sim, G, T_obj), width_m=width
+        )
         assert plan.success, plan.reason
         res = execute_plan(plan, SimRobot(sim), limits)
         assert res.status is ExecStatus.GRIPPER_EMPTY

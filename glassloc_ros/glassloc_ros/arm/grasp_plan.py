@@ -103,7 +103,7 @@ class GraspPlanner:
     # --------------------------------------------------------------------------------------------- pieces
     def _check_collision(self, traj: JointTrajectory, finger: float) -> str:
         stride = max(1, round(self.config.collision_check_dt / self.config.dt))
-        idx = list(range(0, len(traj), stride)) + [len(traj) - 1]
+        idx = [*list(range(0, len(traj), stride)), len(traj) - 1]
         for i in idx:
             hits = self.kin.collisions(traj.positions[i], finger=finger)
             if hits:
@@ -231,7 +231,8 @@ class GraspPlanner:
                 None,
                 GraspPlan(
                     GraspPlanStatus.LIMITS,
-                    reason=f"{name}: straight line deviates {dev * 1000:.1f} mm (> {cfg.max_line_deviation_m * 1000:.0f})",
+                    reason=f"{name}: straight line deviates {dev * 1000:.1f} mm "
+                    f"(> {cfg.max_line_deviation_m * 1000:.0f})",
                     failed_stage=name,
                 ),
                 dev,

@@ -304,10 +304,7 @@ class FetchKinematics:
         best_pos, best_rot, n_collide = math.inf, math.inf, 0
         collide_desc = ""
         for attempt in range(restarts + 1):
-            if attempt == 0 and seed is not None:
-                q_arm = self.limits.clamp(seed)
-            else:
-                q_arm = self.random_configuration(rng)
+            q_arm = self.limits.clamp(seed) if attempt == 0 and seed is not None else self.random_configuration(rng)
             q = self._full_q(q_arm, finger)
             converged = False
             for _ in range(max_iterations):

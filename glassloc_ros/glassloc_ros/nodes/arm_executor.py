@@ -1,0 +1,354 @@
+"""``arm_executor``: moves the Fetch arm to capture viewpoints and executes grasps; nothing unchecked is sent.
+
+Services ``~/move_to_viewpoint`` (glassloc_msgs/MoveToViewpoint), ``~/execute_grasp`` (ExecuteGrasp) and
+``~/stop`` (std_srvs/Trigger); publishes ``~/state`` (glassloc_msgs/ArmState). Talks to the robot (or the
+pybullet bridge) with trajectory_msgs/JointTrajectory on ``trajectory_topic`` / ``gripper_topic`` and reads
+``/joint_states``. All planning and checking is in :mod:`glassloc_ros.arm`; this node converts and waits.
+A new request while the arm moves stops the running one (a jerk-limited stop) before planning the new one.
+The ``pick`` action will chain capture/volume/detection around :meth:`ArmExecutor.run_grasp`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import PoseStamped
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
+from trajectory_msgs.msg import JointTrajectoryPoint
+
+from glassloc_msgs.msg import ArmState
+from glassloc_msgs.srv import ExecuteGrasp, MoveToViewpoint
+from glassloc_ros.arm import ARM_JOINTS, FINGER_JOINTS, ArmInputError, FetchKinematics, Obstacle
+from glassloc_ros.arm.execution import ExecStatus, execute_plan
+from glassloc_ros.arm.grasp_plan import GraspPlan, GraspPlanConfig, GraspPlanner, GraspPlanStatus
+from glassloc_ros.arm.trajectory import JointTrajectory, TrajectoryLimits, plan_stop
+from glassloc_ros.arm.viewpoints import load_viewpoints
+from glassloc_ros.nodes.conversions import matrix_to_pose, pose_to_matrix
+
+
+def _duration(t: float) -> Duration:
+    sec = int(t)
+    return Duration(sec=sec, nanosec=round((t - sec) * 1e9))
+
+
+class RosRobot:
+    """:class:`glassloc_ros.arm.execution.Robot` over topics (blocking waits; call from a worker thread)."""
+
+    def __init__(self, node: ArmExecutor) -> None:
+        self.node = node
+        self._lock = threading.Lock()
+        self._js: dict[str, tuple[float, float]] = {}
+        self._stamp = 0.0
+        self.cancel = threading.Event()
+
+    def on_joint_state(self, msg: JointState) -> None:
+        with self._lock:
+            vel = msg.velocity if len(msg.velocity) == len(msg.name) else [0.0] * len(msg.name)
+            for n, p, v in zip(msg.name, msg.position, vel, strict=False):
+                self._js[n] = (float(p), float(v))
+            self._stamp = time.monotonic()
+
+    def have_state(self) -> bool:
+        with self._lock:
+            return all(n in self._js for n in ARM_JOINTS) and time.monotonic() - self._stamp < 1.0
+
+    def _state(self, names) -> tuple[np.ndarray, np.ndarray]:
+        with self._lock:
+            if not all(n in self._js for n in names):
+                raise ArmInputError(f"no joint state for {[n for n in names if n not in self._js]}")
+            return np.array([self._js[n][0] for n in names]), np.array([self._js[n][1] for n in names])
+
+    def arm_positions(self) -> np.ndarray:
+        return self._state(ARM_JOINTS)[0]
+
+    def send_trajectory(self, traj: JointTrajectory) -> None:
+        msg = JointTrajectoryMsg(joint_names=list(traj.joint_names))
+        for t, p, v, a in zip(traj.times, traj.positions, traj.velocities, traj.accelerations, strict=True):
+            msg.points.append(
+                JointTrajectoryPoint(
+                    positions=p.tolist(), velocities=v.tolist(), accelerations=a.tolist(), time_from_start=_duration(t)
+                )
+            )
+        self._sent = (time.monotonic(), traj)
+        self.node.traj_pub.publish(msg)
+
+    def wait_trajectory(self, timeout_s: float) -> bool:
+        t0, traj = self._sent
+        goal = traj.positions[-1]
+        while time.monotonic() - t0 < timeout_s:
+            if self.cancel.is_set():
+                self.stop()
+                return False
+            q, v = self._state(ARM_JOINTS)
+            done_time = time.monotonic() - t0 >= traj.duration
+            if done_time and np.max(np.abs(q - goal)) < self.node.goal_tolerance and np.max(np.abs(v)) < 0.02:
+                return True
+            time.sleep(0.01)
+        return False
+
+    def set_gripper(self, width_m: float, force_n: float) -> None:
+        f = float(np.clip(width_m / 2, 0.0, 0.05))
+        pt = JointTrajectoryPoint(positions=[f, f], effort=[float(force_n)] * 2, time_from_start=_duration(0.0))
+        self.node.gripper_pub.publish(JointTrajectoryMsg(joint_names=list(FINGER_JOINTS), points=[pt]))
+
+    def wait_gripper(self, timeout_s: float) -> float:
+        t0 = time.monotonic()
+        time.sleep(min(0.3, timeout_s))
+        still_since = None
+        while time.monotonic() - t0 < timeout_s:
+            _p, v = self._state(FINGER_JOINTS)
+            if np.max(np.abs(v)) < 2e-3:
+                still_since = still_since or time.monotonic()
+                if time.monotonic() - still_since > 0.2:
+                    break
+            else:
+                still_since = None
+            time.sleep(0.02)
+        return float(np.sum(self._state(FINGER_JOINTS)[0]))
+
+    def stop(self) -> None:
+        """Jerk-limited stop from the measured state; an empty trajectory (hold) if that cannot be planned."""
+        q, v = self._state(ARM_JOINTS)
+        res = plan_stop(
+            q, np.clip(v, -self.node.limits.velocity, self.node.limits.velocity), np.zeros(8), self.node.limits
+        )
+        if res.success:
+            self.send_trajectory(res.trajectory)
+            time.sleep(res.trajectory.duration)
+        else:
+            self.node.traj_pub.publish(JointTrajectoryMsg(joint_names=list(ARM_JOINTS)))
+
+
+class ArmExecutor(Node):
+    def __init__(self) -> None:
+        super().__init__("arm_executor")
+        d = self.declare_parameter
+        d("trajectory_topic", "arm_controller/joint_trajectory")
+        d("gripper_topic", "gripper_controller/command")
+        d("joint_state_topic", "/joint_states")
+        d("base_frame", "base_link")
+        d("velocity_scale", 0.5)
+        d("acceleration_limits", [0.3, 1.5, 1.5, 1.5, 1.5, 1.5, 1.5, 1.5])
+        d("jerk_limits", [3.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0])
+        d("viewpoints_file", "")
+        d("table_center_xyz", [0.72, 0.0, 0.715])
+        d("table_size_xyz", [0.8, 1.2, 0.03])
+        d("tray_center_xyz", [1.04, 0.0, 0.73])
+        d("tray_size_xyz", [0.25, 0.35, 0.006])
+        d("place_drop_m", 0.01)
+        d("gripper_force_n", 40.0)
+        d("goal_tolerance", 0.02)
+        d("timeout_margin_s", 5.0)
+        d("state_rate_hz", 2.0)
+        g = lambda n: self.get_parameter(n).value  # noqa: E731
+        self.base_frame = g("base_frame")
+        self.limits = TrajectoryLimits.fetch(
+            velocity_scale=float(g("velocity_scale")), acceleration=g("acceleration_limits"), jerk=g("jerk_limits")
+        )
+        self.goal_tolerance = float(g("goal_tolerance"))
+        self.timeout_margin = float(g("timeout_margin_s"))
+        self.place_drop = float(g("place_drop_m"))
+        self.kin = FetchKinematics()
+        obstacles = []
+        for name in ("table", "tray"):
+            T = np.eye(4)
+            T[:3, 3] = g(f"{name}_center_xyz")
+            obstacles.append(Obstacle(name, "box", tuple(g(f"{name}_size_xyz")), T))
+        self.tray_center = np.asarray(g("tray_center_xyz"), dtype=np.float64)
+        self.table_top_z = float(g("table_center_xyz")[2] + g("table_size_xyz")[2] / 2)
+        self.kin.set_obstacles(obstacles)
+        self.planner = GraspPlanner(self.kin, self.limits, GraspPlanConfig(gripper_force_n=float(g("gripper_force_n"))))
+        self.viewpoints = load_viewpoints(g("viewpoints_file") or None)
+        self.robot = RosRobot(self)
+        self._motion_lock = threading.Lock()
+        self._state = ArmState(state=ArmState.IDLE, activity="idle")
+        cb = ReentrantCallbackGroup()
+        self.traj_pub = self.create_publisher(JointTrajectoryMsg, g("trajectory_topic"), 10)
+        self.gripper_pub = self.create_publisher(JointTrajectoryMsg, g("gripper_topic"), 10)
+        self.state_pub = self.create_publisher(ArmState, "~/state", 10)
+        self.create_subscription(JointState, g("joint_state_topic"), self.robot.on_joint_state, 50, callback_group=cb)
+        self.create_service(MoveToViewpoint, "~/move_to_viewpoint", self._on_move, callback_group=cb)
+        self.create_service(ExecuteGrasp, "~/execute_grasp", self._on_grasp, callback_group=cb)
+        self.create_service(Trigger, "~/stop", self._on_stop, callback_group=cb)
+        self.create_timer(1.0 / float(g("state_rate_hz")), self._publish_state, callback_group=cb)
+        self.get_logger().info(f"arm executor ready; viewpoints: {', '.join(self.viewpoints)}")
+
+    # ------------------------------------------------------------------------------------------------ state
+    def _set_state(self, state: int, activity: str, error: str | None = None) -> None:
+        self._state.state = state
+        self._state.activity = activity
+        if error is not None:
+            self._state.last_error = error
+        self._publish_state()
+
+    def _publish_state(self) -> None:
+        self._state.header.stamp = self.get_clock().now().to_msg()
+        self._state.header.frame_id = self.base_frame
+        with contextlib.suppress(ArmInputError):
+            self._state.gripper_width_m = float(np.sum(self.robot._state(FINGER_JOINTS)[0]))
+        self.state_pub.publish(self._state)
+
+    def _take_arm(self) -> bool:
+        """Stop whatever is running and own the arm. False if no joint state arrives."""
+        self.robot.cancel.set()
+        self._motion_lock.acquire()
+        self.robot.cancel.clear()
+        deadline = time.monotonic() + 5.0
+        while not self.robot.have_state() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if not self.robot.have_state():
+            self._motion_lock.release()
+            return False
+        return True
+
+    def _pose_in_base(self, ps: PoseStamped, what: str) -> np.ndarray:
+        if ps.header.frame_id not in ("", self.base_frame):
+            raise ArmInputError(f"{what} must be in {self.base_frame}, got frame '{ps.header.frame_id}' (no tf here)")
+        T = pose_to_matrix(ps.pose)
+        if not np.all(np.isfinite(T)):
+            raise ArmInputError(f"{what} contains NaN")
+        return T
+
+    # --------------------------------------------------------------------------------------------- services
+    def _on_move(self, req: MoveToViewpoint.Request, res: MoveToViewpoint.Response) -> MoveToViewpoint.Response:
+        E = MoveToViewpoint.Response
+        try:
+            if req.viewpoint_name:
+                if req.viewpoint_name not in self.viewpoints:
+                    res.success, res.error_code = False, E.UNKNOWN_VIEWPOINT
+                    res.message = f"unknown viewpoint '{req.viewpoint_name}'; known: {', '.join(self.viewpoints)}"
+                    return res
+                T = self.viewpoints[req.viewpoint_name]
+            else:
+                T = self._pose_in_base(req.camera_pose, "camera_pose")
+        except (ArmInputError, ValueError) as err:
+            res.success, res.error_code, res.message = False, E.INVALID_REQUEST, str(err)
+            return res
+        if not self._take_arm():
+            res.success, res.error_code, res.message = False, E.TIMEOUT, "no joint states from the robot"
+            return res
+        try:
+            label = f"moving to viewpoint '{req.viewpoint_name}'" if req.viewpoint_name else "moving to camera pose"
+            self._set_state(ArmState.PLANNING, label)
+            try:
+                stage, _, fail = self.planner.move_to(
+                    "viewpoint", self.robot.arm_positions(), T, frame="lf_camera_optical", finger=0.05
+                )
+            except ArmInputError as err:
+                stage, fail = None, GraspPlan(GraspPlanStatus.UNREACHABLE, reason=str(err))
+            if fail is not None:
+                return self._fail_move(res, fail)
+            self._set_state(ArmState.MOVING, label)
+            out = execute_plan(GraspPlan(GraspPlanStatus.SUCCESS, [stage]), self.robot, self.limits,
+                               cancel=self.robot.cancel, timeout_margin_s=self.timeout_margin)  # fmt: skip
+            T_reached = self.kin.camera_pose(self.robot.arm_positions())
+            res.reached_camera_pose.header.frame_id = self.base_frame
+            res.reached_camera_pose.header.stamp = self.get_clock().now().to_msg()
+            res.reached_camera_pose.pose = matrix_to_pose(T_reached)
+            res.success = out.success
+            codes = {ExecStatus.SUCCESS: E.NONE, ExecStatus.TIMEOUT: E.TIMEOUT, ExecStatus.ABORTED: E.ABORTED}
+            res.error_code = codes.get(out.status, E.LIMITS)
+            err = float(np.linalg.norm(T_reached[:3, 3] - T[:3, 3]))
+            res.message = f"reached, position error {err * 1000:.1f} mm" if out.success else out.reason
+            self._set_state(ArmState.IDLE if out.success else ArmState.ERROR, "idle", "" if out.success else out.reason)
+            return res
+        finally:
+            self._motion_lock.release()
+
+    def _fail_move(self, res, fail: GraspPlan):
+        E = type(res)
+        code = {GraspPlanStatus.UNREACHABLE: E.UNREACHABLE, GraspPlanStatus.COLLISION: E.COLLISION}
+        res.success, res.error_code, res.message = False, code.get(fail.status, E.LIMITS), fail.reason
+        self._set_state(ArmState.ERROR, "idle", fail.reason)
+        self.get_logger().warning(fail.reason)
+        return res
+
+    def default_place(self, T_grasp: np.ndarray) -> np.ndarray:
+        """Release over the tray centre at the grasp's height above the table (plus a small drop)."""
+        P = T_grasp.copy()
+        P[:2, 3] = self.tray_center[:2]
+        P[2, 3] = self.tray_center[2] + (T_grasp[2, 3] - self.table_top_z) + self.place_drop
+        return P
+
+    def run_grasp(self, T_grasp: np.ndarray, width: float, T_place: np.ndarray | None, res) -> None:
+        """Plan and execute a pick-and-place (the ``pick`` action calls this too). Fills ``res``."""
+        E = ExecuteGrasp.Response
+        self._set_state(ArmState.PLANNING, "planning grasp")
+        P = self.default_place(T_grasp) if T_place is None else T_place
+        plan = self.planner.plan_pick_place(self.robot.arm_positions(), T_grasp, P, width_m=width)
+        if not plan.success:
+            self._fail_move(res, plan)
+            return
+        self._set_state(ArmState.GRASPING, "executing grasp")
+        out = execute_plan(
+            plan, self.robot, self.limits, cancel=self.robot.cancel, timeout_margin_s=self.timeout_margin,
+            on_stage=lambda s: self._set_state(ArmState.GRASPING, s.name),
+        )  # fmt: skip
+        codes = {ExecStatus.SUCCESS: E.NONE, ExecStatus.TIMEOUT: E.TIMEOUT, ExecStatus.ABORTED: E.ABORTED,
+                 ExecStatus.GRIPPER_EMPTY: E.GRIPPER_EMPTY}  # fmt: skip
+        res.success, res.error_code = out.success, codes.get(out.status, E.LIMITS)
+        res.message = "placed" if out.success else f"{out.stage}: {out.reason}"
+        res.duration_s = out.duration_s
+        self._state.holding_object = False
+        self._set_state(ArmState.IDLE if out.success else ArmState.ERROR, "idle", "" if out.success else res.message)
+
+    def _on_grasp(self, req: ExecuteGrasp.Request, res: ExecuteGrasp.Response) -> ExecuteGrasp.Response:
+        E = ExecuteGrasp.Response
+        try:
+            if req.grasp_frame.frame_id not in ("", self.base_frame):
+                raise ArmInputError(f"grasp must be in {self.base_frame}, got '{req.grasp_frame.frame_id}'")
+            T_grasp = pose_to_matrix(req.grasp.pose)
+            if not np.all(np.isfinite(T_grasp)):
+                raise ArmInputError("grasp pose contains NaN")
+            if not (np.isfinite(req.grasp.width_m) and 0 < req.grasp.width_m <= 0.1):
+                raise ArmInputError(f"grasp width must be in (0, 0.1] m, got {req.grasp.width_m}")
+            T_place = self._pose_in_base(req.place_pose, "place_pose") if req.place_pose.header.frame_id else None
+        except (ArmInputError, ValueError) as err:
+            res.success, res.error_code, res.message = False, E.INVALID_REQUEST, str(err)
+            return res
+        if not self._take_arm():
+            res.success, res.error_code, res.message = False, E.TIMEOUT, "no joint states from the robot"
+            return res
+        try:
+            self.run_grasp(T_grasp, float(req.grasp.width_m), T_place, res)
+        except ArmInputError as err:
+            res.success, res.error_code, res.message = False, E.INVALID_REQUEST, str(err)
+        finally:
+            self._motion_lock.release()
+        self.get_logger().info(f"execute_grasp: {res.message}")
+        return res
+
+    def _on_stop(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        self.robot.cancel.set()
+        with self._motion_lock:  # the running request stops the arm and returns ABORTED
+            self.robot.cancel.clear()
+        res.success, res.message = True, "stopped"
+        return res
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = ArmExecutor()
+    executor = MultiThreadedExecutor(num_threads=4)
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""rclpy nodes of the simulator (the Fetch bridge)."""
