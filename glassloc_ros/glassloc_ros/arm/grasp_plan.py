@@ -101,6 +101,15 @@ class GraspPlanner:
         self.config = GraspPlanConfig() if config is None else config
 
     # --------------------------------------------------------------------------------------------- pieces
+    def clamp_start(self, q: np.ndarray, tolerance: float = 0.01) -> np.ndarray:
+        """A measured state may sit a hair outside a limit (gravity sag, encoder noise): clamp it; a state
+        further out than ``tolerance`` is an error."""
+        q = np.asarray(q, dtype=np.float64)
+        lim = self.limits
+        if np.any(q < lim.lower - tolerance) or np.any(q > lim.upper + tolerance):
+            raise ArmInputError(f"current arm state {np.round(q, 3).tolist()} is outside the joint limits")
+        return np.clip(q, lim.lower, lim.upper)
+
     def _check_collision(self, traj: JointTrajectory, finger: float) -> str:
         stride = max(1, round(self.config.collision_check_dt / self.config.dt))
         idx = [*list(range(0, len(traj), stride)), len(traj) - 1]
@@ -130,6 +139,7 @@ class GraspPlanner:
         collides, the move goes up to ``hover_height_m`` above both ends: straight up, joint move across,
         straight down. Returns (stage, final q, failure).
         """
+        q_start = self.clamp_start(q_start)
         ik = self.kin.solve_ik(
             T_goal, frame=frame, q_seed=q_start, rng=rng, restarts=self.config.ik_restarts, finger=finger
         )
@@ -287,6 +297,7 @@ class GraspPlanner:
             self.kin.set_obstacles(scene)
 
     def _plan_stages(self, q_current, T_base_grasp, T_base_place, *, width_m, rng, scene) -> GraspPlan:
+        q_current = self.clamp_start(q_current)
         T_base_grasp = check_pose(T_base_grasp, "grasp pose")
         T_base_place = check_pose(T_base_place, "place pose")
         if not (math.isfinite(width_m) and 0 < width_m <= 2 * FINGER_MAX_M):

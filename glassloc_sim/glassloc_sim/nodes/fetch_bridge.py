@@ -45,7 +45,8 @@ class FetchBridge(Node):
         self.declare_parameter("gui", False)
         self.declare_parameter("world_frame", "world")
         self.declare_parameter("base_xyz_yaw", [float(DEFAULT_T_WORLD_BASE[0, 3]), -0.72, -0.73, np.pi / 2])
-        self.declare_parameter("initial_positions", [0.0] * 8)
+        # Above the table (the 'left' capture viewpoint): the zero configuration sweeps the table top.
+        self.declare_parameter("initial_positions", [0.3085, -0.3106, -0.5091, 2.1142, 1.5202, -1.4959, 2.16, 1.6646])
         p = lambda n: self.get_parameter(n).value  # noqa: E731
         rtf = float(p("real_time_factor"))
         if not rtf > 0:
