@@ -41,7 +41,7 @@ def test_follows_trajectory_and_publishes_state(q_view):
     limits = TrajectoryLimits.fetch()
     with FetchSim() as sim:
         sim.set_arm_positions(q_view)
-        goal = np.clip([*q_view, -0.1, 0.2, -0.1, 0.3, 0.2, -0.3, -0.2, 0.5], limits.lower, limits.upper)
+        goal = np.clip(q_view + np.array([-0.1, 0.2, -0.1, 0.3, 0.2, -0.3, -0.2, 0.5]), limits.lower, limits.upper)
         traj = plan_segment(q_view, goal, limits).trajectory
         sim.follow(traj.times, traj.positions, traj.velocities)
         err = 0.0
