@@ -1,0 +1,194 @@
+"""LeNet grasp classifier (GlassLoc IV-C): 9 x S x S features -> {not graspable, graspable} (torch).
+
+Architecture (LeNet-5 as in Caffe/GPD, sized for 100 x 100 inputs to about 0.94 M parameters):
+conv 5x5 9->20, ReLU, max-pool 2; conv 5x5 20->50, ReLU, max-pool 4; fully connected -> 150, ReLU, dropout 0.5;
+fully connected -> 2. The paper kept TensorFlow's LeNet defaults; that network on 100 x 100 inputs would have
+~41 M parameters, so we follow the project's 0.9 M sizing. Inference is plain eager torch (no export/TorchScript).
+A checkpoint is ``<stem>.pt`` (state_dict) + ``<stem>.json`` (feature parameters, architecture, training info).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from glassloc_ros.grasp.errors import CheckpointError, GraspInputError
+from glassloc_ros.grasp.features import NUM_CHANNELS, FeatureConfig
+
+CHECKPOINT_FORMAT = 1
+
+
+class LeNet(nn.Module):
+    """LeNet for (B, 9, S, S) features; returns (B, 2) logits (class 1 = graspable)."""
+
+    def __init__(self, image_size: int = 100, *, hidden: int = 150) -> None:
+        super().__init__()
+        if image_size < 24:
+            raise GraspInputError(f"LeNet needs image_size >= 24, got {image_size}")
+        self.image_size = int(image_size)
+        self.hidden = int(hidden)
+        self.features = nn.Sequential(
+            nn.Conv2d(NUM_CHANNELS, 20, 5),
+            nn.ReLU(),
+            nn.MaxPool2d(2),
+            nn.Conv2d(20, 50, 5),
+            nn.ReLU(),
+            nn.MaxPool2d(4),
+        )
+        side = ((image_size - 4) // 2 - 4) // 4
+        self.classifier = nn.Sequential(
+            nn.Flatten(), nn.Linear(50 * side * side, hidden), nn.ReLU(), nn.Dropout(0.5), nn.Linear(hidden, 2)
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.classifier(self.features(x))
+
+
+def num_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+@dataclass
+class TrainConfig:
+    """Training loop settings (Adam on cross-entropy, class-balanced weights)."""
+
+    epochs: int = 10
+    batch_size: int = 64
+    learning_rate: float = 1e-3
+    weight_decay: float = 1e-4
+    seed: int = 1234
+    max_steps: int | None = None
+
+
+class GraspClassifier:
+    """A LeNet with its feature parameters: score features, train, save and load."""
+
+    def __init__(self, feature_config: FeatureConfig | None = None, *, device: str | torch.device = "cpu") -> None:
+        self.feature_config = feature_config or FeatureConfig()
+        self.device = torch.device(device)
+        self.model = LeNet(self.feature_config.image_size).to(self.device)
+        self.info: dict = {}
+
+    # ------------------------------------------------------------------------------------------ inference
+    @torch.no_grad()
+    def scores(self, features: torch.Tensor | np.ndarray, *, batch: int = 256) -> np.ndarray:
+        """(N, 9, S, S) features -> (N,) probability of 'graspable' (softmax of the logits)."""
+        x = torch.as_tensor(features, dtype=torch.float32)
+        S = self.feature_config.image_size
+        if x.ndim != 4 or x.shape[1:] != (NUM_CHANNELS, S, S):
+            raise GraspInputError(f"features must be (N, {NUM_CHANNELS}, {S}, {S}), got {tuple(x.shape)}")
+        self.model.eval()
+        out = [
+            torch.softmax(self.model(x[i : i + batch].to(self.device)), dim=1)[:, 1].cpu()
+            for i in range(0, len(x), batch)
+        ]
+        return torch.cat(out).numpy().astype(np.float64) if out else np.zeros(0)
+
+    # ------------------------------------------------------------------------------------------- training
+    def train(
+        self,
+        features: np.ndarray | torch.Tensor,
+        labels: np.ndarray,
+        config: TrainConfig | None = None,
+        *,
+        progress: Callable[[str], None] | None = None,
+    ) -> list[float]:
+        """Train on (N, 9, S, S) features and (N,) {0, 1} labels; returns the mean loss of every epoch.
+
+        Deterministic for a given seed on CPU (torch.manual_seed + a seeded shuffling generator).
+        """
+        config = config or TrainConfig()
+        x = torch.as_tensor(features, dtype=torch.float32)
+        y = torch.as_tensor(np.asarray(labels), dtype=torch.int64)
+        if len(x) != len(y) or len(x) == 0:
+            raise GraspInputError(f"need matching non-empty features and labels, got {len(x)} and {len(y)}")
+        if not torch.all((y == 0) | (y == 1)):
+            raise GraspInputError("labels must be 0 (not graspable) or 1 (graspable)")
+        torch.manual_seed(config.seed)
+        gen = torch.Generator().manual_seed(config.seed)
+        self.model = LeNet(self.feature_config.image_size).to(self.device)
+        counts = torch.bincount(y, minlength=2).clamp(min=1).float()
+        loss_fn = nn.CrossEntropyLoss(weight=(counts.sum() / (2 * counts)).to(self.device))
+        opt = torch.optim.Adam(self.model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
+        history: list[float] = []
+        step = 0
+        for epoch in range(config.epochs):
+            self.model.train()
+            order = torch.randperm(len(x), generator=gen)
+            total, seen = 0.0, 0
+            for i in range(0, len(x), config.batch_size):
+                idx = order[i : i + config.batch_size]
+                xb, yb = x[idx].to(self.device), y[idx].to(self.device)
+                opt.zero_grad()
+                loss = loss_fn(self.model(xb), yb)
+                loss.backward()
+                opt.step()
+                total += float(loss) * len(idx)
+                seen += len(idx)
+                step += 1
+                if config.max_steps is not None and step >= config.max_steps:
+                    break
+            history.append(total / max(seen, 1))
+            if progress is not None:
+                progress(f"epoch {epoch + 1}/{config.epochs}: loss {history[-1]:.4f} ({seen} samples)")
+            if config.max_steps is not None and step >= config.max_steps:
+                break
+        self.model.eval()
+        self.info = {"train_samples": len(x), "positives": int(y.sum()), "epochs": len(history), "loss": history}
+        return history
+
+    # ------------------------------------------------------------------------------------------ checkpoints
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write ``<stem>.pt`` and ``<stem>.json`` atomically; returns the .pt path."""
+        pt = Path(path).with_suffix(".pt")
+        pt.parent.mkdir(parents=True, exist_ok=True)
+        meta = {
+            "format": CHECKPOINT_FORMAT,
+            "architecture": "LeNet",
+            "hidden": self.model.hidden,
+            "features": self.feature_config.to_dict(),
+            "info": self.info,
+        }
+        for target, write in (
+            (pt, lambda f: torch.save(self.model.state_dict(), f)),
+            (pt.with_suffix(".json"), lambda f: f.write(json.dumps(meta, indent=2).encode())),
+        ):
+            fd, tmp = tempfile.mkstemp(dir=pt.parent, prefix=f".{target.name}.", suffix=".tmp")
+            try:
+                with os.fdopen(fd, "wb") as f:
+                    write(f)
+                os.replace(tmp, target)
+            except BaseException:
+                Path(tmp).unlink(missing_ok=True)
+                raise
+        return pt
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, *, device: str | torch.device = "cpu") -> GraspClassifier:
+        """Read a checkpoint written by :meth:`save`; CheckpointError if missing, corrupt or inconsistent."""
+        pt = Path(path).with_suffix(".pt")
+        meta_path = pt.with_suffix(".json")
+        try:
+            meta = json.loads(meta_path.read_text())
+            state = torch.load(pt, map_location=torch.device(device), weights_only=True)
+        except (OSError, ValueError, RuntimeError) as err:
+            raise CheckpointError(f"cannot read classifier checkpoint {pt} (+ .json): {err}") from err
+        if meta.get("format") != CHECKPOINT_FORMAT or meta.get("architecture") != "LeNet":
+            raise CheckpointError(f"{meta_path}: unsupported checkpoint format {meta.get('format')}")
+        clf = cls(FeatureConfig.from_dict(meta.get("features", {})), device=device)
+        clf.model = LeNet(clf.feature_config.image_size, hidden=int(meta.get("hidden", 150))).to(clf.device)
+        try:
+            clf.model.load_state_dict(state)
+        except RuntimeError as err:
+            raise CheckpointError(f"{pt}: weights do not match the LeNet of {meta_path}: {err}") from err
+        clf.model.eval()
+        clf.info = meta.get("info", {})
+        return clf

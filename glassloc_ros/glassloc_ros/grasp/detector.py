@@ -1,0 +1,124 @@
+"""GlassLoc Algorithm 1 steps 2-6 on a given DLV: sample candidates, score with the LeNet, particle search."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+import torch
+
+from glassloc_ros.grasp.classifier import GraspClassifier
+from glassloc_ros.grasp.errors import GraspInputError
+from glassloc_ros.grasp.features import FeatureExtractor
+from glassloc_ros.grasp.gripper import GripperGeometry
+from glassloc_ros.grasp.sampling import Workspace, sample_seeded, sample_uniform
+from glassloc_ros.grasp.search import SearchConfig, SearchStatus, particle_search
+from glassloc_ros.grasp.volume import LikelihoodVolume
+
+SAMPLERS = ("uniform", "seeded", "mixed")
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Everything but the model. ``workspace_min/max`` None = the volume's bounds; ``table_height_m`` None = no
+    table check. ``sampler``: uniform (paper), seeded (GPG-like) or mixed (half each)."""
+
+    search: SearchConfig = field(default_factory=SearchConfig)
+    gripper: GripperGeometry = field(default_factory=GripperGeometry)
+    workspace_min: tuple[float, float, float] | None = None
+    workspace_max: tuple[float, float, float] | None = None
+    table_height_m: float | None = None
+    sampler: str = "mixed"
+    seed: int = 1234
+    chunk: int = 16
+
+    def __post_init__(self) -> None:
+        if self.sampler not in SAMPLERS:
+            raise GraspInputError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
+        if (self.workspace_min is None) != (self.workspace_max is None):
+            raise GraspInputError("give both workspace_min and workspace_max, or neither")
+
+    def workspace(self, volume: LikelihoodVolume) -> Workspace:
+        if self.workspace_min is None:
+            return Workspace.around(volume, table_height_m=self.table_height_m)
+        return Workspace(self.workspace_min, self.workspace_max, self.table_height_m)  # type: ignore[arg-type]
+
+
+class DetectionStatus(Enum):
+    OK = "ok"
+    NO_CANDIDATES = "no_candidates"
+    NO_GRASP = "no_grasp"
+
+
+@dataclass
+class Detection:
+    status: DetectionStatus
+    reason: str
+    poses: np.ndarray  # (M, 4, 4) in the volume's frame
+    scores: np.ndarray  # (M,)
+    widths_m: np.ndarray  # (M,)
+    seconds: float = 0.0
+    evaluations: int = 0
+
+
+def initial_candidates(
+    volume: LikelihoodVolume, config: DetectorConfig, workspace: Workspace, rng: np.random.Generator
+) -> np.ndarray:
+    """Algorithm 1 step 2: ``config.search.particles`` candidates from the chosen sampler."""
+    n = config.search.particles
+    n_seeded = {"uniform": 0, "seeded": n, "mixed": n // 2}[config.sampler]
+    parts = []
+    if n_seeded:
+        parts.append(sample_seeded(n_seeded, volume, workspace, rng=rng, gripper=config.gripper))
+    have = sum(len(p) for p in parts)
+    parts.append(sample_uniform(n - have, workspace, rng=rng, gripper=config.gripper))
+    return np.concatenate(parts)
+
+
+class GraspDetector:
+    """Holds the classifier and configuration; ``detect`` runs one search on a volume."""
+
+    def __init__(self, classifier: GraspClassifier, config: DetectorConfig | None = None) -> None:
+        self.classifier = classifier
+        self.config = config or DetectorConfig()
+
+    @property
+    def device(self) -> torch.device:
+        return self.classifier.device
+
+    def scorer(self, volume: LikelihoodVolume) -> Callable[[np.ndarray], np.ndarray]:
+        """Pose -> features -> LeNet score, for one volume."""
+        extractor = FeatureExtractor(
+            volume, self.classifier.feature_config, device=self.classifier.device, chunk=self.config.chunk
+        )
+        return lambda T: self.classifier.scores(extractor.extract(T))
+
+    def detect(
+        self,
+        volume: LikelihoodVolume,
+        *,
+        max_grasps: int | None = None,
+        progress: Callable[[int, int, float], None] | None = None,
+    ) -> Detection:
+        import time
+
+        start = time.monotonic()
+        cfg = self.config
+        search = cfg.search
+        if max_grasps:
+            search = SearchConfig(**{**search.__dict__, "max_grasps": int(max_grasps)})
+        rng = np.random.default_rng(cfg.seed)
+        workspace = cfg.workspace(volume)
+        init = initial_candidates(volume, cfg, workspace, rng)
+        res = particle_search(
+            self.scorer(volume), init, workspace, config=search, rng=rng, gripper=cfg.gripper, progress=progress
+        )
+        status = {
+            SearchStatus.OK: DetectionStatus.OK,
+            SearchStatus.NO_CANDIDATES: DetectionStatus.NO_CANDIDATES,
+            SearchStatus.NO_GRASP: DetectionStatus.NO_GRASP,
+        }[res.status]
+        widths = np.full(len(res.poses), cfg.gripper.max_opening_m)
+        return Detection(status, res.reason, res.poses, res.scores, widths, time.monotonic() - start, res.evaluations)

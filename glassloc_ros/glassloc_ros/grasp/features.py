@@ -1,0 +1,227 @@
+"""Grasp features (GlassLoc IV-C, eqs. 7-9): the DLV inside the graspable cuboid, sliced and projected.
+
+Interpretation choices (the paper leaves them open; all sizes are parameters):
+
+- Cuboid axes. The paper gives L x W x H = 0.10 x 0.10 x 0.06 m at 100 x 100 x 60 points, with L "extended"
+  along the approach and W, H "the volume when the fingers close". We put L along x (approach), W along z (the
+  closing direction, so the whole 0.10 m opening is inside the cuboid and both finger contacts are seen) and H
+  along y. Defaults over the grasp axes (x, y, z): size (0.10, 0.06, 0.10) m, points (100, 60, 100).
+- Sampling points sit at cell centres, symmetric about the grasp origin; values come from trilinear
+  interpolation of the eight nearest DLV voxels, 0 outside the volume (an unseen voxel is 0 in the DLV too).
+- Projections. For each grasp axis a in (x, y, z), in that order, three images collapse axis a:
+  I_c = the centre slice (the mean of the two middle slices when the count is even, i.e. the plane through the
+  origin), I_a = the mean over the axis (eq. 8), I_d = sum of |consecutive slice differences| / n (eq. 9,
+  divided by the slice count n as printed). Image rows/cols are the two remaining axes in (x, y, z) order.
+  Channels: [Ic_x, Ia_x, Id_x, Ic_y, Ia_y, Id_y, Ic_z, Ia_z, Id_z].
+- Resize to (S, S) (paper: 100) by bilinear interpolation with half-pixel centres and no antialiasing
+  (``torch.nn.functional.interpolate(align_corners=False)``, the same as OpenCV ``INTER_LINEAR``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F  # noqa: N812 (torch convention)
+
+from glassloc_ros.grasp.errors import GraspInputError
+from glassloc_ros.grasp.gripper import check_poses
+from glassloc_ros.grasp.volume import LikelihoodVolume
+
+NUM_CHANNELS = 9
+CHANNEL_NAMES = tuple(f"I{kind}_{axis}" for axis in "xyz" for kind in "cad")
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """Graspable-cuboid and image parameters.
+
+    Attributes
+    ----------
+    size_m : cuboid extent along the grasp axes (x = approach, y, z = closing), metres.
+    points : sampling points along (x, y, z).
+    image_size : side S of the square feature images.
+    """
+
+    size_m: tuple[float, float, float] = (0.10, 0.06, 0.10)
+    points: tuple[int, int, int] = (100, 60, 100)
+    image_size: int = 100
+
+    def __post_init__(self) -> None:
+        size = tuple(float(s) for s in self.size_m)
+        pts = tuple(int(p) for p in self.points)
+        if len(size) != 3 or not all(np.isfinite(s) and s > 0 for s in size):
+            raise GraspInputError(f"cuboid size_m must be three positive lengths, got {self.size_m}")
+        if len(pts) != 3 or min(pts) < 2:
+            raise GraspInputError(f"cuboid points must be three integers >= 2, got {self.points}")
+        if int(self.image_size) < 8:
+            raise GraspInputError(f"image_size must be >= 8, got {self.image_size}")
+        object.__setattr__(self, "size_m", size)
+        object.__setattr__(self, "points", pts)
+        object.__setattr__(self, "image_size", int(self.image_size))
+
+    def to_dict(self) -> dict:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> FeatureConfig:
+        try:
+            return cls(size_m=tuple(d["size_m"]), points=tuple(d["points"]), image_size=int(d["image_size"]))
+        except (KeyError, TypeError) as err:
+            raise GraspInputError(f"bad feature parameters {d}: {err}") from err
+
+
+def cuboid_axes(config: FeatureConfig) -> list[np.ndarray]:
+    """Sampling coordinates (metres, grasp frame) along x, y, z: cell centres symmetric about 0."""
+    return [((np.arange(n) + 0.5) / n - 0.5) * s for n, s in zip(config.points, config.size_m, strict=True)]
+
+
+def cuboid_points(config: FeatureConfig) -> np.ndarray:
+    """(nx, ny, nz, 3) sampling points of the cuboid in the grasp frame (metres)."""
+    ax = cuboid_axes(config)
+    return np.stack(np.meshgrid(*ax, indexing="ij"), axis=-1)
+
+
+def _project(cube: torch.Tensor, size: int) -> torch.Tensor:
+    """(B, nx, ny, nz) cuboid samples -> (B, 9, size, size) feature images (see the module docstring)."""
+    images = []
+    for dim in (1, 2, 3):
+        n = cube.shape[dim]
+        # centre plane: the middle slice, or the mean of the two middle slices for an even count
+        centre = cube.select(dim, n // 2) if n % 2 else 0.5 * (cube.select(dim, n // 2 - 1) + cube.select(dim, n // 2))
+        mean = cube.mean(dim=dim)
+        diff = cube.diff(dim=dim).abs().sum(dim=dim) / n
+        images += [centre, mean, diff]
+    return torch.stack(
+        [F.interpolate(im[:, None], size=(size, size), mode="bilinear", align_corners=False)[:, 0] for im in images],
+        dim=1,
+    )
+
+
+class FeatureExtractor:
+    """Extracts the 9-channel features of many grasps in one volume, vectorised and chunked (torch).
+
+    The volume is copied to ``device`` once; ``extract`` then costs one ``grid_sample`` per chunk.
+    """
+
+    def __init__(
+        self,
+        volume: LikelihoodVolume,
+        config: FeatureConfig | None = None,
+        *,
+        device: str | torch.device = "cpu",
+        chunk: int = 16,
+    ) -> None:
+        if chunk < 1:
+            raise GraspInputError(f"chunk must be >= 1, got {chunk}")
+        self.volume = volume
+        self.config = config or FeatureConfig()
+        self.device = torch.device(device)
+        self.chunk = int(chunk)
+        self._vol = torch.from_numpy(volume.data).to(self.device)[None, None]  # (1, 1, X, Y, Z)
+        self._pts = torch.from_numpy(cuboid_points(self.config).reshape(-1, 3)).to(self.device, torch.float32)
+        # align_corners=True normalisation: index 0 -> -1, n - 1 -> +1
+        self._scale = 2.0 / (np.array(volume.shape, dtype=np.float64) - 1.0)
+
+    def _affine(self, T: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-grasp (A, b) with grid_sample coordinates ``g = A p + b`` for grasp-frame points ``p``.
+
+        Voxel index = R_grid^T (R_g p + t_g - o_grid) / v; then scaled to [-1, 1] and reordered to
+        (iz, iy, ix), the (W, H, D) order grid_sample expects, all folded into A and b (float64 -> float32).
+        """
+        Tg = self.volume.T_world_grid
+        v = self.volume.voxel_size_m
+        A = np.einsum("ji,njk->nik", Tg[:3, :3], T[:, :3, :3]) / v
+        b = (T[:, :3, 3] - Tg[:3, 3]) @ Tg[:3, :3] / v
+        A = (A * self._scale[None, :, None])[:, ::-1]
+        b = (b * self._scale - 1.0)[:, ::-1]
+        return (
+            torch.from_numpy(np.ascontiguousarray(A)).to(self.device, torch.float32),
+            torch.from_numpy(np.ascontiguousarray(b)).to(self.device, torch.float32),
+        )
+
+    def sample_cuboids(self, T_world_grasp: np.ndarray) -> torch.Tensor:
+        """Trilinear DLV samples inside each grasp's cuboid: (N, nx, ny, nz) float32 on ``device``."""
+        T = check_poses(T_world_grasp)
+        nx, ny, nz = self.config.points
+        out = []
+        for s in range(0, len(T), self.chunk):
+            A, b = self._affine(T[s : s + self.chunk])
+            g = torch.baddbmm(b[:, None], self._pts.expand(len(A), -1, -1), A.transpose(1, 2))  # (n, P, 3)
+            vals = F.grid_sample(
+                self._vol, g.reshape(1, -1, ny, nz, 3), mode="bilinear", padding_mode="zeros", align_corners=True
+            )
+            out.append(vals.reshape(-1, nx, ny, nz))
+        if not out:
+            return torch.zeros((0, nx, ny, nz), dtype=torch.float32, device=self.device)
+        return torch.cat(out)
+
+    @torch.no_grad()
+    def extract(self, T_world_grasp: np.ndarray, *, progress: Callable[[int, int], None] | None = None) -> torch.Tensor:
+        """(N, 4, 4) grasp poses (world) -> (N, 9, S, S) float32 features on ``device``."""
+        T = check_poses(T_world_grasp)
+        out = []
+        for s in range(0, len(T), self.chunk):
+            out.append(_project(self.sample_cuboids(T[s : s + self.chunk]), self.config.image_size))
+            if progress is not None:
+                progress(min(s + self.chunk, len(T)), len(T))
+        if not out:
+            S = self.config.image_size
+            return torch.zeros((0, NUM_CHANNELS, S, S), dtype=torch.float32, device=self.device)
+        return torch.cat(out)
+
+
+def extract_features(
+    volume: LikelihoodVolume,
+    T_world_grasp: np.ndarray,
+    config: FeatureConfig | None = None,
+    *,
+    device: str | torch.device = "cpu",
+    chunk: int = 16,
+) -> np.ndarray:
+    """Convenience wrapper: (N, 4, 4) grasp poses -> (N, 9, S, S) float32 numpy features."""
+    return FeatureExtractor(volume, config, device=device, chunk=chunk).extract(T_world_grasp).cpu().numpy()
+
+
+# ------------------------------------------------------------------------------------------- reference
+def trilinear_reference(data: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Plain trilinear interpolation from the eight nearest voxels; (..., 3) fractional indices -> (...)."""
+    i0 = np.floor(idx).astype(np.int64)
+    f = idx - i0
+    out = np.zeros(idx.shape[:-1])
+    for corner in np.ndindex(2, 2, 2):
+        c = i0 + np.array(corner)
+        w = np.prod(np.where(np.array(corner, dtype=bool), f, 1.0 - f), axis=-1)
+        inside = np.all((c >= 0) & (c < np.array(data.shape)), axis=-1)
+        vals = np.zeros(idx.shape[:-1])
+        cc = c[inside]
+        vals[inside] = data[cc[:, 0], cc[:, 1], cc[:, 2]]
+        out += w * vals
+    return out
+
+
+def extract_features_reference(
+    volume: LikelihoodVolume, T_world_grasp: np.ndarray, config: FeatureConfig
+) -> np.ndarray:
+    """One grasp at a time in float64 numpy + OpenCV resize; the check of :class:`FeatureExtractor`."""
+    T = check_poses(T_world_grasp)
+    pts = cuboid_points(config)
+    S = config.image_size
+    out = np.zeros((len(T), NUM_CHANNELS, S, S), dtype=np.float32)
+    for n, Tn in enumerate(T):
+        world = pts @ Tn[:3, :3].T + Tn[:3, 3]
+        cube = trilinear_reference(volume.data.astype(np.float64), volume.world_to_index(world))
+        ch = 0
+        for axis in range(3):
+            m = cube.shape[axis]
+            slices = [np.take(cube, i, axis=axis) for i in range(m)]
+            centre = slices[m // 2] if m % 2 else 0.5 * (slices[m // 2 - 1] + slices[m // 2])
+            mean = sum(slices) / m
+            diff = sum(np.abs(slices[i + 1] - slices[i]) for i in range(m - 1)) / m
+            for image in (centre, mean, diff):
+                out[n, ch] = cv2.resize(image.astype(np.float32), (S, S), interpolation=cv2.INTER_LINEAR)
+                ch += 1
+    return out

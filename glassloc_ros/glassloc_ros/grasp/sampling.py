@@ -1,0 +1,183 @@
+"""Grasp candidate sampling (GlassLoc Algorithm 1 step 2), restricted to a workspace box, table-collision free.
+
+``sample_uniform`` is the paper's sampler: positions uniform in the workspace box, orientations uniform on SO(3).
+``sample_seeded`` is a GPG-like sampler (ten Pas et al.; an author's page says GlassLoc's candidates came from
+GPG): it seeds at voxels drawn in proportion to their likelihood, takes the local surface normal as the
+direction of least spread of the likelihood-weighted neighbourhood (weighted PCA) and the object axis as the
+direction of most spread, approaches against the normal (pointing into the local mass, and downwards when the
+sign is ambiguous), closes across the axis, rotates about the approach by a random angle from a small set, and
+pushes the grasp centre up to half the opening along the approach so the fingers can straddle the object.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from glassloc_ros.grasp.errors import GraspInputError
+from glassloc_ros.grasp.gripper import GripperGeometry, table_collision
+from glassloc_ros.grasp.volume import LikelihoodVolume
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """Axis-aligned box (world frame, metres) the grasp centres must lie in, and the table plane below it."""
+
+    box_min: tuple[float, float, float]
+    box_max: tuple[float, float, float]
+    table_height_m: float | None = None
+    table_margin_m: float = 0.005
+
+    def __post_init__(self) -> None:
+        lo = np.asarray(self.box_min, dtype=np.float64)
+        hi = np.asarray(self.box_max, dtype=np.float64)
+        if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise GraspInputError(f"workspace box must be two finite 3-vectors, got {self.box_min}, {self.box_max}")
+        if not np.all(hi > lo):
+            raise GraspInputError(f"workspace box needs min < max on every axis, got {lo.tolist()}, {hi.tolist()}")
+        if self.table_height_m is not None and not np.isfinite(self.table_height_m):
+            raise GraspInputError("table_height_m must be finite")
+        object.__setattr__(self, "box_min", tuple(lo.tolist()))
+        object.__setattr__(self, "box_max", tuple(hi.tolist()))
+
+    @classmethod
+    def around(cls, volume: LikelihoodVolume, *, table_height_m: float | None = None) -> Workspace:
+        """The volume's own bounding box."""
+        lo, hi = volume.bounds_world()
+        return cls(tuple(lo), tuple(hi), table_height_m)
+
+    def contains(self, p: np.ndarray) -> np.ndarray:
+        """(N, 3) points -> (N,) bool inside the box."""
+        p = np.asarray(p)
+        return np.all((p >= np.array(self.box_min)) & (p <= np.array(self.box_max)), axis=-1)
+
+    def valid(self, T_world_grasp: np.ndarray, gripper: GripperGeometry) -> np.ndarray:
+        """(N, 4, 4) poses -> (N,) bool: centre in the box and gripper clear of the table."""
+        ok = self.contains(T_world_grasp[:, :3, 3])
+        if self.table_height_m is not None:
+            ok &= ~table_collision(
+                T_world_grasp, gripper, table_height_m=self.table_height_m, margin_m=self.table_margin_m
+            )
+        return ok
+
+
+def poses_from(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) rotations and (N, 3) translations -> (N, 4, 4)."""
+    T = np.tile(np.eye(4), (len(R), 1, 1))
+    T[:, :3, :3] = R
+    T[:, :3, 3] = t
+    return T
+
+
+def _keep_valid(T: np.ndarray, workspace: Workspace, gripper: GripperGeometry) -> np.ndarray:
+    return T[workspace.valid(T, gripper)] if len(T) else T
+
+
+def sample_uniform(
+    count: int,
+    workspace: Workspace,
+    *,
+    rng: np.random.Generator,
+    gripper: GripperGeometry | None = None,
+    max_rounds: int = 50,
+) -> np.ndarray:
+    """``count`` poses, centres uniform in the box and rotations uniform on SO(3), rejecting table collisions.
+
+    Returns (M, 4, 4) with M = count unless rejection could not fill it in ``max_rounds`` rounds.
+    """
+    if count < 0:
+        raise GraspInputError(f"count must be >= 0, got {count}")
+    gripper = gripper or GripperGeometry()
+    lo, hi = np.array(workspace.box_min), np.array(workspace.box_max)
+    out: list[np.ndarray] = []
+    have = 0
+    for _ in range(max_rounds):
+        if have >= count:
+            break
+        n = max(2 * (count - have), 8)
+        t = rng.uniform(lo, hi, size=(n, 3))
+        R = Rotation.random(n, random_state=rng).as_matrix()
+        T = _keep_valid(poses_from(R, t), workspace, gripper)
+        out.append(T)
+        have += len(T)
+    return np.concatenate(out)[:count] if out else np.zeros((0, 4, 4))
+
+
+def _orthonormal(x: np.ndarray, hint: np.ndarray) -> np.ndarray:
+    """Rotation matrices with columns (x, y, z): x given, z = hint made orthogonal to x, y = z cross x."""
+    z = hint - np.sum(hint * x, axis=-1, keepdims=True) * x
+    bad = np.linalg.norm(z, axis=-1) < 1e-6
+    if np.any(bad):  # hint parallel to x: any perpendicular
+        alt = np.where(np.abs(x[bad, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+        z[bad] = alt - np.sum(alt * x[bad], axis=-1, keepdims=True) * x[bad]
+    z /= np.linalg.norm(z, axis=-1, keepdims=True)
+    y = np.cross(z, x)
+    return np.stack([x, y, z], axis=-1)
+
+
+def sample_seeded(
+    count: int,
+    volume: LikelihoodVolume,
+    workspace: Workspace,
+    *,
+    rng: np.random.Generator,
+    gripper: GripperGeometry | None = None,
+    neighbourhood_m: float = 0.015,
+    min_likelihood: float = 0.3,
+    roll_angles: tuple[float, ...] = (0.0, np.pi / 4, -np.pi / 4, np.pi / 2),
+    max_rounds: int = 20,
+) -> np.ndarray:
+    """GPG-like candidates seeded at high-likelihood voxels (see the module docstring); (M, 4, 4), M <= count."""
+    if count < 0:
+        raise GraspInputError(f"count must be >= 0, got {count}")
+    gripper = gripper or GripperGeometry()
+    data = volume.data
+    flat = np.flatnonzero(data.ravel() >= min_likelihood)
+    centres = volume.index_to_world(np.stack(np.unravel_index(flat, data.shape), axis=-1)) if len(flat) else None
+    if centres is not None:
+        keep = workspace.contains(centres)
+        flat, centres = flat[keep], centres[keep]
+    if centres is None or len(flat) == 0:
+        return np.zeros((0, 4, 4))
+    weights = data.ravel()[flat].astype(np.float64)
+    weights /= weights.sum()
+    r = max(1, round(float(neighbourhood_m) / volume.voxel_size_m))
+    offs = np.stack(np.meshgrid(*[np.arange(-r, r + 1)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+    offs = offs[np.linalg.norm(offs, axis=1) <= r]
+    out: list[np.ndarray] = []
+    have = 0
+    for _ in range(max_rounds):
+        if have >= count:
+            break
+        n = max(2 * (count - have), 8)
+        pick = rng.choice(len(flat), size=n, p=weights)
+        seed_idx = np.stack(np.unravel_index(flat[pick], data.shape), axis=-1)  # (n, 3)
+        nb = seed_idx[:, None] + offs[None]  # (n, K, 3)
+        inside = np.all((nb >= 0) & (nb < np.array(data.shape)), axis=-1)
+        nbc = np.clip(nb, 0, np.array(data.shape) - 1)
+        w = data[nbc[..., 0], nbc[..., 1], nbc[..., 2]] * inside  # (n, K)
+        wsum = np.maximum(w.sum(axis=1, keepdims=True), 1e-12)
+        d = offs[None].astype(np.float64) * volume.voxel_size_m  # (1, K, 3) grid-frame offsets
+        mean = (w[..., None] * d).sum(axis=1) / wsum
+        dc = d - mean[:, None]
+        cov = np.einsum("nk,nki,nkj->nij", w, dc, dc) / wsum[..., None]
+        _, evec = np.linalg.eigh(cov)  # ascending eigenvalues
+        Rg = volume.T_world_grid[:3, :3]
+        normal = evec[:, :, 0] @ Rg.T
+        axis = evec[:, :, 2] @ Rg.T
+        into_mass = mean @ Rg.T  # from the seed towards the local likelihood mass
+        s = np.sign(np.sum(normal * into_mass, axis=1))
+        s = np.where(np.abs(np.sum(normal * into_mass, axis=1)) < 1e-9, -np.sign(normal[:, 2] + 1e-12), s)
+        approach = normal * s[:, None]
+        R = _orthonormal(approach, np.cross(approach, axis))
+        roll = rng.choice(np.asarray(roll_angles), size=n)
+        R = R @ Rotation.from_rotvec(roll[:, None] * np.array([1.0, 0, 0])).as_matrix()
+        depth = rng.uniform(0.0, gripper.max_opening_m / 2, size=n)
+        seed_world = volume.index_to_world(seed_idx.astype(np.float64))
+        t = seed_world + approach * depth[:, None]
+        T = _keep_valid(poses_from(R, t), workspace, gripper)
+        out.append(T)
+        have += len(T)
+    return np.concatenate(out)[:count] if out else np.zeros((0, 4, 4))
