@@ -167,61 +167,68 @@ def lens_labels(grid: LensGrid, shape: tuple[int, int]) -> tuple[np.ndarray, np.
     return i, j, (i + 8) * 65536 + (j + 8)
 
 
-def devignette_demosaic(
-    raw: np.ndarray, white: np.ndarray, labels: np.ndarray, *, black_level: int, floor: float = 0.02
-) -> np.ndarray:
-    """Divide the Bayer raw by the white image, then demosaic bilinearly within each lens.
+class _DemosaicPlan:
+    """Precomputed lens-aware bilinear demosaicing of a devignetted Bayer raw.
 
     Devignetting before demosaicing keeps the interpolation weights of neighbouring pixels (which are
     neighbouring sub-apertures) symmetric; dividing afterwards would bias every view toward the brighter lens
     centre, i.e. shift it by a fraction of its disparity. The bilinear kernel is applied as a normalised
-    convolution that only takes pixels under the same lens (``labels``) whose white response is above
-    ``floor`` of the maximum: a neighbouring lens's pixel sees another scene point (crosstalk), and the gaps
-    between lenses hold no signal.
-
-    Returns
-    -------
-    (H, W, 3) float32
-        Devignetted linear RGB (1 = white-image level); 0 where no valid pixel is near.
+    convolution that only takes pixels under the same lens whose white response is above ``floor`` of the
+    maximum: a neighbouring lens's pixel sees another scene point (crosstalk), the gaps hold no signal.
+    Everything but the raw values is fixed by the white image and lens grid, so it is computed once.
     """
-    r = raw.astype(np.float32) - black_level
-    w = white.astype(np.float32) - black_level
-    valid = w > floor * float(w.max())
-    ratio = np.divide(r, w, out=np.zeros_like(r), where=valid)
-    H, W = ratio.shape
-    tile = [[BAYER_PATTERN[0], BAYER_PATTERN[1]], [BAYER_PATTERN[2], BAYER_PATTERN[3]]]
-    lab = np.pad(labels, 1, mode="edge")
-    rpad = np.pad(ratio, 1)
-    masks = []
-    for name in "rgb":
-        m = np.zeros((H, W), np.float32)
-        for dy in (0, 1):
-            for dx in (0, 1):
-                if tile[dy][dx] == name:
-                    m[dy::2, dx::2] = 1.0
-        m *= valid
-        masks.append(np.pad(m, 1))
-    num = np.zeros((3, H, W), np.float32)
-    den = np.zeros((3, H, W), np.float32)
-    tmp = np.empty((H, W), np.float32)
-    for dy in (-1, 0, 1):
-        for dx in (-1, 0, 1):
+
+    _OFFSETS = tuple((dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1))
+
+    def __init__(self, white: np.ndarray, labels: np.ndarray, *, black_level: int, floor: float = 0.02) -> None:
+        w = white.astype(np.float32) - black_level
+        valid = w > floor * float(w.max())
+        self.black_level = black_level
+        self.inv_white = np.divide(1.0, w, out=np.zeros_like(w), where=valid)
+        H, W = w.shape
+        self.shape = (H, W)
+        lab = np.pad(labels, 1, mode="edge")
+        vpad = np.pad(valid, 1)
+        # usable[o]: the neighbour at offset o is a valid pixel of the same lens.
+        self.usable = []
+        for dy, dx in self._OFFSETS:
             sl = (slice(1 + dy, H + 1 + dy), slice(1 + dx, W + 1 + dx))
-            same = (lab[sl] == labels).astype(np.float32) if (dy or dx) else None
-            for c, name in enumerate("rgb"):
-                k = (_K_G if name == "g" else _K_RB)[dy + 1, dx + 1]
-                if k == 0:
-                    continue
-                if same is None:
-                    np.multiply(masks[c][sl], k, out=tmp)
-                else:
-                    np.multiply(masks[c][sl], same, out=tmp)
-                    tmp *= k
-                den[c] += tmp
-                tmp *= rpad[sl]
-                num[c] += tmp
-    out = np.divide(num, den, out=np.zeros_like(num), where=den > 1e-3)
-    return np.ascontiguousarray(out.transpose(1, 2, 0))
+            self.usable.append(vpad[sl] & (lab[sl] == labels))
+        # Taps per output parity class (py, px) and channel: (offset index, kernel weight).
+        tile = [[BAYER_PATTERN[0], BAYER_PATTERN[1]], [BAYER_PATTERN[2], BAYER_PATTERN[3]]]
+        self.taps: dict[tuple[int, int, int], list[tuple[int, float]]] = {}
+        self.inv_den = np.zeros((H, W, 3), np.float32)
+        for py in (0, 1):
+            for px in (0, 1):
+                for c, name in enumerate("rgb"):
+                    k = _K_G if name == "g" else _K_RB
+                    taps = [
+                        (o, float(k[dy + 1, dx + 1]))
+                        for o, (dy, dx) in enumerate(self._OFFSETS)
+                        if k[dy + 1, dx + 1] and tile[(py + dy) % 2][(px + dx) % 2] == name
+                    ]
+                    self.taps[(py, px, c)] = taps
+                    den = sum(wk * self.usable[o][py::2, px::2] for o, wk in taps)
+                    den = np.asarray(den, np.float32)
+                    self.inv_den[py::2, px::2, c] = np.divide(1.0, den, out=np.zeros_like(den), where=den > 1e-3)
+
+    def __call__(self, raw: np.ndarray) -> np.ndarray:
+        """(H, W) uint16 raw -> (H, W, 3) float32 devignetted RGB (0 where no valid pixel is near)."""
+        H, W = self.shape
+        ratio = (raw.astype(np.float32) - self.black_level) * self.inv_white
+        rpad = np.pad(ratio, 1)
+        terms = [
+            rpad[1 + dy : H + 1 + dy, 1 + dx : W + 1 + dx] * self.usable[o]
+            for o, (dy, dx) in enumerate(self._OFFSETS)
+        ]
+        out = np.empty((H, W, 3), np.float32)
+        for (py, px, c), taps in self.taps.items():
+            acc = np.zeros(((H - py + 1) // 2, (W - px + 1) // 2), np.float32)
+            for o, wk in taps:
+                acc += wk * terms[o][py::2, px::2]
+            out[py::2, px::2, c] = acc
+        out *= self.inv_den
+        return out
 
 
 def _remap_rows(img: np.ndarray, xpos: np.ndarray) -> np.ndarray:
@@ -270,6 +277,7 @@ class LensletDecoder:
         self.view_index = np.arange(e, n - e)  # decoded view indices along each axis
         self.extra = e
         _, _, self.labels = lens_labels(grid, shape)
+        self._demosaic = _DemosaicPlan(white, self.labels, black_level=geom.black_level)
         # Slice plan: sub-aperture (s, t) of lens (i, j) lies at centre - R(th) ((t - a), (s - a)) * step.
         rows = np.arange(geom.lens_rows)
         cols = np.arange(-1, geom.decoded_width + 1)  # odd rows need the lens left of u = 0
@@ -323,7 +331,7 @@ class LensletDecoder:
             raise DecodeError(f"raw image {raw.shape} does not match the sensor {self.white.shape}")
         say = progress or (lambda _msg: None)
         say("devignetting and demosaicing")
-        ratio = devignette_demosaic(raw, self.white, self.labels, black_level=geom.black_level).reshape(-1, 3)
+        ratio = self._demosaic(raw).reshape(-1, 3)
         say("slicing sub-apertures")
         acc = self._wts[0][:, None] * ratio[self._idx[0]]
         for ind, w in zip(self._idx[1:], self._wts[1:], strict=True):

@@ -1,0 +1,73 @@
+"""Pose stamping: joint states interpolated at the trigger time, FK of the shared robot model, hand-eye."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from glassloc_ros.arm import ARM_JOINTS, camera_pose
+from glassloc_ros.lytro.pose import JointStateBuffer, PoseStamper, PoseStatus
+
+NAMES = list(ARM_JOINTS)
+
+
+def _q(t: float) -> np.ndarray:
+    """A smooth arm motion (rad, m) at time t (s): every joint moving at up to about 0.5 rad/s."""
+    base = np.array([0.2, 0.1, 0.3, 0.0, 1.2, 0.0, 0.8, 0.0])[: len(NAMES)]
+    k = np.arange(len(NAMES))
+    amp = np.where(np.array(NAMES) == "torso_lift_joint", 0.05, 0.3)
+    return base + amp * np.sin(1.5 * t + k)
+
+
+def test_stamped_pose_equals_fk_at_trigger_time_while_moving():
+    buf = JointStateBuffer()
+    T_world_base = np.eye(4)
+    T_world_base[:3, 3] = [0.5, -0.2, 0.0]
+    stamper = PoseStamper(camera_pose, NAMES, T_world_base=T_world_base, buffer=buf)
+    rate_hz = 100.0
+    for k in range(300):  # 3 s of /joint_states at 100 Hz
+        t = k / rate_hz
+        buf.add(int(t * 1e9), NAMES, _q(t))
+    rng = np.random.default_rng(1234)
+    worst = 0.0
+    for trigger in rng.uniform(0.1, 2.9, 20):
+        res = stamper.pose_at(int(trigger * 1e9))
+        assert res.success, res.reason
+        truth = T_world_base @ camera_pose(NAMES, _q(trigger))
+        worst = max(worst, float(np.linalg.norm(res.T_world_cam[:3, 3] - truth[:3, 3])))
+        R = res.T_world_cam[:3, :3].T @ truth[:3, :3]
+        assert np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))) < 0.1
+    print(f"worst stamped-pose position error: {worst * 1000:.3f} mm")
+    assert worst < 1e-3
+    # Taking the previous sample instead of interpolating is measurably worse at this speed and timing.
+    hold = T_world_base @ camera_pose(NAMES, _q(1.00))
+    truth = T_world_base @ camera_pose(NAMES, _q(1.0099))
+    assert np.linalg.norm(hold[:3, 3] - truth[:3, 3]) > 1e-3
+
+
+def test_statuses_instead_of_guesses():
+    buf = JointStateBuffer()
+    stamper = PoseStamper(camera_pose, NAMES, buffer=buf, max_gap_ns=50_000_000)
+    assert stamper.pose_at(0).status is PoseStatus.NO_DATA
+    buf.add(1_000_000_000, NAMES, _q(0))
+    buf.add(1_010_000_000, NAMES, _q(0.01))
+    buf.add(2_000_000_000, NAMES, _q(1.0))
+    assert stamper.pose_at(500_000_000).status is PoseStatus.TOO_EARLY
+    assert stamper.pose_at(3_000_000_000).status is PoseStatus.NOT_YET
+    assert stamper.pose_at(1_500_000_000).status is PoseStatus.GAP
+    assert stamper.pose_at(1_005_000_000).success
+    buf.add(2_040_000_000, ["other"], [1.0])  # partial messages carry the other joints forward
+    assert stamper.pose_at(2_020_000_000).success
+    lonely = PoseStamper(camera_pose, [*NAMES, "no_such_joint"], buffer=buf)
+    assert lonely.pose_at(1_005_000_000).status is PoseStatus.MISSING_JOINT
+    with pytest.raises(ValueError):
+        PoseStamper(camera_pose, NAMES, T_fk_cam=np.full((4, 4), np.nan))
+
+
+def test_wait_for_after_wakes_up():
+    import threading
+
+    buf = JointStateBuffer()
+    threading.Timer(0.05, lambda: buf.add(10, ["a"], [0.0])).start()
+    assert buf.wait_for_after(5, timeout_s=2.0)
+    assert not buf.wait_for_after(10, timeout_s=0.05)
