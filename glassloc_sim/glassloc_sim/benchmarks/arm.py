@@ -1,0 +1,111 @@
+"""``glassloc-bench arm``: IK success and time, trajectory planning time and limit checks, simulated pick cycles.
+
+- IK: random collision-free configurations' grasp_link poses as targets (reachable by construction), solved
+  from a fixed seed (the zero configuration) with restarts; success = within 0.1 mm / 1 mrad, in limits,
+  collision-free.
+- Trajectories: Ruckig segments between random start/goal pairs, every one validated (position, velocity,
+  acceleration, jerk); planning time includes sampling at 100 Hz.
+- Sim picks: each of the paper's five objects alone on the table, ground-truth grasp, pick and place on the
+  tray in the pybullet Fetch; success = at rest inside the tray; cycle = simulated seconds of motion.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from glassloc_ros.arm import FetchKinematics
+from glassloc_ros.arm.trajectory import TrajectoryLimits, plan_segment, validate_trajectory
+from glassloc_ros.arm.viewpoints import load_viewpoints
+from glassloc_sim.glassware import OBJECT_NAMES, make_object
+
+
+def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
+    from glassloc_sim.bridge import FetchSim
+    from glassloc_sim.bridge.pick import run_pick
+
+    rng = np.random.default_rng(1234)
+    kin = FetchKinematics()
+    n_ik = 100 if quick else 1000
+    n_traj = 200 if quick else 1000
+    ik_ok, ik_ms = 0, []
+    done = 0
+    while done < n_ik:
+        q = kin.random_configuration(rng)
+        if kin.in_collision(q):
+            continue
+        done += 1
+        r = kin.solve_ik(kin.frame_pose(q), q_seed=np.zeros(8), rng=rng)
+        ik_ms.append(r.solve_s * 1e3)
+        ik_ok += r.success
+        if done % 100 == 0:
+            progress(f"IK {done}/{n_ik}: {ik_ok} solved")
+    limits = TrajectoryLimits.fetch()
+    violations, plan_ms, dur_err = 0, [], 0.0
+    for i in range(n_traj):
+        a, b = kin.random_configuration(rng), kin.random_configuration(rng)
+        t0 = time.perf_counter()
+        r = plan_segment(a, b, limits)
+        plan_ms.append((time.perf_counter() - t0) * 1e3)
+        violations += len(validate_trajectory(r.trajectory, limits, max_violations=10**6).violations)
+        dur_err = max(dur_err, abs(r.trajectory.duration - r.ruckig_duration_s))
+        if (i + 1) % 200 == 0:
+            progress(f"trajectories {i + 1}/{n_traj}: {violations} violations")
+    q_view = kin.solve_ik(load_viewpoints()["left"], frame="lf_camera_optical", q_seed=np.zeros(8)).q
+    picks, cycles, per_object = 0, [], {}
+    objects = OBJECT_NAMES
+    for name in objects:
+        obj = make_object(name)
+        with FetchSim() as sim:
+            sim.set_arm_positions(q_view)
+            T = np.eye(4)
+            T[:3, 3] = [0.03, 0.02, 0.0005 - obj.vertices[:, 2].min()]
+            sim.add_object(name, name, T)
+            sim.step(120)
+            out = run_pick(sim, name, kin=kin)
+        picks += out.success
+        per_object[name] = out.success
+        if out.success:
+            cycles.append(out.cycle_s)
+        progress(f"pick {name}: {'ok' if out.success else 'FAILED: ' + out.reason[:160]}")
+    _plot(out_dir, ik_ms, plan_ms, per_object)
+    return {
+        "params": {
+            "ik_targets": n_ik,
+            "trajectory_pairs": n_traj,
+            "objects": list(objects),
+            "velocity_scale": 0.5,
+            "ruckig_duration_max_abs_diff_s": dur_err,
+            "per_object_pick_success": per_object,
+        },
+        "metrics": {
+            "ik_success_rate": ik_ok / n_ik,
+            "ik_median_ms": float(np.median(ik_ms)),
+            "trajectory_limit_violations": int(violations),
+            "trajectory_plan_median_ms": float(np.median(plan_ms)),
+            "sim_pick_success": picks / len(objects),
+            "sim_pick_cycle_s": float(np.median(cycles)) if cycles else float("nan"),
+        },
+    }
+
+
+def _plot(out_dir: Path, ik_ms, plan_ms, per_object) -> None:
+    import cv2
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    H, W = 240, 640
+    img = np.full((H, W, 3), 255, np.uint8)
+    for k, (data, label) in enumerate(((ik_ms, "IK solve ms"), (plan_ms, "trajectory plan ms"))):
+        x0 = 20 + k * 320
+        hist, edges = np.histogram(data, bins=30)
+        hmax = max(hist.max(), 1)
+        for i, h in enumerate(hist):
+            x = x0 + i * 9
+            cv2.rectangle(img, (x, H - 30), (x + 7, H - 30 - int(170 * h / hmax)), (180, 90, 30), -1)
+        cv2.putText(img, f"{label}: {edges[0]:.2f}..{edges[-1]:.2f}", (x0, H - 10), 0, 0.4, (0, 0, 0), 1)
+    txt = "  ".join(f"{n}:{'ok' if v else 'x'}" for n, v in per_object.items())
+    cv2.putText(img, txt, (20, 20), 0, 0.4, (0, 0, 0), 1)
+    cv2.imwrite(str(out_dir / "arm_benchmark.png"), img)
