@@ -74,3 +74,24 @@ def test_grasp_on_empty_air_fails_with_gripper_empty(graph):
     r = graph.call(ExecuteGrasp, "/arm_executor/execute_grasp", req, timeout=180)
     assert not r.success
     assert r.error_code == ExecuteGrasp.Request.GRIPPER_EMPTY, r.message
+
+
+def test_commander_moves_and_cancels(graph):
+    from glassloc_ros.commander import GlassLocCommander, TaskResult
+
+    _start(graph, rtf=1.0)
+    arm = GlassLocCommander(graph.node)
+    assert arm.wait_until_ready(30)
+    arm.move_to_viewpoint("centre")
+    graph.spin_until(arm.is_done, 120, "move to 'centre'")
+    assert arm.result() is TaskResult.SUCCEEDED, arm.message()
+    arm.move_to_viewpoint("left")
+    t0 = graph.node.get_clock().now()
+    while (graph.node.get_clock().now() - t0).nanoseconds < 1.5e9:
+        graph.executor.spin_once(timeout_sec=0.05)
+    arm.cancel()
+    graph.spin_until(arm.is_done, 60, "cancelled move")
+    assert arm.result() is TaskResult.CANCELED
+    assert arm.response().error_code == MoveToViewpoint.Request.ABORTED, arm.message()
+    js = graph.wait_for_messages("/joint_states", JointState, count=3, timeout=10)
+    assert max(abs(v) for v in js[-1].velocity[:8]) < 0.05  # halted
