@@ -241,7 +241,8 @@ class LytroEmulator:
             n = len(self.records) + 1
         lf = self.source(stamp)
         data = encode_capture(lf, self.geometry, noise_std=self.noise_std, rng=self._rng, white=self._white)
-        pid = "sha1-" + hashlib.sha1(data).hexdigest()
+        # Unique per picture (the same scene twice still gives two pictures).
+        pid = "sha1-" + hashlib.sha1(data + struct.pack("<QI", stamp, n)).hexdigest()
         when = datetime.datetime.fromtimestamp(stamp / 1e9, datetime.UTC).strftime("%Y-%m-%dT%H:%M:%S.000Z")
         with self._lock:
             self.pictures[pid] = data

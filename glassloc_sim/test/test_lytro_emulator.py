@@ -1,0 +1,112 @@
+"""Driver pipeline against the camera emulator over loopback TCP: round trip, faults, nothing half-written."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from glassloc_ros.lightfield import LightFieldCamera
+from glassloc_ros.lytro import CaptureStatus, ClientConfig, LytroCapturer, LytroClient, extended_camera
+from glassloc_ros.lytro.lenslet import LensletGeometry
+from glassloc_ros.lytro.quality import psnr_db
+from glassloc_ros.lytro.synthetic import plane_lightfield
+from glassloc_sim.lytro_emulator.server import FaultPlan, LytroEmulator
+
+CAM = LightFieldCamera(width=32, height=32, fx=100.0, fy=100.0, cx=15.5, cy=15.5, baseline_m=2e-3)
+GEOM = LensletGeometry.for_camera(CAM)
+EXT = plane_lightfield(extended_camera(CAM), depth_m=0.3)
+TRUTH = plane_lightfield(CAM, depth_m=0.3)
+
+
+def _source(stamp_ns: int):
+    return EXT
+
+
+def _capturer(emu: LytroEmulator, tmp_path, **cfg) -> LytroCapturer:
+    config = ClientConfig(host="127.0.0.1", port=emu.port, io_timeout_s=2.0, retry_backoff_s=0.01, chunk_size=8192)
+    client = LytroClient(config, **cfg)
+    return LytroCapturer(client, tmp_path, progress=lambda _m: None)
+
+
+def _no_partial_files(path) -> None:
+    assert not [p for p in path.iterdir() if p.name.startswith(".") or p.suffix == ".part"]
+
+
+def test_round_trip_over_the_protocol(tmp_path):
+    with LytroEmulator(_source, GEOM) as emu:
+        cap = _capturer(emu, tmp_path)
+        info = cap.client.camera_info()
+        assert info.manufacturer == "Lytro, Inc."
+        assert 0 < cap.client.battery_percent() <= 100
+        res = cap.capture(label="left")
+        assert res.success, res.reason
+        lf = res.light_field
+        assert lf.views.shape == (7, 7, 32, 32, 3) and lf.camera == CAM
+        assert lf.extra["label"] == "left" and lf.capture_id.startswith("sha1-")
+        # Saved before decoding, byte-identical to what the camera holds.
+        assert open(res.lfp_path, "rb").read() == emu.pictures[lf.capture_id]
+        psnr = [psnr_db(lf.views[s, t], TRUTH.views[s, t]) for s in range(7) for t in range(7)]
+        assert np.median(psnr) > 40
+        assert cap.capture().success and len(emu.records) == 2
+    _no_partial_files(tmp_path)
+
+
+def test_dropped_connection_mid_download_is_resumed(tmp_path):
+    faults = FaultPlan(drop_after_bytes=20000, drop_times=2)
+    with LytroEmulator(_source, GEOM, faults=faults) as emu:
+        cap = _capturer(emu, tmp_path)
+        res = cap.capture()
+        assert res.success, res.reason
+        assert faults.drop_times == 0 and cap.client.reconnects >= 2
+        assert open(res.lfp_path, "rb").read() == emu.pictures[res.light_field.capture_id]
+    _no_partial_files(tmp_path)
+
+
+def test_persistent_drops_fail_with_a_reason(tmp_path):
+    with LytroEmulator(_source, GEOM, faults=FaultPlan(drop_after_bytes=10000, drop_times=100)) as emu:
+        cap = _capturer(emu, tmp_path, retries=2)
+        res = cap.capture()
+        assert res.status is CaptureStatus.CAMERA_UNREACHABLE
+        assert "failed after 3 attempts" in res.reason
+        # The capturer keeps working once the link is healthy again.
+        emu.faults.drop_times = 0
+        assert cap.capture().success
+    _no_partial_files(tmp_path)
+
+
+def test_corrupted_chunk_is_rejected_by_sha1_and_downloaded_again(tmp_path):
+    faults = FaultPlan(corrupt_chunk=3, corrupt_times=1)
+    with LytroEmulator(_source, GEOM, faults=faults) as emu:
+        cap = _capturer(emu, tmp_path)
+        res = cap.capture()
+        assert res.success, res.reason
+        rejected = list(tmp_path.glob("*.rejected-0.lfp"))
+        assert len(rejected) == 1 and rejected[0].read_bytes() != emu.pictures[res.light_field.capture_id]
+        emu.faults.corrupt_times = 10
+        bad = cap.capture()
+        assert bad.status is CaptureStatus.CORRUPT_FILE and "sha1" in bad.reason
+    _no_partial_files(tmp_path)
+
+
+def test_slow_camera_times_out_with_a_reason(tmp_path):
+    with LytroEmulator(_source, GEOM) as emu:
+        cap = _capturer(emu, tmp_path, io_timeout_s=0.2, retries=0)
+        assert cap.capture().success  # calibrates while fast
+        emu.faults.delay_s = 0.5
+        res = cap.capture()
+        assert res.status is CaptureStatus.CAMERA_TIMEOUT and "no data" in res.reason
+
+
+def test_lost_picture_and_unreachable_camera(tmp_path):
+    with LytroEmulator(_source, GEOM, faults=FaultPlan(lose_picture_times=1)) as emu:
+        cap = _capturer(emu, tmp_path)
+        assert cap.capture().status is CaptureStatus.NO_NEW_PICTURE
+        port = emu.port
+    cfg = ClientConfig(host="127.0.0.1", port=port, connect_timeout_s=0.5, retries=0)
+    res = LytroCapturer(LytroClient(cfg), tmp_path).capture()
+    assert res.status is CaptureStatus.CAMERA_UNREACHABLE
+
+
+def test_emulator_refuses_non_loopback():
+    with pytest.raises(ValueError, match="loopback"):
+        LytroEmulator(_source, GEOM, host="0.0.0.0")
