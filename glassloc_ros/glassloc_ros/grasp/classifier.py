@@ -131,7 +131,7 @@ class GraspClassifier:
                 loss = loss_fn(self.model(xb), yb)
                 loss.backward()
                 opt.step()
-                total += float(loss) * len(idx)
+                total += loss.item() * len(idx)
                 seen += len(idx)
                 step += 1
                 if config.max_steps is not None and step >= config.max_steps:

@@ -139,3 +139,47 @@ def side_grasp_score(
     ax = T[:, :3, 0] @ a
     az = T[:, :3, 2] @ a
     return np.exp(-0.5 * d2 / sigma_t_m**2) * np.exp(-0.5 * (ax**2 + az**2) / sigma_r**2)
+
+
+def make_training_set(
+    rng: np.random.Generator,
+    *,
+    scenes: int,
+    per_scene: int,
+    feature_config,
+    voxel_size_m: float = 0.004,
+    device: str = "cpu",
+    progress=None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Labelled features from synthetic cup scenes: GPG-like and uniform candidates, geometric labels.
+
+    Positives are kept with all negatives up to 1.5x their number (the paper's ~10k : 15k ratio) when
+    there are enough. Returns (N, 9, S, S) float32 features and (N,) {0, 1} labels.
+    """
+    from glassloc_ros.grasp.features import FeatureExtractor
+    from glassloc_ros.grasp.labels import GraspLabel, LabelConfig, label_grasps
+    from glassloc_ros.grasp.sampling import Workspace, sample_seeded, sample_uniform
+
+    feats, labs = [], []
+    for k in range(scenes):
+        scene = make_scene(rng, cups=int(rng.integers(1, 3)), voxel_size_m=voxel_size_m)
+        ws = Workspace.around(scene.volume, table_height_m=scene.table_height_m)
+        T = np.concatenate(
+            [
+                sample_seeded(per_scene * 3 // 4, scene.volume, ws, rng=rng),
+                sample_uniform(per_scene - per_scene * 3 // 4, ws, rng=rng),
+            ]
+        )
+        lab, _ = label_grasps(
+            T, scene.points, scene.normals, config=LabelConfig(table_height_m=scene.table_height_m)
+        )
+        y = (lab == GraspLabel.SUCCESS).astype(np.int64)
+        pos = np.flatnonzero(y == 1)
+        neg = np.flatnonzero(y == 0)
+        n_neg = min(len(neg), max(int(1.5 * len(pos)), per_scene // 4))
+        sel = np.concatenate([pos, rng.choice(neg, size=n_neg, replace=False)]) if len(neg) else pos
+        feats.append(FeatureExtractor(scene.volume, feature_config, device=device).extract(T[sel]).cpu().numpy())
+        labs.append(y[sel])
+        if progress is not None:
+            progress(f"scene {k + 1}/{scenes}: {len(pos)} positive, {n_neg} negative samples")
+    return np.concatenate(feats), np.concatenate(labs)

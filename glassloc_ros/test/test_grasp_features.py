@@ -1,0 +1,92 @@
+"""Grasp features (eqs. 7-9): the vectorised torch path against the plain per-grasp reference, and analytic cases."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from glassloc_ros.grasp import FeatureConfig, FeatureExtractor, GraspInputError, LikelihoodVolume
+from glassloc_ros.grasp.features import cuboid_points, extract_features_reference, trilinear_reference
+from glassloc_ros.grasp.synthetic import make_scene
+
+SMALL = FeatureConfig(size_m=(0.10, 0.06, 0.10), points=(20, 12, 20), image_size=24)
+
+
+def random_poses(rng, n, lo, hi):
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, :3, :3] = Rotation.random(n, random_state=rng).as_matrix()
+    T[:, :3, 3] = rng.uniform(lo, hi, size=(n, 3))
+    return T
+
+
+def test_fast_matches_reference_on_a_rotated_grid():
+    rng = np.random.default_rng(1234)
+    scene = make_scene(rng, cups=2, voxel_size_m=0.005)
+    # Rotate and shift the grid: the fast path must handle any T_world_grid.
+    Tg = np.eye(4)
+    Tg[:3, :3] = Rotation.from_euler("xyz", [0.2, -0.1, 0.7]).as_matrix()
+    Tg[:3, 3] = [0.3, -0.2, 0.1]
+    vol = LikelihoodVolume(scene.volume.data, Tg, 0.005)
+    lo, hi = vol.bounds_world()
+    T = random_poses(rng, 7, lo, hi)
+    fast = FeatureExtractor(vol, SMALL, chunk=3).extract(T).numpy()
+    ref = extract_features_reference(vol, T, SMALL)
+    assert fast.shape == (7, 9, 24, 24)
+    assert ref.max() > 0.1  # the grasps see some likelihood, so the comparison is not 0 == 0
+    np.testing.assert_allclose(fast, ref, atol=2e-5)
+
+
+def test_trilinear_reference_is_exact_for_linear_fields_and_zero_outside():
+    rng = np.random.default_rng(1234)
+    ix, iy, iz = np.meshgrid(np.arange(6), np.arange(5), np.arange(4), indexing="ij")
+    data = 0.1 * ix + 0.2 * iy - 0.05 * iz + 1.0
+    q = rng.uniform(0, 3, size=(50, 3))
+    np.testing.assert_allclose(trilinear_reference(data, q), 0.1 * q[:, 0] + 0.2 * q[:, 1] - 0.05 * q[:, 2] + 1.0)
+    assert trilinear_reference(data, np.array([[-2.0, 0, 0], [10.0, 1, 1]])).tolist() == [0.0, 0.0]
+
+
+def test_channels_of_a_plane_across_the_closing_axis():
+    """A likelihood slab at z_grasp = 0 (normal along the closing direction): analytic channel values."""
+    n = 60
+    vox = 0.002
+    idx = np.arange(n)
+    z_world = idx * vox - (n - 1) * vox / 2  # grid centred on the origin
+    data = np.zeros((n, n, n), np.float32)
+    data[:, :, np.abs(z_world) < 1e-9 + vox / 2] = 1.0  # one slab of voxels at world z = +-vox/2 around 0
+    Tg = np.eye(4)
+    Tg[:3, 3] = [-(n - 1) * vox / 2] * 3
+    vol = LikelihoodVolume(data, Tg, vox)
+    cfg = FeatureConfig(size_m=(0.04, 0.04, 0.04), points=(20, 20, 21), image_size=20)
+    f = FeatureExtractor(vol, cfg).extract(np.eye(4)[None]).numpy()[0]
+    # Collapsing z: the centre slice (odd count: index 10 at z = 0) lies in the slab.
+    np.testing.assert_allclose(f[6], 1.0, atol=1e-5)
+    # Collapsing x: every (y, z) image shows the slab as one bright row at z = 0 and is constant along y.
+    assert np.allclose(f[0].std(axis=0), 0, atol=1e-6) and f[0].max() > 0.5
+    # Mean over z (eq. 8) equals the slab's integral / 21 samples, slice differences (eq. 9) are 2 * that.
+    cube = FeatureExtractor(vol, cfg).sample_cuboids(np.eye(4)[None]).numpy()[0]
+    np.testing.assert_allclose(f[7], cube.sum(axis=2).mean() / 21, atol=1e-5)
+    np.testing.assert_allclose(f[8], np.abs(np.diff(cube, axis=2)).sum(axis=2).mean() / 21, atol=1e-5)
+
+
+def test_cuboid_points_are_centred_cell_centres():
+    pts = cuboid_points(FeatureConfig())
+    assert pts.shape == (100, 60, 100, 3)
+    np.testing.assert_allclose(pts.reshape(-1, 3).mean(axis=0), 0, atol=1e-12)
+    np.testing.assert_allclose(pts[..., 0].max(), 0.05 - 0.0005)
+
+
+def test_bad_input_raises_typed_errors():
+    with pytest.raises(GraspInputError, match="3-D"):
+        LikelihoodVolume(np.zeros((4, 4)), np.eye(4), 0.01)
+    with pytest.raises(GraspInputError, match="NaN"):
+        LikelihoodVolume(np.full((3, 3, 3), np.nan), np.eye(4), 0.01)
+    with pytest.raises(GraspInputError, match="voxel_size"):
+        LikelihoodVolume(np.zeros((3, 3, 3)), np.eye(4), 0.0)
+    with pytest.raises(GraspInputError, match="points"):
+        FeatureConfig(points=(1, 10, 10))
+    vol = LikelihoodVolume(np.zeros((3, 3, 3)), np.eye(4), 0.01)
+    bad = np.eye(4)[None].copy()
+    bad[0, 0, 0] = 2.0
+    with pytest.raises(GraspInputError, match="rotation"):
+        FeatureExtractor(vol, SMALL).extract(bad)
+    with pytest.raises(GraspInputError, match=r"\(N, 4, 4\)"):
+        FeatureExtractor(vol, SMALL).extract(np.eye(3))

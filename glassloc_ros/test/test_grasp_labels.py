@@ -1,0 +1,80 @@
+"""Geometric labels, workspace sampling and table collisions on analytic cups; gripper numbers match the arm."""
+
+import numpy as np
+import pytest
+
+from glassloc_ros.grasp import GraspInputError, GripperGeometry, Workspace
+from glassloc_ros.grasp.gripper import table_collision
+from glassloc_ros.grasp.labels import GraspLabel, LabelConfig, label_grasps
+from glassloc_ros.grasp.sampling import poses_from, sample_seeded, sample_uniform
+from glassloc_ros.grasp.synthetic import Cup, make_scene
+
+
+def side_grasp(centre, approach, closing):
+    x = np.asarray(approach, float)
+    z = np.asarray(closing, float)
+    return poses_from(np.stack([x, np.cross(z, x), z], axis=1)[None], np.asarray(centre, float)[None])
+
+
+@pytest.fixture
+def cup_surface():
+    rng = np.random.default_rng(1234)
+    cup = Cup((0.0, 0.0), 0.025, 0.10)
+    return cup, *cup.surface(0.0, spacing_m=0.002, rng=rng)
+
+
+def test_labels_of_analytic_grasps(cup_surface):
+    cup, pts, nrm = cup_surface
+    cfg = LabelConfig(table_height_m=0.0)
+    cases = {
+        # straddle the cup at mid height from the side, closing across it: antipodal on the outer wall
+        GraspLabel.SUCCESS: side_grasp([0, 0, 0.06], [1, 0, 0], [0, 1, 0]),
+        # centre pushed 5 cm short of the cup: the closing region is empty
+        GraspLabel.NO_OBJECT: side_grasp([-0.09, 0, 0.06], [1, 0, 0], [0, 1, 0]),
+        # pushed through the cup: the palm hits the wall
+        GraspLabel.COLLISION: side_grasp([0.045, 0, 0.06], [1, 0, 0], [0, 1, 0]),
+        # top-down at the rim closing tangentially: the pads meet the wall edge-on, not antipodal
+        GraspLabel.NOT_ANTIPODAL: side_grasp([0.025, 0, 0.10], [0, 0, -1], [0, 1, 0]),
+        # side grasp 1 cm above the table: fingers below the table plane
+        GraspLabel.TABLE_COLLISION: side_grasp([0, 0, 0.01], [1, 0, 0], [0, 1, 0]),
+    }
+    T = np.concatenate(list(cases.values()))
+    labels, widths = label_grasps(T, pts, nrm, config=cfg)
+    assert [GraspLabel(v) for v in labels] == list(cases)
+    assert widths[0] == pytest.approx(2 * cup.radius_m, abs=0.003)
+
+
+def test_table_collision_of_approach_directions():
+    g = GripperGeometry()
+    down = side_grasp([0, 0, 0.05], [0, 0, -1], [0, 1, 0])  # fingertips at 2 cm above the table
+    up = side_grasp([0, 0, 0.05], [0, 0, 1], [0, 1, 0])  # palm below the table
+    assert table_collision(np.concatenate([down, up]), g, table_height_m=0.0).tolist() == [False, True]
+
+
+def test_samplers_respect_workspace_and_table():
+    rng = np.random.default_rng(1234)
+    scene = make_scene(rng, cups=2, voxel_size_m=0.005)
+    ws = Workspace((-0.1, -0.1, 0.0), (0.1, 0.05, 0.12), table_height_m=0.0)
+    g = GripperGeometry()
+    for T in (sample_uniform(200, ws, rng=rng), sample_seeded(200, scene.volume, ws, rng=rng)):
+        assert len(T) == 200
+        assert ws.contains(T[:, :3, 3]).all()
+        assert not table_collision(T, g, table_height_m=0.0, margin_m=ws.table_margin_m - 1e-9).any()
+    # Seeded grasps find more successes than uniform ones on the same scene.
+    cfg = LabelConfig(table_height_m=0.0)
+    wide = Workspace.around(scene.volume, table_height_m=0.0)
+    lab_s, _ = label_grasps(sample_seeded(400, scene.volume, wide, rng=rng), scene.points, scene.normals, config=cfg)
+    lab_u, _ = label_grasps(sample_uniform(400, wide, rng=rng), scene.points, scene.normals, config=cfg)
+    assert np.sum(lab_s == GraspLabel.SUCCESS) > np.sum(lab_u == GraspLabel.SUCCESS)
+
+
+def test_workspace_rejects_bad_boxes():
+    with pytest.raises(GraspInputError, match="min < max"):
+        Workspace((0, 0, 0), (1, -1, 1))
+
+
+def test_gripper_defaults_match_the_arm_description():
+    description = pytest.importorskip("glassloc_ros.arm.description")
+    g = GripperGeometry()
+    assert g.max_opening_m == pytest.approx(2 * description.FINGER_MAX_M)
+    assert g.finger_thickness_m == pytest.approx(description.FINGER_PAD_THICKNESS_M)
