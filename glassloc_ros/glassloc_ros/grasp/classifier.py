@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -179,7 +180,7 @@ class GraspClassifier:
         try:
             meta = json.loads(meta_path.read_text())
             state = torch.load(pt, map_location=torch.device(device), weights_only=True)
-        except (OSError, ValueError, RuntimeError) as err:
+        except (OSError, ValueError, RuntimeError, EOFError, pickle.UnpicklingError) as err:
             raise CheckpointError(f"cannot read classifier checkpoint {pt} (+ .json): {err}") from err
         if meta.get("format") != CHECKPOINT_FORMAT or meta.get("architecture") != "LeNet":
             raise CheckpointError(f"{meta_path}: unsupported checkpoint format {meta.get('format')}")
