@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import struct
 
 import numpy as np
@@ -61,15 +62,11 @@ def test_camera_info_and_picture_list_round_trip():
 @settings(max_examples=300, deadline=None)
 @given(st.binary(max_size=200))
 def test_fuzz_protocol_parser_only_typed_errors(data):
-    try:
+    with contextlib.suppress(ProtocolError):
         p.parse_messages(data, max_payload=64)
-    except ProtocolError:
-        pass
     for decode in (p.PictureList.decode, p.CameraInfo.decode, p.parse_picture_load_payload):
-        try:
+        with contextlib.suppress(ProtocolError):
             decode(data)
-        except ProtocolError:
-            pass
 
 
 @settings(max_examples=200, deadline=None)
@@ -77,10 +74,8 @@ def test_fuzz_protocol_parser_only_typed_errors(data):
 def test_fuzz_mutated_valid_messages(extra, pos, value):
     good = bytearray(p.response(p.command(p.CommandClass.QUERY, p.Query.BATTERY, expect=4), b"abcd").encode())
     good[pos] = value
-    try:
+    with contextlib.suppress(ProtocolError):
         p.parse_messages(bytes(good) + extra, max_payload=64)
-    except ProtocolError:
-        pass
 
 
 def test_pack12_round_trip_and_layout():
@@ -132,10 +127,8 @@ def test_fuzz_lfp_parser_only_typed_errors(data):
         good = bytearray(data.draw(st.binary(max_size=300)))
     else:  # a hostile section length
         good[28:32] = struct.pack(">I", data.draw(st.integers(0, 2**32 - 1)))
-    try:
+    with contextlib.suppress(LfpFormatError):
         lfp.decode_raw_capture(bytes(good))
-    except LfpFormatError:
-        pass
 
 
 def test_lfp_unverified_json_is_still_checked():

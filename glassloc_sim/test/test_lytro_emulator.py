@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -44,7 +46,7 @@ def test_round_trip_over_the_protocol(tmp_path):
         assert lf.views.shape == (7, 7, 32, 32, 3) and lf.camera == CAM
         assert lf.extra["label"] == "left" and lf.capture_id.startswith("sha1-")
         # Saved before decoding, byte-identical to what the camera holds.
-        assert open(res.lfp_path, "rb").read() == emu.pictures[lf.capture_id]
+        assert Path(res.lfp_path).read_bytes() == emu.pictures[lf.capture_id]
         psnr = [psnr_db(lf.views[s, t], TRUTH.views[s, t]) for s in range(7) for t in range(7)]
         assert np.median(psnr) > 40
         assert cap.capture().success and len(emu.records) == 2
@@ -58,7 +60,7 @@ def test_dropped_connection_mid_download_is_resumed(tmp_path):
         res = cap.capture()
         assert res.success, res.reason
         assert faults.drop_times == 0 and cap.client.reconnects >= 2
-        assert open(res.lfp_path, "rb").read() == emu.pictures[res.light_field.capture_id]
+        assert Path(res.lfp_path).read_bytes() == emu.pictures[res.light_field.capture_id]
     _no_partial_files(tmp_path)
 
 

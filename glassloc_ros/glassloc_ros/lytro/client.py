@@ -68,7 +68,9 @@ class LytroClient:
         try:
             sock = socket.create_connection((c.host, c.port), timeout=c.connect_timeout_s)
         except TimeoutError as err:
-            raise CameraTimeoutError(f"connecting to {c.host}:{c.port} timed out after {c.connect_timeout_s} s") from err
+            raise CameraTimeoutError(
+                f"connecting to {c.host}:{c.port} timed out after {c.connect_timeout_s} s"
+            ) from err
         except OSError as err:
             raise CameraConnectionError(f"cannot connect to {c.host}:{c.port}: {err}") from err
         sock.settimeout(c.io_timeout_s)
@@ -182,7 +184,9 @@ class LytroClient:
                 if length == 0:
                     raise ProtocolError(f"camera has nothing to send for {what.name} {payload!r}")
                 if length > self.config.max_download:
-                    raise ProtocolError(f"{what.name} of {length} bytes exceeds max_download {self.config.max_download}")
+                    raise ProtocolError(
+                        f"{what.name} of {length} bytes exceeds max_download {self.config.max_download}"
+                    )
                 if total is not None and length != total:
                     raise ProtocolError(f"content length changed from {total} to {length} on resume")
                 total = length

@@ -1,10 +1,13 @@
 """Lenslet decoding, as in the paper's pipeline (LFToolbox-style): raw Bayer + white image -> sub-aperture views.
 
 Steps: (1) lens-grid calibration from the white image: lens-centre peaks, sub-pixel refined, then a global
-least-squares fit of the hexagonal grid (origin, row and column vectors); (2) devignetting: the Bayer raw divided by the
-white image; (3) bilinear demosaicing (as a normalised convolution that skips the dark gaps between lenses); (4) slicing: every sub-aperture (s, t) sampled
-under every lens (bilinear, again only from pixels of that lens); (5) hexagonal-to-rectangular resampling (odd rows shifted half a pixel, rows resampled from
-0.866 to 1 pixel spacing; bicubic); (6) keep the inner views and crop the margins.
+least-squares fit of the hexagonal grid (origin, row and column vectors); (2) devignetting: the Bayer raw
+divided by the white image; (3) bilinear demosaicing as a normalised convolution that only uses pixels of the
+same lens (no crosstalk) and skips the dark gaps between lenses; (4) slicing: every sub-aperture (s, t)
+sampled under every lens (bilinear, again only from pixels of that lens); (5) hexagonal-to-rectangular
+resampling (odd rows shifted half a pixel, rows resampled from 0.866 to 1 pixel spacing; bicubic); (6) keep
+the inner views and crop the margins. Everything that depends only on the white image is planned once
+(:class:`LensletDecoder`), so a capture costs a few array passes.
 """
 
 from __future__ import annotations
@@ -18,7 +21,6 @@ from scipy import ndimage
 
 from glassloc_ros.lytro.errors import DecodeError
 from glassloc_ros.lytro.lenslet import BAYER_PATTERN, SQRT3_2, LensletGeometry
-
 
 
 @dataclass(frozen=True)
@@ -62,10 +64,10 @@ def _peaks(white: np.ndarray, pitch: float) -> np.ndarray:
     ys, xs = ys[ok], xs[ok]
     # Separable parabola through the 3x3 neighbourhood of each peak.
     c = sm[ys, xs]
-    l, r = sm[ys, xs - 1], sm[ys, xs + 1]
+    lft, r = sm[ys, xs - 1], sm[ys, xs + 1]
     u, d = sm[ys - 1, xs], sm[ys + 1, xs]
     with np.errstate(divide="ignore", invalid="ignore"):
-        ox = np.clip(0.5 * (l - r) / (l - 2 * c + r), -0.5, 0.5)
+        ox = np.clip(0.5 * (lft - r) / (lft - 2 * c + r), -0.5, 0.5)
         oy = np.clip(0.5 * (u - d) / (u - 2 * c + d), -0.5, 0.5)
     return np.stack([xs + np.nan_to_num(ox), ys + np.nan_to_num(oy)], axis=1)
 
@@ -218,8 +220,7 @@ class _DemosaicPlan:
         ratio = (raw.astype(np.float32) - self.black_level) * self.inv_white
         rpad = np.pad(ratio, 1)
         terms = [
-            rpad[1 + dy : H + 1 + dy, 1 + dx : W + 1 + dx] * self.usable[o]
-            for o, (dy, dx) in enumerate(self._OFFSETS)
+            rpad[1 + dy : H + 1 + dy, 1 + dx : W + 1 + dx] * self.usable[o] for o, (dy, dx) in enumerate(self._OFFSETS)
         ]
         out = np.empty((H, W, 3), np.float32)
         for (py, px, c), taps in self.taps.items():

@@ -187,7 +187,7 @@ class LytroCapturer:
             t = time.perf_counter()
             last = [0.0]
 
-            def report(done: int, total: int) -> None:
+            def report(done: int, total: int, last: list[float] = last) -> None:
                 if done == total or time.perf_counter() - last[0] > 0.5:
                     last[0] = time.perf_counter()
                     self.progress(f"downloading {pid}: {done / total:5.1%} of {total / 1e6:.1f} MB")

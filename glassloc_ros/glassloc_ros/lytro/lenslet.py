@@ -199,7 +199,7 @@ def quantise(relative: np.ndarray, geom: LensletGeometry, *, gain: float = 0.9) 
 
 
 def extended_camera(camera: LightFieldCamera, *, margin: int = 4, extra_views: int = 1) -> LightFieldCamera:
-    """The camera of all decoded sub-apertures (before keep/crop) whose inner views cropped by ``margin`` are ``camera``.
+    """The camera of all decoded sub-apertures (before keep/crop): its inner views, cropped, are ``camera``.
 
     A renderer that can afford it renders this camera, so the forward model needs no extrapolation.
     """

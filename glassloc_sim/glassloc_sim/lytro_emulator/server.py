@@ -11,6 +11,7 @@ Only loopback addresses can be bound: the emulator never listens on a real netwo
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import hashlib
 import logging
@@ -116,10 +117,8 @@ class LytroEmulator:
         self._stop.set()
         with self._lock:
             for c in list(self._conns):
-                try:
+                with contextlib.suppress(OSError):
                     c.shutdown(socket.SHUT_RDWR)
-                except OSError:
-                    pass
         for t in self._threads:
             t.join(timeout=5)
         self._srv.close()
@@ -192,7 +191,9 @@ class LytroEmulator:
                 return p.response(msg, struct.pack("<f", 87.5))
             now = datetime.datetime.now(datetime.UTC)
             ms = now.microsecond // 1000
-            return p.response(msg, struct.pack("<7H", now.year, now.month, now.day, now.hour, now.minute, now.second, ms))
+            return p.response(
+                msg, struct.pack("<7H", now.year, now.month, now.day, now.hour, now.minute, now.second, ms)
+            )
         # READ CHUNK
         data: bytes = state["loaded"]
         off = msg.offset()
@@ -202,7 +203,11 @@ class LytroEmulator:
         f = self.faults
         if state["is_picture"]:
             with self._lock:
-                if f.drop_after_bytes is not None and f.drop_times > 0 and state["served"] + len(chunk) > f.drop_after_bytes:
+                if (
+                    f.drop_after_bytes is not None
+                    and f.drop_times > 0
+                    and state["served"] + len(chunk) > f.drop_after_bytes
+                ):
                     f.drop_times -= 1
                     _log.info("fault: dropping the connection at %d bytes", state["served"])
                     return None
@@ -280,6 +285,7 @@ def file_source(path: str) -> Source:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="First-generation Lytro camera emulator (loopback only).")
+    ap.add_argument("--config", help="YAML file with a lytro_emulator.ros__parameters section")
     ap.add_argument("--host", default="127.0.0.1", choices=LOOPBACK)
     ap.add_argument("--port", type=int, default=5678)
     ap.add_argument("--lightfield", help="serve this LightField .npz at every trigger (default: textured plane)")
@@ -294,13 +300,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--delay", type=float, default=0.0)
     ap.add_argument("--ros-args", nargs=argparse.REMAINDER, help="ignored (accepted so ros2 run works)")
     args = ap.parse_args(argv)
+    if args.config:
+        import yaml
+
+        with open(args.config) as f:
+            conf = (yaml.safe_load(f) or {}).get("lytro_emulator", {}).get("ros__parameters", {})
+        defaults = {k.replace("-", "_"): ap.get_default(k.replace("-", "_")) for k in vars(args)}
+        for key, value in conf.items():
+            if key in ("drop_after_bytes", "corrupt_chunk") and value is not None and value < 0:
+                value = None
+            if hasattr(args, key) and getattr(args, key) == defaults.get(key):
+                setattr(args, key, value)
     logging.basicConfig(level=logging.INFO, format="[lytro_emulator] %(message)s")
     if args.lightfield:
         cam = LightField.load(args.lightfield).camera
         source = file_source(args.lightfield)
     else:
         w = args.width
-        cam = LightFieldCamera(width=w, height=w, fx=440.0 * w / 320, fy=440.0 * w / 320, cx=(w - 1) / 2, cy=(w - 1) / 2)
+        cam = LightFieldCamera(
+            width=w, height=w, fx=440.0 * w / 320, fy=440.0 * w / 320, cx=(w - 1) / 2, cy=(w - 1) / 2
+        )
         source = synthetic_source(cam, depth_m=args.depth)
     faults = FaultPlan(args.drop_after_bytes, args.drop_times, args.corrupt_chunk, args.corrupt_times, args.delay)
     emu = LytroEmulator(

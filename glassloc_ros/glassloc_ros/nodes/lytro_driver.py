@@ -1,0 +1,172 @@
+"""Node ``lytro_driver``: triggers a first-generation Lytro over Wi-Fi, decodes the capture, stamps its pose.
+
+Service ``~/capture`` (glassloc_msgs/Capture): trigger -> download the .lfp (written to disk first) ->
+decode -> pose at the trigger time from ``/joint_states`` + FK + hand-eye -> publish glassloc_msgs/LightField
+on ``topic`` (optionally with the raw .lfp bytes, so a recorded bag keeps the originals) and return it.
+Camera errors and timeouts come back as ``success=false`` with the reason; the node keeps serving.
+Parameters: see ``config/lytro_driver.yaml`` and docs/lytro.md. All the work is in ``glassloc_ros.lytro``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import threading
+
+import numpy as np
+import rclpy
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import JointState
+
+from glassloc_msgs.msg import LightField as LightFieldMsg
+from glassloc_msgs.srv import Capture
+from glassloc_ros.lytro import ClientConfig, LytroCapturer, LytroClient, PoseStamper
+from glassloc_ros.nodes.conversions import lightfield_to_msg, stamp_to_ns
+
+LIGHT_FIELD_QOS = QoSProfile(
+    depth=4, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
+IDENTITY_POSE = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+
+
+def pose_list_to_matrix(values: list[float], what: str) -> np.ndarray:
+    """[x, y, z, qx, qy, qz, qw] -> (4, 4); raises ValueError with the parameter name."""
+    v = np.asarray(values, dtype=np.float64)
+    if v.shape != (7,) or not np.all(np.isfinite(v)) or np.linalg.norm(v[3:]) < 1e-9:
+        raise ValueError(f"{what} must be [x, y, z, qx, qy, qz, qw] with a non-zero quaternion, got {values}")
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_quat(v[3:] / np.linalg.norm(v[3:])).as_matrix()
+    T[:3, 3] = v[:3]
+    return T
+
+
+def load_callable(spec: str):
+    """'package.module:function' -> the function."""
+    module, _, name = spec.partition(":")
+    if not module or not name:
+        raise ValueError(f"expected 'module:function', got {spec!r}")
+    return getattr(importlib.import_module(module), name)
+
+
+class LytroDriver(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("lytro_driver", **kwargs)
+        d = self.declare_parameter
+        d("host", "10.100.1.1")
+        d("port", 5678)
+        d("connect_timeout_s", 5.0)
+        d("io_timeout_s", 10.0)
+        d("retries", 3)
+        d("chunk_size", 262144)
+        d("integrity_retries", 2)
+        d("save_dir", os.path.expanduser("~/.ros/glassloc_lytro"))
+        d("topic", "light_field")
+        d("encoding", "rgb16")
+        d("publish_raw", False)
+        d("frame_id", "lf_camera_optical")
+        d("world_frame_id", "world")
+        d("pose_source", "joint_states")  # or "fixed"
+        d("joint_states_topic", "/joint_states")
+        d("fk", "glassloc_ros.arm:camera_pose")
+        d("fk_joints", [""])
+        d("T_world_base", IDENTITY_POSE)
+        d("T_fk_cam", IDENTITY_POSE)
+        d("fixed_T_world_cam", IDENTITY_POSE)
+        d("max_joint_gap_s", 0.2)
+        d("pose_wait_s", 1.0)
+        g = self.get_parameter
+        config = ClientConfig(
+            host=g("host").value, port=g("port").value, connect_timeout_s=g("connect_timeout_s").value,
+            io_timeout_s=g("io_timeout_s").value, retries=g("retries").value, chunk_size=g("chunk_size").value,
+        )  # fmt: skip
+        stamper = None
+        source = g("pose_source").value
+        if source == "joint_states":
+            fk = load_callable(g("fk").value)
+            joints = [j for j in g("fk_joints").value if j]
+            if not joints:
+                from glassloc_ros.arm import ARM_JOINTS
+
+                joints = list(ARM_JOINTS)
+            stamper = PoseStamper(
+                fk, joints,
+                T_world_base=pose_list_to_matrix(g("T_world_base").value, "T_world_base"),
+                T_fk_cam=pose_list_to_matrix(g("T_fk_cam").value, "T_fk_cam"),
+                max_gap_ns=int(g("max_joint_gap_s").value * 1e9),
+            )  # fmt: skip
+            self.create_subscription(
+                JointState, g("joint_states_topic").value, self._on_joint_state, 200,
+                callback_group=ReentrantCallbackGroup(),
+            )  # fmt: skip
+        elif source != "fixed":
+            raise ValueError(f"pose_source must be 'joint_states' or 'fixed', got {source!r}")
+        self.capturer = LytroCapturer(
+            LytroClient(config),
+            g("save_dir").value,
+            clock=lambda: self.get_clock().now().nanoseconds,
+            stamper=stamper,
+            fixed_T_world_cam=pose_list_to_matrix(g("fixed_T_world_cam").value, "fixed_T_world_cam"),
+            frame_id=g("frame_id").value,
+            world_frame_id=g("world_frame_id").value,
+            integrity_retries=g("integrity_retries").value,
+            pose_wait_s=g("pose_wait_s").value,
+            progress=lambda msg: self.get_logger().info(msg),
+        )
+        self._lock = threading.Lock()
+        self._publisher = self.create_publisher(LightFieldMsg, g("topic").value, LIGHT_FIELD_QOS)
+        self.create_service(Capture, "~/capture", self._on_capture, callback_group=MutuallyExclusiveCallbackGroup())
+        self.get_logger().info(
+            f"Lytro at {config.host}:{config.port}; saving to {g('save_dir').value}; pose from {source}; "
+            f"publishing on '{g('topic').value}'"
+        )
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        if self.capturer.stamper is not None:
+            self.capturer.stamper.buffer.add(stamp_to_ns(msg.header.stamp), list(msg.name), list(msg.position))
+
+    def _on_capture(self, request: Capture.Request, response: Capture.Response) -> Capture.Response:
+        with self._lock:
+            result = self.capturer.capture(label=request.label)
+        response.lfp_path = result.lfp_path
+        if not result.success:
+            response.success = False
+            response.message = f"{result.status.value}: {result.reason}"
+            self.get_logger().error(f"capture failed: {response.message}")
+            return response
+        lf = result.light_field
+        raw = result.lfp_bytes if (request.include_raw or self.get_parameter("publish_raw").value) else None
+        msg = lightfield_to_msg(lf, encoding=self.get_parameter("encoding").value, include_raw=raw)
+        self._publisher.publish(msg)
+        t = result.timings
+        response.success = True
+        response.message = (
+            f"captured {lf.capture_id} -> {result.lfp_path} (download {t.get('download_s', 0):.2f} s, "
+            f"decode {t.get('decode_s', 0):.2f} s)"
+        )
+        response.light_field = msg
+        self.get_logger().info(response.message)
+        return response
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = LytroDriver()
+        executor = MultiThreadedExecutor(num_threads=3)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
