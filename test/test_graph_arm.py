@@ -41,20 +41,20 @@ def test_move_to_viewpoint_and_failures(graph):
 
     bad = graph.call(MoveToViewpoint, "/arm_executor/move_to_viewpoint",
                      MoveToViewpoint.Request(viewpoint_name="nowhere"))  # fmt: skip
-    assert not bad.success and bad.error_code == MoveToViewpoint.Request.UNKNOWN_VIEWPOINT
+    assert not bad.success and bad.error_code == MoveToViewpoint.Response.UNKNOWN_VIEWPOINT
 
     far = MoveToViewpoint.Request()
     T_far = np.eye(4)
     T_far[:3, 3] = [3.0, 0.0, 1.0]
     far.camera_pose.pose = matrix_to_pose(T_far)
     r = graph.call(MoveToViewpoint, "/arm_executor/move_to_viewpoint", far)
-    assert not r.success and r.error_code == MoveToViewpoint.Request.UNREACHABLE, r.message
+    assert not r.success and r.error_code == MoveToViewpoint.Response.UNREACHABLE, r.message
 
     nan = ExecuteGrasp.Request()
     nan.grasp.pose.position.x = float("nan")
     nan.grasp.width_m = 0.05
     r = graph.call(ExecuteGrasp, "/arm_executor/execute_grasp", nan)
-    assert not r.success and r.error_code == ExecuteGrasp.Request.INVALID_REQUEST
+    assert not r.success and r.error_code == ExecuteGrasp.Response.INVALID_REQUEST
 
     states = graph.wait_for_messages("/arm_executor/state", ArmState, count=1, timeout=10)
     assert states[-1].state in (ArmState.IDLE, ArmState.ERROR)
@@ -73,7 +73,7 @@ def test_grasp_on_empty_air_fails_with_gripper_empty(graph):
     req.grasp.width_m = 0.07
     r = graph.call(ExecuteGrasp, "/arm_executor/execute_grasp", req, timeout=180)
     assert not r.success
-    assert r.error_code == ExecuteGrasp.Request.GRIPPER_EMPTY, r.message
+    assert r.error_code == ExecuteGrasp.Response.GRIPPER_EMPTY, r.message
 
 
 def test_commander_moves_and_cancels(graph):
@@ -92,6 +92,6 @@ def test_commander_moves_and_cancels(graph):
     arm.cancel()
     graph.spin_until(arm.is_done, 60, "cancelled move")
     assert arm.result() is TaskResult.CANCELED
-    assert arm.response().error_code == MoveToViewpoint.Request.ABORTED, arm.message()
+    assert arm.response().error_code == MoveToViewpoint.Response.ABORTED, arm.message()
     js = graph.wait_for_messages("/joint_states", JointState, count=3, timeout=10)
     assert max(abs(v) for v in js[-1].velocity[:8]) < 0.05  # halted

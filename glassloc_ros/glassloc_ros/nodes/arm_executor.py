@@ -221,7 +221,7 @@ class ArmExecutor(Node):
 
     # --------------------------------------------------------------------------------------------- services
     def _on_move(self, req: MoveToViewpoint.Request, res: MoveToViewpoint.Response) -> MoveToViewpoint.Response:
-        E = MoveToViewpoint.Request  # the error-code constants live in the request part
+        E = MoveToViewpoint.Response  # error-code constants
         try:
             if req.viewpoint_name:
                 if req.viewpoint_name not in self.viewpoints:
@@ -266,7 +266,7 @@ class ArmExecutor(Node):
             self._motion_lock.release()
 
     def _fail_move(self, res, fail: GraspPlan):
-        E = MoveToViewpoint.Request if isinstance(res, MoveToViewpoint.Response) else ExecuteGrasp.Request
+        E = type(res)  # MoveToViewpoint.Response or ExecuteGrasp.Response: both carry the codes
         code = {GraspPlanStatus.UNREACHABLE: E.UNREACHABLE, GraspPlanStatus.COLLISION: E.COLLISION}
         res.success, res.error_code, res.message = False, code.get(fail.status, E.LIMITS), fail.reason
         self._set_state(ArmState.ERROR, "idle", fail.reason)
@@ -282,7 +282,7 @@ class ArmExecutor(Node):
 
     def run_grasp(self, T_grasp: np.ndarray, width: float, T_place: np.ndarray | None, res) -> None:
         """Plan and execute a pick-and-place (the ``pick`` action calls this too). Fills ``res``."""
-        E = ExecuteGrasp.Request  # the error-code constants live in the request part
+        E = ExecuteGrasp.Response  # error-code constants
         self._set_state(ArmState.PLANNING, "planning grasp")
         P = self.default_place(T_grasp) if T_place is None else T_place
         plan = self.planner.plan_pick_place(self.robot.arm_positions(), T_grasp, P, width_m=width)
@@ -303,7 +303,7 @@ class ArmExecutor(Node):
         self._set_state(ArmState.IDLE if out.success else ArmState.ERROR, "idle", "" if out.success else res.message)
 
     def _on_grasp(self, req: ExecuteGrasp.Request, res: ExecuteGrasp.Response) -> ExecuteGrasp.Response:
-        E = ExecuteGrasp.Request  # the error-code constants live in the request part
+        E = ExecuteGrasp.Response  # error-code constants
         try:
             if req.grasp_frame.frame_id not in ("", self.base_frame):
                 raise ArmInputError(f"grasp must be in {self.base_frame}, got '{req.grasp_frame.frame_id}'")
