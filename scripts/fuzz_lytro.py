@@ -14,7 +14,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "glassloc_ros"))
 
-from glassloc_ros.lytro.fuzz import run_fuzz  # noqa: E402
+from glassloc_ros.lytro.fuzz import run_fuzz
 
 
 def main() -> int:

@@ -89,7 +89,7 @@ def run_fuzz(cases: int, *, seed: int = 1234, slow_s: float = 1.0, progress=None
             _PARSERS[name](case)
         except (LfpFormatError, ProtocolError):
             pass
-        except Exception:  # noqa: BLE001 - the fuzzer's job is to find and count exactly these
+        except Exception:  # the fuzzer counts exactly these: untyped exceptions are crashes
             rep.crashes += 1
             if len(rep.examples) < 5:
                 rep.examples.append(f"{name}: {case[:64]!r}...\n{traceback.format_exc(limit=3)}")
