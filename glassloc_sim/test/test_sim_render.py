@@ -2,12 +2,13 @@
 
 import numpy as np
 import pytest
-from scipy import ndimage
 
 from glassloc_ros.lightfield import LightField, LightFieldCamera
 from glassloc_sim.render import GroundTruth, render_lightfield, select_variant
 from glassloc_sim.render.cli import look_at
 from glassloc_sim.render.lightfield import view_sensor_dict
+from glassloc_sim.render.measure import estimate_shift
+from glassloc_sim.render.mitsuba_scene import INTEGRATORS, integrator_dict
 from glassloc_sim.scenes import LightingSpec, ObjectSpec, Pose, SceneSpec, TableSpec, TraySpec
 
 pytestmark = pytest.mark.skipif(not select_variant().startswith("llvm"), reason="needs Mitsuba llvm variant")
@@ -20,24 +21,6 @@ def _empty_table(texture: str = "noise") -> SceneSpec:
     )  # fmt: skip
 
 
-def _lk_shift(ref: np.ndarray, img: np.ndarray, border: int = 10) -> np.ndarray:
-    """Global sub-pixel shift d (dx, dy) with img(x + d) ~ ref(x), by Gauss-Newton (Lucas-Kanade)."""
-    ref = ndimage.gaussian_filter(ref, 1.0)
-    img = ndimage.gaussian_filter(img, 1.0)
-    d = np.zeros(2)
-    sl = (slice(border, -border), slice(border, -border))
-    for _ in range(20):
-        warped = ndimage.shift(img, (-d[1], -d[0]), order=3, mode="nearest")
-        gy, gx = np.gradient(warped)
-        J = np.stack([gx[sl].ravel(), gy[sl].ravel()], 1)
-        r = (ref - warped)[sl].ravel()
-        step = np.linalg.lstsq(J, r, rcond=None)[0]
-        d += step
-        if np.abs(step).max() < 1e-5:
-            break
-    return d
-
-
 def test_disparity_matches_camera_model_on_lambertian_plane():
     cam = LightFieldCamera(width=96, height=96, fx=160.0, fy=160.0, cx=47.5, cy=47.5, grid=3, baseline_m=1e-3)
     Z = 0.3
@@ -47,7 +30,7 @@ def test_disparity_matches_camera_model_on_lambertian_plane():
     gray = lf.views.mean(-1)
     Dx, Dy = cam.disparity_per_step(Z - 1e-4)
     for s, t in [(1, 2), (1, 0), (0, 1), (2, 1), (0, 0), (2, 2)]:
-        d = _lk_shift(gray[1, 1], gray[s, t])
+        d = estimate_shift(gray[1, 1], gray[s, t])
         expected = np.array([(t - 1) * Dx, (s - 1) * Dy])
         assert np.abs(d - expected).max() < 0.05, (s, t, d, expected)
 
@@ -74,13 +57,16 @@ def _one_cup() -> SceneSpec:
     return spec
 
 
-def test_glass_refracts_and_ground_truth_sees_it(tmp_path):
+@pytest.mark.parametrize("integrator", INTEGRATORS)
+def test_glass_refracts_and_ground_truth_sees_it(tmp_path, integrator):
     cam = LightFieldCamera(width=48, height=48, fx=60.0, fy=60.0, cx=23.5, cy=23.5, grid=1)
     T = look_at([0.0, -0.3, 0.3], [0.0, 0.0, 0.06])
     spec = _one_cup()
-    lf, gt = render_lightfield(spec, cam, T, spp=64, seed=1)
-    bare, _ = render_lightfield(spec, cam, T, spp=64, seed=1, include_glass=False)
-    bare2, _ = render_lightfield(spec, cam, T, spp=64, seed=2, include_glass=False)
+    kw = {"spp": 64, "integrator": integrator}
+    lf, gt = render_lightfield(spec, cam, T, seed=1, **kw)
+    assert lf.extra["integrator"] == integrator
+    bare, _ = render_lightfield(spec, cam, T, seed=1, include_glass=False, **kw)
+    bare2, _ = render_lightfield(spec, cam, T, seed=2, include_glass=False, **kw)
     m = gt.glass_mask[0, 0]
     assert 0.05 < m.mean() < 0.6
     assert set(np.unique(gt.object_id)) == {-1, 0, 1}
@@ -127,7 +113,8 @@ def _trace_sphere_2d(x_img: np.ndarray, centre_z: float, radius: float, ior: flo
     return np.where(inside, x, straight)
 
 
-def test_glass_sphere_displaces_edge_as_snell_predicts():
+@pytest.mark.parametrize("integrator", INTEGRATORS)
+def test_glass_sphere_displaces_edge_as_snell_predicts(integrator):
     import mitsuba as mi
 
     W, H, fx = 160, 9, 400.0
@@ -138,7 +125,7 @@ def test_glass_sphere_displaces_edge_as_snell_predicts():
     scene = mi.load_dict(
         {
             "type": "scene",
-            "integrator": {"type": "path", "max_depth": 8},
+            "integrator": integrator_dict(integrator, max_depth=8),
             "ball": {"type": "sphere", "center": [0, 0, zc], "radius": r,
                 "bsdf": {"type": "dielectric", "int_ior": ior}},
             "edge": {"type": "rectangle", "to_world": mi.ScalarTransform4f(lamp.tolist()),

@@ -15,7 +15,7 @@ import numpy as np
 
 from glassloc_ros.lightfield import LightField, LightFieldCamera
 from glassloc_sim.render.ground_truth import GroundTruth, cast_ground_truth
-from glassloc_sim.render.mitsuba_scene import load_scene_mitsuba, select_variant
+from glassloc_sim.render.mitsuba_scene import DEFAULT_INTEGRATOR, INTEGRATORS, load_scene_mitsuba, select_variant
 from glassloc_sim.scenes.spec import SceneSpec
 
 # Optical frame (x right, y down, z forward) -> Mitsuba camera frame (x left, y up, z forward).
@@ -83,18 +83,20 @@ def render_views(
     max_samples_per_pass: int = 1 << 22,
     progress: Callable[[str], None] | None = None,
     scene=None,
+    integrator: str = DEFAULT_INTEGRATOR,
 ) -> np.ndarray:
     """Render all sub-aperture views: (grid, grid, H, W, 3) float32 linear RGB, exposure-scaled, clipped to [0, 1].
 
     Views whose H * W * spp exceeds ``max_samples_per_pass`` are rendered in several passes of fewer samples
-    (with seeds derived per pass) and averaged, which bounds memory.
+    (with seeds derived per pass) and averaged, which bounds memory. ``integrator`` ("glass" or "path", see
+    :data:`INTEGRATORS`) is used when the scene is built here; a passed ``scene`` keeps its own.
     """
     import mitsuba as mi
 
     T = _check(camera, T_world_cam, spp)
     select_variant()
     if scene is None:
-        scene, _ = load_scene_mitsuba(spec, include_glass=include_glass, max_depth=max_depth)
+        scene, _ = load_scene_mitsuba(spec, include_glass=include_glass, max_depth=max_depth, integrator=integrator)
     g, H, W = camera.grid, camera.height, camera.width
     passes = max(1, int(np.ceil(H * W * spp / max_samples_per_pass)))
     spp_pass = int(np.ceil(spp / passes))
@@ -130,15 +132,20 @@ def render_lightfield(
     stamp_ns: int = 0,
     capture_id: str = "",
     progress: Callable[[str], None] | None = None,
+    integrator: str = DEFAULT_INTEGRATOR,
 ) -> tuple[LightField, GroundTruth | None]:
     """Render a light field of ``spec`` seen by ``camera`` at ``T_world_cam`` (centre optical frame in the world).
 
     Returns the :class:`LightField` (views in [0, 1]) and, when ``ground_truth``, the exact per-view
     :class:`GroundTruth` from ray casting pixel centres. Same arguments give identical arrays.
+    ``integrator``: "glass" (default: shadow rays pass through glass with Fresnel loss, caustics dropped; see
+    ``render/integrator.py``) or "path" (Mitsuba's stock path tracer, caustics included but speckled).
     """
     T = _check(camera, T_world_cam, spp)
+    if integrator not in INTEGRATORS:
+        raise RenderError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
     variant = select_variant()
-    scene, shapes = load_scene_mitsuba(spec, include_glass=include_glass, max_depth=max_depth)
+    scene, shapes = load_scene_mitsuba(spec, include_glass=include_glass, max_depth=max_depth, integrator=integrator)
     t0 = time.monotonic()
     views = render_views(
         spec, camera, T, spp=spp, seed=seed, exposure=exposure, max_depth=max_depth, progress=progress, scene=scene
@@ -147,7 +154,7 @@ def render_lightfield(
     extra = {
         "renderer": "mitsuba",
         "mitsuba_variant": variant,
-        "integrator": "path",
+        "integrator": integrator,
         "max_depth": max_depth,
         "spp": int(spp),
         "seed": int(seed),

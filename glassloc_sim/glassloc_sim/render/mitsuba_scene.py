@@ -19,6 +19,22 @@ ID_NONE = 0
 ID_TABLE = -1
 ID_TRAY = -2
 
+#: Integrator choices: "glass" (default; shadow rays through glass, no caustics, see render/integrator.py) or
+#: "path" (Mitsuba's stock path tracer: caustics included but speckled).
+INTEGRATORS = ("glass", "path")
+DEFAULT_INTEGRATOR = "glass"
+
+
+def integrator_dict(integrator: str = DEFAULT_INTEGRATOR, *, max_depth: int = 16) -> dict:
+    """Mitsuba integrator dict for ``integrator`` in :data:`INTEGRATORS` (no Russian roulette: deterministic depth)."""
+    if integrator == "path":
+        return {"type": "path", "max_depth": int(max_depth), "rr_depth": int(max_depth)}
+    if integrator == "glass":
+        from glassloc_sim.render.integrator import register_glass_integrator
+
+        return {"type": register_glass_integrator(), "max_depth": int(max_depth)}
+    raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
+
 
 @functools.cache
 def select_variant(preferred: str = "") -> str:
@@ -77,12 +93,14 @@ def _transform(T: np.ndarray, v: np.ndarray) -> np.ndarray:
     return v @ T[:3, :3].T + T[:3, 3]
 
 
-def scene_dict(spec: SceneSpec, *, include_glass: bool = True, max_depth: int = 16) -> tuple[dict, list[ShapeInfo]]:
+def scene_dict(
+    spec: SceneSpec, *, include_glass: bool = True, max_depth: int = 16, integrator: str = DEFAULT_INTEGRATOR
+) -> tuple[dict, list[ShapeInfo]]:
     """Mitsuba scene dictionary for ``spec`` and the ShapeInfo of every shape in insertion order."""
     import mitsuba as mi
 
     select_variant()
-    d: dict = {"type": "scene", "integrator": {"type": "path", "max_depth": max_depth, "rr_depth": max_depth}}
+    d: dict = {"type": "scene", "integrator": integrator_dict(integrator, max_depth=max_depth)}
     infos: list[ShapeInfo] = []
     lt = spec.lighting
     if lt.environment > 0:
@@ -131,12 +149,14 @@ def scene_dict(spec: SceneSpec, *, include_glass: bool = True, max_depth: int = 
     return d, infos
 
 
-def load_scene_mitsuba(spec: SceneSpec, *, include_glass: bool = True, max_depth: int = 16):
+def load_scene_mitsuba(
+    spec: SceneSpec, *, include_glass: bool = True, max_depth: int = 16, integrator: str = DEFAULT_INTEGRATOR
+):
     """Build the Mitsuba scene; returns (scene, {registry id of shape: ShapeInfo})."""
     import drjit as dr
     import mitsuba as mi
 
-    d, infos = scene_dict(spec, include_glass=include_glass, max_depth=max_depth)
+    d, infos = scene_dict(spec, include_glass=include_glass, max_depth=max_depth, integrator=integrator)
     scene = mi.load_dict(d, optimize=False)
     by_name = {i.name: i for i in infos}
     table = {}
