@@ -1,0 +1,249 @@
+"""Node ``grasp_detector``: GlassLoc Algorithm 1 (candidates, LeNet scores, particle search) on the latest DLV.
+
+Subscribes ``volume_topic`` (glassloc_msgs/DepthLikelihoodVolume, reliable + transient local like the DLV
+builder's, keeps the latest). Service ``~/detect_grasps`` (glassloc_msgs/DetectGrasps) searches the request's
+volume, or the latest one when the request's has no data; it answers success=false + message for an empty or
+invalid volume, when no model is loaded, or when no grasp scores above ``min_score``. Publishes the result on
+``grasps_topic`` (glassloc_msgs/GraspArray) and gripper outlines coloured by score on ``markers_topic``
+(visualization_msgs/MarkerArray). Parameters: see ``config/grasp_detector.yaml`` and docs/grasp.md.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import Point
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import ColorRGBA, Header
+from visualization_msgs.msg import Marker, MarkerArray
+
+from glassloc_msgs.msg import DepthLikelihoodVolume, Grasp, GraspArray
+from glassloc_msgs.srv import DetectGrasps
+from glassloc_ros.grasp import (
+    CheckpointError,
+    DetectionStatus,
+    DetectorConfig,
+    FeatureConfig,
+    GraspClassifier,
+    GraspDetector,
+    GraspInputError,
+    GripperGeometry,
+    LikelihoodVolume,
+    SearchConfig,
+)
+from glassloc_ros.grasp.detector import SAMPLERS
+from glassloc_ros.grasp.gripper import box_corners
+from glassloc_ros.nodes.conversions import matrix_to_pose, volume_from_msg
+
+VOLUME_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# The 12 edges of a box from its 8 corners in box_corners order (bit 2 = x, bit 1 = y, bit 0 = z).
+BOX_EDGES = [(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1]
+
+
+class GraspDetectorNode(Node):
+    """Thin wrapper: messages -> LikelihoodVolume -> GraspDetector -> GraspArray + markers."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("grasp_detector", **kwargs)
+        p = self.declare_parameter
+        p("model_path", "")
+        p("device", "cpu")
+        p("volume_topic", "depth_likelihood_volume")
+        p("grasps_topic", "grasps")
+        p("markers_topic", "grasp_markers")
+        p("cuboid_size_m", [0.10, 0.06, 0.10])
+        p("cuboid_points", [100, 60, 100])
+        p("image_size", 100)
+        p("particles", 100)
+        p("iterations", 100)
+        p("sigma_t2", 1e-4)
+        p("sigma_r2", 0.03)
+        p("sampler", "mixed")
+        p("workspace_min", [0.0, 0.0, 0.0])
+        p("workspace_max", [0.0, 0.0, 0.0])  # min == max: use the volume's bounds
+        p("table_height_m", math.nan)  # NaN: no table check
+        p("seed", 1234)
+        p("max_grasps", 10)
+        p("min_score", 0.5)
+        p("nms_translation_m", 0.02)
+        p("nms_angle_rad", 0.5)
+        p("chunk", 16)
+        self.add_on_set_parameters_callback(self._validate)
+        self._lock = threading.Lock()
+        self._latest: DepthLikelihoodVolume | None = None
+        self._classifier: GraspClassifier | None = None
+        self._model_error = "no model loaded (set the model_path parameter)"
+        self._load_model()
+        group = MutuallyExclusiveCallbackGroup()
+        self.create_subscription(DepthLikelihoodVolume, self._param("volume_topic"), self._on_volume, VOLUME_QOS)
+        self._grasps_pub = self.create_publisher(GraspArray, self._param("grasps_topic"), LATCHED_QOS)
+        self._markers_pub = self.create_publisher(MarkerArray, self._param("markers_topic"), LATCHED_QOS)
+        self.create_service(DetectGrasps, "~/detect_grasps", self._on_detect, callback_group=group)
+        self.get_logger().info(
+            f"listening on '{self._param('volume_topic')}', serving ~/detect_grasps "
+            f"({self._param('particles')} particles x {self._param('iterations')} iterations, "
+            f"model: {'loaded' if self._classifier else self._model_error})"
+        )
+
+    def _param(self, name: str):
+        return self.get_parameter(name).value
+
+    def _validate(self, params) -> SetParametersResult:
+        for prm in params:
+            if prm.name == "sampler" and prm.value not in SAMPLERS:
+                return SetParametersResult(successful=False, reason=f"sampler must be one of {SAMPLERS}")
+            if prm.name in ("particles", "iterations", "max_grasps", "chunk", "image_size") and prm.value < (
+                0 if prm.name == "iterations" else 1
+            ):
+                return SetParametersResult(successful=False, reason=f"{prm.name} must be positive")
+        return SetParametersResult(successful=True)
+
+    def _feature_config(self) -> FeatureConfig:
+        return FeatureConfig(
+            size_m=tuple(self._param("cuboid_size_m")),
+            points=tuple(self._param("cuboid_points")),
+            image_size=self._param("image_size"),
+        )
+
+    def _load_model(self) -> None:
+        path = self._param("model_path")
+        if not path:
+            return
+        try:
+            clf = GraspClassifier.load(path, device=self._param("device"))
+            wanted = self._feature_config()
+            if clf.feature_config != wanted:
+                raise CheckpointError(
+                    f"model {path} was trained with features {clf.feature_config.to_dict()}, "
+                    f"but the parameters ask for {wanted.to_dict()}"
+                )
+        except (GraspInputError, RuntimeError) as err:
+            self._model_error = f"model not loaded: {err}"
+            self.get_logger().error(self._model_error)
+            return
+        self._classifier = clf
+        self.get_logger().info(f"loaded grasp classifier {path} on {clf.device}")
+
+    def _detector_config(self) -> DetectorConfig:
+        lo, hi = self._param("workspace_min"), self._param("workspace_max")
+        table = self._param("table_height_m")
+        explicit = any(abs(a - b) > 0 for a, b in zip(lo, hi, strict=True))
+        return DetectorConfig(
+            search=SearchConfig(
+                particles=self._param("particles"),
+                iterations=self._param("iterations"),
+                sigma_t2=self._param("sigma_t2"),
+                sigma_r2=self._param("sigma_r2"),
+                min_score=self._param("min_score"),
+                max_grasps=self._param("max_grasps"),
+                nms_translation_m=self._param("nms_translation_m"),
+                nms_angle_rad=self._param("nms_angle_rad"),
+            ),
+            gripper=GripperGeometry(),
+            workspace_min=tuple(lo) if explicit else None,
+            workspace_max=tuple(hi) if explicit else None,
+            table_height_m=None if math.isnan(table) else float(table),
+            sampler=self._param("sampler"),
+            seed=self._param("seed"),
+            chunk=self._param("chunk"),
+        )
+
+    def _on_volume(self, msg: DepthLikelihoodVolume) -> None:
+        with self._lock:
+            self._latest = msg
+        self.get_logger().info(f"received a {msg.size_x}x{msg.size_y}x{msg.size_z} volume ({msg.voxel_size_m} m)")
+
+    def _fail(self, response: DetectGrasps.Response, message: str) -> DetectGrasps.Response:
+        response.success = False
+        response.message = message
+        self.get_logger().error(message)
+        return response
+
+    def _on_detect(self, request: DetectGrasps.Request, response: DetectGrasps.Response) -> DetectGrasps.Response:
+        msg = request.volume
+        if len(msg.data) == 0:
+            with self._lock:
+                msg = self._latest
+            if msg is None:
+                return self._fail(response, "the request has no volume and none has been received yet")
+        if self._classifier is None:
+            return self._fail(response, self._model_error)
+        try:
+            data, T_world_grid, voxel = volume_from_msg(msg)
+            volume = LikelihoodVolume(data, T_world_grid, voxel, msg.header.frame_id or "world")
+            config = self._detector_config()
+        except ValueError as err:  # GraspInputError is a ValueError
+            return self._fail(response, f"invalid volume or parameters: {err}")
+        if float(volume.data.max()) <= 0.0:
+            return self._fail(response, "the volume is empty (all likelihoods are 0)")
+        self.get_logger().info(f"searching grasps in a {volume.shape} volume")
+        last = [-1]
+
+        def progress(k: int, total: int, best: float) -> None:
+            if total and (k * 10) // total != last[0]:
+                last[0] = (k * 10) // total
+                self.get_logger().info(f"particle search {k}/{total}, best score {best:.3f}")
+
+        try:
+            det = GraspDetector(self._classifier, config).detect(
+                volume, max_grasps=request.max_grasps or None, progress=progress
+            )
+        except GraspInputError as err:
+            return self._fail(response, f"grasp detection failed: {err}")
+        header = Header(stamp=msg.header.stamp, frame_id=volume.frame_id)
+        out = GraspArray(header=header)
+        out.grasps = [
+            Grasp(pose=matrix_to_pose(T), width_m=float(w), score=float(s))
+            for T, w, s in zip(det.poses, det.widths_m, det.scores, strict=True)
+        ]
+        self._grasps_pub.publish(out)
+        self._markers_pub.publish(self._markers(header, det.poses, det.scores, config.gripper))
+        response.grasps = out
+        response.success = det.status is DetectionStatus.OK
+        response.message = f"{det.status.value}: {det.reason} ({det.seconds:.1f} s)"
+        (self.get_logger().info if response.success else self.get_logger().warn)(response.message)
+        return response
+
+    def _markers(self, header: Header, poses: np.ndarray, scores: np.ndarray, gripper: GripperGeometry) -> MarkerArray:
+        """One LINE_LIST per grasp: palm and finger box edges, red (score 0) to green (score 1)."""
+        arr = MarkerArray(markers=[Marker(header=header, ns="grasps", action=Marker.DELETEALL)])
+        corners = box_corners(gripper.boxes())
+        for i, (T, s) in enumerate(zip(poses, scores, strict=True)):
+            m = Marker(header=header, ns="grasps", id=i, type=Marker.LINE_LIST, action=Marker.ADD)
+            m.pose.orientation.w = 1.0
+            m.scale.x = 0.003 if i else 0.006
+            m.color = ColorRGBA(r=float(1 - s), g=float(s), b=0.0, a=1.0)
+            for box in corners:
+                world = box @ T[:3, :3].T + T[:3, 3]
+                for a, b in BOX_EDGES:
+                    m.points += [Point(x=float(world[a, 0]), y=float(world[a, 1]), z=float(world[a, 2])),
+                                 Point(x=float(world[b, 0]), y=float(world[b, 1]), z=float(world[b, 2]))]  # fmt: skip
+            arr.markers.append(m)
+        return arr
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = GraspDetectorNode()
+    executor = MultiThreadedExecutor(num_threads=2)
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
