@@ -17,6 +17,7 @@ import numpy as np
 from glassloc_ros.lightfield import LightFieldCamera
 from glassloc_sim.render.ground_truth import gt_path_for
 from glassloc_sim.render.lightfield import render_lightfield
+from glassloc_sim.render.mitsuba_scene import DEFAULT_INTEGRATOR, INTEGRATORS
 from glassloc_sim.render.pictures import write_pictures
 from glassloc_sim.scenes.spec import SceneSpecError, load_scene
 
@@ -70,6 +71,10 @@ def main(argv: list[str] | None = None) -> int:
         help="a viewpoint as eye and target points (world, metres); repeatable. Default: spec viewpoints or two",
     )  # fmt: skip
     ap.add_argument("--no-glass", action="store_true", help="render with the glass objects removed")
+    ap.add_argument(
+        "--integrator", choices=INTEGRATORS, default=DEFAULT_INTEGRATOR,
+        help="glass: shadow rays through glass, no caustics (default); path: Mitsuba's stock path tracer",
+    )  # fmt: skip
     args = ap.parse_args(argv)
     try:
         spec = load_scene(args.spec)
@@ -92,11 +97,12 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.monotonic()
         print(
             f"[{spec.name}] viewpoint {k + 1}/{len(vps)}: {cam.grid}x{cam.grid} views of "
-            f"{cam.width}x{cam.height}, spp {spp}"
+            f"{cam.width}x{cam.height}, spp {spp}, integrator {args.integrator}"
         )
         lf, gt = render_lightfield(
             spec, cam, T, spp=spp, seed=seed + 1000 * k, include_glass=not args.no_glass,
             capture_id=f"{spec.name}_v{k}", progress=lambda m: print(f"  {m}", flush=True),
+            integrator=args.integrator,
         )  # fmt: skip
         path = lf.save(args.out / f"{spec.name}_v{k}.npz")
         gt.save(gt_path_for(path))
