@@ -19,12 +19,10 @@ def _setup():
 
 
 def test_search_converges_to_the_analytic_optimum():
-    scene, centre, ws, rng = _setup()
+    _scene, centre, ws, rng = _setup()
     init = sample_uniform(100, ws, rng=rng)
     start = side_grasp_score(init, centre)
-    res = particle_search(
-        lambda T: side_grasp_score(T, centre), init, ws, config=SearchConfig(iterations=60), rng=rng
-    )
+    res = particle_search(lambda T: side_grasp_score(T, centre), init, ws, config=SearchConfig(iterations=60), rng=rng)
     assert res.status is SearchStatus.OK
     assert start.max() < 0.5  # the uniform start is far from the optimum
     assert res.scores[0] > 0.85
@@ -38,7 +36,7 @@ def test_search_converges_to_the_analytic_optimum():
 
 
 def test_search_is_deterministic_given_the_seed():
-    scene, centre, ws, _ = _setup()
+    _scene, centre, ws, _ = _setup()
     runs = []
     for _ in range(2):
         rng = np.random.default_rng(7)
@@ -57,7 +55,7 @@ def test_search_is_deterministic_given_the_seed():
 
 
 def test_no_candidates_and_no_grasp_are_statuses():
-    _, centre, ws, rng = _setup()
+    _, _centre, ws, rng = _setup()
     empty = particle_search(lambda T: np.ones(len(T)), np.zeros((0, 4, 4)), ws, rng=rng)
     assert empty.status is SearchStatus.NO_CANDIDATES
     init = sample_uniform(20, ws, rng=rng)
@@ -88,5 +86,6 @@ def test_nms_treats_a_half_turn_about_the_approach_as_the_same_grasp():
     T[2, :3, 3] = [0.05, 0, 0]
     dt, ang = grasp_distance(T[0], T)
     np.testing.assert_allclose(ang, 0, atol=1e-7)
+    np.testing.assert_allclose(dt, [0, 0, 0.05], atol=1e-12)
     keep = non_maximum_suppression(T, np.array([0.9, 0.8, 0.7]), translation_m=0.02, angle_rad=0.5, max_keep=10)
     assert keep.tolist() == [0, 2]

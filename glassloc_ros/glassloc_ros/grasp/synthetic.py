@@ -170,9 +170,7 @@ def make_training_set(
                 sample_uniform(per_scene - per_scene * 3 // 4, ws, rng=rng),
             ]
         )
-        lab, _ = label_grasps(
-            T, scene.points, scene.normals, config=LabelConfig(table_height_m=scene.table_height_m)
-        )
+        lab, _ = label_grasps(T, scene.points, scene.normals, config=LabelConfig(table_height_m=scene.table_height_m))
         y = (lab == GraspLabel.SUCCESS).astype(np.int64)
         pos = np.flatnonzero(y == 1)
         neg = np.flatnonzero(y == 0)
