@@ -10,7 +10,7 @@ dlv_builder:
     num_depths: 100
     depth_min_m: 0.0
     depth_max_m: 0.0
-    depth_spacing: inverse   # inverse (uniform disparity) | linear
+    depth_spacing: linear    # linear (uniform depth) | inverse (uniform disparity)
     # Ray difference T = (1 - w) colour + w gradient difference; reflect padding before the FFT (px).
     gradient_weight: 0.5
     pad_px: 8

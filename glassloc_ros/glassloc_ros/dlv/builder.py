@@ -28,7 +28,7 @@ class DLVConfig:
     num_depths: int = 100
     depth_min_m: float = 0.0
     depth_max_m: float = 0.0
-    depth_spacing: str = "inverse"
+    depth_spacing: str = "linear"
     min_auto_depth_m: float = 0.05
     gradient_weight: float = 0.5
     pad_px: int = 8

@@ -11,6 +11,7 @@ specular highlights before and after reflection suppression. Pictures go to ``ou
 
 from __future__ import annotations
 
+import os
 import resource
 import time
 from collections.abc import Callable
@@ -136,8 +137,11 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     from glassloc_sim.render import render_lightfield
     from glassloc_sim.scenes.spec import load_scene
 
-    spec_path = Path(__file__).resolve().parents[3] / "config" / "scenes" / "scene_a.yaml"
-    spec = load_scene(spec_path)
+    roots = [Path(os.environ.get("GLASSLOC_ROOT", ".")), Path.cwd(), Path(__file__).resolve().parents[3]]
+    found = [r / "config/scenes/scene_a.yaml" for r in roots if (r / "config/scenes/scene_a.yaml").is_file()]
+    if not found:
+        raise FileNotFoundError("config/scenes/scene_a.yaml not found (set GLASSLOC_ROOT or run from the repo root)")
+    spec = load_scene(found[0])
     spp = 8 if quick else 16
     lfs, gts = [], []
     for i, e in enumerate(EYES):
