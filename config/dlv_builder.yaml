@@ -24,4 +24,4 @@ dlv_builder:
     memory_budget_mb: 4096
     max_buffered: 8
     light_field_topic: light_field
-    volume_topic: dlv
+    volume_topic: depth_likelihood_volume

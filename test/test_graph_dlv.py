@@ -69,9 +69,9 @@ def test_build_volume_from_request_and_buffer(graph):
         graph.spin_until(lambda until=until: time.monotonic() > until, 5, "a pause")
     assert buffered.success, buffered.message
     assert sorted(buffered.volume.capture_ids) == ["cap0", "cap1"]
-    latched = graph.wait_for_messages("/dlv", DepthLikelihoodVolume, qos=VOLUME_QOS)
+    latched = graph.wait_for_messages("/depth_likelihood_volume", DepthLikelihoodVolume, qos=VOLUME_QOS)
     assert latched[0].size_x == grid.shape[0]
-    mip = graph.wait_for_messages("/dlv/mip_xy", Image, qos=VOLUME_QOS)[0]
+    mip = graph.wait_for_messages("/depth_likelihood_volume/mip_xy", Image, qos=VOLUME_QOS)[0]
     assert (mip.encoding, mip.height, mip.width) == ("mono8", grid.shape[1], grid.shape[0])
     # clear_buffer empties the buffer after a successful build: the next build has zero views.
     assert graph.call(BuildVolume, "/dlv_builder/build_volume", BuildVolume.Request(clear_buffer=True)).success

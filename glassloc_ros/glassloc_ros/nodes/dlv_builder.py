@@ -88,7 +88,7 @@ class DLVBuilder(Node):
         self.declare_parameter("memory_budget_mb", defaults.memory_budget_bytes // 2**20)
         self.declare_parameter("max_buffered", 8)
         self.declare_parameter("light_field_topic", "light_field")
-        self.declare_parameter("volume_topic", "dlv")
+        self.declare_parameter("volume_topic", "depth_likelihood_volume")
         self.add_on_set_parameters_callback(self._validate_parameters)
 
         self._lock = threading.Lock()
