@@ -166,3 +166,32 @@ def test_same_seed_same_arrays_other_seed_differs():
     assert not np.array_equal(a.views, c.views)
     # Views have independent noise: no two views are identical.
     assert not np.array_equal(a.views[0, 0], a.views[0, 1])
+
+
+def test_batched_views_match_one_render_per_view():
+    # Small budgets force several view chunks and sample passes; the expectation must not change.
+    from glassloc_sim.render import render_views
+
+    cam = LightFieldCamera(
+        width=20,
+        height=20,
+        fx=25.0,
+        fy=25.0,
+        cx=9.5,
+        cy=9.5,
+        grid=3,
+        baseline_m=0.03,
+        focal_plane_depth_m=10.0,
+    )
+    T = look_at([0.0, -0.3, 0.3], [0.0, 0.0, 0.06])
+    spec = _one_cup()
+    one = render_views(spec, cam, T, spp=64, seed=1, batch=False)
+    one2 = render_views(spec, cam, T, spp=64, seed=2, batch=False)
+    bat = render_views(spec, cam, T, spp=64, seed=1, max_samples_per_pass=20 * 20 * 4 * 16)
+    bat2 = render_views(spec, cam, T, spp=64, seed=1, max_samples_per_pass=20 * 20 * 4 * 16)
+    np.testing.assert_array_equal(bat, bat2)
+    noise = np.abs(one - one2).mean(axis=(2, 3, 4))
+    diff = np.abs(bat - one).mean(axis=(2, 3, 4))
+    assert np.all(diff < 1.5 * noise), (diff, noise)
+    # Every view keeps its own geometry: a view differs from its neighbour far beyond noise (3 cm baseline).
+    assert np.abs(bat[1, 0] - one[1, 2]).mean() > 2 * noise.max()

@@ -84,12 +84,20 @@ def render_views(
     progress: Callable[[str], None] | None = None,
     scene=None,
     integrator: str = DEFAULT_INTEGRATOR,
+    batch: bool = True,
 ) -> np.ndarray:
     """Render all sub-aperture views: (grid, grid, H, W, 3) float32 linear RGB, exposure-scaled, clipped to [0, 1].
 
-    Views whose H * W * spp exceeds ``max_samples_per_pass`` are rendered in several passes of fewer samples
-    (with seeds derived per pass) and averaged, which bounds memory. ``integrator`` ("glass" or "path", see
-    :data:`INTEGRATORS`) is used when the scene is built here; a passed ``scene`` keeps its own.
+    ``batch=True`` (default): as many views as fit in ``max_samples_per_pass`` samples are rendered by one
+    Mitsuba ``batch`` sensor (one film, the views side by side, each sub-sensor with its own exact pose and
+    principal point), in one or more passes of fewer samples per pixel; seeds per (batch, pass) come from
+    ``seed``. This saves the per-render cost of tracing the integrator (large for the Python ``glass``
+    integrator). ``batch=False``: one render per view with ``view_seed(seed, s, t)`` (the renderer's original
+    behaviour, bit-identical to light fields made before batching). Either way noise is independent between
+    views and pixels, and the same arguments give identical arrays.
+
+    ``integrator`` ("glass" or "path", see :data:`INTEGRATORS`) is used when the scene is built here; a passed
+    ``scene`` keeps its own.
     """
     import mitsuba as mi
 
@@ -98,6 +106,8 @@ def render_views(
     if scene is None:
         scene, _ = load_scene_mitsuba(spec, include_glass=include_glass, max_depth=max_depth, integrator=integrator)
     g, H, W = camera.grid, camera.height, camera.width
+    if batch:
+        return _render_batched(scene, camera, T, spp, seed, exposure, max_samples_per_pass, progress)
     passes = max(1, int(np.ceil(H * W * spp / max_samples_per_pass)))
     spp_pass = int(np.ceil(spp / passes))
     passes = int(np.ceil(spp / spp_pass))
@@ -118,6 +128,49 @@ def render_views(
     return out
 
 
+def _batch_seed(seed: int, chunk: int, k: int) -> int:
+    """Seed of pass ``k`` of view chunk ``chunk`` (a SeedSequence key disjoint from :func:`view_seed`'s)."""
+    return int(np.random.SeedSequence([int(seed), 0xBA7C, int(chunk), int(k)]).generate_state(1)[0])
+
+
+def _render_batched(scene, camera, T, spp, seed, exposure, max_samples_per_pass, progress) -> np.ndarray:
+    """All views through ``batch`` sensors: chunks of views x passes of samples, bounded by max_samples_per_pass."""
+    import mitsuba as mi
+
+    g, H, W = camera.grid, camera.height, camera.width
+    n = g * g
+    per_chunk = int(np.clip(max_samples_per_pass // (H * W), 1, n))
+    passes = int(np.ceil(spp / np.clip(max_samples_per_pass // (per_chunk * H * W), 1, spp)))
+    spp_pass = int(np.ceil(spp / passes))  # equal passes (the last may be smaller only when spp is odd-sized)
+    out = np.zeros((g, g, H, W, 3), dtype=np.float32)
+    t0 = time.monotonic()
+    for c, first in enumerate(range(0, n, per_chunk)):
+        idx = list(range(first, min(first + per_chunk, n)))
+        d = {
+            "type": "batch",
+            "film": {"type": "hdrfilm", "width": W * len(idx), "height": H, "rfilter": {"type": "box"}},
+            "sampler": {"type": "independent", "sample_count": spp_pass},
+        }
+        for k, i in enumerate(idx):
+            sub = view_sensor_dict(camera, T, i // g, i % g, spp=spp_pass)
+            del sub["sampler"]
+            d[f"view_{k:03d}"] = sub
+        sensor = mi.load_dict(d)
+        acc = np.zeros((H, W * len(idx), 3), dtype=np.float64)
+        done = 0
+        for p in range(passes):
+            k_spp = min(spp_pass, spp - done)
+            img = mi.render(scene, sensor=sensor, seed=_batch_seed(seed, c, p), spp=k_spp)
+            acc += np.asarray(img, dtype=np.float64)[..., :3] * k_spp
+            done += k_spp
+        views = (acc / done).reshape(H, len(idx), W, 3).transpose(1, 0, 2, 3)
+        for k, i in enumerate(idx):
+            out[i // g, i % g] = np.clip(views[k] * exposure, 0.0, 1.0)
+        if progress is not None:
+            progress(f"view {idx[-1] + 1}/{n} ({time.monotonic() - t0:.1f} s)")
+    return out
+
+
 def render_lightfield(
     spec: SceneSpec,
     camera: LightFieldCamera,
@@ -133,6 +186,7 @@ def render_lightfield(
     capture_id: str = "",
     progress: Callable[[str], None] | None = None,
     integrator: str = DEFAULT_INTEGRATOR,
+    batch: bool = True,
 ) -> tuple[LightField, GroundTruth | None]:
     """Render a light field of ``spec`` seen by ``camera`` at ``T_world_cam`` (centre optical frame in the world).
 
@@ -140,6 +194,8 @@ def render_lightfield(
     :class:`GroundTruth` from ray casting pixel centres. Same arguments give identical arrays.
     ``integrator``: "glass" (default: shadow rays pass through glass with Fresnel loss, caustics dropped; see
     ``render/integrator.py``) or "path" (Mitsuba's stock path tracer, caustics included but speckled).
+    ``batch``: render views together through Mitsuba ``batch`` sensors (default) or one by one; see
+    :func:`render_views`.
     """
     T = _check(camera, T_world_cam, spp)
     if integrator not in INTEGRATORS:
@@ -148,14 +204,16 @@ def render_lightfield(
     scene, shapes = load_scene_mitsuba(spec, include_glass=include_glass, max_depth=max_depth, integrator=integrator)
     t0 = time.monotonic()
     views = render_views(
-        spec, camera, T, spp=spp, seed=seed, exposure=exposure, max_depth=max_depth, progress=progress, scene=scene
-    )
+        spec, camera, T, spp=spp, seed=seed, exposure=exposure, max_depth=max_depth, progress=progress, scene=scene,
+        batch=batch,
+    )  # fmt: skip
     seconds = time.monotonic() - t0
     extra = {
         "renderer": "mitsuba",
         "mitsuba_variant": variant,
         "integrator": integrator,
         "max_depth": max_depth,
+        "batched_views": bool(batch),
         "spp": int(spp),
         "seed": int(seed),
         "exposure": float(exposure),
