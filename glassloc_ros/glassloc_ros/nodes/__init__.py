@@ -1,1 +1,29 @@
 """Thin rclpy nodes: convert messages to core types, call the core, convert back."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.node import Node
+
+
+def run_node(make_node: Callable[[], Node], args: list[str] | None = None, *, threads: int = 1) -> None:
+    """The Jazzy ``main()`` pattern shared by every node: init, spin, clean shutdown on Ctrl-C or SIGTERM.
+
+    ``threads > 1`` spins a MultiThreadedExecutor, for nodes whose long service calls must not block their
+    subscriptions or a stop request (use a ReentrantCallbackGroup in the node for that).
+    """
+    rclpy.init(args=args)
+    node = make_node()
+    executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()

@@ -14,11 +14,9 @@ import math
 import threading
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import Point
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import ColorRGBA, Header
@@ -40,6 +38,7 @@ from glassloc_ros.grasp import (
 )
 from glassloc_ros.grasp.detector import SAMPLERS
 from glassloc_ros.grasp.gripper import box_corners
+from glassloc_ros.nodes import run_node
 from glassloc_ros.nodes.conversions import matrix_to_pose, volume_from_msg
 
 VOLUME_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -231,18 +230,7 @@ class GraspDetectorNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = GraspDetectorNode()
-    executor = MultiThreadedExecutor(num_threads=2)
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(GraspDetectorNode, args, threads=2)
 
 
 if __name__ == "__main__":

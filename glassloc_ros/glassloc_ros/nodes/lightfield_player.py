@@ -12,9 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import rclpy
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -22,6 +20,7 @@ from glassloc_msgs.msg import LightField as LightFieldMsg
 from glassloc_msgs.srv import Capture
 from glassloc_ros.lightfield import LightField
 from glassloc_ros.lightfield.lightfield import LightFieldFormatError
+from glassloc_ros.nodes import run_node
 from glassloc_ros.nodes.conversions import lightfield_to_msg
 
 ENCODINGS = ("rgb8", "rgb16", "32FC3")
@@ -99,15 +98,7 @@ class LightFieldPlayer(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = LightFieldPlayer()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(LightFieldPlayer, args)
 
 
 if __name__ == "__main__":
