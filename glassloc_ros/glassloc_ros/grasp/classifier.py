@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import os
 import pickle
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from glassloc_ros.fileio import atomic_write
 from glassloc_ros.grasp.errors import CheckpointError, GraspInputError
 from glassloc_ros.grasp.features import NUM_CHANNELS, FeatureConfig
 
@@ -162,14 +162,7 @@ class GraspClassifier:
             (pt, lambda f: torch.save(self.model.state_dict(), f)),
             (pt.with_suffix(".json"), lambda f: f.write(json.dumps(meta, indent=2).encode())),
         ):
-            fd, tmp = tempfile.mkstemp(dir=pt.parent, prefix=f".{target.name}.", suffix=".tmp")
-            try:
-                with os.fdopen(fd, "wb") as f:
-                    write(f)
-                os.replace(tmp, target)
-            except BaseException:
-                Path(tmp).unlink(missing_ok=True)
-                raise
+            atomic_write(target, write)
         return pt
 
     @classmethod
