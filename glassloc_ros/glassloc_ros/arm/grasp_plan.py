@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -41,7 +42,9 @@ class GraspPlanConfig:
     open_margin_m: float = 0.02  # open this much wider than the grasp width
     gripper_force_n: float = 40.0
     collision_check_dt: float = 0.04
-    hover_height_m: float = 0.15  # free moves that collide go up by this much, across, and down
+    hover_height_m: float = 0.15  # last resort for colliding free moves: up by this much, across, and down
+    hover_heights_m: tuple[float, ...] = (0.08, 0.16)  # colliding free moves: via this far above the goal
+    carried_bottom_trim_m: float = 0.004  # carried object's model starts this far above its bottom (see below)
     ik_restarts: int = 30
     dt: float = 0.01
 
@@ -130,14 +133,22 @@ class GraspPlanner:
             return None, GraspPlan(GraspPlanStatus.COLLISION, reason=f"{name}: collision at {hit}", failed_stage=name)
         return Stage(name, "arm", res.trajectory), None
 
+    def _fail(self, status: GraspPlanStatus, name: str, why: str) -> GraspPlan:
+        return GraspPlan(status, reason=f"{name}: {why}", failed_stage=name)
+
     def move_to(
         self, name: str, q_start: np.ndarray, T_goal: np.ndarray, *, frame: str, finger: float, rng=None
     ) -> tuple[Stage | None, np.ndarray | None, GraspPlan | None]:
         """Collision-free move of ``frame`` to ``T_goal``: a joint-space Ruckig move, else via hover poses.
 
-        First a direct joint-space move to an IK solution (seeded at ``q_start``, restarts); if its path
-        collides, the move goes up to ``hover_height_m`` above both ends: straight up, joint move across,
-        straight down. Returns (stage, final q, failure).
+        Tried in order, each fully validated and collision-checked:
+
+        1. a direct joint-space move to an IK solution (seeded at ``q_start``, random restarts);
+        2. a joint move to a pose ``h`` (each of ``hover_heights_m``) straight above the goal, then straight
+           down; the line is solved backwards from the goal solution, so it ends exactly there;
+        3. straight up from the start to ``hover_height_m`` above both ends, across, straight down.
+
+        Returns (stage, final q, failure); the failure of the direct move is reported, with the others'.
         """
         q_start = self.clamp_start(q_start)
         ik = self.kin.solve_ik(
@@ -150,66 +161,103 @@ class GraspPlanner:
         stage, fail = self._finish(name, res, finger)
         if fail is None or fail.status is not GraspPlanStatus.COLLISION:
             return stage, ik.q, fail
-        # Via hover poses above the start and the goal.
+        notes = []
+        # (2) joint move to above the goal, then straight down to the goal solution.
+        for h in self.config.hover_heights_m:
+            T_above = T_goal.copy()
+            T_above[2, 3] += h
+            Q, f_q = self.line_into(f"{name} (down {h * 100:.0f} cm)", ik.q, T_above, frame=frame, finger=finger)
+            if f_q is not None:
+                notes.append(f_q.reason)
+                continue
+            across, f_a = self._finish(
+                f"{name} (to {h * 100:.0f} cm above)", plan_chain([q_start, Q[0]], self.limits, dt=self.config.dt),
+                finger,
+            )  # fmt: skip
+            if f_a is not None:
+                notes.append(f_a.reason)
+                continue
+            down, f_d, _ = self._line_stage(f"{name} (down)", Q, T_above, T_goal, frame=frame, finger=finger)
+            if f_d is not None:
+                notes.append(f_d.reason)
+                continue
+            return Stage(name, "arm", across.trajectory.then(down.trajectory)), Q[-1], None
+        # (3) straight up, across at hover height, straight down.
         h = self.config.hover_height_m
         T_start = self.kin.frame_pose(q_start, frame, finger=finger)
         T_up = T_start.copy()
         T_up[2, 3] = max(T_up[2, 3], T_goal[2, 3]) + h
         T_above = T_goal.copy()
         T_above[2, 3] = T_up[2, 3]
-        # (a) joint move to above the goal, then straight down.
-        ik_a = self.kin.solve_ik(T_above, frame=frame, q_seed=q_start, rng=rng, restarts=self.config.ik_restarts)
-        if ik_a.success:
-            across, f_a = self._finish(f"{name} (to hover)", plan_chain([q_start, ik_a.q], self.limits), finger)
-            if f_a is None:
-                down, q_d, f_d, _ = self.line_to(f"{name} (down)", ik_a.q, T_goal, frame=frame, finger=finger)
-                if f_d is None:
-                    return Stage(name, "arm", across.trajectory.then(down.trajectory)), q_d, None
-        # (b) straight up, across, straight down.
         up, q1, f1, _ = self.line_to(f"{name} (up)", q_start, T_up, frame=frame, finger=finger)
         if f1:
+            fail.reason = "; ".join([fail.reason, *notes, f1.reason])
             return None, None, fail
         # Across at hover height: a Cartesian line keeps the arm near the workspace; else a joint move.
         across, q2, f2, _ = self.line_to(f"{name} (across)", q1, T_above, frame=frame, finger=finger)
         if f2:
             ik2 = self.kin.solve_ik(T_above, frame=frame, q_seed=q1, rng=rng, restarts=self.config.ik_restarts)
             if not ik2.success:
-                return None, None, f2
+                fail.reason = "; ".join([fail.reason, *notes, f2.reason])
+                return None, None, fail
             q2 = ik2.q
             across, f2 = self._finish(f"{name} (across)", plan_chain([q1, q2], self.limits, dt=self.config.dt), finger)
             if f2:
-                return None, None, f2
+                fail.reason = "; ".join([fail.reason, *notes, f2.reason])
+                return None, None, fail
         down, q3, f3, _ = self.line_to(f"{name} (down)", q2, T_goal, frame=frame, finger=finger)
         if f3:
-            return None, None, f3
+            fail.reason = "; ".join([fail.reason, *notes, f3.reason])
+            return None, None, fail
         traj = up.trajectory.then(across.trajectory).then(down.trajectory)
         return Stage(name, "arm", traj), q3, None
+
+    def _line_waypoints(
+        self, name: str, q_start: np.ndarray, T_goal: np.ndarray, *, frame: str, finger: float
+    ) -> tuple[np.ndarray | None, GraspPlan | None]:
+        """(n + 1, 8) IK solutions along the straight line from ``q_start``'s pose to ``T_goal``, each seeded
+        with the previous one (no restarts: a continuous path, no configuration flips)."""
+        T0 = self.kin.frame_pose(q_start, frame, finger=finger)
+        dist = float(np.linalg.norm(T_goal[:3, 3] - T0[:3, 3]))
+        n = max(1, math.ceil(dist / self.config.line_step_m))
+        qs = [np.asarray(q_start, dtype=np.float64)]
+        for k, T in enumerate(_interp_poses(T0, T_goal, n)[1:], start=1):
+            ik = self.kin.solve_ik(T, frame=frame, q_seed=qs[-1], restarts=0, check_collision=False, finger=finger)
+            if not ik.success or np.max(np.abs(ik.q - qs[-1])) > 0.5:
+                why = ik.reason if not ik.success else "the arm would flip configuration"
+                return None, self._fail(GraspPlanStatus.UNREACHABLE, name, f"line point {k}/{n}: {why}")
+            qs.append(ik.q)
+        return np.array(qs), None
 
     def line_to(
         self, name: str, q_start: np.ndarray, T_goal: np.ndarray, *, frame: str, finger: float
     ) -> tuple[Stage | None, np.ndarray | None, GraspPlan | None, float]:
         """Straight Cartesian line of ``frame`` from its current pose to ``T_goal``."""
-        cfg = self.config
         T0 = self.kin.frame_pose(q_start, frame, finger=finger)
+        Q, fail = self._line_waypoints(name, q_start, T_goal, frame=frame, finger=finger)
+        if fail is not None:
+            return None, None, fail, 0.0
+        stage, fail, dev = self._line_stage(name, Q, T0, T_goal, frame=frame, finger=finger)
+        if fail is not None:
+            return None, None, fail, dev
+        return stage, Q[-1], None, dev
+
+    def line_into(
+        self, name: str, q_goal: np.ndarray, T_from: np.ndarray, *, frame: str, finger: float
+    ) -> tuple[np.ndarray | None, GraspPlan | None]:
+        """Waypoints of a straight line from ``T_from`` that ends exactly at the configuration ``q_goal``
+        (solved backwards from ``q_goal``); (n + 1, 8) from the ``T_from`` end."""
+        Q, fail = self._line_waypoints(name, q_goal, T_from, frame=frame, finger=finger)
+        return (None, fail) if fail is not None else (Q[::-1], None)
+
+    def _line_stage(
+        self, name: str, Q: np.ndarray, T0: np.ndarray, T_goal: np.ndarray, *, frame: str, finger: float
+    ) -> tuple[Stage | None, GraspPlan | None, float]:
+        """Chain line waypoints ``Q`` with through-velocities; validate, collision-check, measure deviation."""
+        cfg = self.config
+        n = len(Q) - 1
         dist = float(np.linalg.norm(T_goal[:3, 3] - T0[:3, 3]))
-        n = max(1, math.ceil(dist / cfg.line_step_m))
-        poses = _interp_poses(T0, T_goal, n)
-        qs = [np.asarray(q_start, dtype=np.float64)]
-        for k, T in enumerate(poses[1:], start=1):
-            ik = self.kin.solve_ik(T, frame=frame, q_seed=qs[-1], restarts=0, check_collision=False, finger=finger)
-            if not ik.success or np.max(np.abs(ik.q - qs[-1])) > 0.5:
-                why = ik.reason if not ik.success else "the arm would flip configuration"
-                return (
-                    None,
-                    None,
-                    GraspPlan(
-                        GraspPlanStatus.UNREACHABLE, reason=f"{name}: line point {k}/{n}: {why}", failed_stage=name
-                    ),
-                    0.0,
-                )
-            qs.append(ik.q)
-        Q = np.array(qs)
-        step_t = (dist / n) / cfg.line_speed_mps
+        step_t = max(dist / n, 1e-4) / cfg.line_speed_mps
         V = np.zeros_like(Q)
         V[1:-1] = (Q[2:] - Q[:-2]) / (2 * step_t)
         V = np.clip(V, -0.8 * self.limits.velocity, 0.8 * self.limits.velocity)
@@ -225,7 +273,7 @@ class GraspPlanner:
             res = plan_chain(Q, self.limits, dt=cfg.dt)  # stop at every waypoint: slower but never overshoots
         stage, fail = self._finish(name, res, finger)
         if fail is not None:
-            return None, None, fail, 0.0
+            return None, fail, 0.0
         # Deviation of the frame origin from the straight segment.
         p0, p1 = T0[:3, 3], T_goal[:3, 3]
         d = p1 - p0
@@ -236,73 +284,89 @@ class GraspPlanner:
             s = np.clip((p - p0) @ d / L2, 0.0, 1.0)
             dev = max(dev, float(np.linalg.norm(p - (p0 + s * d))))
         if dev > cfg.max_line_deviation_m:
-            return (
-                None,
-                None,
-                GraspPlan(
-                    GraspPlanStatus.LIMITS,
-                    reason=f"{name}: straight line deviates {dev * 1000:.1f} mm "
-                    f"(> {cfg.max_line_deviation_m * 1000:.0f})",
-                    failed_stage=name,
-                ),
-                dev,
-            )
-        return stage, Q[-1], None, dev
+            why = f"straight line deviates {dev * 1000:.1f} mm (> {cfg.max_line_deviation_m * 1000:.0f})"
+            return None, self._fail(GraspPlanStatus.LIMITS, name, why), dev
+        return stage, None, dev
 
     # ---------------------------------------------------------------------------------------------- plans
+    def carried_model(self, target: Obstacle, T_base_grasp: np.ndarray) -> Obstacle:
+        """The target as a carried object in ``grasp_link`` (for :meth:`FetchKinematics.attach`).
+
+        Its bottom is trimmed by ``carried_bottom_trim_m`` so that its resting contact with the support at
+        lift-off is not a collision (the lift is a straight vertical line away from the support); everything
+        else of the shape is kept.
+        """
+        T = np.linalg.inv(T_base_grasp) @ np.asarray(target.T_base_obj)
+        trim = self.config.carried_bottom_trim_m
+        if target.kind == "sphere" or trim <= 0:
+            return Obstacle(f"carried_{target.name}", target.kind, target.size, T)
+        axis = 2  # cylinders along their z; boxes: trim along the shape's axis closest to world vertical
+        if target.kind == "box":
+            axis = int(np.argmax(np.abs(np.asarray(target.T_base_obj)[2, :3])))
+        size = list(target.size)
+        k = 1 if target.kind == "cylinder" else axis
+        if size[k] <= 2 * trim:
+            return Obstacle(f"carried_{target.name}", target.kind, target.size, T)
+        size[k] -= trim
+        up = np.asarray(target.T_base_obj)[:3, axis] * np.sign(np.asarray(target.T_base_obj)[2, axis] or 1.0)
+        T_obj = np.asarray(target.T_base_obj).copy()
+        T_obj[:3, 3] += up * trim / 2
+        return Obstacle(f"carried_{target.name}", target.kind, tuple(size), np.linalg.inv(T_base_grasp) @ T_obj)
+
     def plan_pick_place(
         self,
         q_current: np.ndarray,
         T_base_grasp: np.ndarray,
-        T_base_place: np.ndarray,
+        T_base_place: np.ndarray | Sequence[np.ndarray],
         *,
         width_m: float,
         rng: np.random.Generator | None = None,
         target: Obstacle | None = None,
     ) -> GraspPlan:
-        """Full pick-and-place plan for a ``grasp_link`` pose and a release pose (both base_link).
+        """Full pick-and-place plan for a ``grasp_link`` pose and release pose(s) (all base_link).
 
-        Stages: open, pregrasp, approach, close, lift, transfer, place, release, retreat. A parallel-jaw grasp
-        is symmetric under a half turn about its approach axis; when the grasp as given fails, the flipped one
-        (and the correspondingly flipped release pose) is tried, and the first failure is reported if both do.
+        Stages: open, pregrasp, approach, close, lift, transfer, place, release, retreat.
+
+        ``T_base_place`` is one (4, 4) release pose or a sequence of candidates in order of preference (e.g.
+        :func:`glassloc_ros.arm.place.tray_place_candidates`); the first that plans is used. ``target`` (the
+        object to pick, base_link, if known) is an obstacle for the move to the pre-grasp and is carried by the
+        gripper (attached to the collision model) from the lift to the release. A parallel-jaw grasp is
+        symmetric under a half turn about its approach axis; when the grasp as given fails, the flipped one (and
+        correspondingly flipped release poses) is tried, and both failures are reported if both fail.
         """
-        first = self._plan_pick_place(q_current, T_base_grasp, T_base_place, width_m=width_m, rng=rng, target=target)
+        places = [np.asarray(T_base_place, dtype=np.float64)] if np.ndim(T_base_place) == 2 else list(T_base_place)
+        if not places:
+            raise ArmInputError("at least one place pose is needed")
+        places = [check_pose(P, "place pose") for P in places]
+        first = self._plan_pick_place(q_current, T_base_grasp, places, width_m=width_m, rng=rng, target=target)
         if first.success:
             return first
         flip = np.diag([1.0, -1.0, -1.0, 1.0])
-        second = self._plan_pick_place(q_current, T_base_grasp @ flip, T_base_place @ flip, width_m=width_m, rng=rng)
+        second = self._plan_pick_place(
+            q_current, T_base_grasp @ flip, [P @ flip for P in places], width_m=width_m, rng=rng, target=target
+        )
         if second.success:
             return second
         first.reason = f"{first.reason}; flipped grasp: {second.reason}"
         return first
 
-    def _plan_pick_place(
-        self,
-        q_current: np.ndarray,
-        T_base_grasp: np.ndarray,
-        T_base_place: np.ndarray,
-        *,
-        width_m: float,
-        rng: np.random.Generator | None = None,
-        target: Obstacle | None = None,
-    ) -> GraspPlan:
-        """One orientation of :meth:`plan_pick_place`. ``target`` (the object to pick, if known) is an obstacle
-        for the move to the pre-grasp only; the approach and everything after may touch it."""
+    def _plan_pick_place(self, q_current, T_base_grasp, places, *, width_m, rng, target) -> GraspPlan:
+        """One orientation of :meth:`plan_pick_place`; restores the kinematics' scene afterwards."""
         scene = list(self.kin.obstacles)
+        attached = self.kin.attached
         try:
-            if target is not None:
-                self.kin.set_obstacles([*scene, target])
-            return self._plan_stages(q_current, T_base_grasp, T_base_place, width_m=width_m, rng=rng, scene=scene)
+            return self._plan_stages(q_current, T_base_grasp, places, width_m=width_m, rng=rng, target=target)
         finally:
             self.kin.set_obstacles(scene)
+            self.kin.attach(attached)
 
-    def _plan_stages(self, q_current, T_base_grasp, T_base_place, *, width_m, rng, scene) -> GraspPlan:
+    def _plan_stages(self, q_current, T_base_grasp, places, *, width_m, rng, target) -> GraspPlan:
         q_current = self.clamp_start(q_current)
         T_base_grasp = check_pose(T_base_grasp, "grasp pose")
-        T_base_place = check_pose(T_base_place, "place pose")
         if not (math.isfinite(width_m) and 0 < width_m <= 2 * FINGER_MAX_M):
             raise ArmInputError(f"grasp width must be in (0, {2 * FINGER_MAX_M}] m, got {width_m}")
         cfg = self.config
+        scene = list(self.kin.obstacles)
         open_w = min(width_m + cfg.open_margin_m, 2 * FINGER_MAX_M)
         f_open = open_w / 2
         f_closed = width_m / 2 * 0.8
@@ -311,45 +375,77 @@ class GraspPlanner:
         T_pre[:3, 3] -= cfg.pregrasp_distance_m * approach
         T_lift = T_base_grasp.copy()
         T_lift[2, 3] += cfg.lift_height_m
-        T_preplace = T_base_place.copy()
-        T_preplace[2, 3] += cfg.lift_height_m
-        T_retreat = T_base_place.copy()
-        T_retreat[:3, 3] -= cfg.retreat_distance_m * T_base_place[:3, 0]
 
         stages: list[Stage] = [Stage("open", "gripper", gripper_width_m=open_w, gripper_force_n=cfg.gripper_force_n)]
         dev_max = 0.0
+        self.kin.attach(None)
+        if target is not None:  # the target is an obstacle until the fingers go around it
+            self.kin.set_obstacles([*scene, target])
         stage, q, fail = self.move_to("pregrasp", q_current, T_pre, frame="grasp_link", finger=f_open, rng=rng)
         if fail:
             return fail
         stages.append(stage)
         self.kin.set_obstacles(scene)  # from here on the fingers may touch the target
-        for name, T_goal, finger, before in (
-            ("approach", T_base_grasp, f_open, None),
-            ("lift", T_lift, f_closed, "close"),
-        ):
-            if before == "close":
-                stages.append(
-                    Stage(
-                        "close", "gripper", gripper_width_m=0.0, gripper_force_n=cfg.gripper_force_n, expect_object=True
-                    )
-                )
-            stage, q, fail, dev = self.line_to(name, q, T_goal, frame="grasp_link", finger=finger)
-            if fail:
-                return fail
-            stages.append(stage)
-            dev_max = max(dev_max, dev)
-        stage, q, fail = self.move_to("transfer", q, T_preplace, frame="grasp_link", finger=f_closed, rng=rng)
-        if fail:
-            return fail
-        stages.append(stage)
-        stage, q, fail, dev = self.line_to("place", q, T_base_place, frame="grasp_link", finger=f_closed)
+        stage, q, fail, dev = self.line_to("approach", q, T_base_grasp, frame="grasp_link", finger=f_open)
         if fail:
             return fail
         stages.append(stage)
         dev_max = max(dev_max, dev)
-        stages.append(Stage("release", "gripper", gripper_width_m=open_w, gripper_force_n=cfg.gripper_force_n))
-        stage, q, fail, dev = self.line_to("retreat", q, T_retreat, frame="grasp_link", finger=f_open)
+        stages.append(
+            Stage("close", "gripper", gripper_width_m=0.0, gripper_force_n=cfg.gripper_force_n, expect_object=True)
+        )
+        if target is not None:
+            self.kin.attach(self.carried_model(target, T_base_grasp))
+        stage, q, fail, dev = self.line_to("lift", q, T_lift, frame="grasp_link", finger=f_closed)
         if fail:
             return fail
         stages.append(stage)
-        return GraspPlan(GraspPlanStatus.SUCCESS, stages, max_line_deviation_m=max(dev_max, dev))
+        dev_max = max(dev_max, dev)
+        q_lifted = q
+        fails = []
+        for k, T_place in enumerate(places):
+            tail = self._plan_place(q_lifted, T_place, f_open=f_open, f_closed=f_closed, open_w=open_w, rng=rng)
+            if isinstance(tail, GraspPlan):
+                fails.append(tail)
+                continue
+            self.kin.attach(None)
+            place_stages, dev = tail
+            return GraspPlan(
+                GraspPlanStatus.SUCCESS,
+                [*stages, *place_stages],
+                reason=f"place candidate {k + 1}/{len(places)}",
+                max_line_deviation_m=max(dev_max, dev),
+            )
+        worst = fails[0]
+        if len(fails) > 1:
+            worst.reason = f"all {len(fails)} place poses failed, first: {worst.reason}; last: {fails[-1].reason}"
+        return worst
+
+    def _plan_place(self, q, T_base_place, *, f_open, f_closed, open_w, rng) -> tuple[list[Stage], float] | GraspPlan:
+        """Transfer (carrying whatever is attached), straight place, release, straight retreat."""
+        cfg = self.config
+        T_preplace = T_base_place.copy()
+        T_preplace[2, 3] += cfg.lift_height_m
+        T_retreat = T_base_place.copy()
+        T_retreat[:3, 3] -= cfg.retreat_distance_m * T_base_place[:3, 0]
+        carried = self.kin.attached
+        try:
+            # Cheap reachability screen of the release pose before planning the transfer.
+            ik = self.kin.solve_ik(T_base_place, q_seed=q, rng=rng, restarts=cfg.ik_restarts, finger=f_closed)
+            if not ik.success:
+                st = GraspPlanStatus.COLLISION if ik.status.value == "collision" else GraspPlanStatus.UNREACHABLE
+                return self._fail(st, "place", ik.reason)
+            s_transfer, q, fail = self.move_to("transfer", q, T_preplace, frame="grasp_link", finger=f_closed, rng=rng)
+            if fail:
+                return fail
+            s_place, q, fail, dev = self.line_to("place", q, T_base_place, frame="grasp_link", finger=f_closed)
+            if fail:
+                return fail
+            self.kin.attach(None)  # released: the object stays where it was put
+            s_retreat, q, fail, dev2 = self.line_to("retreat", q, T_retreat, frame="grasp_link", finger=f_open)
+            if fail:
+                return fail
+        finally:
+            self.kin.attach(carried)
+        release = Stage("release", "gripper", gripper_width_m=open_w, gripper_force_n=cfg.gripper_force_n)
+        return [s_transfer, s_place, release, s_retreat], max(dev, dev2)

@@ -146,6 +146,8 @@ class FetchKinematics:
         self._obstacle_ids: dict[str, int] = {}
         self._self_collision = self_collision
         self.obstacles: list[Obstacle] = []
+        self.attached: Obstacle | None = None
+        self._attached_id: int | None = None
         self._rebuild_pairs()
 
     # ----------------------------------------------------------------------------------------------- joints
@@ -196,25 +198,48 @@ class FetchKinematics:
         names = [o.name for o in obstacles]
         if len(set(names)) != len(names):
             raise ArmInputError(f"obstacle names must be unique, got {names}")
+        self.obstacles = obstacles
+        self._rebuild_geometry()
+
+    def attach(self, obj: Obstacle | None) -> None:
+        """Attach a carried object to the gripper (``obj.T_base_obj`` is read as ``T_grasp_obj``, the shape's
+        centre in ``grasp_link``); None detaches it.
+
+        The attached shape is checked against every obstacle and against the base, torso and upper arm, not
+        against the hand that holds it (fingers, palm, wrist roll link, camera).
+        """
+        self.attached = obj
+        self._rebuild_geometry()
+
+    def _shape(self, o: Obstacle):
         import coal
 
-        # Rebuild the geometry model from the robot part, then append the obstacles to the universe joint.
+        if o.kind == "box":
+            return coal.Box(*map(float, o.size))
+        if o.kind == "cylinder":
+            return coal.Cylinder(float(o.size[0]), float(o.size[1]))
+        return coal.Sphere(float(o.size[0]))
+
+    def _rebuild_geometry(self) -> None:
+        # Rebuild the geometry model from the robot part, then append the obstacles to the universe joint and
+        # the carried object to the joint that moves grasp_link.
         keep = pin.GeometryModel()
         for i, o in enumerate(self.geom_model.geometryObjects):
             if i in self._robot_geoms.values():
                 keep.addGeometryObject(o)
         self.geom_model = keep
         self._obstacle_ids = {}
-        for o in obstacles:
-            if o.kind == "box":
-                shape = coal.Box(*map(float, o.size))
-            elif o.kind == "cylinder":
-                shape = coal.Cylinder(float(o.size[0]), float(o.size[1]))
-            else:
-                shape = coal.Sphere(float(o.size[0]))
-            go = pin.GeometryObject(f"obstacle:{o.name}", 0, 0, pin.SE3(np.asarray(o.T_base_obj)), shape)
+        for o in self.obstacles:
+            go = pin.GeometryObject(f"obstacle:{o.name}", 0, 0, pin.SE3(np.asarray(o.T_base_obj)), self._shape(o))
             self._obstacle_ids[o.name] = self.geom_model.addGeometryObject(go)
-        self.obstacles = obstacles
+        self._attached_id = None
+        if self.attached is not None:
+            f = self.model.frames[self.model.getFrameId("grasp_link")]
+            placement = f.placement * pin.SE3(np.asarray(self.attached.T_base_obj))
+            go = pin.GeometryObject(
+                f"attached:{self.attached.name}", f.parentJoint, f.parentFrame, placement, self._shape(self.attached)
+            )
+            self._attached_id = self.geom_model.addGeometryObject(go)
         self._rebuild_pairs()
 
     _FIXED_LINKS = ("base_link_0", "torso_fixed_link_0")
@@ -229,12 +254,27 @@ class FetchKinematics:
         "lf_camera_link_0",
     )
 
+    #: Links that hold a carried object (never checked against it).
+    _HAND = (
+        "wrist_roll_link_0",
+        "gripper_link_0",
+        "l_gripper_finger_link_0",
+        "r_gripper_finger_link_0",
+        "lf_camera_link_0",
+    )
+
     def _rebuild_pairs(self) -> None:
         self.geom_model.removeAllCollisionPairs()
         moving = [i for n, i in self._robot_geoms.items() if n not in self._FIXED_LINKS]
         for oid in self._obstacle_ids.values():
             for rid in moving:
                 self.geom_model.addCollisionPair(pin.CollisionPair(rid, oid))
+            if self._attached_id is not None:
+                self.geom_model.addCollisionPair(pin.CollisionPair(self._attached_id, oid))
+        if self._attached_id is not None:
+            for n, rid in self._robot_geoms.items():
+                if n not in self._HAND:
+                    self.geom_model.addCollisionPair(pin.CollisionPair(rid, self._attached_id))
         if self._self_collision:
             body = [self._robot_geoms[n] for n in (*self._FIXED_LINKS, "torso_lift_link_0")]
             for d in self._DISTAL:

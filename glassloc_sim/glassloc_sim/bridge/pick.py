@@ -8,33 +8,71 @@ with. (The flat spoon gets a top-down grasp across its handle.)
 
 from __future__ import annotations
 
+import dataclasses
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from glassloc_ros.arm.execution import ExecResult, ExecStatus, execute_plan
-from glassloc_ros.arm.grasp_plan import GraspPlanner
+from glassloc_ros.arm.grasp_plan import GraspPlanConfig, GraspPlanner
 from glassloc_ros.arm.kinematics import FetchKinematics, Obstacle
+from glassloc_ros.arm.place import tray_place_candidates
 from glassloc_ros.arm.trajectory import TrajectoryLimits
 from glassloc_sim.bridge.robot import SimRobot
 from glassloc_sim.bridge.sim import FetchSim
-from glassloc_sim.glassware import OBJECT_NAMES, make_object
+from glassloc_sim.glassware import OBJECT_NAMES, Tray, make_object
 
 PALM_SETBACK_M = 0.03  # pad centre to palm front (gripper_link x), see the URDF shapes
 
 
-def scene_obstacles(sim: FetchSim) -> list[Obstacle]:
-    """Table top slab and tray (as its bounding box floor) in base_link, for the planner's collision check."""
+def scene_obstacles(sim: FetchSim, *, exclude: Sequence[str] = ()) -> list[Obstacle]:
+    """The planner's collision scene in base_link: table top slab, the tray's five boxes and every object in
+    the simulation except those in ``exclude`` (each as its bounding shape, see :func:`object_obstacle`)."""
     Tbw = np.linalg.inv(sim.T_world_base)
     T = Tbw @ sim.table_top_T
     T[:3, 3] = (T @ np.array([0, 0, -0.015, 1.0]))[:3]
     obs = [Obstacle("table", "box", (sim.table_size[0], sim.table_size[1], 0.03), T)]
     if sim.tray_T is not None:
-        Tt = Tbw @ sim.tray_T
-        Tt[:3, 3] = (Tt @ np.array([0, 0, 0.003, 1.0]))[:3]
-        obs.append(Obstacle("tray_floor", "box", (sim.tray_size[0], sim.tray_size[1], 0.006), Tt))
+        for k, (size, centre) in enumerate(Tray(size=tuple(sim.tray_size)).boxes()):
+            Tt = Tbw @ sim.tray_T
+            Tt[:3, 3] = (Tt @ np.append(centre, 1.0))[:3]
+            obs.append(Obstacle(f"tray_{k}", "box", tuple(map(float, size)), Tt))
+    poses = sim.object_poses()
+    for key in sim.objects:
+        if key not in exclude:
+            obs.append(object_obstacle(object_name(key), Tbw @ poses[key], key=key))
     return obs
+
+
+def object_name(key: str) -> str:
+    """Glassware name of a simulation object key such as ``tall_cup_2``."""
+    return max((n for n in OBJECT_NAMES if key.startswith(n)), key=len, default=key)
+
+
+def object_obstacle(name: str, T_base_obj: np.ndarray, *, key: str = "target") -> Obstacle:
+    """Bounding shape of glassware ``name`` at ``T_base_obj`` (base_link): a cylinder for upright objects of
+    revolution (the largest radius, the object's height), else the box bounding its vertices with z vertical
+    and x along the object's x axis (so the box's bottom is the object's real lowest point even when it lies
+    tilted, as the spoon does)."""
+    V = make_object(name).vertices
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    T = np.asarray(T_base_obj, dtype=np.float64).copy()
+    round_ = abs((hi[0] - lo[0]) - (hi[1] - lo[1])) < 2e-3 and np.allclose((hi[:2] + lo[:2]) / 2, 0.0, atol=1e-3)
+    if round_ and T[2, 2] > np.cos(np.radians(5.0)):
+        r = float(np.linalg.norm(V[:, :2], axis=1).max())
+        T[:3, 3] = (T @ np.array([0.0, 0.0, (lo[2] + hi[2]) / 2, 1.0]))[:3]
+        return Obstacle(key, "cylinder", (r, float(hi[2] - lo[2])), T)
+    pts = (T[:3, :3] @ V.T).T + T[:3, 3]
+    yaw = float(np.arctan2(T[1, 0], T[0, 0]))
+    R = np.array([[np.cos(yaw), -np.sin(yaw), 0.0], [np.sin(yaw), np.cos(yaw), 0.0], [0.0, 0.0, 1.0]])
+    local = pts @ R  # R^T p for each point
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    B = np.eye(4)
+    B[:3, :3] = R
+    B[:3, 3] = R @ ((lo + hi) / 2)
+    return Obstacle(key, "box", tuple(float(v) for v in np.maximum(hi - lo, 1e-3)), B)
 
 
 def ground_truth_grasp(name: str, T_base_obj: np.ndarray) -> tuple[np.ndarray, float, Obstacle]:
@@ -46,18 +84,26 @@ def ground_truth_grasp(name: str, T_base_obj: np.ndarray) -> tuple[np.ndarray, f
     base_pts = (T_base_obj[:3, :3] @ V.T).T + T_base_obj[:3, 3]
     centre = np.array([*base_pts[:, :2].mean(axis=0), 0.0])
     bottom = base_pts[:, 2].min()
-    if h < 0.03:  # flat (spoon): top-down, fingers across the object's narrow axis
+    if h < 0.03:  # flat (spoon): top-down across its widest section (the bowl: most of the mass, and a rim
+        # whose sides are vertical where the pads touch; the 7 mm handle is too thin to hold)
         xy = base_pts[:, :2] - centre[:2]
         _, _, Vt = np.linalg.svd(xy - xy.mean(axis=0), full_matrices=False)
         long_axis = np.array([*Vt[0], 0.0])
         narrow = np.cross([0, 0, 1.0], long_axis)
-        width = float(np.ptp(xy @ narrow[:2])) + 0.004
+        s_long, s_narrow = xy @ long_axis[:2], xy @ narrow[:2]
+        bins = np.floor((s_long - s_long.min()) / 0.005).astype(int)
+        widths = np.array([np.ptp(s_narrow[bins == b]) if np.any(bins == b) else 0.0 for b in range(bins.max() + 1)])
+        b = int(np.argmax(widths))
+        sel = bins == b
+        mid_narrow = 0.5 * (s_narrow[sel].min() + s_narrow[sel].max())
+        centre = centre + float(s_long[sel].mean()) * long_axis + mid_narrow * narrow
+        width = float(widths[b]) + 0.004
         G = np.eye(4)
         G[:3, 0] = [0, 0, -1.0]
         G[:3, 2] = narrow
         G[:3, 1] = np.cross(G[:3, 2], G[:3, 0])
         G[:3, 3] = [centre[0], centre[1], bottom + PALM_SETBACK_M + 0.002]  # pad tips 2 mm above the table
-        return G, min(width, 0.1), Obstacle("target", "cylinder", (float(np.abs(xy).max()), h), _at(centre, bottom, h))
+        return G, min(width, 0.1), object_obstacle(name, T_base_obj)
     # Grasp height: mid-height, but at least 6 cm above the table so the wrist clears it; approach pitched
     # 15 deg down from horizontal, from the robot's side.
     zg_rel = max(0.5 * h, min(h - 0.015, 0.06))
@@ -74,14 +120,7 @@ def ground_truth_grasp(name: str, T_base_obj: np.ndarray) -> tuple[np.ndarray, f
     G[:3, 2] = np.cross([0, 0, 1.0], horiz)  # fingers close horizontally
     G[:3, 1] = np.cross(G[:3, 2], G[:3, 0])  # about -z: the camera side up
     G[:3, 3] = np.array([centre[0], centre[1], bottom + zg_rel]) - d * horiz
-    r_max = float(np.linalg.norm(V[:, :2], axis=1).max())
-    return G, float(min(chord, 0.1)), Obstacle("target", "cylinder", (r_max, h), _at(centre, bottom, h))
-
-
-def _at(centre, bottom, h) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, 3] = [centre[0], centre[1], bottom + h / 2]
-    return T
+    return G, float(min(chord, 0.1)), object_obstacle(name, T_base_obj)
 
 
 @dataclass
@@ -92,6 +131,7 @@ class PickOutcome:
     cycle_s: float  # simulated time from first motion to retreat done
     execution: ExecResult | None
     final_position_base: np.ndarray
+    plan_note: str = ""  # which place candidate was used
 
 
 def in_tray(sim: FetchSim, T_world_obj: np.ndarray) -> bool:
@@ -102,14 +142,40 @@ def in_tray(sim: FetchSim, T_world_obj: np.ndarray) -> bool:
     return bool(abs(p[0]) < sx / 2 and abs(p[1]) < sy / 2 and -0.01 < p[2] < 0.25)
 
 
+#: Gripper force (N per finger) for flat thin-walled objects: pybullet's convex pieces of the 2.5 mm spoon are
+#: squeezed through by 40 N (the default); 15 N holds the 6 g spoon.
+FLAT_GRIPPER_FORCE_N = 15.0
+
+#: Tilts (degrees) allowed when releasing a flat object held from above (see glassloc_ros.arm.place).
+FLAT_PLACE_TILTS_DEG = (0.0, 30.0, 45.0, 60.0, 75.0)
+
+
 def place_pose(sim: FetchSim, T_base_grasp: np.ndarray, T_base_obj: np.ndarray, *, drop_m: float = 0.01) -> np.ndarray:
-    """Release pose over the tray centre that keeps the grasp's height above the object's bottom."""
+    """Release pose over the tray centre that keeps the grasp's height above the object's bottom (the
+    simplest candidate; :func:`place_candidates` is what picks use)."""
     Tbw = np.linalg.inv(sim.T_world_base)
     tray = Tbw @ sim.tray_T
     P = T_base_grasp.copy()
     P[:2, 3] = tray[:2, 3]
     P[2, 3] = tray[2, 3] + 0.006 + (T_base_grasp[2, 3] - T_base_obj[2, 3]) + drop_m
     return P
+
+
+def place_candidates(
+    sim: FetchSim, name: str, T_base_grasp: np.ndarray, T_base_obj: np.ndarray, *, drop_m: float = 0.01
+) -> list[np.ndarray]:
+    """Reachable-first release poses over the simulation's tray for object ``name`` held by ``T_base_grasp``
+    (its mesh gives the footprint and the release height); flat objects may be released tilted."""
+    Tbw = np.linalg.inv(sim.T_world_base)
+    obj = make_object(name)
+    V = obj.vertices[:: max(1, len(obj.vertices) // 400)]
+    pts_base = (T_base_obj[:3, :3] @ V.T).T + T_base_obj[:3, 3]
+    G_inv = np.linalg.inv(T_base_grasp)
+    pts_grasp = (G_inv[:3, :3] @ pts_base.T).T + G_inv[:3, 3]
+    tilts = FLAT_PLACE_TILTS_DEG if obj.height < 0.03 else (0.0,)
+    return tray_place_candidates(
+        T_base_grasp, Tbw @ sim.tray_T, sim.tray_size, pts_grasp, wall_m=Tray().wall, drop_m=drop_m, tilts_deg=tilts
+    )
 
 
 def run_pick(
@@ -119,21 +185,33 @@ def run_pick(
     kin: FetchKinematics | None = None,
     limits: TrajectoryLimits | None = None,
     rng: np.random.Generator | None = None,
+    config: GraspPlanConfig | None = None,
 ) -> PickOutcome:
-    """Pick object ``key`` with its ground-truth grasp and place it on the tray, from the arm's current state."""
+    """Pick object ``key`` with its ground-truth grasp and place it on the tray, from the arm's current state.
+
+    The collision scene is the table, the tray and every other object in the simulation (ground-truth
+    poses); the target is an obstacle until the approach and is carried (attached) from the lift to the
+    release.
+    """
     kin = kin or FetchKinematics()
     limits = limits or TrajectoryLimits.fetch()
-    kin.set_obstacles(scene_obstacles(sim))
+    if key not in sim.objects:
+        raise KeyError(f"no object {key!r} in the simulation; have {sorted(sim.objects)}")
+    kin.set_obstacles(scene_obstacles(sim, exclude=(key,)))
+    kin.attach(None)
     Tbw = np.linalg.inv(sim.T_world_base)
-    name = max((n for n in OBJECT_NAMES if key.startswith(n)), key=len, default=key)
+    name = object_name(key)
     T_obj = Tbw @ sim.object_poses()[key]
-    obj = make_object(name)
-    T_bottom = T_obj.copy()
-    T_bottom[2, 3] = ((T_obj[:3, :3] @ obj.vertices.T).T + T_obj[:3, 3])[:, 2].min()
     G, width, target = ground_truth_grasp(name, T_obj)
-    P = place_pose(sim, G, T_bottom)
+    places = place_candidates(sim, name, G, T_obj)
+    if not places:
+        return PickOutcome(False, f"{name} does not fit in the tray", 0.0, 0.0, None, T_obj[:3, 3])
+    config = config or GraspPlanConfig()
+    if make_object(name).height < 0.03:
+        config = dataclasses.replace(config, gripper_force_n=min(config.gripper_force_n, FLAT_GRIPPER_FORCE_N))
     t0 = time.perf_counter()
-    plan = GraspPlanner(kin, limits).plan_pick_place(sim.arm_positions(), G, P, width_m=width, rng=rng, target=target)
+    planner = GraspPlanner(kin, limits, config)
+    plan = planner.plan_pick_place(sim.arm_positions(), G, places, width_m=width, rng=rng, target=target)
     plan_s = time.perf_counter() - t0
     if not plan.success:
         return PickOutcome(False, f"planning: {plan.reason}", plan_s, 0.0, None, T_obj[:3, 3])
@@ -144,7 +222,18 @@ def run_pick(
     T_end = sim.object_poses()[key]
     ok = res.success and in_tray(sim, T_end)
     why = "" if ok else (res.reason or "object not in the tray")
-    return PickOutcome(ok, why, plan_s, cycle, res, (Tbw @ T_end)[:3, 3])
+    return PickOutcome(ok, why, plan_s, cycle, res, (Tbw @ T_end)[:3, 3], plan.reason)
 
 
-__all__ = ["ExecStatus", "PickOutcome", "ground_truth_grasp", "in_tray", "place_pose", "run_pick", "scene_obstacles"]
+__all__ = [
+    "ExecStatus",
+    "PickOutcome",
+    "ground_truth_grasp",
+    "in_tray",
+    "object_name",
+    "object_obstacle",
+    "place_candidates",
+    "place_pose",
+    "run_pick",
+    "scene_obstacles",
+]
