@@ -98,3 +98,33 @@ def test_glass_integrator_is_deterministic_and_rejects_unknown_names():
     assert a.extra["integrator"] == "glass"  # the default
     with pytest.raises(RenderError, match="integrator"):
         render_lightfield(spec, cam, T, spp=1, integrator="bdpt")
+
+
+def test_variance_reduction_keeps_the_expectation_and_lowers_noise():
+    import mitsuba as mi
+
+    from glassloc_sim.render.integrator import register_glass_integrator
+    from glassloc_sim.render.lightfield import view_sensor_dict
+    from glassloc_sim.render.mitsuba_scene import scene_dict
+
+    cam = LightFieldCamera(width=20, height=20, fx=40.0, fy=40.0, cx=9.5, cy=9.5, grid=1)
+    T = look_at([0.0, -0.25, 0.25], [0.0, 0.0, 0.04])
+    spec = _table([ObjectSpec("tall_cup", Pose((0.0, 0.0, 1e-4)), 1)])
+    spec.__post_init__()
+
+    def render(on: bool, spp: int, seed: int) -> np.ndarray:
+        d, _ = scene_dict(spec)
+        d["integrator"] = {
+            "type": register_glass_integrator(), "max_depth": 12,
+            "sample_all_emitters": on, "split_reflection": on,
+        }  # fmt: skip
+        sensor = mi.load_dict(view_sensor_dict(cam, T, 0, 0, spp=spp))
+        return np.asarray(mi.render(mi.load_dict(d, optimize=False), sensor=sensor, seed=seed))[..., :3]
+
+    on_ref, off_ref, off_ref2 = render(True, 512, 1), render(False, 512, 2), render(False, 512, 3)
+    ref_noise = np.abs(off_ref - off_ref2).mean()
+    assert np.abs(on_ref - off_ref).mean() < 1.3 * ref_noise
+    assert abs(on_ref.mean() - off_ref.mean()) < 0.2 * ref_noise
+    rmse_on = np.sqrt(((render(True, 8, 4) - on_ref) ** 2).mean())
+    rmse_off = np.sqrt(((render(False, 8, 4) - off_ref) ** 2).mean())
+    assert rmse_on < 0.9 * rmse_off, (rmse_on, rmse_off)

@@ -14,6 +14,14 @@ every cup is speckled even at spp 64. This integrator changes the transport *aft
   any chain of specular bounces are added fully. So everything the camera sees *through* or *in* the glass
   (refraction of the background, Fresnel reflections, highlights of the lamp) is physically traced.
 
+Two unbiased variance reductions (integrator properties, both on by default):
+
+- ``sample_all_emitters``: every emitter (sky and lamp) gets its own shadow ray at each non-specular vertex,
+  instead of one emitter chosen at random (MIS then uses each emitter's own pdf);
+- ``split_reflection``: on camera chains, at each glass surface the emitter seen in the mirror direction is
+  added with its exact Fresnel weight ``F``, and the sampled reflection ray skips that same emitter hit (the
+  stock tracer picks reflection with probability F, so lamp highlights in glass are fireflies at low spp).
+
 What it leaves out (deliberately, so name it when you interpret pictures):
 
 - caustics: light focused or deflected by glass onto diffuse surfaces (light through glass arrives straight, with
@@ -70,6 +78,9 @@ def _register(variant: str) -> str:
             super().__init__(props)
             self.max_depth = int(props.get("max_depth", 16))
             self.max_crossings = int(props.get("max_glass_crossings", 24))
+            # Variance reduction (both unbiased; off = plain one-emitter, Fresnel-choice path tracing):
+            self.all_emitters = bool(props.get("sample_all_emitters", True))
+            self.split_reflection = bool(props.get("split_reflection", True))
 
         @dr.syntax
         def shadow_transmittance(self, scene, si, ds, active):
@@ -93,6 +104,14 @@ def _register(variant: str) -> str:
                 active &= ~exhausted
             return tr
 
+        def add_direct(self, scene, ctx, si, bsdf, ds_em, em_w, beta, L, active):
+            """L + beta * MIS * BSDF * emitter weight * through-glass transmittance of one emitter sample."""
+            active = active & (ds_em.pdf != 0.0)
+            tr = self.shadow_transmittance(scene, si, ds_em, active)
+            bsdf_val, bsdf_pdf = bsdf.eval_pdf(ctx, si, si.to_local(ds_em.d), active)
+            mis_em = dr.select(ds_em.delta, 1.0, _mis_weight(ds_em.pdf, bsdf_pdf))
+            return dr.select(active, L + beta * mis_em * bsdf_val * em_w * tr, L)
+
         @dr.syntax
         def sample(self, scene, sampler, ray, medium=None, active=True):
             ctx = mi.BSDFContext()
@@ -107,6 +126,8 @@ def _register(variant: str) -> str:
             si_prev = dr.zeros(mi.SurfaceInteraction3f)
             bsdf_pdf_prev = mi.Float(1.0)
             bsdf_delta_prev = mi.Bool(True)
+            skip_em = mi.Bool(False)  # this ray's emitter hit was already counted by the reflection split
+            emitters = scene.emitters() if self.all_emitters else []
             while active:
                 si = scene.ray_intersect(ray, mi.RayFlags.All, True, active)
                 bsdf = si.bsdf(ray)
@@ -117,9 +138,14 @@ def _register(variant: str) -> str:
                 # Emission seen by this ray (area lamp, or the sky when nothing is hit), MIS against the
                 # emitter sample taken at the previous non-specular vertex.
                 ds = mi.DirectionSample3f(scene, si, si_prev)
-                em_pdf = scene.pdf_emitter_direction(si_prev, ds, vertex & ~bsdf_delta_prev)
+                em_on = vertex & ~bsdf_delta_prev
+                if dr.hint(self.all_emitters, mode="scalar"):
+                    em_pdf = ds.emitter.pdf_direction(si_prev, ds, em_on)  # every emitter is sampled
+                else:
+                    em_pdf = scene.pdf_emitter_direction(si_prev, ds, em_on)  # one emitter chosen at random
                 mis = dr.select(bsdf_delta_prev, 1.0, _mis_weight(bsdf_pdf_prev, em_pdf))
-                L = dr.select(vertex, L + beta * mis * ds.emitter.eval(si, vertex), L)
+                add_em = vertex & ~skip_em
+                L = dr.select(add_em, L + beta * mis * ds.emitter.eval(si, add_em), L)
 
                 # Straight crossing of glass after a non-specular vertex.
                 beta = dr.select(cross, beta * glass_transmittance(si, bsdf, cross), beta)
@@ -128,16 +154,30 @@ def _register(variant: str) -> str:
                 # A real scattering vertex: emitter sampling with the through-glass shadow ray, then BSDF sampling.
                 go_on = vertex & si.is_valid() & (depth + 1 < self.max_depth)
                 active_em = go_on & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
-                ds_em, em_w = scene.sample_emitter_direction(si, sampler.next_2d(), False, active_em)
-                active_em &= ds_em.pdf != 0.0
-                tr = self.shadow_transmittance(scene, si, ds_em, active_em)
-                bsdf_val, bsdf_pdf = bsdf.eval_pdf(ctx, si, si.to_local(ds_em.d), active_em)
-                mis_em = dr.select(ds_em.delta, 1.0, _mis_weight(ds_em.pdf, bsdf_pdf))
-                L = dr.select(active_em, L + beta * mis_em * bsdf_val * em_w * tr, L)
+                if dr.hint(self.all_emitters, mode="scalar"):
+                    for emitter in emitters:
+                        ds_em, em_w = emitter.sample_direction(si, sampler.next_2d(), active_em)
+                        L = self.add_direct(scene, ctx, si, bsdf, ds_em, em_w, beta, L, active_em)
+                else:
+                    ds_em, em_w = scene.sample_emitter_direction(si, sampler.next_2d(), False, active_em)
+                    L = self.add_direct(scene, ctx, si, bsdf, ds_em, em_w, beta, L, active_em)
+
+                # Reflection split on camera chains: the emitter seen in the mirror direction of a glass surface
+                # is added with its exact Fresnel weight F (no Bernoulli choice); the sampled reflection ray then
+                # skips that same emitter hit. Unbiased; removes the fireflies of lamp highlights in glass.
+                split = go_on & glass & ~scattered
+                if dr.hint(self.split_reflection, mode="scalar"):
+                    F = 1.0 - glass_transmittance(si, bsdf, split)
+                    probe = si.spawn_ray(si.to_world(mi.reflect(si.wi)))
+                    psi = scene.ray_intersect(probe, mi.RayFlags.All, True, split)
+                    Le_r = psi.emitter(scene, split).eval(psi, split)
+                    L = dr.select(split, L + beta * F * Le_r, L)
 
                 bs, bsdf_w = bsdf.sample(ctx, si, sampler.next_1d(), sampler.next_2d(), go_on)
                 beta = dr.select(go_on, beta * bsdf_w, beta)
                 delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+                reflected = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Reflection)
+                skip_em = split & reflected & self.split_reflection
                 d_next = dr.select(cross, ray.d, si.to_world(bs.wo))
                 ray = si.spawn_ray(d_next)
                 si_prev = dr.select(go_on, si, si_prev)
