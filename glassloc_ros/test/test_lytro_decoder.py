@@ -92,3 +92,26 @@ def test_bad_inputs_raise_typed_errors(decoded):
     other = lenslet.LensletGeometry.for_camera(LightFieldCamera(width=32, height=32, fx=100.0, fy=100.0))
     with pytest.raises(DecodeError):
         lenslet.render_raw(plane_lightfield(CAM, depth_m=0.4), other)
+
+
+@pytest.mark.parametrize("views", ["kept", "all"])
+def test_fast_decoder_equals_the_reference_formulation(views):
+    """The planned decoder (parity planes, blocked gather, separable bicubic) computes the reference's values.
+
+    An odd-sized sensor with noise exercises the padding of the parity planes and every lens-edge rule.
+    """
+    cam = LightFieldCamera(width=24, height=20, fx=80.0, fy=80.0, cx=11.5, cy=9.5, baseline_m=1e-3)
+    geom = lenslet.LensletGeometry.for_camera(cam, rotation_rad=2e-3, origin_x=5.1, origin_y=5.4, sensor_width=321)
+    white = lenslet.white_image(geom)
+    raw = lenslet.render_raw(
+        plane_lightfield(lenslet.extended_camera(cam), depth_m=0.3), geom, white=white, noise_std=0.01,
+        rng=np.random.default_rng(1234),
+    )  # fmt: skip
+    w12 = lenslet.quantise(white, geom)
+    grid = decoder.calibrate_white(w12, pitch_px=geom.pitch_px, rotation_rad=0.0, origin_hint=(5.0, 5.0))
+    dec = decoder.LensletDecoder(w12, geom, grid, views=views)
+    fast, ref = dec.decode(raw), dec.decode_reference(raw)
+    n = 7 if views == "kept" else 9
+    assert fast.shape == ref.shape == (n, n, 28, 32, 3)
+    assert float(ref.max()) > 0.5  # not a trivially empty decode
+    np.testing.assert_allclose(fast, ref, rtol=0, atol=2e-6)

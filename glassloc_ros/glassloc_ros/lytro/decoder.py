@@ -169,15 +169,16 @@ def lens_labels(grid: LensGrid, shape: tuple[int, int]) -> tuple[np.ndarray, np.
     return i, j, (i + 8) * 65536 + (j + 8)
 
 
-class _DemosaicPlan:
-    """Precomputed lens-aware bilinear demosaicing of a devignetted Bayer raw.
+class _ReferenceDemosaic:
+    """Lens-aware bilinear demosaicing of a devignetted Bayer raw: the straightforward (slow) formulation.
 
     Devignetting before demosaicing keeps the interpolation weights of neighbouring pixels (which are
     neighbouring sub-apertures) symmetric; dividing afterwards would bias every view toward the brighter lens
     centre, i.e. shift it by a fraction of its disparity. The bilinear kernel is applied as a normalised
     convolution that only takes pixels under the same lens whose white response is above ``floor`` of the
     maximum: a neighbouring lens's pixel sees another scene point (crosstalk), the gaps hold no signal.
-    Everything but the raw values is fixed by the white image and lens grid, so it is computed once.
+    :class:`_FastDemosaic` computes the same values from precomputed per-pixel weights; this one is kept as
+    the readable definition it is tested against.
     """
 
     _OFFSETS = tuple((dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1))
@@ -232,6 +233,86 @@ class _DemosaicPlan:
         return out
 
 
+class _FastDemosaic:
+    """The same lens-aware demosaicing as :class:`_ReferenceDemosaic`, planned for speed (profiled).
+
+    The raw is split once into its four Bayer parity planes (contiguous, zero-padded by one pixel). Each
+    output parity plane and channel is a sum of at most four shifted planes times a precomputed per-pixel
+    weight ``kernel weight x same-lens-and-valid x 1 / normaliser``, so a capture costs about 30 multiply-adds
+    over quarter-size planes and no full-size masks or temporaries. The result is stored parity-major,
+    ``(4, H/2, W/2, 3)`` (plane ``2 py + px`` holds pixels ``[py::2, px::2]``), which the slicing plan indexes
+    directly; a sensor of odd size is padded with an invalid row/column.
+    """
+
+    def __init__(self, ref: _ReferenceDemosaic) -> None:
+        H, W = ref.shape
+        self.shape = (H, W)
+        self.black_level = ref.black_level
+        He, We = H + H % 2, W + W % 2
+        self.Hq, self.Wq = Hq, Wq = He // 2, We // 2
+        inv_white = np.zeros((He, We), np.float32)
+        inv_white[:H, :W] = ref.inv_white
+        self.inv_white = [np.ascontiguousarray(inv_white[py::2, px::2]) for py in (0, 1) for px in (0, 1)]
+
+        def plane(a: np.ndarray, py: int, px: int) -> np.ndarray:
+            full = np.zeros((He, We), np.float32)
+            full[:H, :W] = a
+            return np.ascontiguousarray(full[py::2, px::2])
+
+        # taps[q][c]: list of (source plane, row start, col start, weight plane or None for a plain copy).
+        self.taps: list[list[list[tuple[int, int, int, np.ndarray | None]]]] = []
+        for py in (0, 1):
+            for px in (0, 1):
+                per_c = []
+                for c in range(3):
+                    inv_den = plane(ref.inv_den[:, :, c], py, px)
+                    taps = []
+                    for o, wk in ref.taps[(py, px, c)]:
+                        dy, dx = ref._OFFSETS[o]
+                        src = ((py + dy) % 2) * 2 + (px + dx) % 2
+                        wgt = wk * plane(ref.usable[o].astype(np.float32), py, px) * inv_den
+                        # The own-colour centre tap is 1 at valid pixels and 0 elsewhere, where the ratio is
+                        # 0 anyway: a copy.
+                        centre = (dy, dx) == (0, 0) and np.array_equal(wgt, (self.inv_white[src] > 0).astype(wgt.dtype))
+                        taps.append((src, 1 + (py + dy) // 2, 1 + (px + dx) // 2, None if centre else wgt))
+                    per_c.append(taps)
+                self.taps.append(per_c)
+        self._planes = np.zeros((4, Hq + 2, Wq + 2), np.float32)
+        self._tmp = np.empty((Hq, Wq), np.float32)
+        self._acc = np.empty((Hq, Wq), np.float32)
+
+    def __call__(self, raw: np.ndarray) -> np.ndarray:
+        """(H, W) uint16 raw -> (4, H/2, W/2, 3) float32 devignetted RGB, parity-major."""
+        H, W = self.shape
+        Hq, Wq = self.Hq, self.Wq
+        planes, tmp, acc = self._planes, self._tmp, self._acc
+        for q in range(4):
+            py, px = divmod(q, 2)
+            sub = raw[py::2, px::2]
+            dst = planes[q, 1 : 1 + sub.shape[0], 1 : 1 + sub.shape[1]]
+            np.subtract(sub, np.float32(self.black_level), out=dst, dtype=np.float32)
+            np.multiply(dst, self.inv_white[q][: sub.shape[0], : sub.shape[1]], out=dst)
+        out = np.empty((4, Hq, Wq, 3), np.float32)
+        for q in range(4):
+            for c in range(3):
+                first = True
+                for src, r0, c0, wgt in self.taps[q][c]:
+                    view = planes[src, r0 : r0 + Hq, c0 : c0 + Wq]
+                    if wgt is None:
+                        if first:
+                            acc[...] = view
+                        else:
+                            np.add(acc, view, out=acc)
+                    elif first:
+                        np.multiply(view, wgt, out=acc)
+                    else:
+                        np.multiply(view, wgt, out=tmp)
+                        np.add(acc, tmp, out=acc)
+                    first = False
+                out[q, :, :, c] = acc
+        return out
+
+
 def _remap_rows(img: np.ndarray, xpos: np.ndarray) -> np.ndarray:
     """Resample every row of (N, W, 3) at columns ``xpos`` (bicubic, edge replicate), in chunks OpenCV accepts."""
     out = np.empty((img.shape[0], len(xpos), img.shape[2]), np.float32)
@@ -242,6 +323,23 @@ def _remap_rows(img: np.ndarray, xpos: np.ndarray) -> np.ndarray:
         my = np.broadcast_to(np.arange(part.shape[0], dtype=np.float32)[:, None], mx.shape).copy()
         out[k : k + step] = cv2.remap(part, mx, my, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
     return out
+
+
+_BLOCK = 8  # hexagonal rows per gather block (even: row parity = parity within the block)
+
+
+def _cubic_weights(frac: np.ndarray) -> np.ndarray:
+    """(N,) fractions -> (N, 4) OpenCV bicubic weights (A = -0.75) of taps floor - 1 .. floor + 2.
+
+    The fraction is first rounded to 1/32 px as ``cv2.remap`` does (INTER_TAB_SIZE), so the separable 4-tap
+    passes reproduce the 2-D remap of the reference path (which spends 16 taps on a 1-D interpolation).
+    """
+    x = np.rint(np.asarray(frac, np.float64) * 32) / 32
+    A = -0.75
+    c0 = ((A * (x + 1) - 5 * A) * (x + 1) + 8 * A) * (x + 1) - 4 * A
+    c1 = ((A + 2) * x - (A + 3)) * x * x + 1
+    c2 = ((A + 2) * (1 - x) - (A + 3)) * (1 - x) * (1 - x) + 1
+    return np.stack([c0, c1, c2, 1 - c0 - c1 - c2], axis=-1)
 
 
 class LensletDecoder:
@@ -259,6 +357,13 @@ class LensletDecoder:
         Decode only the inner ``keep`` x ``keep`` sub-apertures (the outer ring is discarded anyway) or all.
     keep : int
         Views kept per axis.
+
+    Notes
+    -----
+    :meth:`decode` runs the planned fast path (parity-plane demosaicing, one blocked row gather per bilinear
+    tap, separable 4-tap bicubic passes); :meth:`decode_reference` runs the straightforward formulation of the
+    same steps (full-size masks, 2-D ``cv2.remap``), against which the fast path is tested (equal to float
+    rounding).
     """
 
     def __init__(
@@ -278,37 +383,93 @@ class LensletDecoder:
         self.view_index = np.arange(e, n - e)  # decoded view indices along each axis
         self.extra = e
         _, _, self.labels = lens_labels(grid, shape)
-        self._demosaic = _DemosaicPlan(white, self.labels, black_level=geom.black_level)
+        # The reference plan's full-size masks (about 0.25 GB at full size) are only kept by decode_reference.
+        self._demosaic = _FastDemosaic(_ReferenceDemosaic(white, self.labels, black_level=geom.black_level))
+        self._reference: _ReferenceDemosaic | None = None
         # Slice plan: sub-aperture (s, t) of lens (i, j) lies at centre - R(th) ((t - a), (s - a)) * step.
-        rows = np.arange(geom.lens_rows)
+        # Hexagonal rows are processed in blocks of _BLOCK rows: the samples are gathered block by block
+        # (B, s, t, rows, C), so each pass over the 49 views reads only a few MB of the demosaiced image
+        # (an (s, t)-major order re-reads the whole image per view and was 4x slower, measured); the
+        # horizontal pass writes them out view-major.
+        R = geom.lens_rows
+        Rp = -(-R // _BLOCK) * _BLOCK
+        rows = np.arange(Rp)  # rows beyond R: padding, never read by the vertical pass
         cols = np.arange(-1, geom.decoded_width + 1)  # odd rows need the lens left of u = 0
         ii, jj = np.meshgrid(rows, cols, indexing="ij")
         cx, cy = grid.centres(ii, jj)
         k = (self.view_index - (n - 1) / 2) * geom.angular_step_px
         th = grid.rotation_rad
         cr, sr = math.cos(th), math.sin(th)
-        kt, ks = k[None, None, None, :], k[None, :, None, None]
-        mx = cx[:, None, :, None] - (cr * kt - sr * ks)  # (R, s, C, t)
-        my = cy[:, None, :, None] - (sr * kt + cr * ks)
-        self.hex_shape = (len(rows), len(self.view_index), len(cols), len(self.view_index))
-        lens_label = ((ii + 8) * 65536 + (jj + 8))[:, None, :, None]
+        ks, kt = k[:, None, None, None], k[None, :, None, None]
+        v = len(self.view_index)
+
+        def block_order(a: np.ndarray) -> np.ndarray:  # (s, t, Rp, C) -> flat (B, s, t, _BLOCK, C)
+            return a.reshape(v, v, Rp // _BLOCK, _BLOCK, len(cols)).transpose(2, 0, 1, 3, 4).reshape(-1)
+
+        mx = block_order(np.broadcast_to(cx[None, None] - (cr * kt - sr * ks), (v, v, Rp, len(cols))))
+        my = block_order(np.broadcast_to(cy[None, None] - (sr * kt + cr * ks), (v, v, Rp, len(cols))))
+        lens_label = block_order(np.broadcast_to((ii + 8) * 65536 + (jj + 8), (v, v, Rp, len(cols))))
+        self.hex_shape = (v, v, R, len(cols))
+        self.hex_rows_padded = Rp
         H, W = shape
         x0 = np.floor(mx).astype(np.int64)
         y0 = np.floor(my).astype(np.int64)
         fx = (mx - x0).astype(np.float32)
         fy = (my - y0).astype(np.float32)
         flab = self.labels.reshape(-1)
+        Hq, Wq = self._demosaic.Hq, self._demosaic.Wq
         idx, wts = [], []
         for ox, oy, wgt in ((0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)), (0, 1, (1 - fx) * fy), (1, 1, fx * fy)):
             xx, yy = x0 + ox, y0 + oy
             inside = (xx >= 0) & (xx < W) & (yy >= 0) & (yy < H)
-            ind = np.where(inside, yy * W + xx, 0)
-            idx.append(ind.astype(np.int32).reshape(-1))
-            wts.append((wgt * (inside & (flab[ind] == lens_label))).reshape(-1).astype(np.float32))
+            xx, yy = np.where(inside, xx, 0), np.where(inside, yy, 0)
+            # Parity-major flat index into the demosaiced (4, Hq, Wq, 3) planes.
+            idx.append((((yy % 2) * 2 + xx % 2) * (Hq * Wq) + (yy // 2) * Wq + xx // 2).astype(np.int32))
+            wts.append((wgt * (inside & (flab[yy * W + xx] == lens_label))).astype(np.float32))
         wsum = np.sum(wts, axis=0)
         norm = np.divide(1.0, wsum, out=np.zeros_like(wsum), where=wsum > 1e-3)
         self._idx = idx
         self._wts = [w * norm for w in wts]
+        # Vertical pass: output row v reads hexagonal row y = v / (sqrt(3) / 2) (4 taps, OpenCV's bicubic).
+        W9, H9 = geom.decoded_width, geom.decoded_height
+        y = (np.arange(H9) / SQRT3_2).astype(np.float32).astype(np.float64)
+        y0v = np.floor(y).astype(np.int64)
+        if y0v.max() + 2 > R - 1:
+            raise DecodeError("hexagonal rows do not cover the decoded height")  # cannot happen with lens_rows
+        wy = _cubic_weights(y - y0v)  # (H9, 4)
+        self._vert = [(np.clip(y0v + k - 1, 0, R - 1), wy[:, k].astype(np.float32)) for k in range(4)]
+        self._half = _cubic_weights(np.array([0.5]))[0].astype(np.float32)  # odd rows: u + 0.5
+
+    def _gather(self, ratio: np.ndarray) -> np.ndarray:
+        """Bilinear same-lens slicing: (M, 3) demosaiced rows -> (samples, 3) in (B, s, t, rows, C) order."""
+        acc = np.take(ratio, self._idx[0], axis=0)
+        acc *= self._wts[0][:, None]
+        tmp = np.empty_like(acc)
+        for ind, w in zip(self._idx[1:], self._wts[1:], strict=True):
+            np.take(ratio, ind, axis=0, out=tmp)
+            tmp *= w[:, None]
+            acc += tmp
+        return acc
+
+    def _horizontal(self, g: np.ndarray) -> np.ndarray:
+        """(B, v, v, rows, C, 3) hexagonal samples -> (v, v, Rp, W9, 3): even rows as they are (lens column
+        j + 1 sits on u = j), odd rows resampled at u + 0.5 (bicubic, edge replicate), written view-major."""
+        v, _, _, C = self.hex_shape
+        W9 = self.geom.decoded_width
+        B = g.shape[0]
+        out = np.empty((v, v, B, _BLOCK, W9, 3), np.float32)
+        o = out.transpose(2, 0, 1, 3, 4, 5)
+        o[:, :, :, 0::2] = g[:, :, :, 0::2, 1 : W9 + 1]
+        odd = g[:, :, :, 1::2]
+        w = self._half
+        dst = o[:, :, :, 1::2]
+        # Taps u - 1, u, u + 1, u + 2 of the sample at u + 0.5; u - 1 = -1 replicates column 0.
+        np.multiply(odd[..., 0:W9, :], w[1], out=dst)
+        dst[..., 1:, :] += w[0] * odd[..., 0 : W9 - 1, :]
+        dst[..., 0:1, :] += w[0] * odd[..., 0:1, :]
+        dst += w[2] * odd[..., 1 : W9 + 1, :]
+        dst += w[3] * odd[..., 2 : W9 + 2, :]
+        return out.reshape(v, v, B * _BLOCK, W9, 3)
 
     def decode(self, raw: np.ndarray, *, progress=None) -> np.ndarray:
         """Decode a raw capture.
@@ -326,28 +487,53 @@ class LensletDecoder:
             Devignetted linear RGB (1 = white-image level) of the decoded views (v = keep or all), before the
             margin crop.
         """
-        geom = self.geom
-        raw = np.asarray(raw)
-        if raw.shape != self.white.shape:
-            raise DecodeError(f"raw image {raw.shape} does not match the sensor {self.white.shape}")
+        raw = self._check_raw(raw)
         say = progress or (lambda _msg: None)
         say("devignetting and demosaicing")
         ratio = self._demosaic(raw).reshape(-1, 3)
         say("slicing sub-apertures")
-        acc = self._wts[0][:, None] * ratio[self._idx[0]]
-        for ind, w in zip(self._idx[1:], self._wts[1:], strict=True):
-            acc += w[:, None] * ratio[ind]
-        R, n, C, _ = self.hex_shape
-        hexs = acc.reshape(R, n, C, n, 3).transpose(1, 3, 0, 2, 4)  # (s, t, i, j, 3)
+        v, _, R, C = self.hex_shape
+        g = self._gather(ratio).reshape(-1, v, v, _BLOCK, C, 3)
         say("hexagonal to rectangular resampling")
-        # Horizontal: even rows sit on integer u (column j + 1 of the lens columns), odd rows at u + 0.5.
-        W9, H9 = geom.decoded_width, geom.decoded_height
+        horiz = self._horizontal(g)
+        W9, H9 = self.geom.decoded_width, self.geom.decoded_height
+        out = np.empty((v, v, H9, W9, 3), np.float32)
+        tmp = np.empty_like(out)
+        for k, (rows, w) in enumerate(self._vert):
+            dst = out if k == 0 else tmp
+            np.take(horiz, rows, axis=2, out=dst)
+            dst *= w[:, None, None]
+            if k:
+                out += tmp
+        return out
+
+    def _check_raw(self, raw: np.ndarray) -> np.ndarray:
+        raw = np.asarray(raw)
+        if raw.shape != self.white.shape:
+            raise DecodeError(f"raw image {raw.shape} does not match the sensor {self.white.shape}")
+        return raw
+
+    def decode_reference(self, raw: np.ndarray) -> np.ndarray:
+        """:meth:`decode` in its straightforward, slow formulation (full-size masks, per-column remaps); for tests."""
+        raw = self._check_raw(raw)
+        if self._reference is None:
+            self._reference = _ReferenceDemosaic(self.white, self.labels, black_level=self.geom.black_level)
+        H, W = self.white.shape
+        Hq, Wq = self._demosaic.Hq, self._demosaic.Wq
+        ratio = self._reference(raw).reshape(-1, 3)
+        acc = np.zeros((len(self._idx[0]), 3), np.float32)
+        for ind, w in zip(self._idx, self._wts, strict=True):
+            q, rem = np.divmod(ind.astype(np.int64), Hq * Wq)
+            y, x = 2 * (rem // Wq) + q // 2, 2 * (rem % Wq) + q % 2
+            acc += w[:, None] * ratio[y * W + x]
+        n, _, R, C = self.hex_shape
+        hexs = acc.reshape(-1, n, n, _BLOCK, C, 3).transpose(1, 2, 0, 3, 4, 5).reshape(n, n, -1, C, 3)[:, :, :R]
+        W9, H9 = self.geom.decoded_width, self.geom.decoded_height
         u = np.arange(W9, dtype=np.float64)
         horiz = np.empty((n, n, R, W9, 3), np.float32)
         horiz[:, :, 0::2] = hexs[:, :, 0::2, 1 : W9 + 1]
         odd = np.ascontiguousarray(hexs[:, :, 1::2]).reshape(-1, C, 3)
         horiz[:, :, 1::2] = _remap_rows(odd, u + 0.5).reshape(n, n, -1, W9, 3)
-        # Vertical: output row v reads hexagonal row v / (sqrt(3) / 2).
         vt = np.ascontiguousarray(horiz.transpose(0, 1, 3, 2, 4)).reshape(-1, R, 3)
         vert = _remap_rows(vt, np.arange(H9) / SQRT3_2).reshape(n, n, W9, H9, 3)
         return np.ascontiguousarray(vert.transpose(0, 1, 3, 2, 4))
