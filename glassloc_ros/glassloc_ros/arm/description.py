@@ -121,7 +121,7 @@ class HandEye:
     """Pose of the camera's centre-view optical frame in ``parent_frame`` (metres, roll-pitch-yaw radians)."""
 
     parent_frame: str = "gripper_link"
-    xyz: tuple[float, float, float] = (-0.014, 0.0, 0.065)
+    xyz: tuple[float, float, float] = (-0.08, 0.0, 0.07)
     rpy: tuple[float, float, float] = (-math.pi / 2, 0.0, -math.pi / 2)
 
     def __post_init__(self) -> None:

@@ -85,6 +85,6 @@
   <joint name="l_gripper_finger_joint" type="prismatic"><parent link="gripper_link"/><child link="l_gripper_finger_link"/><origin xyz="0 0.015425 0" rpy="0 0 0"/><axis xyz="0 1 0"/><limit effort="60.0" velocity="0.05" lower="0" upper="0.05"/></joint>
   <joint name="r_gripper_finger_joint" type="prismatic"><parent link="gripper_link"/><child link="r_gripper_finger_link"/><origin xyz="0 -0.015425 0" rpy="0 0 0"/><axis xyz="0 -1 0"/><limit effort="60.0" velocity="0.05" lower="0" upper="0.05"/></joint>
   <joint name="grasp_joint" type="fixed"><parent link="gripper_link"/><child link="grasp_link"/><origin xyz="0 0 0" rpy="-1.57079633 0 0"/></joint>
-  <joint name="lf_camera_optical_joint" type="fixed"><parent link="gripper_link"/><child link="lf_camera_optical"/><origin xyz="-0.014 0 0.065" rpy="-1.57079633 0 -1.57079633"/></joint>
-  <joint name="lf_camera_joint" type="fixed"><parent link="gripper_link"/><child link="lf_camera_link"/><origin xyz="-0.014 0 0.065" rpy="1.50403894e-49 -0 0"/></joint>
+  <joint name="lf_camera_optical_joint" type="fixed"><parent link="gripper_link"/><child link="lf_camera_optical"/><origin xyz="-0.08 0 0.07" rpy="-1.57079633 0 -1.57079633"/></joint>
+  <joint name="lf_camera_joint" type="fixed"><parent link="gripper_link"/><child link="lf_camera_link"/><origin xyz="-0.08 0 0.07" rpy="1.50403894e-49 -0 0"/></joint>
 </robot>

@@ -18,7 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 from glassloc_ros.arm.description import FINGER_MAX_M
-from glassloc_ros.arm.kinematics import ArmInputError, FetchKinematics, Obstacle, check_pose
+from glassloc_ros.arm.kinematics import ArmInputError, FetchKinematics, Obstacle, check_pose, wrap_near
 from glassloc_ros.arm.trajectory import JointTrajectory, TrajectoryLimits, plan_chain, validate_trajectory
 
 
@@ -35,17 +35,26 @@ class GraspPlanConfig:
 
     pregrasp_distance_m: float = 0.10  # back off along -approach before the straight approach
     lift_height_m: float = 0.15
+    fallback_lift_heights_m: tuple[float, ...] = (0.10, 0.06)  # when the straight lift runs into a limit
     retreat_distance_m: float = 0.10
+    clear_height_m: float = 0.10  # after the retreat, straight up by this much (skipped if out of reach)
     line_step_m: float = 0.02  # IK waypoint spacing along straight lines
+    line_seed_jitters: int = 6  # extra seeds (jittered 0.15 rad) per line point when the seeded IK stalls
+    max_line_jump_rad: float = 0.5  # largest joint change between line points (no configuration flips)
     line_speed_mps: float = 0.08  # nominal speed through straight-line waypoints
     max_line_deviation_m: float = 0.02
     open_margin_m: float = 0.02  # open this much wider than the grasp width
+    release_width_m: float = 0.09  # opening at release: wide (a tapered cup is not dragged), not fully open
+    # (at 0.1 m the short cup was knocked over in the tray)
     gripper_force_n: float = 40.0
     collision_check_dt: float = 0.04
     hover_height_m: float = 0.15  # last resort for colliding free moves: up by this much, across, and down
     hover_heights_m: tuple[float, ...] = (0.08, 0.16)  # colliding free moves: via this far above the goal
+    goal_ik_solutions: int = 4  # IK solutions compared for a free move's goal (the one farthest from limits)
+    random_vias: int = 24  # then via this many random joint-space points around the midpoint
     carried_bottom_trim_m: float = 0.004  # carried object's model starts this far above its bottom (see below)
     ik_restarts: int = 30
+    place_screen_restarts: int = 10  # IK restarts of the quick reachability screen of each place candidate
     dt: float = 0.01
 
     def __post_init__(self) -> None:
@@ -145,15 +154,17 @@ class GraspPlanner:
 
         1. a direct joint-space move to an IK solution (seeded at ``q_start``, random restarts);
         2. a joint move to a pose ``h`` (each of ``hover_heights_m``) straight above the goal, then straight
-           down; the line is solved backwards from the goal solution, so it ends exactly there;
+           down; the line is solved backwards from the goal solution, so it ends exactly there; else the same
+           via poses as joint-space waypoints, then ``random_vias`` random joint-space waypoints (torso up);
         3. straight up from the start to ``hover_height_m`` above both ends, across, straight down.
 
         Returns (stage, final q, failure); the failure of the direct move is reported, with the others'.
         """
         q_start = self.clamp_start(q_start)
         ik = self.kin.solve_ik(
-            T_goal, frame=frame, q_seed=q_start, rng=rng, restarts=self.config.ik_restarts, finger=finger
-        )
+            T_goal, frame=frame, q_seed=q_start, rng=rng, restarts=self.config.ik_restarts, finger=finger,
+            solutions=self.config.goal_ik_solutions,
+        )  # fmt: skip
         if not ik.success:
             status = GraspPlanStatus.COLLISION if ik.status.value == "collision" else GraspPlanStatus.UNREACHABLE
             return None, None, GraspPlan(status, reason=f"{name}: {ik.reason}", failed_stage=name)
@@ -182,6 +193,29 @@ class GraspPlanner:
                 notes.append(f_d.reason)
                 continue
             return Stage(name, "arm", across.trajectory.then(down.trajectory)), Q[-1], None
+        # (2b) joint-space via points: IK solutions above the goal, then random configurations around the
+        # midpoint (torso up); each move start -> via -> goal is a chain of two Ruckig segments.
+        vias = []
+        for h in self.config.hover_heights_m:
+            T_above = T_goal.copy()
+            T_above[2, 3] += h
+            ik_v = self.kin.solve_ik(T_above, frame=frame, q_seed=ik.q, rng=rng, restarts=5, finger=finger)
+            if ik_v.success:
+                vias.append(ik_v.q)
+        jitter = np.random.default_rng(0) if rng is None else rng
+        mid = 0.5 * (q_start + ik.q)
+        for _ in range(self.config.random_vias):
+            v = self.kin.limits.clamp(mid + jitter.normal(0.0, 0.5, mid.shape))
+            v[0] = self.kin.limits.upper[0]
+            vias.append(v)
+        for q_via in vias:
+            if self.kin.in_collision(q_via, finger=finger):
+                continue
+            res = plan_chain([q_start, q_via, ik.q], self.limits, dt=self.config.dt)
+            stage, f_v = self._finish(f"{name} (via)", res, finger)
+            if f_v is None:
+                return Stage(name, "arm", stage.trajectory), ik.q, None
+        notes.append(f"{len(vias)} joint-space via points: all collide")
         # (3) straight up, across at hover height, straight down.
         h = self.config.hover_height_m
         T_start = self.kin.frame_pose(q_start, frame, finger=finger)
@@ -221,9 +255,19 @@ class GraspPlanner:
         dist = float(np.linalg.norm(T_goal[:3, 3] - T0[:3, 3]))
         n = max(1, math.ceil(dist / self.config.line_step_m))
         qs = [np.asarray(q_start, dtype=np.float64)]
+        rng = np.random.default_rng(0)
         for k, T in enumerate(_interp_poses(T0, T_goal, n)[1:], start=1):
-            ik = self.kin.solve_ik(T, frame=frame, q_seed=qs[-1], restarts=0, check_collision=False, finger=finger)
-            if not ik.success or np.max(np.abs(ik.q - qs[-1])) > 0.5:
+            # Seeded at the previous point; DLS with clipped limits can stall against a limit, so a few seeds
+            # jittered around the previous point are tried before giving up (still no jumps: <= max_line_jump).
+            for attempt in range(1 + self.config.line_seed_jitters):
+                seed = qs[-1] if attempt == 0 else qs[-1] + rng.normal(0.0, 0.15, qs[-1].shape)
+                seed = self.kin.limits.clamp(seed)
+                ik = self.kin.solve_ik(T, frame=frame, q_seed=seed, restarts=0, check_collision=False, finger=finger)
+                if ik.success:
+                    ik.q = wrap_near(ik.q, qs[-1], self.kin.limits.continuous)
+                    if np.max(np.abs(ik.q - qs[-1])) <= self.config.max_line_jump_rad:
+                        break
+            else:
                 why = ik.reason if not ik.success else "the arm would flip configuration"
                 return None, self._fail(GraspPlanStatus.UNREACHABLE, name, f"line point {k}/{n}: {why}")
             qs.append(ik.q)
@@ -373,8 +417,6 @@ class GraspPlanner:
         approach = T_base_grasp[:3, 0]
         T_pre = T_base_grasp.copy()
         T_pre[:3, 3] -= cfg.pregrasp_distance_m * approach
-        T_lift = T_base_grasp.copy()
-        T_lift[2, 3] += cfg.lift_height_m
 
         stages: list[Stage] = [Stage("open", "gripper", gripper_width_m=open_w, gripper_force_n=cfg.gripper_force_n)]
         dev_max = 0.0
@@ -396,9 +438,15 @@ class GraspPlanner:
         )
         if target is not None:
             self.kin.attach(self.carried_model(target, T_base_grasp))
-        stage, q, fail, dev = self.line_to("lift", q, T_lift, frame="grasp_link", finger=f_closed)
+        for h in (cfg.lift_height_m, *cfg.fallback_lift_heights_m):  # lower lifts if the first is out of reach
+            T_lift = T_base_grasp.copy()
+            T_lift[2, 3] += h
+            stage, q_l, fail, dev = self.line_to("lift", q, T_lift, frame="grasp_link", finger=f_closed)
+            if not fail:
+                break
         if fail:
             return fail
+        q = q_l
         stages.append(stage)
         dev_max = max(dev_max, dev)
         q_lifted = q
@@ -431,7 +479,7 @@ class GraspPlanner:
         carried = self.kin.attached
         try:
             # Cheap reachability screen of the release pose before planning the transfer.
-            ik = self.kin.solve_ik(T_base_place, q_seed=q, rng=rng, restarts=cfg.ik_restarts, finger=f_closed)
+            ik = self.kin.solve_ik(T_base_place, q_seed=q, rng=rng, restarts=cfg.place_screen_restarts, finger=f_closed)
             if not ik.success:
                 st = GraspPlanStatus.COLLISION if ik.status.value == "collision" else GraspPlanStatus.UNREACHABLE
                 return self._fail(st, "place", ik.reason)
@@ -442,10 +490,18 @@ class GraspPlanner:
             if fail:
                 return fail
             self.kin.attach(None)  # released: the object stays where it was put
-            s_retreat, q, fail, dev2 = self.line_to("retreat", q, T_retreat, frame="grasp_link", finger=f_open)
+            f_release = cfg.release_width_m / 2  # open wide: a tapered object is not dragged along
+            s_retreat, q, fail, dev2 = self.line_to("retreat", q, T_retreat, frame="grasp_link", finger=f_release)
             if fail:
                 return fail
+            if cfg.clear_height_m > 0:  # then straight up, so the next move starts clear of what was placed
+                T_clear = T_retreat.copy()
+                T_clear[2, 3] += cfg.clear_height_m
+                s_up, q_up, f_up, dev3 = self.line_to("retreat", q, T_clear, frame="grasp_link", finger=f_release)
+                if f_up is None:
+                    s_retreat = Stage("retreat", "arm", s_retreat.trajectory.then(s_up.trajectory))
+                    dev2 = max(dev2, dev3)
         finally:
             self.kin.attach(carried)
-        release = Stage("release", "gripper", gripper_width_m=open_w, gripper_force_n=cfg.gripper_force_n)
+        release = Stage("release", "gripper", gripper_width_m=cfg.release_width_m, gripper_force_n=cfg.gripper_force_n)
         return [s_transfer, s_place, release, s_retreat], max(dev, dev2)

@@ -320,6 +320,7 @@ class FetchKinematics:
         damping: float = 1e-4,
         check_collision: bool = True,
         finger: float = 0.05,
+        solutions: int = 1,
     ) -> IKResult:
         """Damped-least-squares IK of ``frame`` to ``T_target`` (base_link) over torso + 7 arm joints.
 
@@ -327,6 +328,11 @@ class FetchKinematics:
         iteration takes a DLS step on the local-frame log error, integrates with Pinocchio and clips bounded
         joints to their limits. A converged solution is returned only if it is collision-free (scene obstacles
         and arm-vs-body). Roll joints of the answer are wrapped to within pi of the seed.
+
+        With ``solutions`` > 1 up to that many valid solutions are collected and the one farthest from the
+        joint limits (normalised margin, capped at 15 % of the range; ties go to the one nearest the seed) is
+        returned: planners use it for goals, where a contorted solution at a limit leaves no room for the
+        straight lines that follow.
         """
         t0 = time.perf_counter()
         T_target = check_pose(T_target, "IK target")
@@ -343,6 +349,8 @@ class FetchKinematics:
         lo, hi = self.limits.lower, self.limits.upper
         best_pos, best_rot, n_collide = math.inf, math.inf, 0
         collide_desc = ""
+        found: list[tuple[np.ndarray, float, float, int]] = []
+        ref = seed if seed is not None else np.zeros(len(ARM_JOINTS))
         for attempt in range(restarts + 1):
             q_arm = self.limits.clamp(seed) if attempt == 0 and seed is not None else self.random_configuration(rng)
             q = self._full_q(q_arm, finger)
@@ -364,7 +372,6 @@ class FetchKinematics:
             if not converged:
                 continue
             q_sol = q[self._idx_q].copy()
-            ref = seed if seed is not None else np.zeros(len(ARM_JOINTS))
             q_sol = wrap_near(q_sol, ref, self.limits.continuous)
             if check_collision:
                 hits = self.collisions(q_sol, finger=finger)
@@ -372,8 +379,13 @@ class FetchKinematics:
                     n_collide += 1
                     collide_desc = ", ".join(f"{a}-{b}" for a, b in hits[:3])
                     continue
-            return IKResult(IKStatus.SUCCESS, q_sol, "", pos_err, rot_err, attempt + 1, time.perf_counter() - t0)
+            found.append((q_sol, pos_err, rot_err, attempt + 1))
+            if len(found) >= solutions:
+                break
         dt = time.perf_counter() - t0
+        if found:
+            q_sol, pos_err, rot_err, n = max(found, key=lambda f: self._goal_score(f[0], ref))
+            return IKResult(IKStatus.SUCCESS, q_sol, "", pos_err, rot_err, n, dt)
         if n_collide:
             return IKResult(
                 IKStatus.COLLISION,
@@ -395,6 +407,13 @@ class FetchKinematics:
             restarts + 1,
             dt,
         )
+
+    def _goal_score(self, q: np.ndarray, ref: np.ndarray) -> float:
+        b = ~self.limits.continuous
+        lo, hi = self.limits.lower[b], self.limits.upper[b]
+        u = (q[b] - lo) / (hi - lo)
+        margin = float(np.min(np.minimum(u, 1.0 - u)))
+        return 10.0 * min(margin, 0.15) - 0.1 * float(np.linalg.norm(q - ref))
 
 
 _DEFAULT: FetchKinematics | None = None

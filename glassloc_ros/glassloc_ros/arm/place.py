@@ -4,7 +4,7 @@ The tray of the paper's scenes sits at the far side of the table, about 1.04 m i
 its centre is within reach for side grasps of upright cups, but not for a top-down grasp (the wrist would have
 to be 1.3 m out). :func:`tray_place_candidates` lists release poses in order of preference: upright first (the
 grasp's own orientation), from the tray centre towards the robot while the held object stays inside the tray's
-inner walls; then the same with the gripper tilted about the horizontal axis across the robot-to-tray direction
+inner walls (and sideways, to keep the arm clear of objects on the table); then the same with the gripper tilted about the horizontal axis across the robot-to-tray direction
 (only when the caller allows tilts, e.g. for a flat object held from above). Each pose puts the held object's
 lowest point ``drop_m`` above the tray floor. The planner takes the first candidate that plans.
 """
@@ -38,8 +38,8 @@ def tray_place_candidates(
     *,
     wall_m: float = 0.006,
     drop_m: float = 0.01,
-    margin_m: float = 0.01,
-    step_m: float = 0.03,
+    margin_m: float = 0.02,
+    step_m: float = 0.04,
     tilts_deg: Sequence[float] = (0.0,),
     tilted_drop_m: float = 0.05,
 ) -> list[np.ndarray]:
@@ -63,7 +63,8 @@ def tray_place_candidates(
     margin_m
         The held object's footprint must stay this far inside the inner walls.
     step_m
-        Spacing of the positions tried from the tray centre towards the robot.
+        Grid spacing of the positions tried: from the tray centre outwards (nearest first), towards the robot
+        and sideways, never away from the robot.
     tilts_deg
         Rotations (degrees) about the horizontal axis across the robot-to-tray direction, positive tipping the
         approach axis away from the robot; 0 keeps the grasp orientation. Tried in the order given.
@@ -89,15 +90,18 @@ def tray_place_candidates(
     axis = np.array([-u[1], u[0], 0.0])  # horizontal, across the robot-to-tray direction
     floor_z = (T_base_tray @ np.array([0.0, 0.0, wall_m, 1.0]))[2]
     half_x, half_y = sx / 2 - wall_m - margin_m, sy / 2 - wall_m - margin_m
-    reach = 0.5 * float(np.hypot(sx, sy))
-    offsets = np.arange(0.0, reach + 1e-9, step_m)
+    v = np.array([-u[1], u[0]])  # lateral direction in the tray plane
+    along = np.arange(0.0, 0.5 * max(sx, sy) + 1e-9, step_m)  # towards the robot only: reach gets easier
+    lateral = np.arange(0.0, 0.5 * max(sx, sy) + 1e-9, step_m)
+    lateral = np.concatenate([[0.0], np.ravel(np.stack([lateral[1:], -lateral[1:]], axis=1))])
+    offsets = sorted(((a, b) for a in along for b in lateral), key=lambda ab: (np.hypot(*ab), -ab[0]))
     T_tray_base = np.linalg.inv(T_base_tray)
     out = []
     for tilt in tilts_deg:
         R = pin.exp3(-math.radians(float(tilt)) * axis) @ T_base_grasp[:3, :3]
         rel = pts @ R.T  # object points relative to the grasp origin, base orientation
-        for off in offsets:
-            p = np.array([*(centre[:2] - off * u), 0.0])
+        for off_u, off_v in offsets:
+            p = np.array([*(centre[:2] - off_u * u + off_v * v), 0.0])
             p[2] = floor_z + (drop_m if tilt == 0 else tilted_drop_m) - rel[:, 2].min()
             world = rel + p
             local = (T_tray_base[:3, :3] @ world.T).T + T_tray_base[:3, 3]

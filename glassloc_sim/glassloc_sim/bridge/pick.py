@@ -104,28 +104,45 @@ def ground_truth_grasp(name: str, T_base_obj: np.ndarray) -> tuple[np.ndarray, f
         G[:3, 1] = np.cross(G[:3, 2], G[:3, 0])
         G[:3, 3] = [centre[0], centre[1], bottom + PALM_SETBACK_M + 0.002]  # pad tips 2 mm above the table
         return G, min(width, 0.1), object_obstacle(name, T_base_obj)
-    # Grasp height: mid-height, but at least 6 cm above the table so the wrist clears it; approach pitched
-    # 15 deg down from horizontal, from the robot's side.
-    zg_rel = max(0.5 * h, min(h - 0.015, 0.06))
+    # Approach pitched 15 deg down from horizontal, from the robot's side.
+    # Grasp height: where the wall is most nearly vertical (a tapered wall squeezes the object out of the pads:
+    # the wine cup's bowl bottom slides down to the stem), nearest mid-height on ties; at least 6 cm up so the
+    # wrist clears the table, at most 1.5 cm below the rim.
+    r_all = np.linalg.norm(V[:, :2], axis=1)
+    heights = np.arange(min(0.06, h - 0.015), h - 0.015 + 1e-9, 0.005)
+    pad = 0.016  # half the pad height plus a margin: the wall must be vertical over the whole pad
+    spread = np.array([np.ptp(r_all[np.abs(V[:, 2] - (zmin + z)) < pad]) for z in heights]) / (2 * pad)
+    # ... and where the palm (6 cm tall) clearing the widest part within its height still leaves the pads
+    # around most of the object's width (a wine glass: the stem between foot and bowl, not the bowl's bottom).
+    r_pad = np.array([r_all[np.abs(V[:, 2] - (zmin + z)) < 0.01].max() for z in heights])
+    r_palm = np.array([r_all[np.abs(V[:, 2] - (zmin + z)) < 0.032].max() for z in heights])
+    setback = np.maximum(0.0, r_palm + 0.01 - PALM_SETBACK_M)
+    bad = setback > 0.6 * r_pad
+    zg_rel = float(heights[np.argmin(spread + 0.1 * np.abs(heights - 0.5 * h) / h + 10.0 * bad)])
     band = np.abs(V[:, 2] - (zmin + zg_rel)) < 0.01
     r = float(np.linalg.norm(V[band, :2], axis=1).max())
+    # The palm is 6 cm tall: it must clear the object's widest part within its height, not only at the pads.
+    palm_band = np.abs(V[:, 2] - (zmin + zg_rel)) < 0.032
+    r_palm = float(np.linalg.norm(V[palm_band, :2], axis=1).max())
     horiz = np.array([centre[0], centre[1], 0.0])
     horiz /= np.linalg.norm(horiz)
     pitch = np.radians(15.0)
     approach = np.cos(pitch) * horiz + np.array([0, 0, -np.sin(pitch)])
-    d = max(0.0, r + 0.01 - PALM_SETBACK_M)  # pad centre set back from the axis towards the robot
+    d = max(0.0, r_palm + 0.01 - PALM_SETBACK_M)  # pad centre set back from the axis towards the robot
     chord = 2 * np.sqrt(max(r * r - d * d, 1e-6))
     G = np.eye(4)
     G[:3, 0] = approach
     G[:3, 2] = np.cross([0, 0, 1.0], horiz)  # fingers close horizontally
     G[:3, 1] = np.cross(G[:3, 2], G[:3, 0])  # about -z: the camera side up
     G[:3, 3] = np.array([centre[0], centre[1], bottom + zg_rel]) - d * horiz
-    return G, float(min(chord, 0.1)), object_obstacle(name, T_base_obj)
+    # Width (the opening before closing, glassloc_msgs/Grasp): the pads span the axis, so they close on the
+    # full diameter at the grasp height; the chord at the pad centre is the least they meet.
+    return G, float(min(max(chord, 2 * r), 0.1)), object_obstacle(name, T_base_obj)
 
 
 @dataclass
 class PickOutcome:
-    success: bool  # object ends inside the tray footprint, above its floor, at rest
+    success: bool  # object ends inside the tray footprint, its frame (resting plane) within 3 cm of the tray bottom
     reason: str
     plan_s: float  # wall time to plan
     cycle_s: float  # simulated time from first motion to retreat done
@@ -139,7 +156,7 @@ def in_tray(sim: FetchSim, T_world_obj: np.ndarray) -> bool:
         return False
     p = np.linalg.inv(sim.tray_T) @ np.append(T_world_obj[:3, 3], 1.0)
     sx, sy, _ = sim.tray_size
-    return bool(abs(p[0]) < sx / 2 and abs(p[1]) < sy / 2 and -0.01 < p[2] < 0.25)
+    return bool(abs(p[0]) < sx / 2 and abs(p[1]) < sy / 2 and -0.01 < p[2] < 0.03)
 
 
 #: Gripper force (N per finger) for flat thin-walled objects: pybullet's convex pieces of the 2.5 mm spoon are
@@ -225,6 +242,37 @@ def run_pick(
     return PickOutcome(ok, why, plan_s, cycle, res, (Tbw @ T_end)[:3, 3], plan.reason)
 
 
+def run_scene_picks(
+    sim: FetchSim,
+    *,
+    kin: FetchKinematics | None = None,
+    limits: TrajectoryLimits | None = None,
+    progress=None,
+) -> dict[str, PickOutcome]:
+    """Clear a cluttered table object by object with ground-truth grasps (the paper's fixed scenes).
+
+    Each round tries the remaining objects in order and executes the first pick that plans (a plan needs the
+    carried object and every other object clear of the arm); a failed plan leaves the scene untouched, so
+    the next object is tried. Stops when every object is placed or none of the rest can be planned.
+    Returns ``{key: outcome}`` for the executed picks and the last planning failure of the others.
+    """
+    kin = kin or FetchKinematics()
+    remaining = list(sim.objects)
+    results: dict[str, PickOutcome] = {}
+    while remaining:
+        for key in list(remaining):
+            out = run_pick(sim, key, kin=kin, limits=limits)
+            results[key] = out
+            if out.execution is not None:  # executed (placed, or failed while moving): next round
+                remaining.remove(key)
+                if progress is not None:
+                    progress(f"clutter pick {key}: {'ok' if out.success else 'FAILED: ' + out.reason[:160]}")
+                break
+        else:
+            break
+    return results
+
+
 __all__ = [
     "ExecStatus",
     "PickOutcome",
@@ -235,5 +283,6 @@ __all__ = [
     "place_candidates",
     "place_pose",
     "run_pick",
+    "run_scene_picks",
     "scene_obstacles",
 ]
