@@ -169,7 +169,8 @@ def test_same_seed_same_arrays_other_seed_differs():
 
 
 def test_batched_views_match_one_render_per_view():
-    # Small budgets force several view chunks and sample passes; the expectation must not change.
+    # Small budgets force several view chunks and sample passes; the expectation must not change, and
+    # repeated renders are bit-identical (film sums of 1 or 2^k >= 4 samples per pass).
     from glassloc_sim.render import render_views
 
     cam = LightFieldCamera(
@@ -185,13 +186,15 @@ def test_batched_views_match_one_render_per_view():
     )
     T = look_at([0.0, -0.3, 0.3], [0.0, 0.0, 0.06])
     spec = _one_cup()
-    one = render_views(spec, cam, T, spp=64, seed=1, batch=False)
-    one2 = render_views(spec, cam, T, spp=64, seed=2, batch=False)
-    bat = render_views(spec, cam, T, spp=64, seed=1, max_samples_per_pass=20 * 20 * 4 * 16)
-    bat2 = render_views(spec, cam, T, spp=64, seed=1, max_samples_per_pass=20 * 20 * 4 * 16)
+    one = render_views(spec, cam, T, spp=16, seed=1, batch=False)
+    one2 = render_views(spec, cam, T, spp=16, seed=2, batch=False)
+    bat = render_views(spec, cam, T, spp=16, seed=1, max_samples_per_pass=20 * 20 * 4)  # 3 chunks x 16 passes
+    bat2 = render_views(spec, cam, T, spp=16, seed=1, max_samples_per_pass=20 * 20 * 4)
+    np.testing.assert_array_equal(bat2, render_views(spec, cam, T, spp=16, seed=1, max_samples_per_pass=20 * 20 * 4))
     np.testing.assert_array_equal(bat, bat2)
     noise = np.abs(one - one2).mean(axis=(2, 3, 4))
     diff = np.abs(bat - one).mean(axis=(2, 3, 4))
     assert np.all(diff < 1.5 * noise), (diff, noise)
-    # Every view keeps its own geometry: a view differs from its neighbour far beyond noise (3 cm baseline).
-    assert np.abs(bat[1, 0] - one[1, 2]).mean() > 2 * noise.max()
+    # Every view keeps its own geometry: a batched view is closer to the same view than to another (3 cm baseline).
+    for a, b in [((1, 0), (1, 2)), ((0, 1), (2, 1)), ((2, 2), (0, 0))]:
+        assert np.abs(bat[a] - one[a]).mean() < 0.8 * np.abs(bat[a] - one[b]).mean(), (a, b)

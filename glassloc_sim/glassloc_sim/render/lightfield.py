@@ -88,12 +88,13 @@ def render_views(
 ) -> np.ndarray:
     """Render all sub-aperture views: (grid, grid, H, W, 3) float32 linear RGB, exposure-scaled, clipped to [0, 1].
 
-    ``batch=True`` (default): as many views as fit in ``max_samples_per_pass`` samples are rendered by one
+    ``batch=True`` (default): as many views as fit in ``max_samples_per_pass`` pixels are rendered by one
     Mitsuba ``batch`` sensor (one film, the views side by side, each sub-sensor with its own exact pose and
-    principal point), in one or more passes of fewer samples per pixel; seeds per (batch, pass) come from
-    ``seed``. This saves the per-render cost of tracing the integrator (large for the Python ``glass``
-    integrator). ``batch=False``: one render per view with ``view_seed(seed, s, t)`` (the renderer's original
-    behaviour, bit-identical to light fields made before batching). Either way noise is independent between
+    principal point), in passes of 1 or 2^k >= 4 samples per pixel (see :func:`_pass_sizes`: bit-reproducible
+    film sums), summed in float64; seeds per (view chunk, pass) come from ``seed``. This saves most of the
+    per-render cost of tracing the integrator (large for the Python ``glass`` integrator).
+    ``batch=False``: one render per view with ``view_seed(seed, s, t)`` (the renderer's original behaviour,
+    bit-identical to light fields made before batching). Either way noise is independent between
     views and pixels, and the same arguments give identical arrays.
 
     ``integrator`` ("glass" or "path", see :data:`INTEGRATORS`) is used when the scene is built here; a passed
@@ -133,15 +134,30 @@ def _batch_seed(seed: int, chunk: int, k: int) -> int:
     return int(np.random.SeedSequence([int(seed), 0xBA7C, int(chunk), int(k)]).generate_state(1)[0])
 
 
+def _pass_sizes(spp: int, cap: int) -> list[int]:
+    """Split ``spp`` into passes of 1 or of a power of two >= 4 samples, each <= ``cap`` (largest first).
+
+    Why: Mitsuba's JIT film sums the samples of one pixel deterministically only when it coalesces them
+    (spp per pass a power of two >= 4, as far as measured here) or when there is one sample per pixel; 2 or 7
+    samples per pass went through atomic float adds whose order varies between runs (1-ulp differences).
+    """
+    sizes, left = [], int(spp)
+    while left > 0:
+        k = 1 << int(np.log2(max(1, min(left, cap))))
+        k = 1 if k == 2 else k
+        sizes.append(k)
+        left -= k
+    return sizes
+
+
 def _render_batched(scene, camera, T, spp, seed, exposure, max_samples_per_pass, progress) -> np.ndarray:
-    """All views through ``batch`` sensors: chunks of views x passes of samples, bounded by max_samples_per_pass."""
+    """All views through ``batch`` sensors: view chunks x sample passes, bounded by ``max_samples_per_pass``."""
     import mitsuba as mi
 
     g, H, W = camera.grid, camera.height, camera.width
     n = g * g
     per_chunk = int(np.clip(max_samples_per_pass // (H * W), 1, n))
-    passes = int(np.ceil(spp / np.clip(max_samples_per_pass // (per_chunk * H * W), 1, spp)))
-    spp_pass = int(np.ceil(spp / passes))  # equal passes (the last may be smaller only when spp is odd-sized)
+    passes = _pass_sizes(int(spp), max(1, max_samples_per_pass // (per_chunk * H * W)))
     out = np.zeros((g, g, H, W, 3), dtype=np.float32)
     t0 = time.monotonic()
     for c, first in enumerate(range(0, n, per_chunk)):
@@ -149,21 +165,18 @@ def _render_batched(scene, camera, T, spp, seed, exposure, max_samples_per_pass,
         d = {
             "type": "batch",
             "film": {"type": "hdrfilm", "width": W * len(idx), "height": H, "rfilter": {"type": "box"}},
-            "sampler": {"type": "independent", "sample_count": spp_pass},
+            "sampler": {"type": "independent", "sample_count": passes[0]},
         }
         for k, i in enumerate(idx):
-            sub = view_sensor_dict(camera, T, i // g, i % g, spp=spp_pass)
+            sub = view_sensor_dict(camera, T, i // g, i % g, spp=1)
             del sub["sampler"]
             d[f"view_{k:03d}"] = sub
         sensor = mi.load_dict(d)
         acc = np.zeros((H, W * len(idx), 3), dtype=np.float64)
-        done = 0
-        for p in range(passes):
-            k_spp = min(spp_pass, spp - done)
+        for p, k_spp in enumerate(passes):
             img = mi.render(scene, sensor=sensor, seed=_batch_seed(seed, c, p), spp=k_spp)
             acc += np.asarray(img, dtype=np.float64)[..., :3] * k_spp
-            done += k_spp
-        views = (acc / done).reshape(H, len(idx), W, 3).transpose(1, 0, 2, 3)
+        views = (acc / int(spp)).reshape(H, len(idx), W, 3).transpose(1, 0, 2, 3)
         for k, i in enumerate(idx):
             out[i // g, i % g] = np.clip(views[k] * exposure, 0.0, 1.0)
         if progress is not None:
