@@ -64,7 +64,8 @@ def _private_metadata(geom: lenslet.LensletGeometry, camera: LightFieldCamera | 
     layout = geom.to_dict()
     for exact in ("rotation_rad", "origin_x", "origin_y"):  # the decoder must calibrate these
         layout.pop(exact)
-    block = {"lenslet": layout, "keep": KEEP, "margin": MARGIN, **extra}
+    # The decoder keeps all views but the outer ring (9x9 -> the paper's 7x7; smaller test grids alike).
+    block = {"lenslet": layout, "keep": geom.views - 2, "margin": MARGIN, **extra}
     if camera is not None:
         block["camera"] = camera.to_dict()
     return {"glassloc": block}
@@ -86,7 +87,8 @@ def encode_capture(
     """
     cam = lf.camera
     if cam.grid == geom.views and cam.width == geom.decoded_width:
-        kept = {**cam.to_dict(), "grid": KEEP, "width": cam.width - 2 * MARGIN, "height": cam.height - 2 * MARGIN}
+        kept = {**cam.to_dict(), "grid": geom.views - 2}
+        kept.update(width=cam.width - 2 * MARGIN, height=cam.height - 2 * MARGIN)
         kept.update(cx=cam.cx - MARGIN, cy=cam.cy - MARGIN)
         cam = LightFieldCamera.from_dict(kept)
     raw = lenslet.render_raw(lf, geom, noise_std=noise_std, rng=rng, white=white)

@@ -12,7 +12,12 @@ the inner views and crop the margins. Everything that depends only on the white 
 
 from __future__ import annotations
 
+import itertools
 import math
+import os
+import threading
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -278,39 +283,61 @@ class _FastDemosaic:
                     per_c.append(taps)
                 self.taps.append(per_c)
         self._planes = np.zeros((4, Hq + 2, Wq + 2), np.float32)
-        self._tmp = np.empty((Hq, Wq), np.float32)
-        self._acc = np.empty((Hq, Wq), np.float32)
+        self._scratch = [(np.empty((Hq, Wq), np.float32), np.empty((Hq, Wq), np.float32)) for _ in range(4)]
 
-    def __call__(self, raw: np.ndarray) -> np.ndarray:
-        """(H, W) uint16 raw -> (4, H/2, W/2, 3) float32 devignetted RGB, parity-major."""
-        H, W = self.shape
-        Hq, Wq = self.Hq, self.Wq
-        planes, tmp, acc = self._planes, self._tmp, self._acc
-        for q in range(4):
-            py, px = divmod(q, 2)
-            sub = raw[py::2, px::2]
-            dst = planes[q, 1 : 1 + sub.shape[0], 1 : 1 + sub.shape[1]]
-            np.subtract(sub, np.float32(self.black_level), out=dst, dtype=np.float32)
-            np.multiply(dst, self.inv_white[q][: sub.shape[0], : sub.shape[1]], out=dst)
-        out = np.empty((4, Hq, Wq, 3), np.float32)
-        for q in range(4):
-            for c in range(3):
-                first = True
-                for src, r0, c0, wgt in self.taps[q][c]:
-                    view = planes[src, r0 : r0 + Hq, c0 : c0 + Wq]
-                    if wgt is None:
-                        if first:
-                            acc[...] = view
-                        else:
-                            np.add(acc, view, out=acc)
-                    elif first:
-                        np.multiply(view, wgt, out=acc)
-                    else:
-                        np.multiply(view, wgt, out=tmp)
-                        np.add(acc, tmp, out=acc)
-                    first = False
-                out[q, :, :, c] = acc
+    def __call__(self, raw: np.ndarray, *, pool: ThreadPoolExecutor | None = None) -> np.ndarray:
+        """(H, W) uint16 raw -> (4, H/2, W/2, 3) float32 devignetted RGB, parity-major.
+
+        ``pool``: threads to run the four parity planes on (numpy releases the GIL in these loops).
+        """
+        out = np.empty((4, self.Hq, self.Wq, 3), np.float32)
+        _run(pool, [lambda q=q: self._fill_plane(raw, q) for q in range(4)])
+        _run(pool, [lambda q=q: self._demosaic_plane(out, q) for q in range(4)])
         return out
+
+    def _fill_plane(self, raw: np.ndarray, q: int) -> None:
+        py, px = divmod(q, 2)
+        sub = raw[py::2, px::2]
+        dst = self._planes[q, 1 : 1 + sub.shape[0], 1 : 1 + sub.shape[1]]
+        np.subtract(sub, np.float32(self.black_level), out=dst, dtype=np.float32)
+        np.multiply(dst, self.inv_white[q][: sub.shape[0], : sub.shape[1]], out=dst)
+
+    def _demosaic_plane(self, out: np.ndarray, q: int) -> None:
+        Hq, Wq = self.Hq, self.Wq
+        planes = self._planes
+        tmp, acc = self._scratch[q]
+        for c in range(3):
+            first = True
+            for src, r0, c0, wgt in self.taps[q][c]:
+                view = planes[src, r0 : r0 + Hq, c0 : c0 + Wq]
+                if wgt is None:
+                    if first:
+                        acc[...] = view
+                    else:
+                        np.add(acc, view, out=acc)
+                elif first:
+                    np.multiply(view, wgt, out=acc)
+                else:
+                    np.multiply(view, wgt, out=tmp)
+                    np.add(acc, tmp, out=acc)
+                first = False
+            out[q, :, :, c] = acc
+
+
+def _run(pool: ThreadPoolExecutor | None, tasks: list[Callable[[], None]]) -> None:
+    """Run ``tasks`` on ``pool`` (or here, in order) and re-raise the first error."""
+    if pool is None:
+        for task in tasks:
+            task()
+        return
+    for fut in [pool.submit(task) for task in tasks]:
+        fut.result()
+
+
+def _split(n: int, parts: int) -> list[tuple[int, int]]:
+    """``parts`` contiguous (start, stop) ranges covering range(n)."""
+    edges = np.linspace(0, n, max(1, min(parts, n)) + 1).round().astype(int)
+    return [(int(a), int(b)) for a, b in itertools.pairwise(edges) if b > a]
 
 
 def _remap_rows(img: np.ndarray, xpos: np.ndarray) -> np.ndarray:
@@ -357,6 +384,8 @@ class LensletDecoder:
         Decode only the inner ``keep`` x ``keep`` sub-apertures (the outer ring is discarded anyway) or all.
     keep : int
         Views kept per axis.
+    workers : int, optional
+        Threads for the array passes (numpy releases the GIL in them); default: the CPU count, at most 4.
 
     Notes
     -----
@@ -367,9 +396,22 @@ class LensletDecoder:
     """
 
     def __init__(
-        self, white: np.ndarray, geom: LensletGeometry, grid: LensGrid, *, views: str = "kept", keep: int = 7
+        self,
+        white: np.ndarray,
+        geom: LensletGeometry,
+        grid: LensGrid,
+        *,
+        views: str = "kept",
+        keep: int = 7,
+        workers: int | None = None,
     ) -> None:
         white = np.asarray(white)
+        self.workers = max(1, int(workers if workers is not None else min(4, os.cpu_count() or 1)))
+        self._executor: ThreadPoolExecutor | None = None
+        self._lock = threading.Lock()
+        self._g: np.ndarray | None = None
+        self._gtmp: np.ndarray | None = None
+        self._h: np.ndarray | None = None
         shape = (geom.sensor_height, geom.sensor_width)
         if white.shape != shape:
             raise DecodeError(f"white image {white.shape} does not match the sensor {shape}")
@@ -431,7 +473,7 @@ class LensletDecoder:
         self._idx = idx
         self._wts = [w * norm for w in wts]
         # Vertical pass: output row v reads hexagonal row y = v / (sqrt(3) / 2) (4 taps, OpenCV's bicubic).
-        W9, H9 = geom.decoded_width, geom.decoded_height
+        H9 = geom.decoded_height
         y = (np.arange(H9) / SQRT3_2).astype(np.float32).astype(np.float64)
         y0v = np.floor(y).astype(np.int64)
         if y0v.max() + 2 > R - 1:
@@ -440,36 +482,77 @@ class LensletDecoder:
         self._vert = [(np.clip(y0v + k - 1, 0, R - 1), wy[:, k].astype(np.float32)) for k in range(4)]
         self._half = _cubic_weights(np.array([0.5]))[0].astype(np.float32)  # odd rows: u + 0.5
 
-    def _gather(self, ratio: np.ndarray) -> np.ndarray:
+    def _pool(self) -> ThreadPoolExecutor | None:
+        if self.workers <= 1:
+            return None
+        if self._executor is None:
+            self._executor = ThreadPoolExecutor(self.workers, thread_name_prefix="lenslet-decode")
+        return self._executor
+
+    def _gather(self, ratio: np.ndarray, pool: ThreadPoolExecutor | None = None) -> np.ndarray:
         """Bilinear same-lens slicing: (M, 3) demosaiced rows -> (samples, 3) in (B, s, t, rows, C) order."""
-        acc = np.take(ratio, self._idx[0], axis=0)
-        acc *= self._wts[0][:, None]
-        tmp = np.empty_like(acc)
-        for ind, w in zip(self._idx[1:], self._wts[1:], strict=True):
-            np.take(ratio, ind, axis=0, out=tmp)
-            tmp *= w[:, None]
-            acc += tmp
+        n = len(self._idx[0])
+        if self._g is None:
+            self._g = np.empty((n, 3), np.float32)
+            self._gtmp = np.empty((n, 3), np.float32)
+        acc, tmp = self._g, self._gtmp
+
+        def part(a: int, b: int) -> None:
+            np.take(ratio, self._idx[0][a:b], axis=0, out=acc[a:b])
+            acc[a:b] *= self._wts[0][a:b, None]
+            for ind, w in zip(self._idx[1:], self._wts[1:], strict=True):
+                np.take(ratio, ind[a:b], axis=0, out=tmp[a:b])
+                tmp[a:b] *= w[a:b, None]
+                acc[a:b] += tmp[a:b]
+
+        _run(pool, [lambda a=a, b=b: part(a, b) for a, b in _split(n, 4 * self.workers)])
         return acc
 
-    def _horizontal(self, g: np.ndarray) -> np.ndarray:
+    def _horizontal(self, g: np.ndarray, pool: ThreadPoolExecutor | None = None) -> np.ndarray:
         """(B, v, v, rows, C, 3) hexagonal samples -> (v, v, Rp, W9, 3): even rows as they are (lens column
         j + 1 sits on u = j), odd rows resampled at u + 0.5 (bicubic, edge replicate), written view-major."""
-        v, _, _, C = self.hex_shape
+        v = self.hex_shape[0]
         W9 = self.geom.decoded_width
         B = g.shape[0]
-        out = np.empty((v, v, B, _BLOCK, W9, 3), np.float32)
-        o = out.transpose(2, 0, 1, 3, 4, 5)
-        o[:, :, :, 0::2] = g[:, :, :, 0::2, 1 : W9 + 1]
-        odd = g[:, :, :, 1::2]
+        if self._h is None:
+            self._h = np.empty((v, v, B, _BLOCK, W9, 3), np.float32)
+        out = self._h
         w = self._half
-        dst = o[:, :, :, 1::2]
-        # Taps u - 1, u, u + 1, u + 2 of the sample at u + 0.5; u - 1 = -1 replicates column 0.
-        np.multiply(odd[..., 0:W9, :], w[1], out=dst)
-        dst[..., 1:, :] += w[0] * odd[..., 0 : W9 - 1, :]
-        dst[..., 0:1, :] += w[0] * odd[..., 0:1, :]
-        dst += w[2] * odd[..., 1 : W9 + 1, :]
-        dst += w[3] * odd[..., 2 : W9 + 2, :]
+
+        def part(b0: int, b1: int) -> None:
+            o = out[:, :, b0:b1].transpose(2, 0, 1, 3, 4, 5)
+            gb = g[b0:b1]
+            o[:, :, :, 0::2] = gb[:, :, :, 0::2, 1 : W9 + 1]
+            odd = gb[:, :, :, 1::2]
+            dst = o[:, :, :, 1::2]
+            # Taps u - 1, u, u + 1, u + 2 of the sample at u + 0.5; u - 1 = -1 replicates column 0.
+            np.multiply(odd[..., 0:W9, :], w[1], out=dst)
+            dst[..., 1:, :] += w[0] * odd[..., 0 : W9 - 1, :]
+            dst[..., 0:1, :] += w[0] * odd[..., 0:1, :]
+            dst += w[2] * odd[..., 1 : W9 + 1, :]
+            dst += w[3] * odd[..., 2 : W9 + 2, :]
+
+        _run(pool, [lambda a=a, b=b: part(a, b) for a, b in _split(B, 2 * self.workers)])
         return out.reshape(v, v, B * _BLOCK, W9, 3)
+
+    def _vertical(self, horiz: np.ndarray, pool: ThreadPoolExecutor | None = None) -> np.ndarray:
+        """(v, v, Rp, W9, 3) -> (v, v, H9, W9, 3): 4-tap bicubic along the rows, per view."""
+        v = self.hex_shape[0]
+        W9, H9 = self.geom.decoded_width, self.geom.decoded_height
+        out = np.empty((v * v, H9, W9, 3), np.float32)
+        src = horiz.reshape(v * v, -1, W9, 3)
+
+        def part(a: int, b: int) -> None:
+            tmp = np.empty((b - a, H9, W9, 3), np.float32)
+            for k, (rows, w) in enumerate(self._vert):
+                dst = out[a:b] if k == 0 else tmp
+                np.take(src[a:b], rows, axis=1, out=dst)
+                dst *= w[:, None, None]
+                if k:
+                    out[a:b] += tmp
+
+        _run(pool, [lambda a=a, b=b: part(a, b) for a, b in _split(v * v, 2 * self.workers)])
+        return out.reshape(v, v, H9, W9, 3)
 
     def decode(self, raw: np.ndarray, *, progress=None) -> np.ndarray:
         """Decode a raw capture.
@@ -489,23 +572,15 @@ class LensletDecoder:
         """
         raw = self._check_raw(raw)
         say = progress or (lambda _msg: None)
-        say("devignetting and demosaicing")
-        ratio = self._demosaic(raw).reshape(-1, 3)
-        say("slicing sub-apertures")
-        v, _, R, C = self.hex_shape
-        g = self._gather(ratio).reshape(-1, v, v, _BLOCK, C, 3)
-        say("hexagonal to rectangular resampling")
-        horiz = self._horizontal(g)
-        W9, H9 = self.geom.decoded_width, self.geom.decoded_height
-        out = np.empty((v, v, H9, W9, 3), np.float32)
-        tmp = np.empty_like(out)
-        for k, (rows, w) in enumerate(self._vert):
-            dst = out if k == 0 else tmp
-            np.take(horiz, rows, axis=2, out=dst)
-            dst *= w[:, None, None]
-            if k:
-                out += tmp
-        return out
+        with self._lock:  # the intermediate buffers are reused between captures
+            pool = self._pool()
+            say("devignetting and demosaicing")
+            ratio = self._demosaic(raw, pool=pool).reshape(-1, 3)
+            say("slicing sub-apertures")
+            v, _, _, C = self.hex_shape
+            g = self._gather(ratio, pool).reshape(-1, v, v, _BLOCK, C, 3)
+            say("hexagonal to rectangular resampling")
+            return self._vertical(self._horizontal(g, pool), pool)
 
     def _check_raw(self, raw: np.ndarray) -> np.ndarray:
         raw = np.asarray(raw)
@@ -518,7 +593,7 @@ class LensletDecoder:
         raw = self._check_raw(raw)
         if self._reference is None:
             self._reference = _ReferenceDemosaic(self.white, self.labels, black_level=self.geom.black_level)
-        H, W = self.white.shape
+        W = self.white.shape[1]
         Hq, Wq = self._demosaic.Hq, self._demosaic.Wq
         ratio = self._reference(raw).reshape(-1, 3)
         acc = np.zeros((len(self._idx[0]), 3), np.float32)

@@ -17,6 +17,7 @@ import hashlib
 import logging
 import socket
 import struct
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -29,6 +30,7 @@ from glassloc_ros.lytro import protocol as p
 from glassloc_ros.lytro.capture import encode_calibration, encode_capture
 from glassloc_ros.lytro.errors import ProtocolError
 from glassloc_ros.lytro.lenslet import LensletGeometry, extended_camera, white_image
+from glassloc_sim.lytro_emulator.scene_source import BRIDGE_BASE_XYZ_YAW, SourceError
 
 _log = logging.getLogger("lytro_emulator")
 LOOPBACK = ("127.0.0.1", "::1", "localhost")
@@ -244,7 +246,11 @@ class LytroEmulator:
                 self.faults.lose_picture_times -= 1
                 return
             n = len(self.records) + 1
-        lf = self.source(stamp)
+        try:
+            lf = self.source(stamp)
+        except SourceError as err:  # e.g. no camera pose yet: the shutter fires, no picture is stored
+            _log.warning("no picture taken: %s", err)
+            return
         data = encode_capture(lf, self.geometry, noise_std=self.noise_std, rng=self._rng, white=self._white)
         # Unique per picture (the same scene twice still gives two pictures).
         pid = "sha1-" + hashlib.sha1(data + struct.pack("<QI", stamp, n)).hexdigest()
@@ -283,13 +289,47 @@ def file_source(path: str) -> Source:
     return source
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description="First-generation Lytro camera emulator (loopback only).")
     ap.add_argument("--config", help="YAML file with a lytro_emulator.ros__parameters section")
     ap.add_argument("--host", default="127.0.0.1", choices=LOOPBACK)
     ap.add_argument("--port", type=int, default=5678)
     ap.add_argument("--lightfield", help="serve this LightField .npz at every trigger (default: textured plane)")
-    ap.add_argument("--width", type=int, default=320, help="kept view size of the synthetic source (px)")
+    ap.add_argument("--scene", help="render this scene spec (YAML/JSON) at the camera pose of every trigger")
+    ap.add_argument("--ros", action="store_true", help="with --scene: camera pose from /joint_states + FK")
+    ap.add_argument("--joint-states-topic", default="/joint_states")
+    ap.add_argument(
+        "--pose-time",
+        choices=("trigger", "latest"),
+        default="trigger",
+        help="joint state interpolated to the trigger time, or the newest (bridge on sim time)",
+    )
+    ap.add_argument(
+        "--base-xyz-yaw",
+        type=float,
+        nargs=4,
+        default=list(BRIDGE_BASE_XYZ_YAW),
+        metavar=("X", "Y", "Z", "YAW"),
+        help="base_link in the world (default: the Fetch bridge's)",
+    )
+    ap.add_argument(
+        "--fixed-pose",
+        type=float,
+        nargs=7,
+        default=None,
+        metavar="V",
+        help="with --scene and no --ros: T_world_cam as x y z qx qy qz qw",
+    )
+    ap.add_argument("--spp", type=int, default=8, help="samples per pixel of scene renders")
+    ap.add_argument("--seed", type=int, default=0, help="render seed of the first picture (+1 per picture)")
+    ap.add_argument("--grid", type=int, default=7, help="kept sub-apertures per axis of the synthetic/scene camera")
+    ap.add_argument(
+        "--render",
+        choices=("kept", "extended"),
+        default="kept",
+        help="render the kept views (outer ring extrapolated) or all decoded sub-apertures",
+    )
+    ap.add_argument("--width", type=int, default=320, help="kept view size of the synthetic/scene camera (px)")
     ap.add_argument("--depth", type=float, default=0.45, help="synthetic plane depth (m)")
     ap.add_argument("--noise-std", type=float, default=0.0)
     ap.add_argument("--chunk-limit", type=int, default=64 * 1024)
@@ -299,33 +339,93 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--corrupt-times", type=int, default=0)
     ap.add_argument("--delay", type=float, default=0.0)
     ap.add_argument("--ros-args", nargs=argparse.REMAINDER, help="ignored (accepted so ros2 run works)")
+    return ap  # fmt: skip
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """Command line, with ``--config`` values filling every option left at its default.
+
+    The YAML keys are the option names with underscores (``chunk_limit``); -1 means "never" for
+    ``drop_after_bytes`` and ``corrupt_chunk``; an unknown key is an error (a typo would be ignored otherwise).
+    """
+    ap = _parser()
     args = ap.parse_args(argv)
     if args.config:
         import yaml
 
-        with open(args.config) as f:
-            conf = (yaml.safe_load(f) or {}).get("lytro_emulator", {}).get("ros__parameters", {})
-        defaults = {k.replace("-", "_"): ap.get_default(k.replace("-", "_")) for k in vars(args)}
+        try:
+            with open(args.config) as f:
+                doc = yaml.safe_load(f) or {}
+        except (OSError, yaml.YAMLError) as err:
+            ap.error(f"cannot read --config {args.config}: {err}")
+        conf = doc.get("lytro_emulator", {}).get("ros__parameters", {}) if isinstance(doc, dict) else None
+        if not isinstance(conf, dict):
+            ap.error(f"--config {args.config} has no lytro_emulator.ros__parameters mapping")
+        unknown = sorted(set(conf) - set(vars(args)) | ({"config", "ros_args"} & set(conf)))
+        if unknown:
+            ap.error(f"--config {args.config}: unknown keys {unknown}")
         for key, value in conf.items():
             if key in ("drop_after_bytes", "corrupt_chunk") and value is not None and value < 0:
                 value = None
-            if hasattr(args, key) and getattr(args, key) == defaults.get(key):
+            if key in ("scene", "lightfield", "fixed_pose") and value in ("", []):
+                value = None
+            if getattr(args, key) == ap.get_default(key):
                 setattr(args, key, value)
-    logging.basicConfig(level=logging.INFO, format="[lytro_emulator] %(message)s")
+    if args.ros and not args.scene:
+        ap.error("--ros needs --scene (the camera pose only matters when a scene is rendered)")
+    if args.scene and args.lightfield:
+        ap.error("give --scene or --lightfield, not both")
+    return args
+
+
+def build(args: argparse.Namespace) -> tuple[LytroEmulator, Callable[[], None]]:
+    """The emulator the options describe (not started) and a function that releases what it holds."""
+    close: Callable[[], None] = lambda: None  # noqa: E731
+    w, g = args.width, args.grid
+    cam = LightFieldCamera(
+        width=w, height=w, fx=440.0 * w / 320, fy=440.0 * w / 320, cx=(w - 1) / 2, cy=(w - 1) / 2, grid=g
+    )
     if args.lightfield:
         cam = LightField.load(args.lightfield).camera
         source = file_source(args.lightfield)
+    elif args.scene:
+        from glassloc_sim.lytro_emulator.scene_source import JointStatePose, SceneSource, base_pose
+        from glassloc_sim.scenes import load_scene
+
+        spec = load_scene(args.scene)
+        if args.ros:
+            pose = JointStatePose(base_pose(args.base_xyz_yaw), time_mode=args.pose_time)
+            from glassloc_sim.lytro_emulator.ros_joint_states import JointStateListener
+
+            close = JointStateListener(pose, topic=args.joint_states_topic).close
+        elif args.fixed_pose is not None:
+            from scipy.spatial.transform import Rotation
+
+            T = np.eye(4)
+            T[:3, :3] = Rotation.from_quat(args.fixed_pose[3:]).as_matrix()
+            T[:3, 3] = args.fixed_pose[:3]
+            pose = lambda _stamp: T  # noqa: E731
+        else:
+            raise SourceError("--scene needs a camera pose: --ros (joint states) or --fixed-pose")
+        source = SceneSource(spec, cam, pose, spp=args.spp, seed=args.seed, render=args.render)
     else:
-        w = args.width
-        cam = LightFieldCamera(
-            width=w, height=w, fx=440.0 * w / 320, fy=440.0 * w / 320, cx=(w - 1) / 2, cy=(w - 1) / 2
-        )
         source = synthetic_source(cam, depth_m=args.depth)
     faults = FaultPlan(args.drop_after_bytes, args.drop_times, args.corrupt_chunk, args.corrupt_times, args.delay)
     emu = LytroEmulator(
         source, LensletGeometry.for_camera(cam), host=args.host, port=args.port, faults=faults,
         chunk_limit=args.chunk_limit, noise_std=args.noise_std,
     )  # fmt: skip
+    return emu, close
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="[lytro_emulator] %(message)s")
+    try:
+        emu, close = build(args)
+    except (SourceError, ValueError, OSError) as err:
+        print(f"lytro_emulator: {err}", file=sys.stderr)
+        return 2
     emu.start()
     print(f"LYTRO_EMULATOR_PORT={emu.port}", flush=True)
     try:
@@ -335,6 +435,7 @@ def main(argv: list[str] | None = None) -> int:
         pass
     finally:
         emu.stop()
+        close()
     return 0
 
 
