@@ -9,7 +9,7 @@ from glassloc_ros.arm.grasp_plan import GraspPlanner
 from glassloc_ros.arm.trajectory import TrajectoryLimits, plan_segment, plan_stop
 from glassloc_ros.arm.viewpoints import load_viewpoints
 from glassloc_sim.bridge import FetchSim
-from glassloc_sim.bridge.pick import ground_truth_grasp, place_pose, run_pick, scene_obstacles
+from glassloc_sim.bridge.pick import ground_truth_grasp, in_tray, place_pose, run_pick, scene_obstacles
 from glassloc_sim.bridge.robot import SimRobot
 from glassloc_sim.glassware import make_object
 
@@ -96,17 +96,46 @@ def test_grasp_on_empty_air_reports_gripper_empty(kin, q_view):
         assert res.grasp_width_m < 0.004
 
 
-def test_pick_short_cup_onto_tray(kin, q_view):
-    obj = make_object("short_cup")
+@pytest.mark.parametrize("name", ["tall_cup", "spoon"])
+def test_pick_onto_tray(kin, q_view, name):
+    """The tall cup (pregrasp via a hover pose) and the spoon (tilted release near the tray's edge)."""
+    obj = make_object(name)
     with FetchSim() as sim:
         sim.set_arm_positions(q_view)
         T = np.eye(4)
         T[:3, 3] = [0.03, 0.02, 0.0005 - obj.vertices[:, 2].min()]
-        sim.add_object("short_cup_1", "short_cup", T)
+        sim.add_object(f"{name}_1", name, T)
         sim.step(120)
-        start = sim.object_poses()["short_cup_1"][:3, 3].copy()
-        out = run_pick(sim, "short_cup_1", kin=kin)
+        start = sim.object_poses()[f"{name}_1"][:3, 3].copy()
+        out = run_pick(sim, f"{name}_1", kin=kin)
         assert out.success, out.reason
-        end = sim.object_poses()["short_cup_1"][:3, 3]
-        assert np.linalg.norm(end[:2] - start[:2]) > 0.2  # it really moved, onto the tray
-        assert 10.0 < out.cycle_s < 40.0
+        end = sim.object_poses()[f"{name}_1"]
+        assert np.linalg.norm(end[:2, 3] - start[:2]) > 0.2  # it really moved, onto the tray
+        assert in_tray(sim, end)
+        if name != "spoon":
+            assert end[2, 2] > np.cos(np.radians(10))  # upright
+        assert 10.0 < out.cycle_s < 45.0
+
+
+@pytest.mark.e2e
+@pytest.mark.xfail(
+    reason="open (2026-12-13): after the wine cup is placed, every tray pose for the tall cup / spoon collides "
+    "with it or is out of reach (1/3 picked)",
+    strict=False,
+)
+def test_clutter_scene_e_object_by_object(kin, q_view):
+    """The paper's fixed scene E (wine cup, tall cup, spoon) with ground-truth grasps, one pick at a time."""
+    from pathlib import Path
+
+    from glassloc_sim.bridge.pick import run_scene_picks
+    from glassloc_sim.scenes import load_scene
+
+    scene = load_scene(Path(__file__).resolve().parents[2] / "config" / "scenes" / "scene_e.yaml")
+    with FetchSim(scene) as sim:
+        sim.set_arm_positions(q_view)
+        sim.step(240)
+        results = run_scene_picks(sim, kin=kin)
+        ok = [k for k, v in results.items() if v.success]
+        assert len(ok) == 3, {k: v.reason[:200] for k, v in results.items()}
+        for k in ok:
+            assert in_tray(sim, sim.object_poses()[k])

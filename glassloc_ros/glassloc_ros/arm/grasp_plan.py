@@ -497,7 +497,7 @@ class GraspPlanner:
             if cfg.clear_height_m > 0:  # then straight up, so the next move starts clear of what was placed
                 T_clear = T_retreat.copy()
                 T_clear[2, 3] += cfg.clear_height_m
-                s_up, q_up, f_up, dev3 = self.line_to("retreat", q, T_clear, frame="grasp_link", finger=f_release)
+                s_up, _, f_up, dev3 = self.line_to("retreat", q, T_clear, frame="grasp_link", finger=f_release)
                 if f_up is None:
                     s_retreat = Stage("retreat", "arm", s_retreat.trajectory.then(s_up.trajectory))
                     dev2 = max(dev2, dev3)

@@ -1,12 +1,11 @@
-"""Release poses over a tray that the arm can reach (ROS-free).
-
-The tray of the paper's scenes sits at the far side of the table, about 1.04 m in front of the Fetch's base:
-its centre is within reach for side grasps of upright cups, but not for a top-down grasp (the wrist would have
-to be 1.3 m out). :func:`tray_place_candidates` lists release poses in order of preference: upright first (the
-grasp's own orientation), from the tray centre towards the robot while the held object stays inside the tray's
-inner walls (and sideways, to keep the arm clear of objects on the table); then the same with the gripper tilted about the horizontal axis across the robot-to-tray direction
-(only when the caller allows tilts, e.g. for a flat object held from above). Each pose puts the held object's
-lowest point ``drop_m`` above the tray floor. The planner takes the first candidate that plans.
+"""Release poses over a tray that the arm can reach (ROS-free). The tray of the paper's scenes sits at the far side of
+the table, about 1.04 m in front of the Fetch's base: its centre is within reach for side grasps of upright cups,
+but not for a top-down grasp (the wrist would have to be 1.3 m out). :func:`tray_place_candidates` lists release
+poses in order of preference: upright first (the grasp's own orientation), from the tray centre towards the robot
+while the held object stays inside the tray's inner walls (and sideways, to keep the arm clear of objects on the
+table); then the same with the gripper tilted about the horizontal axis across the robot-to-tray direction (only
+when the caller allows tilts, e.g. for a flat object held from above). Each pose puts the held object's lowest point
+``drop_m`` above the tray floor. The planner takes the first candidate that plans.
 """
 
 from __future__ import annotations

@@ -6,7 +6,8 @@
 - Trajectories: Ruckig segments between random start/goal pairs, every one validated (position, velocity,
   acceleration, jerk); planning time includes sampling at 100 Hz.
 - Sim picks: each of the paper's five objects alone on the table, ground-truth grasp, pick and place on the
-  tray in the pybullet Fetch; success = at rest inside the tray; cycle = simulated seconds of motion.
+  tray in the pybullet Fetch; success = at rest inside the tray, on its floor; cycle = simulated seconds of motion.
+- Clutter (extra keys ``sim_clutter_*``): the paper's fixed scene E (3 objects) cleared object by object.
 """
 
 from __future__ import annotations
@@ -71,7 +72,22 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
         if out.success:
             cycles.append(out.cycle_s)
         progress(f"pick {name}: {'ok' if out.success else 'FAILED: ' + out.reason[:160]}")
-    _plot(out_dir, ik_ms, plan_ms, per_object)
+    # Clutter: the paper's fixed scene E (wine cup, tall cup, spoon) cleared object by object.
+    from glassloc_sim.bridge.pick import run_scene_picks
+    from glassloc_sim.scenes import load_scene
+
+    scene_file = Path(__file__).resolve().parents[3] / "config" / "scenes" / "scene_e.yaml"
+    with FetchSim(load_scene(scene_file)) as sim:
+        sim.set_arm_positions(q_view)
+        sim.step(240)
+        n_clutter = len(sim.objects)
+        clutter = run_scene_picks(sim, kin=kin, progress=progress)
+    clutter_ok = {k: bool(v.success) for k, v in clutter.items()}
+    clutter_cycles = [v.cycle_s for v in clutter.values() if v.success]
+    for k, v in clutter.items():
+        if not v.success:
+            progress(f"clutter {k}: FAILED: {v.reason[:200]}")
+    _plot(out_dir, ik_ms, plan_ms, {**per_object, **{f"E:{k}": v for k, v in clutter_ok.items()}})
     return {
         "params": {
             "ik_targets": n_ik,
@@ -80,6 +96,8 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
             "velocity_scale": 0.5,
             "ruckig_duration_max_abs_diff_s": dur_err,
             "per_object_pick_success": per_object,
+            "clutter_scene": "config/scenes/scene_e.yaml",
+            "clutter_per_object_success": clutter_ok,
         },
         "metrics": {
             "ik_success_rate": ik_ok / n_ik,
@@ -88,6 +106,8 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
             "trajectory_plan_median_ms": float(np.median(plan_ms)),
             "sim_pick_success": picks / len(objects),
             "sim_pick_cycle_s": float(np.median(cycles)) if cycles else float("nan"),
+            "sim_clutter_pick_success": sum(clutter_ok.values()) / n_clutter,
+            "sim_clutter_pick_cycle_s": float(np.median(clutter_cycles)) if clutter_cycles else float("nan"),
         },
     }
 
