@@ -358,7 +358,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                 doc = yaml.safe_load(f) or {}
         except (OSError, yaml.YAMLError) as err:
             ap.error(f"cannot read --config {args.config}: {err}")
-        conf = doc.get("lytro_emulator", {}).get("ros__parameters", {}) if isinstance(doc, dict) else None
+        section = doc.get("lytro_emulator") if isinstance(doc, dict) else None
+        conf = section.get("ros__parameters") if isinstance(section, dict) else None
         if not isinstance(conf, dict):
             ap.error(f"--config {args.config} has no lytro_emulator.ros__parameters mapping")
         unknown = sorted(set(conf) - set(vars(args)) | ({"config", "ros_args"} & set(conf)))
