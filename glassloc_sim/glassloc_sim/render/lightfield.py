@@ -176,6 +176,10 @@ def _render_batched(scene, camera, T, spp, seed, exposure, max_samples_per_pass,
         for p, k_spp in enumerate(passes):
             img = mi.render(scene, sensor=sensor, seed=_batch_seed(seed, c, p), spp=k_spp)
             acc += np.asarray(img, dtype=np.float64)[..., :3] * k_spp
+            if progress is not None and len(passes) > 1:
+                progress(
+                    f"views {idx[0] + 1}-{idx[-1] + 1}/{n}: pass {p + 1}/{len(passes)} ({time.monotonic() - t0:.1f} s)"
+                )
         views = (acc / int(spp)).reshape(H, len(idx), W, 3).transpose(1, 0, 2, 3)
         for k, i in enumerate(idx):
             out[i // g, i % g] = np.clip(views[k] * exposure, 0.0, 1.0)
