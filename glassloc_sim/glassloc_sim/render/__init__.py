@@ -2,9 +2,19 @@
 
 from glassloc_sim.render.ground_truth import GroundTruth, cast_ground_truth, gt_path_for, scene_glass_meshes
 from glassloc_sim.render.lightfield import RenderError, render_lightfield, render_views, view_seed
-from glassloc_sim.render.mitsuba_scene import ID_NONE, ID_TABLE, ID_TRAY, load_scene_mitsuba, select_variant
+from glassloc_sim.render.mitsuba_scene import (
+    DEFAULT_INTEGRATOR,
+    ID_NONE,
+    ID_TABLE,
+    ID_TRAY,
+    INTEGRATORS,
+    load_scene_mitsuba,
+    select_variant,
+)
 
 __all__ = [
+    "DEFAULT_INTEGRATOR",
+    "INTEGRATORS",
     "ID_NONE",
     "ID_TABLE",
     "ID_TRAY",
