@@ -14,10 +14,10 @@ from glassloc_sim.render.mitsuba_scene import (
 
 __all__ = [
     "DEFAULT_INTEGRATOR",
-    "INTEGRATORS",
     "ID_NONE",
     "ID_TABLE",
     "ID_TRAY",
+    "INTEGRATORS",
     "GroundTruth",
     "RenderError",
     "cast_ground_truth",
