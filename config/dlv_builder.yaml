@@ -23,5 +23,9 @@ dlv_builder:
     device: cpu
     memory_budget_mb: 4096
     max_buffered: 8
+    # Eq. 1 fusion: sum (the paper) | mean (divide by the viewpoints that see a voxel; an option).
+    fusion: sum
+    # Horizontal slices published as mono8 images on <volume_topic>/slice_xy_<i> (world heights, metres).
+    slice_heights_m: [0.02, 0.06, 0.10, 0.14]
     light_field_topic: light_field
     volume_topic: depth_likelihood_volume

@@ -13,6 +13,7 @@ from glassloc_msgs.msg import DepthLikelihoodVolume
 from glassloc_msgs.msg import LightField as LightFieldMsg
 from glassloc_msgs.srv import BuildVolume
 from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv
+from glassloc_ros.dlv.pictures import height_slices
 from glassloc_ros.dlv.synthetic import LambertianScene, Plane, SolidTexture, look_at, render_lambertian
 from glassloc_ros.lightfield import LightFieldCamera
 from glassloc_ros.nodes.conversions import lightfield_from_msg, lightfield_to_msg, volume_from_msg
@@ -28,6 +29,7 @@ PARAMS = {
     "voxel_size_m": VOXEL,
     "num_depths": 16,
     "tau": 1e-4,
+    "slice_heights_m": [0.0, 0.012],
 }
 
 
@@ -73,6 +75,15 @@ def test_build_volume_from_request_and_buffer(graph):
     assert latched[0].size_x == grid.shape[0]
     mip = graph.wait_for_messages("/depth_likelihood_volume/mip_xy", Image, qos=VOLUME_QOS)[0]
     assert (mip.encoding, mip.height, mip.width) == ("mono8", grid.shape[1], grid.shape[0])
+    # Slices at the configured heights: the latched image is the core's slice of the published volume.
+    buffered_volume, _, _ = volume_from_msg(latched[0])
+    for i, height in enumerate(PARAMS["slice_heights_m"]):
+        img = graph.wait_for_messages(f"/depth_likelihood_volume/slice_xy_{i}", Image, qos=VOLUME_QOS)[0]
+        (expected,) = height_slices(buffered_volume, grid, [height])
+        got = np.frombuffer(bytes(img.data), np.uint8).reshape(img.height, img.width)
+        assert img.encoding == "mono8" and got.shape == (grid.shape[1], grid.shape[0])
+        np.testing.assert_array_equal(got, expected)
+    assert expected.max() > 0
     # clear_buffer empties the buffer after a successful build: the next build has zero views.
     assert graph.call(BuildVolume, "/dlv_builder/build_volume", BuildVolume.Request(clear_buffer=True)).success
     empty = graph.call(BuildVolume, "/dlv_builder/build_volume", BuildVolume.Request())

@@ -11,7 +11,7 @@ import torch
 
 from glassloc_ros.dlv.cost import CostVolume, ray_difference_volume
 from glassloc_ros.dlv.errors import DLVInputError, VolumeTooLargeError
-from glassloc_ros.dlv.fusion import ViewProjection, fuse
+from glassloc_ros.dlv.fusion import FUSIONS, ViewProjection, fuse
 from glassloc_ros.dlv.grid import SPACINGS, DepthHypotheses, WorkspaceGrid
 from glassloc_ros.dlv.suppression import SuppressionResult, suppress_reflections
 from glassloc_ros.lightfield import LightField
@@ -23,6 +23,9 @@ class DLVConfig:
 
     ``depth_min_m``/``depth_max_m`` <= 0 mean "automatic": the range of depths of the workspace box corners in
     each viewpoint (clamped to at least ``min_auto_depth_m``), so the hypotheses cover exactly the workspace.
+    ``integer_shifts`` replaces the sub-pixel phase shift by whole-pixel shifts (the crude plane-sweep baseline).
+    ``fusion``: "sum" is eq. 1 as written (default); "mean" divides the sum by the number of viewpoints that see
+    each voxel (an option, not the paper: it removes the step at the edge of a second viewpoint's frustum).
     """
 
     num_depths: int = 100
@@ -40,6 +43,8 @@ class DLVConfig:
     memory_budget_bytes: int = 4 * 2**30
     depth_chunk_bytes: int = 512 * 2**20
     voxel_chunk: int = 2_000_000
+    integer_shifts: bool = False
+    fusion: str = "sum"
 
     def validate(self) -> None:
         """Raise :class:`DLVInputError` on an unusable configuration."""
@@ -53,6 +58,8 @@ class DLVConfig:
             raise DLVInputError("set both depth_min_m < depth_max_m, or neither (<= 0 for automatic)")
         if not 0.0 <= self.gradient_weight <= 1.0:
             raise DLVInputError(f"gradient_weight must be in [0, 1], got {self.gradient_weight}")
+        if self.fusion not in FUSIONS:
+            raise DLVInputError(f"fusion must be one of {FUSIONS}, got {self.fusion!r}")
         if self.pad_px < 1:
             raise DLVInputError(f"pad_px must be >= 1, got {self.pad_px}")
         if not (np.isfinite(self.tau) and self.tau >= 0):
@@ -180,13 +187,14 @@ def build_dlv(
             keep_squares=config.suppress_reflections,
             memory_budget_bytes=config.depth_chunk_bytes,
             progress=say,
+            integer_shifts=config.integer_shifts,
         )
         views.append(ViewProjection(lf.camera, lf.T_world_cam, hyp))
         costs.append(cv)
         normalised.append(cv.normalised())
     t1 = time.perf_counter()
     timings["cost_volumes"] = t1 - t0
-    volume, seen = fuse(normalised, views, grid, voxel_chunk=config.voxel_chunk, progress=say)
+    volume, seen = fuse(normalised, views, grid, voxel_chunk=config.voxel_chunk, progress=say, mode=config.fusion)
     t2 = time.perf_counter()
     timings["fusion"] = t2 - t1
     before, supp = None, None
@@ -211,7 +219,7 @@ def build_dlv(
         if supp.excluded_rays:
             for F, mask in zip(normalised, supp.excluded, strict=True):
                 F[:, torch.as_tensor(mask, device=F.device)] = 0.0
-            volume, seen = fuse(normalised, views, grid, voxel_chunk=config.voxel_chunk)
+            volume, seen = fuse(normalised, views, grid, voxel_chunk=config.voxel_chunk, mode=config.fusion)
         else:
             volume = before.copy()
         timings["suppression"] = time.perf_counter() - t2

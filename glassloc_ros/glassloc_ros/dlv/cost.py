@@ -63,12 +63,36 @@ def normalise(S: torch.Tensor) -> torch.Tensor:
     return torch.where(total > 0, (top - S) / safe, torch.zeros_like(S))
 
 
-def _grey_gradients(img: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Central differences of the channel-mean of (..., 3, h, w) -> two (..., h-2, w-2) tensors."""
-    g = img.mean(dim=-3)
-    gx = 0.5 * (g[..., 1:-1, 2:] - g[..., 1:-1, :-2])
-    gy = 0.5 * (g[..., 2:, 1:-1] - g[..., :-2, 1:-1])
-    return gx, gy
+def _ray_difference(shifted: torch.Tensor, centre_ring: torch.Tensor, w_col: float, w_grad: float) -> torch.Tensor:
+    """T of eq. 2 for (..., 3, H+2, W+2) shifted sub-apertures against the (3, H+2, W+2) centre view.
+
+    By linearity the grey gradient difference is the gradient of the grey difference image, so one difference
+    image serves both terms (fewer temporaries than differencing two gradients).
+    """
+    diff = shifted - centre_ring  # (..., 3, H+2, W+2)
+    grey = diff.mean(dim=-3)  # (..., H+2, W+2)
+    T = diff[..., 1:-1, 1:-1].abs_().sum(dim=-3).mul_(w_col)
+    del diff
+    gx = grey[..., 1:-1, 2:] - grey[..., 1:-1, :-2]
+    gy = grey[..., 2:, 1:-1] - grey[..., :-2, 1:-1]
+    return T.add_(gx.abs_().add_(gy.abs_()), alpha=0.5 * w_grad)
+
+
+def _integer_shift(padded: torch.Tensor, sx: torch.Tensor, sy: torch.Tensor, ring: tuple[slice, slice]) -> torch.Tensor:
+    """Whole-pixel shifts ``I(x + sx, y + sy)`` of (A, 3, Hp, Wp) padded images, cropped to ``ring``.
+
+    The crude plane sweep's correspondence (no sub-pixel phase shift); ``sx``, ``sy`` are (kc, A) integers no
+    larger than the padding.
+    """
+    kc, A = sx.shape
+    r0, c0 = ring[0].start, ring[1].start
+    h, w = ring[0].stop - r0, ring[1].stop - c0
+    out = torch.empty((kc, A, 3, h, w), dtype=padded.dtype, device=padded.device)
+    for k in range(kc):
+        for a in range(A):
+            y0, x0 = r0 + int(sy[k, a]), c0 + int(sx[k, a])
+            out[k, a] = padded[a, :, y0 : y0 + h, x0 : x0 + w]
+    return out
 
 
 def ray_difference_volume(
@@ -81,6 +105,7 @@ def ray_difference_volume(
     keep_squares: bool = True,
     memory_budget_bytes: int = 512 * 2**20,
     progress: Callable[[str], None] | None = None,
+    integer_shifts: bool = False,
 ) -> CostVolume:
     """Summed ray differences of one light field over its centre-view pixels and ``hypotheses``.
 
@@ -102,6 +127,9 @@ def ray_difference_volume(
         Bound on the working memory of one depth chunk; depths are processed in chunks that fit.
     progress : callable, optional
         Receives a short text line every ~10 % of the depths.
+    integer_shifts : bool
+        Round every correspondence to whole pixels and shift by slicing instead of the frequency-domain phase
+        shift: the crude plane sweep that the issue compares against (a baseline, not the method).
 
     Returns
     -------
@@ -124,13 +152,16 @@ def ray_difference_volume(
 
     padded, top, left = shift.pad_images(subs, pad)
     Hp, Wp = padded.shape[-2:]
-    X = shift.spectra(padded)  # (A, 3, Hp, Wr) complex64
-    del padded
+    if integer_shifts:
+        X = None
+        if disparity_range_px(lf, hypotheses) + 0.5 > pad - 1:
+            raise ValueError(f"pad {pad} px is smaller than the largest integer shift plus the gradient ring")
+    else:
+        X = shift.spectra(padded)  # (A, 3, Hp, Wr) complex64
+        del padded
     centre_p, _, _ = shift.pad_images(views[c, c], pad)
     ring = (slice(top - 1, top + H + 1), slice(left - 1, left + W + 1))
     centre_ring = centre_p[..., ring[0], ring[1]]  # (3, H+2, W+2)
-    I0 = centre_ring[..., 1:-1, 1:-1]
-    gx0, gy0 = _grey_gradients(centre_ring)
 
     dx_step, dy_step = cam.disparity_per_step(hypotheses.depths)
     dx_step = torch.as_tensor(dx_step, device=dev)
@@ -139,7 +170,7 @@ def ray_difference_volume(
     K = hypotheses.count
     S = torch.empty((K, H, W), dtype=torch.float32, device=dev)
     Q = torch.empty((K, H, W), dtype=torch.float32, device=dev) if keep_squares else None
-    per_depth = A * 3 * Hp * Wp * 4 * 5  # spectrum product, real images and temporaries, bytes
+    per_depth = A * 3 * Hp * Wp * 4 * 4  # spectrum product, real images and the difference, bytes
     chunk = int(max(1, min(K, memory_budget_bytes // per_depth)))
     w_col, w_grad = (1.0 - gradient_weight) / 3.0, gradient_weight / 2.0
     next_report = 0.0
@@ -147,16 +178,19 @@ def ray_difference_volume(
         k1 = min(K, k0 + chunk)
         sx = dt[None, :] * dx_step[k0:k1, None]  # (kc, A) pixels
         sy = ds[None, :] * dy_step[k0:k1, None]
-        ey, ex = shift.phase_ramps(sx, sy, Hp, Wp)  # (kc, A, Hp, 1), (kc, A, 1, Wr)
-        Y = X[None] * (ey * ex)[:, :, None]  # (kc, A, 3, Hp, Wr)
-        shifted = shift.irfft2(Y, (Hp, Wp))[..., ring[0], ring[1]]  # (kc, A, 3, H+2, W+2)
-        del Y
-        gx, gy = _grey_gradients(shifted)
-        T = (shifted[..., 1:-1, 1:-1] - I0).abs_().sum(dim=-3).mul_(w_col)
-        T.add_((gx - gx0).abs_().add_((gy - gy0).abs_()), alpha=w_grad)  # (kc, A, H, W)
+        if integer_shifts:
+            shifted = _integer_shift(padded, sx.round().long(), sy.round().long(), ring)
+        else:
+            ey, ex = shift.phase_ramps(sx, sy, Hp, Wp)  # (kc, A, Hp, 1), (kc, A, 1, Wr)
+            Y = X[None] * (ey * ex)[:, :, None]  # (kc, A, 3, Hp, Wr)
+            shifted = shift.irfft2(Y, (Hp, Wp))[..., ring[0], ring[1]]  # (kc, A, 3, H+2, W+2)
+            del Y
+        T = _ray_difference(shifted, centre_ring, w_col, w_grad)  # (kc, A, H, W)
+        del shifted
         S[k0:k1] = T.sum(dim=1)
         if Q is not None:
             Q[k0:k1] = T.square_().sum(dim=1)
+        del T
         if progress is not None and k1 / K >= next_report:
             progress(f"ray differences: {k1}/{K} depths")
             next_report = k1 / K + 0.1

@@ -21,6 +21,8 @@ import torch
 from glassloc_ros.dlv.grid import DepthHypotheses, WorkspaceGrid
 from glassloc_ros.lightfield import LightFieldCamera
 
+FUSIONS = ("sum", "mean")
+
 
 @dataclass
 class ViewProjection:
@@ -96,6 +98,7 @@ def fuse(
     *,
     voxel_chunk: int = 2_000_000,
     progress: Callable[[str], None] | None = None,
+    mode: str = "sum",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Eq. 1 over every voxel of ``grid``.
 
@@ -108,6 +111,8 @@ def fuse(
     grid : WorkspaceGrid
     voxel_chunk : int
         Voxels processed at once (bounds working memory to about 60 bytes per voxel).
+    mode : {"sum", "mean"}
+        "sum" is eq. 1; "mean" divides by the number of viewpoints that see the voxel (not the paper; an option).
 
     Returns
     -------
@@ -116,6 +121,8 @@ def fuse(
     seen : (nx, ny, nz) uint8
         Number of viewpoints whose frustum and depth range contain p.
     """
+    if mode not in FUSIONS:
+        raise ValueError(f"mode must be one of {FUSIONS}, got {mode!r}")
     if len(normalised) != len(views) or not views:
         raise ValueError("need one normalised volume per viewpoint, at least one")
     device = normalised[0].device
@@ -134,6 +141,8 @@ def fuse(
                 sel = valid.nonzero().squeeze(1)
                 acc[sel] += trilinear(F, k[sel], v[sel], u[sel])
                 cnt += valid.to(torch.uint8)
+        if mode == "mean":
+            acc = acc / cnt.clamp(min=1).to(acc.dtype)
         out[x0:x1] = acc.reshape(x1 - x0, ny, nz).cpu().numpy()
         seen[x0:x1] = cnt.reshape(x1 - x0, ny, nz).cpu().numpy()
         if progress is not None and (x1 == nx or (x0 // slab) % max(1, (nx // slab) // 5) == 0):

@@ -4,7 +4,9 @@ Subscribes ``light_field_topic`` (glassloc_msgs/LightField) and buffers the newe
 (one per capture_id). Service ``~/build_volume`` (glassloc_msgs/BuildVolume) fuses the request's light fields, or
 the buffered ones when the request has none, publishes the volume on ``volume_topic`` (latched) and three
 maximum-intensity projections as mono8 sensor_msgs/Image on ``<volume_topic>/mip_xy``, ``/mip_xz``, ``/mip_yz``
-(PNG-ready: 0-255 scaled to the volume maximum). Service ``~/clear`` (std_srvs/Trigger) empties the buffer.
+(PNG-ready: 0-255 scaled to the volume maximum), and horizontal slices of the volume at the world heights
+``slice_heights_m`` on ``<volume_topic>/slice_xy_<i>`` (mono8, same scale; rows = y from the top).
+Service ``~/clear`` (std_srvs/Trigger) empties the buffer.
 Parameters (config/dlv_builder.yaml): the workspace box and voxel size, depth hypotheses, ray-difference and
 suppression settings, the torch ``device`` and the memory budget. Bad input is answered with success=false.
 """
@@ -30,32 +32,15 @@ from glassloc_msgs.msg import DepthLikelihoodVolume
 from glassloc_msgs.msg import LightField as LightFieldMsg
 from glassloc_msgs.srv import BuildVolume
 from glassloc_ros.dlv import DLVConfig, DLVInputError, WorkspaceGrid, build_dlv
+from glassloc_ros.dlv.fusion import FUSIONS
 from glassloc_ros.dlv.grid import SPACINGS
+from glassloc_ros.dlv.pictures import height_slices, projections
 from glassloc_ros.lightfield import LightField
 from glassloc_ros.lightfield.lightfield import LightFieldFormatError
 from glassloc_ros.nodes.conversions import lightfield_from_msg, ns_to_stamp, volume_to_msg
 from glassloc_ros.nodes.lightfield_player import LIGHT_FIELD_QOS
 
 VOLUME_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-
-def projections(volume: np.ndarray) -> dict[str, np.ndarray]:
-    """Maximum-intensity projections of an (X, Y, Z) volume as uint8 images scaled to its maximum.
-
-    ``mip_xy`` looks down z (rows = y, columns = x), ``mip_xz`` along y (rows = z from the top), ``mip_yz``
-    along x (rows = z from the top, columns = y).
-    """
-    peak = float(volume.max()) if volume.size else 0.0
-    scale = 255.0 / peak if peak > 0 else 0.0
-
-    def u8(a: np.ndarray) -> np.ndarray:
-        return np.ascontiguousarray(np.clip(np.round(a * scale), 0, 255).astype(np.uint8))
-
-    return {
-        "mip_xy": u8(volume.max(axis=2).T),
-        "mip_xz": u8(volume.max(axis=1).T[::-1]),
-        "mip_yz": u8(volume.max(axis=0).T[::-1]),
-    }
 
 
 def mono8(img: np.ndarray, header: Header) -> Image:
@@ -89,6 +74,8 @@ class DLVBuilder(Node):
         self.declare_parameter("max_buffered", 8)
         self.declare_parameter("light_field_topic", "light_field")
         self.declare_parameter("volume_topic", "depth_likelihood_volume")
+        self.declare_parameter("slice_heights_m", [0.02, 0.06, 0.10, 0.14])
+        self.declare_parameter("fusion", defaults.fusion)
         self.add_on_set_parameters_callback(self._validate_parameters)
 
         self._lock = threading.Lock()
@@ -101,6 +88,11 @@ class DLVBuilder(Node):
             name: self.create_publisher(Image, f"{volume_topic}/{name}", VOLUME_QOS)
             for name in ("mip_xy", "mip_xz", "mip_yz")
         }
+        # Slice topics are fixed at start (one per configured height); heights may change between builds.
+        self._slice_pubs = [
+            self.create_publisher(Image, f"{volume_topic}/slice_xy_{i}", VOLUME_QOS)
+            for i in range(len(self.get_parameter("slice_heights_m").value))
+        ]
         lf_topic = self.get_parameter("light_field_topic").value
         self.create_subscription(
             LightFieldMsg, lf_topic, self._on_light_field, LIGHT_FIELD_QOS, callback_group=ReentrantCallbackGroup()
@@ -119,6 +111,12 @@ class DLVBuilder(Node):
                 return SetParametersResult(successful=False, reason=f"depth_spacing must be one of {SPACINGS}")
             if p.name in ("workspace_min", "workspace_max") and len(p.value) != 3:
                 return SetParametersResult(successful=False, reason=f"{p.name} must have 3 values")
+            if p.name == "fusion" and p.value not in FUSIONS:
+                return SetParametersResult(successful=False, reason=f"fusion must be one of {FUSIONS}")
+            if p.name == "slice_heights_m" and len(p.value) != len(self._slice_pubs):
+                return SetParametersResult(
+                    successful=False, reason=f"slice_heights_m must keep its {len(self._slice_pubs)} entries"
+                )
             if p.name in ("voxel_size_m", "num_depths", "memory_budget_mb", "max_buffered") and not p.value > 0:
                 return SetParametersResult(successful=False, reason=f"{p.name} must be positive")
         return SetParametersResult(successful=True)
@@ -138,6 +136,7 @@ class DLVBuilder(Node):
             high_likelihood_fraction=float(g("high_likelihood_fraction").value),
             device=str(g("device").value),
             memory_budget_bytes=int(g("memory_budget_mb").value) * 2**20,
+            fusion=str(g("fusion").value),
         )
 
     def _grid(self) -> WorkspaceGrid:
@@ -192,6 +191,7 @@ class DLVBuilder(Node):
                 source = "buffer"
             grid = self._grid()
             config = self._config()
+            heights = [float(h) for h in self.get_parameter("slice_heights_m").value]
         except (LightFieldFormatError, DLVInputError, ValueError) as err:
             return self._fail(response, f"bad input: {err}")
         if not fields:
@@ -219,6 +219,13 @@ class DLVBuilder(Node):
         header = Header(stamp=ns_to_stamp(stamp), frame_id=grid.frame_id)
         for name, img in projections(result.volume).items():
             self._image_pubs[name].publish(mono8(img, header))
+        for i, (pub, h) in enumerate(zip(self._slice_pubs, heights, strict=True)):
+            try:
+                (img,) = height_slices(result.volume, grid, [h])
+            except ValueError as err:  # a height outside this grid: no slice image, the build still succeeds
+                self.get_logger().warning(f"slice_xy_{i} not published: {err}")
+                continue
+            pub.publish(mono8(img, header))
         if request.clear_buffer and source == "buffer":
             with self._lock:
                 for lf in fields:

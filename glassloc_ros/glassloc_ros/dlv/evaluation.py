@@ -1,0 +1,164 @@
+"""Accuracy measures of a DLV against ground truth (ROS-free; used by the benchmark and the tests).
+
+* :func:`roc_auc` - Mann-Whitney ROC AUC of scores of positives against negatives (ties count half).
+* :func:`voxel_labels` - the issue's voxel classes: *positive* = within ``pos_m`` (1 cm) of a glass surface;
+  *negative* = free space at least ``neg_m`` (2 cm) from ANY surface (glass, the table top, opaque boxes such as the
+  tray), outside every object's convex hull (a cup's cavity is not free space one can label from outside), above
+  the table; voxels that no viewpoint sees are neither.
+* :func:`ray_argmax_depth` - the DLV's depth estimate along each centre ray (argmax of samples along the ray).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import ConvexHull, cKDTree
+from scipy.stats import rankdata
+
+from glassloc_ros.dlv.fusion import sample_along_rays
+from glassloc_ros.dlv.grid import WorkspaceGrid
+from glassloc_ros.lightfield import LightFieldCamera
+
+
+def roc_auc(pos: np.ndarray, neg: np.ndarray) -> float:
+    """Mann-Whitney ROC AUC of ``pos`` scores against ``neg`` scores (ties count half); NaN if a class is empty."""
+    pos, neg = np.ravel(pos), np.ravel(neg)
+    if len(pos) == 0 or len(neg) == 0:
+        return float("nan")
+    r = rankdata(np.concatenate([pos, neg]))
+    return float((r[: len(pos)].sum() - len(pos) * (len(pos) + 1) / 2) / (len(pos) * len(neg)))
+
+
+def surface_points(meshes: Sequence[tuple], spacing_m: float = 0.001, seed: int = 1234) -> np.ndarray:
+    """Points sampled uniformly on triangle meshes, about ``spacing_m`` apart.
+
+    ``meshes``: items ``(..., vertices (V, 3), faces (F, 3))`` (as ``GroundTruth.world_meshes()`` gives).
+    Returns (P, 3) float64 world points.
+    """
+    rng = np.random.default_rng(seed)
+    pts = []
+    for mesh in meshes:
+        v, f = np.asarray(mesh[-2], dtype=np.float64), np.asarray(mesh[-1])
+        tri = v[f]
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        n = np.maximum(1, np.ceil(area / spacing_m**2 * 2).astype(int))
+        idx = np.repeat(np.arange(len(f)), n)
+        a, b = rng.random((2, len(idx)))
+        flip = a + b > 1
+        a[flip], b[flip] = 1 - a[flip], 1 - b[flip]
+        t = tri[idx]
+        pts.append(t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0]))
+    return np.concatenate(pts) if pts else np.zeros((0, 3))
+
+
+@dataclass
+class VoxelLabels:
+    """Boolean (nx, ny, nz) classes of :func:`voxel_labels` and the distances they came from."""
+
+    positive: np.ndarray
+    negative: np.ndarray
+    distance_glass_m: np.ndarray  # capped at 5 cm
+    inside_hull: np.ndarray
+
+
+def _box_distance(p: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Euclidean distance of (M, 3) points to an axis-aligned solid box (0 inside)."""
+    d = np.maximum(np.maximum(lo - p, p - hi), 0.0)
+    return np.linalg.norm(d, axis=-1)
+
+
+def voxel_labels(
+    grid: WorkspaceGrid,
+    seen: np.ndarray,
+    glass_meshes: Sequence[tuple],
+    *,
+    table_z: float = 0.0,
+    opaque_boxes: Sequence[tuple[np.ndarray, np.ndarray]] = (),
+    pos_m: float = 0.01,
+    neg_m: float = 0.02,
+) -> VoxelLabels:
+    """Positive/negative voxels for the glass ROC (see the module docstring).
+
+    Parameters
+    ----------
+    grid : WorkspaceGrid
+        Axis-aligned world grid (frame z up, table top at ``table_z``).
+    seen : (nx, ny, nz) integer
+        Viewpoints seeing each voxel (``DLVResult.seen``); 0 = excluded.
+    glass_meshes : sequence of (..., vertices (V, 3), faces (F, 3))
+        Glass objects in the world frame.
+    opaque_boxes : sequence of (min (3,), max (3,))
+        Other opaque solids (the tray) as world axis-aligned boxes.
+    """
+    centres = grid.voxel_centres().reshape(-1, 3)
+    seen_f = np.asarray(seen).reshape(-1) > 0
+    cap = 0.05
+    d_glass = np.full(len(centres), cap)
+    pts = surface_points(glass_meshes)
+    reach = max(pos_m, neg_m) + 1e-3
+    if len(pts):
+        # Only voxels near an object's bounding box can be within ``reach`` of its surface (keeps queries few).
+        near = np.zeros(len(centres), dtype=bool)
+        for mesh in glass_meshes:
+            v = np.asarray(mesh[-2], dtype=np.float64)
+            near |= np.all((centres >= v.min(axis=0) - reach) & (centres <= v.max(axis=0) + reach), axis=1)
+        q = np.flatnonzero(seen_f & near)
+        d = cKDTree(pts).query(centres[q], distance_upper_bound=reach)[0]
+        d_glass[q] = np.minimum(d, cap)
+    d_other = centres[:, 2] - table_z  # signed: negative below the table
+    for lo, hi in opaque_boxes:
+        d_other = np.minimum(d_other, _box_distance(centres, np.asarray(lo, float), np.asarray(hi, float)))
+    inside = np.zeros(len(centres), dtype=bool)
+    for mesh in glass_meshes:
+        v = np.asarray(mesh[-2], dtype=np.float64)
+        lo, hi = v.min(axis=0), v.max(axis=0)
+        box = np.flatnonzero(np.all((centres >= lo) & (centres <= hi), axis=1))
+        if len(box):
+            eq = ConvexHull(v).equations  # (F, 4): n . p + c <= 0 inside
+            for i0 in range(0, len(box), 65536):
+                sel = box[i0 : i0 + 65536]
+                inside[sel] |= np.all(centres[sel] @ eq[:, :3].T + eq[:, 3] <= 1e-9, axis=1)
+    positive = seen_f & (d_glass <= pos_m)
+    negative = seen_f & (d_glass >= neg_m) & (d_other >= neg_m) & ~inside
+    shape = grid.shape
+    return VoxelLabels(
+        positive.reshape(shape),
+        negative.reshape(shape),
+        d_glass.reshape(shape).astype(np.float32),
+        inside.reshape(shape),
+    )
+
+
+def ray_argmax_depth(
+    volume: np.ndarray,
+    grid: WorkspaceGrid,
+    camera: LightFieldCamera,
+    T_world_cam: np.ndarray,
+    z_lo: float,
+    z_hi: float,
+    step_m: float = 0.001,
+) -> np.ndarray:
+    """(H, W) depth (metres, centre optical axis) of the DLV maximum along each centre ray; NaN if it misses."""
+    depths = np.arange(z_lo, z_hi, step_m)
+    s = sample_along_rays(volume, grid, camera, T_world_cam, depths)
+    miss = np.all(np.isnan(s), axis=0)
+    est = depths[np.nanargmax(np.where(np.isnan(s), -1.0, s), axis=0)]
+    est[miss] = np.nan
+    return est.reshape(camera.height, camera.width)
+
+
+def depth_errors(est: np.ndarray, gt: np.ndarray, mask: np.ndarray) -> dict[str, float]:
+    """RMSE, MAE (metres) and delta_1.05 (fraction with max(est/gt, gt/est) < 1.05) on ``mask`` & finite."""
+    ok = mask & np.isfinite(est) & np.isfinite(gt) & (gt > 0)
+    if not ok.any():
+        return {"rmse_m": float("nan"), "mae_m": float("nan"), "delta_1_05": float("nan"), "pixels": 0}
+    e, g = est[ok], gt[ok]
+    ratio = np.maximum(e / g, g / e)
+    return {
+        "rmse_m": float(np.sqrt(np.mean((e - g) ** 2))),
+        "mae_m": float(np.mean(np.abs(e - g))),
+        "delta_1_05": float(np.mean(ratio < 1.05)),
+        "pixels": int(ok.sum()),
+    }
