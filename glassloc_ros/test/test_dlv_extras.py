@@ -1,0 +1,120 @@
+"""Tests of the DLV's evaluation labels, pictures, crude integer-shift baseline and fusion option."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv
+from glassloc_ros.dlv.cost import ray_difference_volume
+from glassloc_ros.dlv.evaluation import depth_errors, roc_auc, voxel_labels
+from glassloc_ros.dlv.grid import DepthHypotheses
+from glassloc_ros.dlv.pictures import height_slice_indices, height_slices, projections, vertical_slice
+from glassloc_ros.dlv.synthetic import LambertianScene, Plane, SolidTexture, look_at, render_lambertian
+from glassloc_ros.lightfield import LightFieldCamera
+
+
+def cube_mesh(lo, hi):
+    """Closed axis-aligned box as 8 vertices and 12 outward triangles."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    v = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    f = np.array(
+        [[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+         [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]]
+    )  # fmt: skip
+    return (1, "cube", v, f)
+
+
+def test_roc_auc_counts_ties_half():
+    assert roc_auc(np.array([2.0, 3.0]), np.array([1.0, 2.0])) == pytest.approx(0.875)
+    assert roc_auc(np.array([1.0]), np.array([0.0])) == 1.0
+    assert np.isnan(roc_auc(np.array([]), np.array([1.0])))
+
+
+def test_voxel_labels_follow_the_issue_definition():
+    grid = WorkspaceGrid.from_box([-0.1, -0.1, -0.02], [0.1, 0.1, 0.14], 0.004)
+    glass = cube_mesh([-0.03, -0.03, 0.0], [0.03, 0.03, 0.06])  # a closed glass block on the table
+    tray = ((0.05, 0.05, 0.0), (0.1, 0.1, 0.03))
+    seen = np.ones(grid.shape, np.uint8)
+    seen[:, :, -3:] = 0  # the top layers are seen by nobody
+    lab = voxel_labels(grid, seen, [glass], opaque_boxes=[tray])
+    p = grid.voxel_centres()
+    # distance to the block surface (outside or inside) and to the other surfaces, analytically
+    q = np.abs(p - [0.0, 0.0, 0.03]) - [0.03, 0.03, 0.03]
+    outside = np.linalg.norm(np.maximum(q, 0), axis=-1)
+    inside_block = np.all(q < 0, axis=-1)
+    d_glass = np.where(inside_block, -q.max(axis=-1), outside)
+    d_tray = np.linalg.norm(np.maximum(np.maximum(np.array(tray[0]) - p, p - np.array(tray[1])), 0), axis=-1)
+    ok = seen > 0
+    # sampled surface points are ~1 mm apart: compare away from the thresholds
+    firm = np.abs(d_glass - 0.01) > 0.002
+    np.testing.assert_array_equal(lab.positive[firm], (ok & (d_glass <= 0.01))[firm])
+    assert not np.any(lab.negative & inside_block)  # inside the hull is never free space
+    assert not np.any(lab.negative & (p[..., 2] < 0.02))  # table and below-table space excluded
+    assert not np.any(lab.negative & (d_tray < 0.02))
+    assert not np.any((lab.negative | lab.positive) & ~ok)
+    firm = (np.abs(d_glass - 0.02) > 0.002) & (np.abs(p[..., 2] - 0.02) > 1e-9)
+    expect = ok & (d_glass >= 0.02) & ~inside_block & (p[..., 2] >= 0.02) & (d_tray >= 0.02)
+    np.testing.assert_array_equal(lab.negative[firm], expect[firm])
+    assert lab.negative.sum() > 100 and lab.positive.sum() > 100
+
+
+def test_depth_errors():
+    gt = np.array([[0.5, 0.5], [0.4, np.inf]])
+    est = np.array([[0.5, 0.52], [0.5, 0.4]])
+    e = depth_errors(est, gt, np.ones_like(gt, bool))
+    assert e["pixels"] == 3
+    assert e["mae_m"] == pytest.approx((0.0 + 0.02 + 0.1) / 3)
+    assert e["delta_1_05"] == pytest.approx(2 / 3)
+
+
+def test_pictures_orientation_and_heights():
+    grid = WorkspaceGrid.from_box([0.0, 0.0, 0.0], [0.1, 0.08, 0.06], 0.01)  # 10 x 8 x 6
+    vol = np.zeros(grid.shape, np.float32)
+    vol[2, 1, 3] = 2.0  # x = 0.025, y = 0.015, z = 0.035
+    vol[9, 7, 0] = 1.0
+    (sl,) = height_slices(vol, grid, [0.035])
+    assert sl.shape == (8, 10) and sl[8 - 1 - 1, 2] == 255 and sl.sum() == 255  # rows = y from the top
+    assert height_slice_indices(grid, [0.005, 0.055]) == [0, 5]
+    with pytest.raises(ValueError, match="outside"):
+        height_slices(vol, grid, [0.2])
+    mips = projections(vol)
+    assert mips["mip_xy"].shape == (8, 10) and mips["mip_xy"][0, 9] == 128
+    assert mips["mip_xz"].shape == (6, 10) and mips["mip_xz"][6 - 1 - 3, 2] == 255
+    assert vertical_slice(vol, 1, 2.0)[6 - 1 - 3, 2] == 255
+
+
+def test_integer_shift_baseline_matches_hand_computed_sweep():
+    """With a baseline giving exactly 1 px per view step at a depth, the integer sweep is a plain slice diff."""
+    cam = LightFieldCamera(width=24, height=20, cx=11.5, cy=9.5, fx=60.0, fy=60.0, grid=3, baseline_m=2e-3)
+    sc = LambertianScene(SolidTexture.random(np.random.default_rng(1234)), planes=[Plane((0, 0, 0), (0, 0, 1))])
+    lf, _ = render_lambertian(sc, cam, look_at([0.01, 0.0, 0.3], [0, 0, 0]))
+    # fx b (1/Zf - 1/Z) = -1 px per step
+    z = 1.0 / (1.0 / cam.focal_plane_depth_m + 1.0 / (cam.fx * cam.baseline_m))
+    hyp = DepthHypotheses(z, z * 1.5, 2, "linear")
+    cv = ray_difference_volume(lf, hyp, gradient_weight=0.5, pad=4, integer_shifts=True, keep_squares=False)
+    v = np.pad(lf.views, ((0, 0), (0, 0), (4, 4), (4, 4), (0, 0)), mode="reflect")
+    c0 = v[1, 1]
+    expect = np.zeros((cam.height, cam.width))
+    for s in range(3):
+        for t in range(3):
+            if s == t == 1:
+                continue
+            sh = v[s, t, 4 - (s - 1) - 1 : 4 - (s - 1) + cam.height + 1, 4 - (t - 1) - 1 : 4 - (t - 1) + cam.width + 1]
+            d = sh - c0[3 : 3 + cam.height + 2, 3 : 3 + cam.width + 2]
+            g = d.mean(axis=-1)
+            colour = np.abs(d[1:-1, 1:-1]).mean(axis=-1)
+            grad = 0.5 * (np.abs(g[1:-1, 2:] - g[1:-1, :-2]) + np.abs(g[2:, 1:-1] - g[:-2, 1:-1]))
+            expect += 0.5 * colour + 0.5 * 0.5 * grad
+    np.testing.assert_allclose(cv.S[0].numpy(), expect, rtol=1e-5, atol=1e-6)
+
+
+def test_mean_fusion_is_the_sum_over_seeing_viewpoints():
+    cam = LightFieldCamera(width=32, height=32, cx=15.5, cy=15.5, grid=3)
+    sc = LambertianScene(SolidTexture.random(np.random.default_rng(1234)), planes=[Plane((0, 0, 0), (0, 0, 1))])
+    lfs = [render_lambertian(sc, cam, look_at(e, [0, 0, 0]))[0] for e in ([0.0, 0.01, 0.5], [0.08, 0.0, 0.45])]
+    grid = WorkspaceGrid.from_box([-0.04, -0.04, -0.03], [0.06, 0.04, 0.03], 0.004)
+    total = build_dlv(lfs, grid, DLVConfig(num_depths=12, suppress_reflections=False))
+    mean = build_dlv(lfs, grid, DLVConfig(num_depths=12, suppress_reflections=False, fusion="mean"))
+    assert set(np.unique(total.seen)) == {0, 1, 2}
+    np.testing.assert_allclose(mean.volume * np.maximum(mean.seen, 1), total.volume, rtol=1e-5, atol=1e-7)
