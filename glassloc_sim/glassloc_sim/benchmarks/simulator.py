@@ -7,6 +7,8 @@
 - peak_rss_mb: peak resident memory of this process.
 - noise_glass / noise_other: RMSE of a CI-size centre view (spp 8) against a high-spp reference of the same
   scene rendered by the same integrator, on glass-mask pixels and on the rest (default integrator).
+- cpu_seconds_*: process CPU time (all threads) of the same renders: less sensitive than wall time to other jobs
+  on a shared machine (both integrators are timed in the same run, so compare them there).
 - *_path: the same for Mitsuba's stock ``path`` integrator; bias_*_vs_path: mean |glass - path| of the two
   converged references (what the simplified transport of ``glass`` changes: caustics, light reflected by glass).
 """
@@ -67,29 +69,30 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
     cam_ci, spp_ci = SIZES["ci"]
     cam_full, spp_full = SIZES["full"]
     one_ci = LightFieldCamera(**{**cam_ci.to_dict(), "grid": 1})
-    sec_ci, sec_full, noise, refs, tests = {}, {}, {}, {}, {}
+    sec_ci, sec_full, cpu_ci, cpu_full, noise, refs, tests = {}, {}, {}, {}, {}, {}, {}
     ref_spp = 256 if quick else 1024
     for integ in INTEGRATORS:
         # Warm-up: compile this integrator's kernels for this scene so that timings compare steady states.
         render_lightfield(spec, one_ci, T, spp=1, seed=0, ground_truth=False, integrator=integ)
         # 2. CI-size light field (49 views + GT).
-        t0 = time.monotonic()
+        t0, c0 = time.monotonic(), time.process_time()
         lf, gt = render_lightfield(spec, cam_ci, T, spp=spp_ci, seed=0, progress=progress, integrator=integ)
-        sec_ci[integ] = time.monotonic() - t0
+        sec_ci[integ], cpu_ci[integ] = time.monotonic() - t0, time.process_time() - c0
         write_pictures(lf, gt, out_dir, f"ci_{integ}")
         progress(f"[{integ}] CI light field: {sec_ci[integ]:.1f} s")
         # 3. Full-size light field: all 49 views measured (``--quick``: the centre view timed and scaled by 49).
         if quick:
             one = LightFieldCamera(**{**cam_full.to_dict(), "grid": 1})
-            t0 = time.monotonic()
+            t0, c0 = time.monotonic(), time.process_time()
             render_lightfield(spec, one, T, spp=spp_full, seed=0, integrator=integ)
             sec_full[integ] = (time.monotonic() - t0) * cam_full.num_views
+            cpu_full[integ] = (time.process_time() - c0) * cam_full.num_views
         else:
-            t0 = time.monotonic()
+            t0, c0 = time.monotonic(), time.process_time()
             lf_full, gt_full = render_lightfield(
                 spec, cam_full, T, spp=spp_full, seed=0, progress=progress, integrator=integ
             )
-            sec_full[integ] = time.monotonic() - t0
+            sec_full[integ], cpu_full[integ] = time.monotonic() - t0, time.process_time() - c0
             write_pictures(lf_full, gt_full, out_dir, f"full_{integ}")
             del lf_full, gt_full
         progress(f"[{integ}] full light field: {sec_full[integ]:.1f} s")
@@ -137,6 +140,10 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
             "seconds_per_lightfield_full_path": sec_full["path"],
             "noise_glass_path": noise["path"][0],
             "noise_other_path": noise["path"][1],
+            "cpu_seconds_per_lightfield_ci": cpu_ci[DEFAULT_INTEGRATOR],
+            "cpu_seconds_per_lightfield_ci_path": cpu_ci["path"],
+            "cpu_seconds_per_lightfield_full": cpu_full[DEFAULT_INTEGRATOR],
+            "cpu_seconds_per_lightfield_full_path": cpu_full["path"],
             "bias_glass_vs_path": bias[0],
             "bias_other_vs_path": bias[1],
         },
