@@ -5,7 +5,16 @@ lytro_emulator:
   ros__parameters:
     host: "127.0.0.1"
     port: 5678
-    width: 320             # kept view size of the synthetic source (7x7 views); the raw is 10x (328 + 0) px
+    width: 320             # kept view size of the synthetic/scene camera; the raw is 10x (width + 8) px
+    grid: 7                # kept views per axis (the camera decodes grid + 2)
+    scene: ""              # scene spec to render at every trigger ("" = the synthetic plane below)
+    ros: false             # with scene: camera pose from /joint_states + FK (glassloc_ros.arm.camera_pose)
+    joint_states_topic: "/joint_states"
+    pose_time: "trigger"   # trigger: interpolate to the trigger time; latest: newest sample (bridge on sim time)
+    base_xyz_yaw: [0.0, -0.72, -0.73, 1.5707963267948966]   # base_link in the world, as fetch_bridge.yaml
+    spp: 8
+    seed: 0                # picture n renders with seed + n
+    render: "kept"         # kept | extended (all 9x9 sub-apertures with margins)
     depth: 0.45            # synthetic textured plane depth (m)
     noise_std: 0.0
     chunk_limit: 65536

@@ -7,7 +7,8 @@ emulator over loopback and captured with the real client, pipeline and decoder.
 
 - ``decode_seconds_per_view``: seconds to decode one capture (one light-field viewpoint, as the paper's "2
   minutes per view"): .lfp parse + sha1 + devignetting, demosaicing, slicing, hex-to-rect resampling of the 7x7
-  kept views; median of the captures. The once-per-camera white-image calibration and plan are in params.
+  kept views; median of the captures. The once-per-camera white-image calibration and plan are in params, and
+  so is the same raw decoded by the reference (unplanned) formulation, for a load-independent speedup.
 - ``download_mb_per_s``: .lfp bytes / download seconds over loopback (1 MiB chunks), median.
 - ``psnr_db_min`` / ``psnr_db_median``: decoded kept views against the rendered ones (49 views).
 - ``decoded_disparity_error_px``: worst |estimated - analytic| shift of any decoded view against the decoded
@@ -30,6 +31,7 @@ from glassloc_ros.lytro import ClientConfig, LytroCapturer, LytroClient, extende
 from glassloc_ros.lytro.capture import nominal_error_px
 from glassloc_ros.lytro.fuzz import run_fuzz
 from glassloc_ros.lytro.lenslet import LensletGeometry
+from glassloc_ros.lytro.lfp import decode_raw_capture
 from glassloc_ros.lytro.quality import estimate_shift, psnr_db
 from glassloc_ros.lytro.synthetic import plane_lightfield
 from glassloc_sim.lytro_emulator.server import LytroEmulator
@@ -75,6 +77,19 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
         lf = res.light_field
         lfp_bytes = len(res.lfp_bytes)
         grid_err = nominal_error_px(geom, cap.calibration.grid)
+        # The same raw through the straightforward formulation, in the same run: the speedup does not depend
+        # on how busy the shared cores are, unlike the absolute seconds.
+        progress("timing the reference (unplanned) decoder on the last capture")
+        raw = decode_raw_capture(res.lfp_bytes).bayer
+        decoder = cap.calibration.decoder
+        decoder.decode_reference(raw)  # builds its masks once
+        t = time.perf_counter()
+        decoder.decode_reference(raw)
+        reference_s = time.perf_counter() - t
+        t = time.perf_counter()
+        decoder.decode(raw)
+        fast_s = time.perf_counter() - t
+        decoder._reference = None
 
     progress("measuring PSNR and disparities")
     g, c = cam.grid, cam.centre
@@ -108,6 +123,11 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
             "calibrated_grid_max_error_px": round(grid_err, 4),
             "capture_total_s_median": round(float(np.median(total_s)), 3),
             "decode_s_per_subaperture": round(float(np.median(decode_s)) / g**2, 4),
+            "decode_s_all_captures": [round(x, 3) for x in decode_s],
+            "decoder_workers": cap.calibration.decoder.workers,
+            "reference_decoder_s": round(reference_s, 3),
+            "fast_decoder_s_same_raw": round(fast_s, 3),
+            "speedup_vs_reference": round(reference_s / fast_s, 2),
             "psnr_db_per_view": np.round(psnr, 2).tolist(),
             "disparity_error_px_per_view": np.round(disp_err, 4).tolist(),
             "fuzz_max_case_ms": round(fz.max_case_s * 1000, 2),
