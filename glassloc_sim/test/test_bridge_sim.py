@@ -118,13 +118,9 @@ def test_pick_onto_tray(kin, q_view, name):
 
 
 @pytest.mark.e2e
-@pytest.mark.xfail(
-    reason="open (2026-12-13): after the wine cup is placed, every tray pose for the tall cup / spoon collides "
-    "with it or is out of reach (1/3 picked)",
-    strict=False,
-)
 def test_clutter_scene_e_object_by_object(kin, q_view):
-    """The paper's fixed scene E (wine cup, tall cup, spoon) with ground-truth grasps, one pick at a time."""
+    """The paper's fixed scene E (wine cup, tall cup, spoon) with ground-truth grasps, one pick at a time;
+    release positions fill the tray far and lateral first (nearest-the-centre first placed 1/3)."""
     from pathlib import Path
 
     from glassloc_sim.bridge.pick import run_scene_picks

@@ -41,6 +41,7 @@ def tray_place_candidates(
     step_m: float = 0.04,
     tilts_deg: Sequence[float] = (0.0,),
     tilted_drop_m: float = 0.05,
+    pack: bool = False,
 ) -> list[np.ndarray]:
     """Release poses of ``grasp_link`` over the tray, in order of preference.
 
@@ -70,6 +71,10 @@ def tray_place_candidates(
     tilted_drop_m
         ``drop_m`` for tilted releases: a tilted hand's lower finger hangs below the object, so it lets go
         higher up.
+    pack
+        Order for filling the tray with several objects: far from the robot and lateral first (the corners
+        away from the robot, then inwards), so each object leaves the near positions, the easiest to reach, to
+        the next one. False: nearest the tray centre first.
 
     Returns
     -------
@@ -93,7 +98,10 @@ def tray_place_candidates(
     along = np.arange(0.0, 0.5 * max(sx, sy) + 1e-9, step_m)  # towards the robot only: reach gets easier
     lateral = np.arange(0.0, 0.5 * max(sx, sy) + 1e-9, step_m)
     lateral = np.concatenate([[0.0], np.ravel(np.stack([lateral[1:], -lateral[1:]], axis=1))])
-    offsets = sorted(((a, b) for a in along for b in lateral), key=lambda ab: (np.hypot(*ab), -ab[0]))
+    if pack:
+        offsets = sorted(((a, b) for a in along for b in lateral), key=lambda ab: (ab[0] - abs(ab[1]), ab[0]))
+    else:
+        offsets = sorted(((a, b) for a in along for b in lateral), key=lambda ab: (np.hypot(*ab), -ab[0]))
     T_tray_base = np.linalg.inv(T_base_tray)
     out = []
     for tilt in tilts_deg:

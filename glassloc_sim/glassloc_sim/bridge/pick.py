@@ -8,16 +8,18 @@ with. (The flat spoon gets a top-down grasp across its handle.)
 
 from __future__ import annotations
 
-import dataclasses
+import functools
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from glassloc_ros.arm import pick_place as _pp
 from glassloc_ros.arm.execution import ExecResult, ExecStatus, execute_plan
 from glassloc_ros.arm.grasp_plan import GraspPlanConfig, GraspPlanner
 from glassloc_ros.arm.kinematics import FetchKinematics, Obstacle
+from glassloc_ros.arm.pick_place import PickScene, PlaceOrder, TrayModel, plan_tray_pick
 from glassloc_ros.arm.place import tray_place_candidates
 from glassloc_ros.arm.trajectory import TrajectoryLimits
 from glassloc_sim.bridge.robot import SimRobot
@@ -30,20 +32,9 @@ PALM_SETBACK_M = 0.03  # pad centre to palm front (gripper_link x), see the URDF
 def scene_obstacles(sim: FetchSim, *, exclude: Sequence[str] = ()) -> list[Obstacle]:
     """The planner's collision scene in base_link: table top slab, the tray's five boxes and every object in
     the simulation except those in ``exclude`` (each as its bounding shape, see :func:`object_obstacle`)."""
-    Tbw = np.linalg.inv(sim.T_world_base)
-    T = Tbw @ sim.table_top_T
-    T[:3, 3] = (T @ np.array([0, 0, -0.015, 1.0]))[:3]
-    obs = [Obstacle("table", "box", (sim.table_size[0], sim.table_size[1], 0.03), T)]
-    if sim.tray_T is not None:
-        for k, (size, centre) in enumerate(Tray(size=tuple(sim.tray_size)).boxes()):
-            Tt = Tbw @ sim.tray_T
-            Tt[:3, 3] = (Tt @ np.append(centre, 1.0))[:3]
-            obs.append(Obstacle(f"tray_{k}", "box", tuple(map(float, size)), Tt))
-    poses = sim.object_poses()
-    for key in sim.objects:
-        if key not in exclude:
-            obs.append(object_obstacle(object_name(key), Tbw @ poses[key], key=key))
-    return obs
+    sc = pick_scene(sim)
+    boxes = sc.tray.boxes() if sc.tray is not None else []
+    return [*sc.static, *boxes, *(ob for key, ob in sc.objects.items() if key not in exclude)]
 
 
 def object_name(key: str) -> str:
@@ -51,12 +42,20 @@ def object_name(key: str) -> str:
     return max((n for n in OBJECT_NAMES if key.startswith(n)), key=len, default=key)
 
 
+@functools.lru_cache(maxsize=32)
+def object_vertices(name: str) -> np.ndarray:
+    """The glassware mesh's vertices (object frame; cached: building a mesh takes ~0.1 s)."""
+    V = make_object(name).vertices
+    V.setflags(write=False)
+    return V
+
+
 def object_obstacle(name: str, T_base_obj: np.ndarray, *, key: str = "target") -> Obstacle:
     """Bounding shape of glassware ``name`` at ``T_base_obj`` (base_link): a cylinder for upright objects of
     revolution (the largest radius, the object's height), else the box bounding its vertices with z vertical
     and x along the object's x axis (so the box's bottom is the object's real lowest point even when it lies
-    tilted, as the spoon does)."""
-    V = make_object(name).vertices
+    tilted, as the spoon does). Any frame with z up works (base_link or the scene's world)."""
+    V = object_vertices(name)
     lo, hi = V.min(axis=0), V.max(axis=0)
     T = np.asarray(T_base_obj, dtype=np.float64).copy()
     round_ = abs((hi[0] - lo[0]) - (hi[1] - lo[1])) < 2e-3 and np.allclose((hi[:2] + lo[:2]) / 2, 0.0, atol=1e-3)
@@ -159,12 +158,24 @@ def in_tray(sim: FetchSim, T_world_obj: np.ndarray) -> bool:
     return bool(abs(p[0]) < sx / 2 and abs(p[1]) < sy / 2 and -0.01 < p[2] < 0.03)
 
 
-#: Gripper force (N per finger) for flat thin-walled objects: pybullet's convex pieces of the 2.5 mm spoon are
-#: squeezed through by 40 N (the default); 15 N holds the 6 g spoon.
-FLAT_GRIPPER_FORCE_N = 15.0
+#: Re-exported from the shared planning core (glassloc_ros.arm.pick_place).
+FLAT_GRIPPER_FORCE_N = _pp.FLAT_GRIPPER_FORCE_N
+FLAT_PLACE_TILTS_DEG = _pp.FLAT_PLACE_TILTS_DEG
 
-#: Tilts (degrees) allowed when releasing a flat object held from above (see glassloc_ros.arm.place).
-FLAT_PLACE_TILTS_DEG = (0.0, 30.0, 45.0, 60.0, 75.0)
+
+def pick_scene(sim: FetchSim) -> PickScene:
+    """The simulation as the shared planner's :class:`~glassloc_ros.arm.pick_place.PickScene` (base_link):
+    the table top slab, the tray, every object's bounding shape (ground truth, :func:`object_obstacle`)."""
+    Tbw = np.linalg.inv(sim.T_world_base)
+    T = Tbw @ sim.table_top_T
+    T[:3, 3] = (T @ np.array([0, 0, -0.015, 1.0]))[:3]
+    table = Obstacle("table", "box", (sim.table_size[0], sim.table_size[1], 0.03), T)
+    tray = None
+    if sim.tray_T is not None:
+        tray = TrayModel(Tbw @ sim.tray_T, tuple(map(float, sim.tray_size)), Tray().wall)
+    poses = sim.object_poses()
+    objects = {key: object_obstacle(object_name(key), Tbw @ poses[key], key=key) for key in sim.objects}
+    return PickScene([table], tray, float((Tbw @ sim.table_top_T)[2, 3]), objects)
 
 
 def place_pose(sim: FetchSim, T_base_grasp: np.ndarray, T_base_obj: np.ndarray, *, drop_m: float = 0.01) -> np.ndarray:
@@ -203,32 +214,27 @@ def run_pick(
     limits: TrajectoryLimits | None = None,
     rng: np.random.Generator | None = None,
     config: GraspPlanConfig | None = None,
+    order: PlaceOrder = PlaceOrder.CENTRE,
 ) -> PickOutcome:
     """Pick object ``key`` with its ground-truth grasp and place it on the tray, from the arm's current state.
 
-    The collision scene is the table, the tray and every other object in the simulation (ground-truth
-    poses); the target is an obstacle until the approach and is carried (attached) from the lift to the
-    release.
+    Plans with :func:`glassloc_ros.arm.pick_place.plan_tray_pick` (the executor node's code path): the
+    collision scene is the table, the tray and every other object in the simulation (ground-truth poses); the
+    target is an obstacle until the approach and is carried (attached) from the lift to the release; release
+    poses are the tray candidates in ``order``.
     """
     kin = kin or FetchKinematics()
     limits = limits or TrajectoryLimits.fetch()
     if key not in sim.objects:
         raise KeyError(f"no object {key!r} in the simulation; have {sorted(sim.objects)}")
-    kin.set_obstacles(scene_obstacles(sim, exclude=(key,)))
-    kin.attach(None)
     Tbw = np.linalg.inv(sim.T_world_base)
     name = object_name(key)
     T_obj = Tbw @ sim.object_poses()[key]
-    G, width, target = ground_truth_grasp(name, T_obj)
-    places = place_candidates(sim, name, G, T_obj)
-    if not places:
-        return PickOutcome(False, f"{name} does not fit in the tray", 0.0, 0.0, None, T_obj[:3, 3])
-    config = config or GraspPlanConfig()
-    if make_object(name).height < 0.03:
-        config = dataclasses.replace(config, gripper_force_n=min(config.gripper_force_n, FLAT_GRIPPER_FORCE_N))
+    G, width, _target = ground_truth_grasp(name, T_obj)
     t0 = time.perf_counter()
-    planner = GraspPlanner(kin, limits, config)
-    plan = planner.plan_pick_place(sim.arm_positions(), G, places, width_m=width, rng=rng, target=target)
+    planner = GraspPlanner(kin, limits, config or GraspPlanConfig())
+    pp = plan_tray_pick(planner, sim.arm_positions(), G, width, pick_scene(sim), target_key=key, order=order, rng=rng)
+    plan = pp.plan
     plan_s = time.perf_counter() - t0
     if not plan.success:
         return PickOutcome(False, f"planning: {plan.reason}", plan_s, 0.0, None, T_obj[:3, 3])
@@ -248,12 +254,15 @@ def run_scene_picks(
     kin: FetchKinematics | None = None,
     limits: TrajectoryLimits | None = None,
     progress=None,
+    order: PlaceOrder = PlaceOrder.PACK,
 ) -> dict[str, PickOutcome]:
     """Clear a cluttered table object by object with ground-truth grasps (the paper's fixed scenes).
 
-    Each round tries the remaining objects in order and executes the first pick that plans (a plan needs the
-    carried object and every other object clear of the arm); a failed plan leaves the scene untouched, so
-    the next object is tried. Stops when every object is placed or none of the rest can be planned.
+    Each round tries the remaining objects in scene order and executes the first pick that plans (a plan needs
+    the carried object and every other object clear of the arm); a failed plan leaves the scene untouched, so
+    the next object is tried. Release positions fill the tray in ``order`` (default ``PACK``: far and lateral
+    first, so later objects still fit; scene E: 3/3 placed, ``CENTRE``: 1/3). Stops when every object is placed
+    or none of the rest can be planned.
     Returns ``{key: outcome}`` for the executed picks and the last planning failure of the others.
     """
     kin = kin or FetchKinematics()
@@ -261,13 +270,15 @@ def run_scene_picks(
     results: dict[str, PickOutcome] = {}
     while remaining:
         for key in list(remaining):
-            out = run_pick(sim, key, kin=kin, limits=limits)
+            out = run_pick(sim, key, kin=kin, limits=limits, order=order)
             results[key] = out
             if out.execution is not None:  # executed (placed, or failed while moving): next round
                 remaining.remove(key)
                 if progress is not None:
                     progress(f"clutter pick {key}: {'ok' if out.success else 'FAILED: ' + out.reason[:160]}")
                 break
+            if progress is not None:
+                progress(f"clutter pick {key}: not planned ({out.reason[:120]})")
         else:
             break
     return results
@@ -280,6 +291,7 @@ __all__ = [
     "in_tray",
     "object_name",
     "object_obstacle",
+    "pick_scene",
     "place_candidates",
     "place_pose",
     "run_pick",

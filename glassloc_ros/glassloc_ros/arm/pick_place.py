@@ -1,0 +1,252 @@
+"""One pick-and-place planning path for the executor node and the simulator (ROS-free).
+
+:func:`plan_tray_pick` is what both the ``arm_executor`` node and ``glassloc_sim.bridge.pick`` call: it builds the
+collision scene (table, the tray's five boxes, every object on the table except the target), picks the target
+object (given, found near the grasp, or an unknown object's stand-in cylinder), attaches it to the gripper from the
+lift to the release (:meth:`~glassloc_ros.arm.grasp_plan.GraspPlanner.plan_pick_place`), lists reachable tray
+release poses (:func:`~glassloc_ros.arm.place.tray_place_candidates`) and uses the planner's via-point fallbacks.
+Only the source of the scene differs: the node's parameter boxes (a real robot), optionally plus ground-truth object
+shapes from the simulator; the simulator's own ``scene_obstacles``.
+
+Objects are their bounding shapes (:class:`~glassloc_ros.arm.kinematics.Obstacle`: a vertical cylinder for cups, a
+gravity-aligned box for the flat spoon) in base_link; the held object's footprint for the place candidates is
+sampled from that shape (:func:`shape_points`), so both callers see the same numbers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from glassloc_ros.arm.grasp_plan import GraspPlan, GraspPlanner, GraspPlanStatus
+from glassloc_ros.arm.kinematics import ArmInputError, Obstacle, check_pose
+from glassloc_ros.arm.place import tray_place_candidates
+
+#: Objects whose bounding shape is lower than this (m) are flat (the spoon): held from above, released tilted if
+#: needed, with a lower gripper force.
+FLAT_HEIGHT_M = 0.03
+
+#: Gripper force (N per finger) for flat thin-walled objects: pybullet's convex pieces of the 2.5 mm spoon are
+#: squeezed through by 40 N (the default); 15 N holds the 6 g spoon.
+FLAT_GRIPPER_FORCE_N = 15.0
+
+#: Tilts (degrees) allowed when releasing a flat object held from above (see glassloc_ros.arm.place).
+FLAT_PLACE_TILTS_DEG = (0.0, 30.0, 45.0, 60.0, 75.0)
+
+
+class PlaceOrder(enum.Enum):
+    """Order of the tray release positions tried.
+
+    ``CENTRE``: nearest the tray centre first (a single object lands in the middle). ``PACK``: far and lateral
+    positions first (the tray corners away from the robot, then inwards), so each placed object leaves the
+    easier near positions to the next one; used when clearing a cluttered table.
+    """
+
+    CENTRE = "centre"
+    PACK = "pack"
+
+
+@dataclass(frozen=True)
+class TrayModel:
+    """An open tray: floor and four walls. ``T_base_tray`` is the centre of its bottom face (z up), ``size``
+    the outer (x, y, wall height) in that frame, ``wall_m`` floor and wall thickness (metres)."""
+
+    T_base_tray: np.ndarray
+    size: tuple[float, float, float] = (0.25, 0.35, 0.04)
+    wall_m: float = 0.006
+
+    def __post_init__(self) -> None:
+        check_pose(self.T_base_tray, "tray pose")
+        sx, sy, sz = (float(v) for v in self.size)
+        if not (self.wall_m > 0 and sx > 2 * self.wall_m and sy > 2 * self.wall_m and sz >= self.wall_m):
+            raise ArmInputError(f"tray size {self.size} must exceed twice its wall ({self.wall_m} m) in x and y")
+
+    def boxes(self) -> list[Obstacle]:
+        """The floor and the four walls as boxes ``tray_0`` .. ``tray_4`` (base_link)."""
+        sx, sy, sz = (float(v) for v in self.size)
+        w = float(self.wall_m)
+        parts = [
+            ((sx, sy, w), (0.0, 0.0, w / 2)),
+            ((w, sy, sz), (sx / 2 - w / 2, 0.0, sz / 2)),
+            ((w, sy, sz), (-sx / 2 + w / 2, 0.0, sz / 2)),
+            ((sx - 2 * w, w, sz), (0.0, sy / 2 - w / 2, sz / 2)),
+            ((sx - 2 * w, w, sz), (0.0, -sy / 2 + w / 2, sz / 2)),
+        ]
+        out = []
+        for k, (size, centre) in enumerate(parts):
+            T = np.asarray(self.T_base_tray, dtype=np.float64).copy()
+            T[:3, 3] = (T @ np.array([*centre, 1.0]))[:3]
+            out.append(Obstacle(f"tray_{k}", "box", size, T))
+        return out
+
+    def contains(self, p_base: np.ndarray, *, above_floor_m: float = 0.03) -> bool:
+        """Whether point ``p_base`` (3,) lies inside the tray's footprint, at most ``above_floor_m`` above it."""
+        p = np.linalg.inv(self.T_base_tray) @ np.append(np.asarray(p_base, dtype=np.float64)[:3], 1.0)
+        return bool(abs(p[0]) < self.size[0] / 2 and abs(p[1]) < self.size[1] / 2 and -0.01 < p[2] < above_floor_m)
+
+
+@dataclass
+class PickScene:
+    """What a pick plans against (base_link): fixed obstacles (table, ...), the tray, the objects by key."""
+
+    static: list[Obstacle]
+    tray: TrayModel | None
+    table_top_z: float
+    objects: dict[str, Obstacle] = field(default_factory=dict)
+
+
+@dataclass
+class PickPlan:
+    """A :class:`GraspPlan` plus what it was planned for: the target (key or ``None`` for an unknown object),
+    whether it was treated as flat, and the number of release candidates offered."""
+
+    plan: GraspPlan
+    target_key: str | None
+    target: Obstacle | None
+    flat: bool
+    n_places: int
+
+    @property
+    def success(self) -> bool:
+        return self.plan.success
+
+
+def shape_points(ob: Obstacle, *, n: int = 16) -> np.ndarray:
+    """(N, 3) points on the surface of an obstacle's shape (base_link): the two end circles of a cylinder
+    (``n`` points each), the 8 corners of a box, 6 extreme points of a sphere. Enough for footprint and
+    lowest-point checks of convex shapes."""
+    T = np.asarray(ob.T_base_obj, dtype=np.float64)
+    if ob.kind == "cylinder":
+        r, h = (float(v) for v in ob.size)
+        a = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+        ring = np.stack([r * np.cos(a), r * np.sin(a), np.zeros(n)], axis=1)
+        off = np.array([0.0, 0.0, h / 2])
+        local = np.concatenate([ring - off, ring + off])
+    elif ob.kind == "box":
+        half = np.asarray(ob.size, dtype=np.float64) / 2
+        local = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
+    else:
+        r = float(ob.size[0])
+        local = np.concatenate([np.eye(3) * r, -np.eye(3) * r])
+    return local @ T[:3, :3].T + T[:3, 3]
+
+
+def vertical_extent(ob: Obstacle) -> tuple[float, float]:
+    """(lowest, highest) z of the shape in base_link."""
+    z = shape_points(ob)[:, 2]
+    return float(z.min()), float(z.max())
+
+
+def find_target(objects: Mapping[str, Obstacle], T_base_grasp: np.ndarray, *, max_gap_m: float = 0.03) -> str | None:
+    """Key of the object a grasp is on: the one whose shape is nearest the grasp point (pad centre) within
+    ``max_gap_m`` (the pads span the object, so the point is inside or just outside it), else None."""
+    p = check_pose(T_base_grasp, "grasp pose")[:3, 3]
+    best, best_d = None, max_gap_m
+    for key, ob in objects.items():
+        local = np.linalg.inv(np.asarray(ob.T_base_obj)) @ np.append(p, 1.0)
+        if ob.kind == "cylinder":
+            r, h = ob.size
+            d_r = max(0.0, float(np.hypot(local[0], local[1])) - r)
+            d_z = max(0.0, abs(float(local[2])) - h / 2)
+            d = float(np.hypot(d_r, d_z))
+        elif ob.kind == "box":
+            d = float(np.linalg.norm(np.maximum(np.abs(local[:3]) - np.asarray(ob.size) / 2, 0.0)))
+        else:
+            d = max(0.0, float(np.linalg.norm(local[:3])) - ob.size[0])
+        if d <= best_d:
+            best, best_d = key, d
+    return best
+
+
+def unknown_object(T_base_grasp: np.ndarray, width_m: float, table_top_z: float, *, above_m: float = 0.02) -> Obstacle:
+    """Stand-in for an object of unknown shape held by a grasp: an upright cylinder of the grasp width's diameter
+    around the pad centre, from the table top to ``above_m`` above the grasp point."""
+    p = check_pose(T_base_grasp, "grasp pose")[:3, 3]
+    top = float(p[2]) + above_m
+    h = max(top - table_top_z, 0.01)
+    T = np.eye(4)
+    T[:3, 3] = [p[0], p[1], top - h / 2]
+    return Obstacle("target", "cylinder", (max(width_m / 2, 0.005), h), T)
+
+
+def plan_tray_pick(
+    planner: GraspPlanner,
+    q_current: np.ndarray,
+    T_base_grasp: np.ndarray,
+    width_m: float,
+    scene: PickScene,
+    *,
+    target_key: str | None = None,
+    find: bool = True,
+    place: np.ndarray | None = None,
+    order: PlaceOrder = PlaceOrder.CENTRE,
+    drop_m: float = 0.01,
+    rng: np.random.Generator | None = None,
+    unknown_above_m: float = 0.02,
+) -> PickPlan:
+    """Plan picking the object at ``T_base_grasp`` (grasp_link, base_link) and releasing it in the tray.
+
+    Parameters
+    ----------
+    planner
+        Its kinematics' obstacles are replaced by the scene (and restored afterwards).
+    target_key
+        The object to pick (a key of ``scene.objects``); None: the object nearest the grasp (if ``find``), else
+        an unknown object (:func:`unknown_object`).
+    place
+        An explicit release pose (grasp_link, base_link) instead of the tray candidates.
+    order
+        Order of the tray candidates (:class:`PlaceOrder`).
+
+    Returns
+    -------
+    PickPlan
+        Failures (nothing fits, unreachable, collision, limits) are values with a reason.
+    """
+    T_base_grasp = check_pose(T_base_grasp, "grasp pose")
+    if target_key is None and find:
+        target_key = find_target(scene.objects, T_base_grasp)
+    if target_key is not None:
+        if target_key not in scene.objects:
+            raise ArmInputError(f"no object {target_key!r} in the scene; have {sorted(scene.objects)}")
+        target = scene.objects[target_key]
+    else:
+        target = unknown_object(T_base_grasp, width_m, scene.table_top_z, above_m=unknown_above_m)
+    lo, hi = vertical_extent(target)
+    flat = target_key is not None and hi - lo < FLAT_HEIGHT_M
+    others = [ob for key, ob in scene.objects.items() if key != target_key]
+    if place is not None:
+        places = [check_pose(place, "place pose")]
+    elif scene.tray is None:
+        raise ArmInputError("no tray in the scene and no place pose given")
+    else:
+        G_inv = np.linalg.inv(T_base_grasp)
+        pts = shape_points(target) @ G_inv[:3, :3].T + G_inv[:3, 3]
+        tray = scene.tray
+        places = tray_place_candidates(
+            T_base_grasp, tray.T_base_tray, tray.size, pts, wall_m=tray.wall_m, drop_m=drop_m,
+            tilts_deg=FLAT_PLACE_TILTS_DEG if flat else (0.0,), pack=order is PlaceOrder.PACK,
+        )  # fmt: skip
+    if not places:
+        why = "the object does not fit in the tray"
+        fail = GraspPlan(GraspPlanStatus.UNREACHABLE, reason=why, failed_stage="place")
+        return PickPlan(fail, target_key, target, flat, 0)
+    static = list(scene.static) + (scene.tray.boxes() if scene.tray is not None else [])
+    if flat and planner.config.gripper_force_n > FLAT_GRIPPER_FORCE_N:
+        planner = GraspPlanner(
+            planner.kin, planner.limits, dataclasses.replace(planner.config, gripper_force_n=FLAT_GRIPPER_FORCE_N)
+        )
+    kin = planner.kin
+    saved, attached = list(kin.obstacles), kin.attached
+    try:
+        kin.set_obstacles([*static, *others])
+        kin.attach(None)
+        plan = planner.plan_pick_place(q_current, T_base_grasp, places, width_m=width_m, rng=rng, target=target)
+    finally:
+        kin.set_obstacles(saved)
+        kin.attach(attached)
+    return PickPlan(plan, target_key, target, flat, len(places))
