@@ -11,13 +11,22 @@ arm_executor:
     acceleration_limits: [0.3, 1.5, 1.5, 1.5, 1.5, 1.5, 1.5, 1.5]
     jerk_limits: [3.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0]
     viewpoints_file: ""          # "" = config/viewpoints.yaml
-    # Collision scene: the table top slab and the tray floor (matches the simulator's default scene as placed by
-    # config/fetch_bridge.yaml: table top at z = 0.73, 0.72 m ahead; tray centred 1.04 m ahead).
+    # Collision scene: the table top slab and the tray (floor + 4 walls); matches the simulator's default scene as
+    # placed by config/fetch_bridge.yaml: table top at z = 0.73, 0.72 m ahead; tray 1.04 m ahead.
     table_center_xyz: [0.72, 0.0, 0.715]
     table_size_xyz: [0.8, 1.2, 0.03]
-    tray_center_xyz: [1.04, 0.0, 0.73]
-    tray_size_xyz: [0.25, 0.35, 0.006]
-    place_drop_m: 0.01
+    tray_center_xyz: [1.04, 0.0, 0.73]   # centre of the tray's bottom face
+    tray_size_xyz: [0.25, 0.35, 0.04]    # outer size: x, y (base_link before tray_yaw), wall height
+    tray_wall_m: 0.006                   # floor and wall thickness
+    tray_yaw: 0.0                        # rad about base_link z
+    place_drop_m: 0.01                   # held object's lowest point this far above the tray floor at release
+    place_order: pack                    # tray release positions: pack (far + lateral first) | centre
+    # Simulation only: the bridge's ground-truth object shapes (other objects become obstacles, the grasped one is
+    # carried). "" = parameter boxes only (a real robot). Objects older than object_poses_max_age_s: request fails.
+    object_poses_topic: ""               # e.g. sim/object_poses
+    object_poses_max_age_s: 2.0
+    unknown_object_above_m: 0.02         # no object shape at the grasp: a cylinder of the grasp width, table to
+                                         # this far above the grasp point, is carried
     gripper_force_n: 40.0
     goal_tolerance: 0.02         # rad / m, final-state check after each trajectory
     timeout_margin_s: 5.0

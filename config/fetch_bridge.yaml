@@ -7,6 +7,9 @@ fetch_bridge:
     joint_state_rate_hz: 50.0
     object_pose_rate_hz: 10.0   # ground-truth poses on sim/object_poses (evaluation only)
     gui: false
+    publish_clock: true         # /clock (rosgraph_msgs/Clock) with the physics' time from 0
+    clock_rate_hz: 100.0
+    use_sim_time: false         # true: stamp joint states / object poses with sim time (set it on every node)
     world_frame: world
     base_xyz_yaw: [0.0, -0.72, -0.73, 1.5707963267948966]  # base_link in the scene frame (table top z = 0)
     # Start above the table at the 'left' capture viewpoint (torso + 7 arm joints).

@@ -4,8 +4,15 @@ Services ``~/move_to_viewpoint`` (glassloc_msgs/MoveToViewpoint), ``~/execute_gr
 ``~/stop`` (std_srvs/Trigger); publishes ``~/state`` (glassloc_msgs/ArmState). Talks to the robot (or the
 pybullet bridge) with trajectory_msgs/JointTrajectory on ``trajectory_topic`` / ``gripper_topic`` and reads
 ``/joint_states``. All planning and checking is in :mod:`glassloc_ros.arm`; this node converts and waits.
-A new request while the arm moves stops the running one (a jerk-limited stop) before planning the new one.
-The ``pick`` action will chain capture/volume/detection around :meth:`ArmExecutor.run_grasp`.
+
+Grasps are planned by :func:`glassloc_ros.arm.pick_place.plan_tray_pick`, the code path of the simulator's pick
+core: the carried object is attached to the collision model from the lift to the release, release poses are
+reachable tray candidates, free moves use the via-point fallbacks. The collision scene is the table and tray
+from parameters (a real robot) plus, when ``object_poses_topic`` is set (simulation), every object's
+ground-truth bounding shape from the bridge (``sim/object_poses``): the other objects are obstacles and the
+grasped one is carried. A new request while the arm moves stops the running one (a jerk-limited stop) first.
+All waits use the node clock, so ``use_sim_time:=true`` with the bridge's ``/clock`` works. The ``pick`` action
+will chain capture/volume/detection around :meth:`ArmExecutor.run_grasp`.
 """
 
 from __future__ import annotations
@@ -15,24 +22,26 @@ import threading
 import time
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
+from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 from trajectory_msgs.msg import JointTrajectoryPoint
+from visualization_msgs.msg import Marker, MarkerArray
 
 from glassloc_msgs.msg import ArmState
 from glassloc_msgs.srv import ExecuteGrasp, MoveToViewpoint
 from glassloc_ros.arm import ARM_JOINTS, FINGER_JOINTS, ArmInputError, FetchKinematics, Obstacle
 from glassloc_ros.arm.execution import ExecStatus, execute_plan
 from glassloc_ros.arm.grasp_plan import GraspPlan, GraspPlanConfig, GraspPlanner, GraspPlanStatus
+from glassloc_ros.arm.pick_place import PickScene, PlaceOrder, TrayModel, plan_tray_pick
 from glassloc_ros.arm.trajectory import JointTrajectory, TrajectoryLimits, plan_stop
 from glassloc_ros.arm.viewpoints import load_viewpoints
+from glassloc_ros.nodes import run_node
 from glassloc_ros.nodes.conversions import matrix_to_pose, pose_to_matrix
 
 
@@ -41,26 +50,61 @@ def _duration(t: float) -> Duration:
     return Duration(sec=sec, nanosec=round((t - sec) * 1e9))
 
 
-class RosRobot:
-    """:class:`glassloc_ros.arm.execution.Robot` over topics (blocking waits; call from a worker thread)."""
+class ClockStalledError(RuntimeError):
+    """The node clock stopped advancing (e.g. ``use_sim_time`` and no ``/clock``): a wait cannot finish."""
 
-    def __init__(self, node: ArmExecutor) -> None:
+
+class RosRobot:
+    """:class:`glassloc_ros.arm.execution.Robot` over topics (blocking waits; call from a worker thread).
+
+    Every wait is measured on the node clock (sim time under ``use_sim_time``); a clock that stops for
+    ``clock_stall_s`` of wall time ends the wait as a failure rather than hanging.
+    """
+
+    def __init__(self, node: ArmExecutor, *, clock_stall_s: float = 5.0) -> None:
         self.node = node
         self._lock = threading.Lock()
         self._js: dict[str, tuple[float, float]] = {}
-        self._stamp = 0.0
+        self._stamp = -np.inf
         self.cancel = threading.Event()
+        self.clock_stall_s = clock_stall_s
+
+    def now(self) -> float:
+        """Node-clock time in seconds."""
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def wait_until(self, done, timeout_s: float, poll_s: float = 0.01) -> bool:
+        """Poll ``done()`` until it holds (True) or ``timeout_s`` of node-clock time passed (False).
+
+        Raises ClockStalledError if the node clock does not move for ``clock_stall_s`` of wall time."""
+        t0 = last = self.now()
+        last_wall = time.monotonic()
+        while True:
+            if done():
+                return True
+            t = self.now()
+            if t - t0 >= timeout_s:
+                return False
+            if t != last:
+                last, last_wall = t, time.monotonic()
+            elif time.monotonic() - last_wall > self.clock_stall_s:
+                raise ClockStalledError(f"the node clock stopped at {t:.3f} s (use_sim_time without /clock?)")
+            time.sleep(poll_s)
+
+    def sleep(self, duration_s: float) -> None:
+        """Sleep ``duration_s`` of node-clock time."""
+        self.wait_until(lambda: False, duration_s)
 
     def on_joint_state(self, msg: JointState) -> None:
         with self._lock:
             vel = msg.velocity if len(msg.velocity) == len(msg.name) else [0.0] * len(msg.name)
             for n, p, v in zip(msg.name, msg.position, vel, strict=False):
                 self._js[n] = (float(p), float(v))
-            self._stamp = time.monotonic()
+            self._stamp = self.now()
 
     def have_state(self) -> bool:
         with self._lock:
-            return all(n in self._js for n in ARM_JOINTS) and time.monotonic() - self._stamp < 1.0
+            return all(n in self._js for n in ARM_JOINTS) and self.now() - self._stamp < 1.0
 
     def _state(self, names) -> tuple[np.ndarray, np.ndarray]:
         with self._lock:
@@ -79,22 +123,31 @@ class RosRobot:
                     positions=p.tolist(), velocities=v.tolist(), accelerations=a.tolist(), time_from_start=_duration(t)
                 )
             )
-        self._sent = (time.monotonic(), traj)
+        self._sent = (self.now(), traj)
         self.node.traj_pub.publish(msg)
 
     def wait_trajectory(self, timeout_s: float) -> bool:
         t0, traj = self._sent
         goal = traj.positions[-1]
-        while time.monotonic() - t0 < timeout_s:
+        stopped = []
+
+        def done() -> bool:
             if self.cancel.is_set():
-                self.stop()
-                return False
-            q, v = self._state(ARM_JOINTS)
-            done_time = time.monotonic() - t0 >= traj.duration
-            if done_time and np.max(np.abs(q - goal)) < self.node.goal_tolerance and np.max(np.abs(v)) < 0.02:
+                stopped.append(True)
                 return True
-            time.sleep(0.01)
-        return False
+            q, v = self._state(ARM_JOINTS)
+            done_time = self.now() - t0 >= traj.duration
+            return bool(done_time and np.max(np.abs(q - goal)) < self.node.goal_tolerance and np.max(np.abs(v)) < 0.02)
+
+        try:
+            ok = self.wait_until(done, timeout_s - (self.now() - t0))
+        except ClockStalledError as err:
+            self.node.get_logger().error(str(err))
+            return False
+        if stopped:
+            self.stop()
+            return False
+        return ok
 
     def set_gripper(self, width_m: float, force_n: float) -> None:
         f = float(np.clip(width_m / 2, 0.0, 0.05))
@@ -102,18 +155,25 @@ class RosRobot:
         self.node.gripper_pub.publish(JointTrajectoryMsg(joint_names=list(FINGER_JOINTS), points=[pt]))
 
     def wait_gripper(self, timeout_s: float) -> float:
-        t0 = time.monotonic()
-        time.sleep(min(0.3, timeout_s))
-        still_since = None
-        while time.monotonic() - t0 < timeout_s:
+        """Wait until the fingers have been still for 0.2 s (stalled on an object or at the target)."""
+        t0 = self.now()
+        still_since: list[float] = []
+
+        def settled() -> bool:
+            if self.now() - t0 < min(0.3, timeout_s):
+                return False
             _p, v = self._state(FINGER_JOINTS)
-            if np.max(np.abs(v)) < 2e-3:
-                still_since = still_since or time.monotonic()
-                if time.monotonic() - still_since > 0.2:
-                    break
-            else:
-                still_since = None
-            time.sleep(0.02)
+            if np.max(np.abs(v)) >= 2e-3:
+                still_since.clear()
+                return False
+            if not still_since:
+                still_since.append(self.now())
+            return self.now() - still_since[0] > 0.2
+
+        try:
+            self.wait_until(settled, timeout_s, poll_s=0.02)
+        except ClockStalledError as err:
+            self.node.get_logger().error(str(err))
         return float(np.sum(self._state(FINGER_JOINTS)[0]))
 
     def stop(self) -> None:
@@ -124,9 +184,36 @@ class RosRobot:
         )
         if res.success:
             self.send_trajectory(res.trajectory)
-            time.sleep(res.trajectory.duration)
+            try:
+                self.sleep(res.trajectory.duration)
+            except ClockStalledError as err:
+                self.node.get_logger().error(str(err))
         else:
             self.node.traj_pub.publish(JointTrajectoryMsg(joint_names=list(ARM_JOINTS)))
+
+
+def markers_to_objects(msg: MarkerArray, base_frame: str) -> dict[str, Obstacle]:
+    """Bounding shapes (base_link) from the bridge's ``sim/object_poses``: per object key (``ns``) the marker
+    with id 1 (CYLINDER: scale (2 r, 2 r, h); CUBE: scale = size, pose at the shape's centre). The markers'
+    frame is ``base_frame`` or one that the array places base_link in (``ns`` = ``base_frame``, id 0)."""
+    T_f_base = np.eye(4)
+    frames = {m.header.frame_id for m in msg.markers}
+    if frames and frames != {base_frame}:
+        base = [m for m in msg.markers if m.ns == base_frame and m.id == 0]
+        if len(frames) != 1 or not base:
+            raise ArmInputError(f"object markers in {sorted(frames)} without a '{base_frame}' pose marker")
+        T_f_base = pose_to_matrix(base[0].pose)
+    T_base_f = np.linalg.inv(T_f_base)
+    out = {}
+    for m in msg.markers:
+        if m.id != 1 or m.ns == base_frame or m.action != Marker.ADD:
+            continue
+        T = T_base_f @ pose_to_matrix(m.pose)
+        if m.type == Marker.CYLINDER:
+            out[m.ns] = Obstacle(m.ns, "cylinder", (m.scale.x / 2, m.scale.z), T)
+        elif m.type == Marker.CUBE:
+            out[m.ns] = Obstacle(m.ns, "box", (m.scale.x, m.scale.y, m.scale.z), T)
+    return out
 
 
 class ArmExecutor(Node):
@@ -143,9 +230,15 @@ class ArmExecutor(Node):
         d("viewpoints_file", "")
         d("table_center_xyz", [0.72, 0.0, 0.715])
         d("table_size_xyz", [0.8, 1.2, 0.03])
-        d("tray_center_xyz", [1.04, 0.0, 0.73])
-        d("tray_size_xyz", [0.25, 0.35, 0.006])
+        d("tray_center_xyz", [1.04, 0.0, 0.73])  # centre of the tray's bottom face
+        d("tray_size_xyz", [0.25, 0.35, 0.04])  # outer size: x, y, wall height
+        d("tray_wall_m", 0.006)
+        d("tray_yaw", 0.0)
         d("place_drop_m", 0.01)
+        d("place_order", "pack")
+        d("object_poses_topic", "")
+        d("object_poses_max_age_s", 2.0)
+        d("unknown_object_above_m", 0.02)
         d("gripper_force_n", 40.0)
         d("goal_tolerance", 0.02)
         d("timeout_margin_s", 5.0)
@@ -158,15 +251,20 @@ class ArmExecutor(Node):
         self.goal_tolerance = float(g("goal_tolerance"))
         self.timeout_margin = float(g("timeout_margin_s"))
         self.place_drop = float(g("place_drop_m"))
+        self.place_order = PlaceOrder(g("place_order"))
+        self.unknown_above = float(g("unknown_object_above_m"))
+        self.objects_max_age = float(g("object_poses_max_age_s"))
         self.kin = FetchKinematics()
-        obstacles = []
-        for name in ("table", "tray"):
-            T = np.eye(4)
-            T[:3, 3] = g(f"{name}_center_xyz")
-            obstacles.append(Obstacle(name, "box", tuple(g(f"{name}_size_xyz")), T))
-        self.tray_center = np.asarray(g("tray_center_xyz"), dtype=np.float64)
+        T_table = np.eye(4)
+        T_table[:3, 3] = g("table_center_xyz")
+        table = Obstacle("table", "box", tuple(g("table_size_xyz")), T_table)
         self.table_top_z = float(g("table_center_xyz")[2] + g("table_size_xyz")[2] / 2)
-        self.kin.set_obstacles(obstacles)
+        T_tray = np.eye(4)
+        T_tray[:3, :3] = Rotation.from_euler("z", float(g("tray_yaw"))).as_matrix()
+        T_tray[:3, 3] = g("tray_center_xyz")
+        self.tray = TrayModel(T_tray, tuple(float(v) for v in g("tray_size_xyz")), float(g("tray_wall_m")))
+        self.static_obstacles = [table]
+        self.kin.set_obstacles([table, *self.tray.boxes()])  # viewpoint moves: the fixed scene
         self.planner = GraspPlanner(self.kin, self.limits, GraspPlanConfig(gripper_force_n=float(g("gripper_force_n"))))
         self.viewpoints = load_viewpoints(g("viewpoints_file") or None)
         self.robot = RosRobot(self)
@@ -177,11 +275,31 @@ class ArmExecutor(Node):
         self.gripper_pub = self.create_publisher(JointTrajectoryMsg, g("gripper_topic"), 10)
         self.state_pub = self.create_publisher(ArmState, "~/state", 10)
         self.create_subscription(JointState, g("joint_state_topic"), self.robot.on_joint_state, 50, callback_group=cb)
+        self.objects_topic = g("object_poses_topic")
+        self._objects: tuple[float, MarkerArray] | None = None
+        if self.objects_topic:
+            self.create_subscription(MarkerArray, self.objects_topic, self._on_objects, 5, callback_group=cb)
         self.create_service(MoveToViewpoint, "~/move_to_viewpoint", self._on_move, callback_group=cb)
         self.create_service(ExecuteGrasp, "~/execute_grasp", self._on_grasp, callback_group=cb)
         self.create_service(Trigger, "~/stop", self._on_stop, callback_group=cb)
         self.create_timer(1.0 / float(g("state_rate_hz")), self._publish_state, callback_group=cb)
-        self.get_logger().info(f"arm executor ready; viewpoints: {', '.join(self.viewpoints)}")
+        src = f"parameters + objects from {self.objects_topic}" if self.objects_topic else "parameters (table, tray)"
+        self.get_logger().info(f"arm executor ready; viewpoints: {', '.join(self.viewpoints)}; scene: {src}")
+
+    def _on_objects(self, msg: MarkerArray) -> None:
+        self._objects = (self.robot.now(), msg)
+
+    def pick_scene(self) -> PickScene:
+        """The collision scene for a grasp: table and tray from parameters, plus the latest object shapes when
+        ``object_poses_topic`` is set (waits up to ``object_poses_max_age_s`` for a fresh message; raises
+        ClockStalledError / TimeoutError if none comes)."""
+        objects: dict[str, Obstacle] = {}
+        if self.objects_topic:
+            fresh = lambda: self._objects is not None and self.robot.now() - self._objects[0] <= self.objects_max_age  # noqa: E731
+            if not self.robot.wait_until(fresh, self.objects_max_age):
+                raise TimeoutError(f"no object poses on {self.objects_topic} in the last {self.objects_max_age} s")
+            objects = markers_to_objects(self._objects[1], self.base_frame)
+        return PickScene(list(self.static_obstacles), self.tray, self.table_top_z, objects)
 
     # ------------------------------------------------------------------------------------------------ state
     def _set_state(self, state: int, activity: str, error: str | None = None) -> None:
@@ -273,31 +391,42 @@ class ArmExecutor(Node):
         self.get_logger().warning(fail.reason)
         return res
 
-    def default_place(self, T_grasp: np.ndarray) -> np.ndarray:
-        """Release over the tray centre at the grasp's height above the table (plus a small drop)."""
-        P = T_grasp.copy()
-        P[:2, 3] = self.tray_center[:2]
-        P[2, 3] = self.tray_center[2] + (T_grasp[2, 3] - self.table_top_z) + self.place_drop
-        return P
-
     def run_grasp(self, T_grasp: np.ndarray, width: float, T_place: np.ndarray | None, res) -> None:
-        """Plan and execute a pick-and-place (the ``pick`` action calls this too). Fills ``res``."""
+        """Plan and execute a pick-and-place (the ``pick`` action calls this too). Fills ``res``.
+
+        ``T_place`` None: the tray's place candidates (in ``place_order``), else that release pose."""
         E = ExecuteGrasp.Response  # error-code constants
         self._set_state(ArmState.PLANNING, "planning grasp")
-        P = self.default_place(T_grasp) if T_place is None else T_place
-        plan = self.planner.plan_pick_place(self.robot.arm_positions(), T_grasp, P, width_m=width)
-        if not plan.success:
-            self._fail_move(res, plan)
+        try:
+            scene = self.pick_scene()
+        except (TimeoutError, ClockStalledError) as err:
+            res.success, res.error_code, res.message = False, E.TIMEOUT, str(err)
+            self._set_state(ArmState.ERROR, "idle", res.message)
+            return
+        pp = plan_tray_pick(
+            self.planner, self.robot.arm_positions(), T_grasp, width, scene, place=T_place, order=self.place_order,
+            drop_m=self.place_drop, unknown_above_m=self.unknown_above,
+        )  # fmt: skip
+        what = f"object '{pp.target_key}'" if pp.target_key else "unknown object"
+        self.get_logger().info(f"grasp on {what}: {pp.plan.reason or pp.plan.status.value} ({pp.n_places} places)")
+        if not pp.success:
+            self._fail_move(res, pp.plan)
             return
         self._set_state(ArmState.GRASPING, "executing grasp")
+
+        def on_stage(stage) -> None:
+            if stage.name in ("lift", "release"):
+                self._state.holding_object = stage.name == "lift"
+            self._set_state(ArmState.GRASPING, stage.name)
+
         out = execute_plan(
-            plan, self.robot, self.limits, cancel=self.robot.cancel, timeout_margin_s=self.timeout_margin,
-            on_stage=lambda s: self._set_state(ArmState.GRASPING, s.name),
+            pp.plan, self.robot, self.limits, cancel=self.robot.cancel, timeout_margin_s=self.timeout_margin,
+            on_stage=on_stage,
         )  # fmt: skip
         codes = {ExecStatus.SUCCESS: E.NONE, ExecStatus.TIMEOUT: E.TIMEOUT, ExecStatus.ABORTED: E.ABORTED,
                  ExecStatus.GRIPPER_EMPTY: E.GRIPPER_EMPTY}  # fmt: skip
         res.success, res.error_code = out.success, codes.get(out.status, E.LIMITS)
-        res.message = "placed" if out.success else f"{out.stage}: {out.reason}"
+        res.message = f"placed {what} ({pp.plan.reason})" if out.success else f"{out.stage}: {out.reason}"
         res.duration_s = out.duration_s
         self._state.holding_object = False
         self._set_state(ArmState.IDLE if out.success else ArmState.ERROR, "idle", "" if out.success else res.message)
@@ -337,17 +466,7 @@ class ArmExecutor(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = ArmExecutor()
-    executor = MultiThreadedExecutor(num_threads=4)
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(ArmExecutor, args, threads=4)
 
 
 if __name__ == "__main__":

@@ -3,8 +3,12 @@
 Subscribes ``arm_controller/joint_trajectory`` (trajectory_msgs/JointTrajectory; a new one replaces the running
 one, an empty one stops and holds) and ``gripper_controller/command`` (JointTrajectory naming the finger joints:
 positions = finger positions in metres, effort = force limit per finger in newtons). Publishes ``/joint_states``
-at ``joint_state_rate_hz`` and ground-truth object poses (visualization_msgs/MarkerArray, ns = object key, in
-``world_frame``) on ``sim/object_poses``. Physics runs in its own thread at ``physics_hz`` x ``real_time_factor``.
+at ``joint_state_rate_hz`` and ground-truth object poses on ``sim/object_poses`` (visualization_msgs/MarkerArray
+in ``world_frame``: per object ``ns`` = object key, id 0 an ARROW at the object's frame (the ground truth for
+evaluation), id 1 its bounding shape (CYLINDER or CUBE at the shape's centre, ``scale`` = its size; the executor's
+collision objects); plus ``ns`` = ``base_link``, id 0, the robot base's pose). Physics runs in its own thread at
+``physics_hz`` x ``real_time_factor``; with ``publish_clock`` it publishes ``/clock`` (rosgraph_msgs/Clock, sim
+time from 0) at ``clock_rate_hz``, and with the standard ``use_sim_time`` it stamps every message with sim time.
 """
 
 from __future__ import annotations
@@ -15,14 +19,17 @@ import time
 import numpy as np
 import rclpy
 from geometry_msgs.msg import Point, Pose, Quaternion
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.time import Time
+from rosgraph_msgs.msg import Clock
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from glassloc_ros.arm.description import FINGER_JOINTS
+from glassloc_ros.nodes import run_node
+from glassloc_sim.bridge.pick import object_name, object_obstacle
 from glassloc_sim.bridge.sim import DEFAULT_T_WORLD_BASE, FetchSim, SimInputError
 
 
@@ -43,6 +50,8 @@ class FetchBridge(Node):
         self.declare_parameter("joint_state_rate_hz", 50.0)
         self.declare_parameter("object_pose_rate_hz", 10.0)
         self.declare_parameter("gui", False)
+        self.declare_parameter("publish_clock", True)
+        self.declare_parameter("clock_rate_hz", 100.0)
         self.declare_parameter("world_frame", "world")
         self.declare_parameter("base_xyz_yaw", [float(DEFAULT_T_WORLD_BASE[0, 3]), -0.72, -0.73, np.pi / 2])
         # Above the table (the 'left' capture viewpoint): the zero configuration sweeps the table top.
@@ -64,14 +73,17 @@ class FetchBridge(Node):
         self.sim.set_arm_positions(np.asarray(p("initial_positions"), dtype=np.float64))
         self.rtf = rtf
         self.world_frame = p("world_frame")
+        self.sim_stamps = bool(p("use_sim_time"))  # stamp with the physics' own time, not the node clock
         self._lock = threading.Lock()
         self._pending: list = []
         self.js_pub = self.create_publisher(JointState, "/joint_states", 10)
         self.obj_pub = self.create_publisher(MarkerArray, "sim/object_poses", 10)
+        self.clock_pub = self.create_publisher(Clock, "/clock", 10) if p("publish_clock") else None
         self.create_subscription(JointTrajectory, "arm_controller/joint_trajectory", self._on_arm, 10)
         self.create_subscription(JointTrajectory, "gripper_controller/command", self._on_gripper, 10)
         self._js_every = max(1, round(float(p("physics_hz")) / float(p("joint_state_rate_hz"))))
         self._obj_every = max(1, round(float(p("physics_hz")) / float(p("object_pose_rate_hz"))))
+        self._clock_every = max(1, round(float(p("physics_hz")) / float(p("clock_rate_hz"))))
         self._running = True
         self._thread = threading.Thread(target=self._physics_loop, name="physics", daemon=True)
         self._thread.start()
@@ -120,26 +132,50 @@ class FetchBridge(Node):
                 self._apply(kind, msg)
             self.sim.step()
             n += 1
+            if self.clock_pub is not None and n % self._clock_every == 0:
+                self.clock_pub.publish(Clock(clock=self._sim_now().to_msg()))
             if n % self._js_every == 0:
                 names, pos, vel, eff = self.sim.joint_state()
                 js = JointState(name=names, position=pos.tolist(), velocity=vel.tolist(), effort=eff.tolist())
-                js.header.stamp = self.get_clock().now().to_msg()
+                js.header.stamp = self._stamp()
                 self.js_pub.publish(js)
-            if n % self._obj_every == 0 and self.sim.objects:
-                arr = MarkerArray()
-                stamp = self.get_clock().now().to_msg()
-                for k, (key, T) in enumerate(self.sim.object_poses().items()):
-                    m = Marker(ns=key, id=k, type=Marker.CYLINDER, pose=_pose(T))
-                    m.header.frame_id = self.world_frame
-                    m.header.stamp = stamp
-                    arr.markers.append(m)
-                self.obj_pub.publish(arr)
+            if n % self._obj_every == 0:
+                self.obj_pub.publish(self._object_markers())
             next_t += period
             delay = next_t - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
             elif delay < -0.5:  # far behind (slow machine): do not try to catch up in a burst
                 next_t = time.monotonic()
+
+    def _sim_now(self) -> Time:
+        return Time(nanoseconds=round(self.sim.time_s * 1e9))
+
+    def _stamp(self):
+        return (self._sim_now() if self.sim_stamps else self.get_clock().now()).to_msg()
+
+    def _object_markers(self) -> MarkerArray:
+        """Ground truth in ``world_frame``: the base, each object's frame and its bounding shape."""
+        arr = MarkerArray()
+        stamp = self._stamp()
+
+        def add(ns: str, id_: int, type_: int, T: np.ndarray, scale, rgba) -> None:
+            m = Marker(ns=ns, id=id_, type=type_, action=Marker.ADD, pose=_pose(T))
+            m.header.frame_id, m.header.stamp = self.world_frame, stamp
+            m.scale.x, m.scale.y, m.scale.z = (float(v) for v in scale)
+            m.color.r, m.color.g, m.color.b, m.color.a = rgba
+            arr.markers.append(m)
+
+        add("base_link", 0, Marker.ARROW, self.sim.T_world_base, (0.2, 0.02, 0.02), (0.2, 0.2, 0.9, 1.0))
+        for key, T in self.sim.object_poses().items():
+            add(key, 0, Marker.ARROW, T, (0.05, 0.005, 0.005), (0.9, 0.2, 0.2, 1.0))
+            ob = object_obstacle(object_name(key), T, key=key)
+            if ob.kind == "cylinder":
+                r, h = ob.size
+                add(key, 1, Marker.CYLINDER, ob.T_base_obj, (2 * r, 2 * r, h), (0.6, 0.8, 1.0, 0.4))
+            else:
+                add(key, 1, Marker.CUBE, ob.T_base_obj, ob.size, (0.6, 0.8, 1.0, 0.4))
+        return arr
 
     def destroy_node(self) -> None:
         self._running = False
@@ -150,15 +186,7 @@ class FetchBridge(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = FetchBridge()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(FetchBridge, args)
 
 
 if __name__ == "__main__":
