@@ -23,6 +23,8 @@ dlv_builder:
     device: cpu
     memory_budget_mb: 4096
     max_buffered: 8
+    # Along-ray likelihood: eq3 (as printed) | ray_distribution (each ray sums to 1; better on glass, docs/dlv.md).
+    normalisation: eq3
     # Eq. 1 fusion: sum (the paper) | mean (divide by the viewpoints that see a voxel; an option).
     fusion: sum
     # Horizontal slices published as mono8 images on <volume_topic>/slice_xy_<i> (world heights, metres).

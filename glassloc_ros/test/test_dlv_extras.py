@@ -118,3 +118,18 @@ def test_mean_fusion_is_the_sum_over_seeing_viewpoints():
     mean = build_dlv(lfs, grid, DLVConfig(num_depths=12, suppress_reflections=False, fusion="mean"))
     assert set(np.unique(total.seen)) == {0, 1, 2}
     np.testing.assert_allclose(mean.volume * np.maximum(mean.seen, 1), total.volume, rtol=1e-5, atol=1e-7)
+
+
+def test_ray_distribution_normalisation_sums_to_one_and_keeps_the_argmax():
+    import torch
+
+    from glassloc_ros.dlv.cost import normalise
+
+    S = torch.tensor([[[1.0, 2.0]], [[3.0, 2.0]], [[2.0, 2.0]]])  # second ray: constant cost
+    eq3 = normalise(S)
+    dist = normalise(S, "ray_distribution")
+    np.testing.assert_allclose(dist[:, 0, 0].numpy(), [2 / 3, 0.0, 1 / 3], rtol=1e-6)
+    assert torch.all(dist[:, 0, 1] == 0) and torch.all(eq3[:, 0, 1] == 0)
+    assert int(eq3[:, 0, 0].argmax()) == int(dist[:, 0, 0].argmax())
+    with pytest.raises(ValueError, match="normalisation"):
+        normalise(S, "softmax")

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from glassloc_ros.dlv.cost import CostVolume, ray_difference_volume
+from glassloc_ros.dlv.cost import NORMALISATIONS, CostVolume, ray_difference_volume
 from glassloc_ros.dlv.errors import DLVInputError, VolumeTooLargeError
 from glassloc_ros.dlv.fusion import FUSIONS, ViewProjection, fuse
 from glassloc_ros.dlv.grid import SPACINGS, DepthHypotheses, WorkspaceGrid
@@ -26,6 +26,8 @@ class DLVConfig:
     ``integer_shifts`` replaces the sub-pixel phase shift by whole-pixel shifts (the crude plane-sweep baseline).
     ``fusion``: "sum" is eq. 1 as written (default); "mean" divides the sum by the number of viewpoints that see
     each voxel (an option, not the paper: it removes the step at the edge of a second viewpoint's frustum).
+    ``normalisation``: "eq3" is eq. 3 as printed (default); "ray_distribution" makes each ray's likelihoods sum
+    to 1 (an option; see :func:`glassloc_ros.dlv.cost.normalise`).
     """
 
     num_depths: int = 100
@@ -45,6 +47,7 @@ class DLVConfig:
     voxel_chunk: int = 2_000_000
     integer_shifts: bool = False
     fusion: str = "sum"
+    normalisation: str = "eq3"
 
     def validate(self) -> None:
         """Raise :class:`DLVInputError` on an unusable configuration."""
@@ -58,6 +61,8 @@ class DLVConfig:
             raise DLVInputError("set both depth_min_m < depth_max_m, or neither (<= 0 for automatic)")
         if not 0.0 <= self.gradient_weight <= 1.0:
             raise DLVInputError(f"gradient_weight must be in [0, 1], got {self.gradient_weight}")
+        if self.normalisation not in NORMALISATIONS:
+            raise DLVInputError(f"normalisation must be one of {NORMALISATIONS}, got {self.normalisation!r}")
         if self.fusion not in FUSIONS:
             raise DLVInputError(f"fusion must be one of {FUSIONS}, got {self.fusion!r}")
         if self.pad_px < 1:
@@ -191,7 +196,7 @@ def build_dlv(
         )
         views.append(ViewProjection(lf.camera, lf.T_world_cam, hyp))
         costs.append(cv)
-        normalised.append(cv.normalised())
+        normalised.append(cv.normalised(config.normalisation))
     t1 = time.perf_counter()
     timings["cost_volumes"] = t1 - t0
     volume, seen = fuse(normalised, views, grid, voxel_chunk=config.voxel_chunk, progress=say, mode=config.fusion)

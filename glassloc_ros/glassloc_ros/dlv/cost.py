@@ -13,7 +13,8 @@ eq. 4, without truncation):
 
 with I the centre view, I' the shifted sub-aperture, g the grey (channel mean) image, dx/dy central differences
 and w = ``gradient_weight``. The volume keeps ``S = sum_a T`` (the ``s`` of eq. 3) and, for eq. 4, ``Q = sum_a
-T^2``. Eq. 3, ``f(s) = (max_k S_k - S) / sum_k S_k`` along each pixel's ray, is :meth:`CostVolume.normalised`.
+T^2``. Eq. 3, ``f(s) = (max_k S_k - S) / sum_k S_k`` along each pixel's ray, is :meth:`CostVolume.normalised`
+(with a per-ray distribution as an option, see :func:`normalise`).
 """
 
 from __future__ import annotations
@@ -50,17 +51,31 @@ class CostVolume:
     Q: torch.Tensor | None
     num_subapertures: int
 
-    def normalised(self) -> torch.Tensor:
-        """Eq. 3 along each pixel's ray: (K, H, W) float32 in [0, 1); 0 where the ray's total cost is 0."""
-        return normalise(self.S)
+    def normalised(self, mode: str = "eq3") -> torch.Tensor:
+        """Likelihood along each pixel's ray, (K, H, W) float32 >= 0; see :func:`normalise`."""
+        return normalise(self.S, mode)
 
 
-def normalise(S: torch.Tensor) -> torch.Tensor:
-    """Eq. 3: ``(max_k S_k - S) / sum_k S_k`` over axis 0 of a (K, H, W) cost; 0 where ``sum_k S_k == 0``."""
-    total = S.sum(dim=0, keepdim=True)
+NORMALISATIONS = ("eq3", "ray_distribution")
+
+
+def normalise(S: torch.Tensor, mode: str = "eq3") -> torch.Tensor:
+    """Per-ray likelihood of a (K, H, W) cost along axis 0; 0 where the ray's cost is constant or 0.
+
+    ``"eq3"``: GlassLoc eq. 3 as printed, ``(max_k S_k - S) / sum_k S_k``. Its per-ray total,
+    ``K max/sum - 1``, grows with the ray's contrast, so strongly textured rays (the table) outweigh weakly
+    textured ones (through glass) everywhere along them.
+    ``"ray_distribution"`` (an option, not the printed equation): the same numerator divided by its own sum over
+    the ray, ``(max_k S_k - S) / sum_k (max_k S_k - S_k)``, so every ray is a distribution over its depths with
+    total 1 and rays are compared by where along them the likelihood lies, not by their contrast.
+    """
+    if mode not in NORMALISATIONS:
+        raise ValueError(f"normalisation must be one of {NORMALISATIONS}, got {mode!r}")
     top = S.max(dim=0, keepdim=True).values
+    num = top - S
+    total = S.sum(dim=0, keepdim=True) if mode == "eq3" else num.sum(dim=0, keepdim=True)
     safe = torch.where(total > 0, total, torch.ones_like(total))
-    return torch.where(total > 0, (top - S) / safe, torch.zeros_like(S))
+    return torch.where(total > 0, num / safe, torch.zeros_like(S))
 
 
 def _ray_difference(shifted: torch.Tensor, centre_ring: torch.Tensor, w_col: float, w_grad: float) -> torch.Tensor:

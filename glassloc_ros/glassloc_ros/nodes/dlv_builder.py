@@ -32,6 +32,7 @@ from glassloc_msgs.msg import DepthLikelihoodVolume
 from glassloc_msgs.msg import LightField as LightFieldMsg
 from glassloc_msgs.srv import BuildVolume
 from glassloc_ros.dlv import DLVConfig, DLVInputError, WorkspaceGrid, build_dlv
+from glassloc_ros.dlv.cost import NORMALISATIONS
 from glassloc_ros.dlv.fusion import FUSIONS
 from glassloc_ros.dlv.grid import SPACINGS
 from glassloc_ros.dlv.pictures import height_slices, projections
@@ -76,6 +77,7 @@ class DLVBuilder(Node):
         self.declare_parameter("volume_topic", "depth_likelihood_volume")
         self.declare_parameter("slice_heights_m", [0.02, 0.06, 0.10, 0.14])
         self.declare_parameter("fusion", defaults.fusion)
+        self.declare_parameter("normalisation", defaults.normalisation)
         self.add_on_set_parameters_callback(self._validate_parameters)
 
         self._lock = threading.Lock()
@@ -111,6 +113,8 @@ class DLVBuilder(Node):
                 return SetParametersResult(successful=False, reason=f"depth_spacing must be one of {SPACINGS}")
             if p.name in ("workspace_min", "workspace_max") and len(p.value) != 3:
                 return SetParametersResult(successful=False, reason=f"{p.name} must have 3 values")
+            if p.name == "normalisation" and p.value not in NORMALISATIONS:
+                return SetParametersResult(successful=False, reason=f"normalisation must be one of {NORMALISATIONS}")
             if p.name == "fusion" and p.value not in FUSIONS:
                 return SetParametersResult(successful=False, reason=f"fusion must be one of {FUSIONS}")
             if p.name == "slice_heights_m" and len(p.value) != len(self._slice_pubs):
@@ -137,6 +141,7 @@ class DLVBuilder(Node):
             device=str(g("device").value),
             memory_budget_bytes=int(g("memory_budget_mb").value) * 2**20,
             fusion=str(g("fusion").value),
+            normalisation=str(g("normalisation").value),
         )
 
     def _grid(self) -> WorkspaceGrid:

@@ -90,6 +90,7 @@ def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
         params["timings_two_viewpoints_1mm"] = {k: round(v, 3) for k, v in fine.timings_s.items()}
         del fine
     mean = build_dlv(lfs, grid, DLVConfig(**{**cfg.__dict__, "fusion": "mean"}), progress=progress)
+    alt = build_dlv(lfs, grid, DLVConfig(**{**cfg.__dict__, "normalisation": "ray_distribution"}), progress=progress)
     metrics["peak_rss_mb"] = _rss_mb()
     res_m = cam.depth_resolution(0.5)
     metrics["plane_depth_resolution_m"] = res_m
@@ -112,6 +113,7 @@ def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
     params["plane_fused_fraction_all_pixels"] = fraction(two.volume, everywhere)
     params["plane_fused_mean_fraction_on_fused_region"] = fraction(mean.volume, both)
     params["plane_fused_mean_fraction_all_pixels"] = fraction(mean.volume, everywhere)
+    params["plane_fused_ray_distribution_fraction_on_fused_region"] = fraction(alt.volume, both)
     return metrics, params, [lfs, two]
 
 
@@ -200,6 +202,10 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     glass_rays = _glass_ray_voxels(grid, lfs[0], gts[0], res.hypotheses[0])
     ours = _glass_scores(res, labels, lfs[0], gts[0], glass_rays)
     single = _glass_scores(build_dlv(lfs[:1], grid, cfg, progress=progress), labels, lfs[0], gts[0], glass_rays)
+    alt_cfg = DLVConfig(**{**cfg.__dict__, "normalisation": "ray_distribution"})
+    alt_res = build_dlv(lfs, grid, alt_cfg, progress=progress)
+    alt = _glass_scores(alt_res, labels, lfs[0], gts[0], glass_rays)
+    alt1 = _glass_scores(build_dlv(lfs[:1], grid, alt_cfg, progress=progress), labels, lfs[0], gts[0], glass_rays)
     crude_cfg = DLVConfig(**{**cfg.__dict__, "integer_shifts": True, "suppress_reflections": False})
     crude = _glass_scores(build_dlv(lfs[:1], grid, crude_cfg, progress=progress), labels, lfs[0], gts[0], glass_rays)
     m = {
@@ -216,6 +222,15 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     high = cfg.high_likelihood_fraction * float(before.max())
     m["highlight_false_voxels_before"] = int(np.sum((before >= high) & neg & at_hl))
     m["highlight_false_voxels_after"] = int(np.sum((res.volume >= high) & neg & at_hl))
+    high_alt = cfg.high_likelihood_fraction * float(alt_res.volume_before_suppression.max())
+    alt_seen = alt_res.seen > 0
+    alt["highlight_false_voxels_before"] = int(np.sum((alt_res.volume_before_suppression >= high_alt) & neg & at_hl))
+    alt["highlight_false_voxels_after"] = int(np.sum((alt_res.volume >= high_alt) & neg & at_hl))
+    alt["voxel_auc_before_suppression"] = roc_auc(
+        alt_res.volume_before_suppression[labels.positive & alt_seen],
+        alt_res.volume_before_suppression[labels.negative & alt_seen],
+    )
+    del alt_res
 
     def brief(d):
         return {k: round(v, 4) if isinstance(v, float) else v for k, v in d.items() if k != "est"}
@@ -236,6 +251,8 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
         "glass_two_viewpoints": brief(ours),
         "glass_one_viewpoint": brief(single),
         "glass_crude_plane_sweep_one_viewpoint": brief(crude),
+        "glass_ray_distribution_two_viewpoints": brief(alt),
+        "glass_ray_distribution_one_viewpoint": brief(alt1),
     }
     # Pictures: centre view, depth, and DLV slices before/after suppression (as the paper's figure 5).
     cv2.imwrite(
