@@ -1,16 +1,18 @@
 # Grasp detector (GlassLoc Algorithm 1 steps 2-6). Paper values: 100 particles x 100 iterations, diffusion
 # covariance 1e-4 m^2 / 0.03 rad^2, cuboid 0.10 x 0.10 x 0.06 m at 100 x 100 x 60 points (see docs/grasp.md for
-# how the axes are assigned), features resized to 100 x 100. The cuboid parameters must match the model's .json.
+# how the axes are assigned), features resized to 100 x 100. The shipped model (if any) uses the "fast" features:
+# the same cuboid sampled at 2 mm (50 x 30 x 50 points, the DLV's default voxel) and 50 x 50 images.
+# Cuboid parameters all 0 = take them from the model's .json; explicit values must match it.
 grasp_detector:
   ros__parameters:
-    model_path: ""                 # <stem>.pt (+ <stem>.json) written by GraspClassifier.save
+    model_path: ""                 # <stem>.pt (+ .json) from GraspClassifier.save; "" = shipped model; "none" = no model
     device: cpu                    # torch device for features and the LeNet (cpu, cuda, cuda:0, ...)
     volume_topic: depth_likelihood_volume
     grasps_topic: grasps
     markers_topic: grasp_markers
-    cuboid_size_m: [0.10, 0.06, 0.10]   # along grasp x (approach), y, z (closing)
-    cuboid_points: [100, 60, 100]
-    image_size: 100
+    cuboid_size_m: [0.0, 0.0, 0.0] # along grasp x (approach), y, z (closing); paper [0.10, 0.06, 0.10]; 0 = model's
+    cuboid_points: [0, 0, 0]       # paper [100, 60, 100]; 0 = the model's
+    image_size: 0                  # paper 100; 0 = the model's
     particles: 100
     iterations: 100
     sigma_t2: 1.0e-4               # translation diffusion covariance (m^2)
@@ -24,4 +26,5 @@ grasp_detector:
     min_score: 0.5
     nms_translation_m: 0.02
     nms_angle_rad: 0.5
-    chunk: 16                      # grasps per feature-extraction chunk (memory: ~30 MB each at paper size)
+    chunk: 128                     # grasps per grid_sample call (>= particles: one call per iteration); memory
+                                   # ~12 bytes x cuboid points x chunk (0.1 GB fast features, 0.9 GB paper size)

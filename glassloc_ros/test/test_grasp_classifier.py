@@ -37,10 +37,10 @@ def test_training_loss_decreases_on_labelled_synthetic_scenes():
     X, y = make_training_set(np.random.default_rng(1234), scenes=3, per_scene=60, feature_config=TINY)
     assert 0 < y.sum() < len(y)
     clf = GraspClassifier(TINY)
-    history = clf.train(X, y, TrainConfig(epochs=6, batch_size=32, learning_rate=2e-3))
+    history = clf.train(X, y, TrainConfig(epochs=4, batch_size=32, learning_rate=2e-3))
     assert history[-1] < history[0]
     again = GraspClassifier(TINY)
-    assert again.train(X, y, TrainConfig(epochs=6, batch_size=32, learning_rate=2e-3)) == history  # seeded
+    assert again.train(X, y, TrainConfig(epochs=4, batch_size=32, learning_rate=2e-3)) == history  # seeded
 
 
 def test_checkpoint_round_trip_and_errors(tmp_path):

@@ -74,6 +74,12 @@ class FeatureConfig:
             raise GraspInputError(f"bad feature parameters {d}: {err}") from err
 
 
+# The same cuboid sampled at 2 mm (the DLV builder's default voxel; sampling finer only interpolates linearly
+# between voxels) with images at the native 50 x 50 resolution of the samples: ~8x fewer samples and ~4x fewer
+# LeNet operations than the paper's 1 mm / 100 x 100. docs/grasp.md gives the measured feature differences.
+FAST_FEATURES = FeatureConfig(points=(50, 30, 50), image_size=50)
+
+
 def cuboid_axes(config: FeatureConfig) -> list[np.ndarray]:
     """Sampling coordinates (metres, grasp frame) along x, y, z: cell centres symmetric about 0."""
     return [((np.arange(n) + 0.5) / n - 0.5) * s for n, s in zip(config.points, config.size_m, strict=True)]
@@ -86,19 +92,23 @@ def cuboid_points(config: FeatureConfig) -> np.ndarray:
 
 
 def _project(cube: torch.Tensor, size: int) -> torch.Tensor:
-    """(B, nx, ny, nz) cuboid samples -> (B, 9, size, size) feature images (see the module docstring)."""
-    images = []
+    """(B, nx, ny, nz) cuboid samples -> (B, 9, size, size) feature images (see the module docstring).
+
+    The three images of one collapsed axis share a shape, so they are resized together (3 interpolate calls
+    instead of 9); the slice differences are taken in place. Same values as the one-image-at-a-time version.
+    """
+    groups = []
     for dim in (1, 2, 3):
         n = cube.shape[dim]
         # centre plane: the middle slice, or the mean of the two middle slices for an even count
         centre = cube.select(dim, n // 2) if n % 2 else 0.5 * (cube.select(dim, n // 2 - 1) + cube.select(dim, n // 2))
         mean = cube.mean(dim=dim)
-        diff = cube.diff(dim=dim).abs().sum(dim=dim) / n
-        images += [centre, mean, diff]
-    return torch.stack(
-        [F.interpolate(im[:, None], size=(size, size), mode="bilinear", align_corners=False)[:, 0] for im in images],
-        dim=1,
-    )
+        diff = (cube.narrow(dim, 1, n - 1) - cube.narrow(dim, 0, n - 1)).abs_().sum(dim=dim).div_(n)
+        images = torch.stack([centre, mean, diff], dim=1)  # (B, 3, h, w)
+        if images.shape[-2:] != (size, size):  # bilinear resize to the same size is the identity
+            images = F.interpolate(images, size=(size, size), mode="bilinear", align_corners=False)
+        groups.append(images)
+    return torch.cat(groups, dim=1)
 
 
 class FeatureExtractor:
@@ -122,7 +132,7 @@ class FeatureExtractor:
         self.device = torch.device(device)
         self.chunk = int(chunk)
         self._vol = torch.from_numpy(volume.data).to(self.device)[None, None]  # (1, 1, X, Y, Z)
-        self._pts = torch.from_numpy(cuboid_points(self.config).reshape(-1, 3)).to(self.device, torch.float32)
+        self._axes = [torch.from_numpy(a).to(self.device, torch.float32) for a in cuboid_axes(self.config)]
         # align_corners=True normalisation: index 0 -> -1, n - 1 -> +1
         self._scale = 2.0 / (np.array(volume.shape, dtype=np.float64) - 1.0)
 
@@ -143,25 +153,40 @@ class FeatureExtractor:
             torch.from_numpy(np.ascontiguousarray(b)).to(self.device, torch.float32),
         )
 
+    def _grid(self, T: np.ndarray) -> torch.Tensor:
+        """grid_sample coordinates of every cuboid point, (n, nx, ny, nz, 3).
+
+        The cuboid is a regular grid, so ``A p + b`` is a sum of one term per grasp axis: the (n, ny, nz, 3)
+        y-z plane is built once and broadcast-added to the (n, nx, 3) x terms (one pass over the output).
+        """
+        A, b = self._affine(T)
+        ax, ay, az = self._axes
+        gx = b[:, None, :] + ax[None, :, None] * A[:, None, :, 0]  # (n, nx, 3)
+        gyz = (ay[None, :, None] * A[:, None, :, 1])[:, :, None] + (az[None, :, None] * A[:, None, :, 2])[:, None]
+        return gx[:, :, None, None] + gyz[:, None]
+
     def sample_cuboids(self, T_world_grasp: np.ndarray) -> torch.Tensor:
         """Trilinear DLV samples inside each grasp's cuboid: (N, nx, ny, nz) float32 on ``device``."""
         T = check_poses(T_world_grasp)
         nx, ny, nz = self.config.points
         out = []
         for s in range(0, len(T), self.chunk):
-            A, b = self._affine(T[s : s + self.chunk])
-            g = torch.baddbmm(b[:, None], self._pts.expand(len(A), -1, -1), A.transpose(1, 2))  # (n, P, 3)
+            g = self._grid(T[s : s + self.chunk])
             vals = F.grid_sample(
                 self._vol, g.reshape(1, -1, ny, nz, 3), mode="bilinear", padding_mode="zeros", align_corners=True
             )
             out.append(vals.reshape(-1, nx, ny, nz))
         if not out:
             return torch.zeros((0, nx, ny, nz), dtype=torch.float32, device=self.device)
-        return torch.cat(out)
+        return out[0] if len(out) == 1 else torch.cat(out)
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def extract(self, T_world_grasp: np.ndarray, *, progress: Callable[[int, int], None] | None = None) -> torch.Tensor:
-        """(N, 4, 4) grasp poses (world) -> (N, 9, S, S) float32 features on ``device``."""
+        """(N, 4, 4) grasp poses (world) -> (N, 9, S, S) float32 features on ``device``.
+
+        Chunks of ``chunk`` grasps share one ``grid_sample`` call (give chunk >= the particle count to score a
+        whole search iteration at once; memory is about 12 bytes x points x chunk).
+        """
         T = check_poses(T_world_grasp)
         out = []
         for s in range(0, len(T), self.chunk):
@@ -171,7 +196,7 @@ class FeatureExtractor:
         if not out:
             S = self.config.image_size
             return torch.zeros((0, NUM_CHANNELS, S, S), dtype=torch.float32, device=self.device)
-        return torch.cat(out)
+        return out[0] if len(out) == 1 else torch.cat(out)
 
 
 def extract_features(

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from glassloc_ros.grasp.errors import GraspInputError
 from glassloc_ros.grasp.gripper import GripperGeometry, check_poses, table_collision
@@ -103,11 +104,24 @@ def label_grasps(
     cos_cone = np.cos(np.arctan(config.friction))
     labels = np.full(len(T), int(GraspLabel.SUCCESS), dtype=np.int64)
     widths = np.full(len(T), np.nan)
+    # Exact pruning: a surface point farther from the grasp origin than the farthest box corner cannot be in any
+    # box or in the closing region. Grasps are processed in spatially sorted chunks, each against the points
+    # within that radius of any of its origins (a k-d tree query), instead of against every point.
+    reach = float(np.linalg.norm(np.abs(np.concatenate([boxes.reshape(-1, 3), region])).max(axis=0))) + 1e-9
+    tree = cKDTree(P)
+    cell = np.floor(T[:, :3, 3] / reach).astype(np.int64)
+    order = np.lexsort((cell[:, 2], cell[:, 1], cell[:, 0]))
     for s in range(0, len(T), chunk):
-        Tc = T[s : s + chunk]
+        ids = order[s : s + chunk]
+        Tc = T[ids]
+        near = np.unique(np.concatenate([*tree.query_ball_point(Tc[:, :3, 3], reach), np.zeros(0, np.int64)]))
+        near = near.astype(np.int64)
+        if len(near) == 0:
+            near = np.zeros(1, np.int64)  # keep shapes non-empty; a far point changes nothing
+        Pc, Nc = P[near], Nrm[near]
         R, t = Tc[:, :3, :3], Tc[:, :3, 3]
-        local = np.einsum("nji,npj->npi", R, P[None] - t[:, None])  # (n, P, 3) = R^T (p - t)
-        nloc_z = np.einsum("nj,pj->np", R[:, :, 2], Nrm)  # normal . z_grasp
+        local = np.einsum("nji,npj->npi", R, Pc[None] - t[:, None])  # (n, P, 3) = R^T (p - t)
+        nloc_z = np.einsum("nj,pj->np", R[:, :, 2], Nc)  # normal . z_grasp
         hit = np.zeros(local.shape[:2], dtype=bool)
         for lo, hi in boxes:
             hit |= np.all((local > lo) & (local < hi), axis=-1)
@@ -134,6 +148,6 @@ def label_grasps(
             )
             lab[on_table] = GraspLabel.TABLE_COLLISION
         lab[collide] = GraspLabel.COLLISION
-        labels[s : s + chunk] = lab
-        widths[s : s + chunk] = closed
+        labels[ids] = lab
+        widths[ids] = closed
     return labels, widths

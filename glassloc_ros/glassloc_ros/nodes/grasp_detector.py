@@ -6,14 +6,20 @@ volume, or the latest one when the request's has no data; it answers success=fal
 invalid volume, when no model is loaded, or when no grasp scores above ``min_score``. Publishes the result on
 ``grasps_topic`` (glassloc_msgs/GraspArray) and gripper outlines coloured by score on ``markers_topic``
 (visualization_msgs/MarkerArray). Parameters: see ``config/grasp_detector.yaml`` and docs/grasp.md.
+
+``model_path`` "" = the classifier shipped with the package (``glassloc_ros/grasp/models/``) if there is one,
+"none" = no model. ``cuboid_size_m`` / ``cuboid_points`` / ``image_size`` all 0 = the model's own feature
+parameters; explicit values must match the model's (checked at load).
 """
 
 from __future__ import annotations
 
 import math
 import threading
+from pathlib import Path
 
 import numpy as np
+import torch
 from geometry_msgs.msg import Point
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -38,6 +44,7 @@ from glassloc_ros.grasp import (
 )
 from glassloc_ros.grasp.detector import SAMPLERS
 from glassloc_ros.grasp.gripper import box_corners
+from glassloc_ros.grasp.models import default_model_path
 from glassloc_ros.nodes import run_node
 from glassloc_ros.nodes.conversions import matrix_to_pose, volume_from_msg
 
@@ -58,9 +65,9 @@ class GraspDetectorNode(Node):
         p("volume_topic", "depth_likelihood_volume")
         p("grasps_topic", "grasps")
         p("markers_topic", "grasp_markers")
-        p("cuboid_size_m", [0.10, 0.06, 0.10])
-        p("cuboid_points", [100, 60, 100])
-        p("image_size", 100)
+        p("cuboid_size_m", [0.0, 0.0, 0.0])  # all 0: the model's feature parameters
+        p("cuboid_points", [0, 0, 0])
+        p("image_size", 0)
         p("particles", 100)
         p("iterations", 100)
         p("sigma_t2", 1e-4)
@@ -74,11 +81,15 @@ class GraspDetectorNode(Node):
         p("min_score", 0.5)
         p("nms_translation_m", 0.02)
         p("nms_angle_rad", 0.5)
-        p("chunk", 16)
+        p("chunk", 128)
         self.add_on_set_parameters_callback(self._validate)
+        for name, value in self.get_parameters_by_prefix("").items():
+            if reason := _invalid_reason(name, value.value):
+                self.get_logger().error(f"parameter {name}: {reason} (detect_grasps will answer success=false)")
         self._lock = threading.Lock()
         self._latest: DepthLikelihoodVolume | None = None
         self._classifier: GraspClassifier | None = None
+        self._model_path: Path | None = None
         self._model_error = "no model loaded (set the model_path parameter)"
         self._load_model()
         group = MutuallyExclusiveCallbackGroup()
@@ -96,29 +107,32 @@ class GraspDetectorNode(Node):
         return self.get_parameter(name).value
 
     def _validate(self, params) -> SetParametersResult:
+        """Reject values the core would refuse later, so a bad ``ros2 param set`` fails at once with a reason."""
         for prm in params:
-            if prm.name == "sampler" and prm.value not in SAMPLERS:
-                return SetParametersResult(successful=False, reason=f"sampler must be one of {SAMPLERS}")
-            if prm.name in ("particles", "iterations", "max_grasps", "chunk", "image_size") and prm.value < (
-                0 if prm.name == "iterations" else 1
-            ):
-                return SetParametersResult(successful=False, reason=f"{prm.name} must be positive")
+            reason = _invalid_reason(prm.name, prm.value)
+            if reason:
+                return SetParametersResult(successful=False, reason=f"{prm.name}: {reason}")
         return SetParametersResult(successful=True)
 
-    def _feature_config(self) -> FeatureConfig:
-        return FeatureConfig(
-            size_m=tuple(self._param("cuboid_size_m")),
-            points=tuple(self._param("cuboid_points")),
-            image_size=self._param("image_size"),
-        )
+    def _feature_config(self, model: FeatureConfig | None = None) -> FeatureConfig:
+        """The cuboid parameters, or ``model``'s when they are all 0."""
+        size, points, image = self._param("cuboid_size_m"), self._param("cuboid_points"), self._param("image_size")
+        if model is not None and not any(size) and not any(points) and not image:
+            return model
+        return FeatureConfig(size_m=tuple(size), points=tuple(points), image_size=image)
 
     def _load_model(self) -> None:
         path = self._param("model_path")
-        if not path:
+        if path == "none":
             return
+        if not path:
+            builtin = default_model_path()
+            if builtin is None:
+                return
+            path = str(builtin)
         try:
             clf = GraspClassifier.load(path, device=self._param("device"))
-            wanted = self._feature_config()
+            wanted = self._feature_config(clf.feature_config)
             if clf.feature_config != wanted:
                 raise CheckpointError(
                     f"model {path} was trained with features {clf.feature_config.to_dict()}, "
@@ -129,7 +143,8 @@ class GraspDetectorNode(Node):
             self.get_logger().error(self._model_error)
             return
         self._classifier = clf
-        self.get_logger().info(f"loaded grasp classifier {path} on {clf.device}")
+        self._model_path = Path(path)
+        self.get_logger().info(f"loaded grasp classifier {path} on {clf.device} ({clf.feature_config.to_dict()})")
 
     def _detector_config(self) -> DetectorConfig:
         lo, hi = self._param("workspace_min"), self._param("workspace_max")
@@ -227,6 +242,41 @@ class GraspDetectorNode(Node):
                                  Point(x=float(world[b, 0]), y=float(world[b, 1]), z=float(world[b, 2]))]  # fmt: skip
             arr.markers.append(m)
         return arr
+
+
+_POSITIVE_INTS = {"particles": 1, "iterations": 0, "max_grasps": 1, "chunk": 1, "seed": 0}
+
+
+def _invalid_reason(name: str, value) -> str:
+    """Why ``value`` is not acceptable for parameter ``name`` ("" if it is)."""
+    if name == "sampler" and value not in SAMPLERS:
+        return f"must be one of {SAMPLERS}, got {value!r}"
+    if name in _POSITIVE_INTS and value < _POSITIVE_INTS[name]:
+        return f"must be >= {_POSITIVE_INTS[name]}, got {value}"
+    if name == "image_size" and value != 0 and value < 24:
+        return f"must be 0 (the model's) or >= 24 (LeNet), got {value}"
+    if name in ("cuboid_size_m", "cuboid_points", "workspace_min", "workspace_max"):
+        vals = list(value)
+        if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
+            return f"must be three finite numbers, got {vals}"
+        if name == "cuboid_size_m" and any(vals) and min(vals) <= 0:
+            return f"must be three positive lengths (or all 0 for the model's), got {vals}"
+        if name == "cuboid_points" and any(vals) and min(vals) < 2:
+            return f"must be three integers >= 2 (or all 0 for the model's), got {vals}"
+    if name in ("sigma_t2", "sigma_r2", "nms_translation_m", "nms_angle_rad") and not (
+        math.isfinite(value) and value >= 0
+    ):
+        return f"must be finite and >= 0, got {value}"
+    if name == "min_score" and not 0.0 <= value <= 1.0:
+        return f"must be in [0, 1], got {value}"
+    if name == "table_height_m" and math.isinf(value):
+        return "must be finite (or NaN for no table check)"
+    if name == "device":
+        try:
+            torch.device(value)
+        except RuntimeError as err:
+            return f"not a torch device: {err}"
+    return ""
 
 
 def main(args: list[str] | None = None) -> None:

@@ -1,0 +1,106 @@
+"""In-process node test (own rclpy Context): grasp_detector parameter validation, model loading, bad requests."""
+
+import math
+
+import numpy as np
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+
+from glassloc_msgs.srv import DetectGrasps
+from glassloc_ros.grasp import FeatureConfig, GraspClassifier
+from glassloc_ros.nodes.grasp_detector import GraspDetectorNode
+
+TINY = FeatureConfig(size_m=(0.10, 0.06, 0.10), points=(16, 10, 16), image_size=24)
+
+BAD = [
+    ("sampler", "gpd", "sampler"),
+    ("particles", 0, ">= 1"),
+    ("iterations", -1, ">= 0"),
+    ("image_size", 12, ">= 24"),
+    ("cuboid_points", [16, 1, 16], "integers >= 2"),
+    ("cuboid_size_m", [0.1, -0.06, 0.1], "positive lengths"),
+    ("workspace_min", [0.0, 0.0], "three finite"),
+    ("sigma_t2", -1e-4, ">= 0"),
+    ("min_score", 1.5, "[0, 1]"),
+    ("seed", -3, ">= 0"),
+    ("device", "tpu-of-nowhere", "torch device"),
+    ("table_height_m", math.inf, "finite"),
+]
+
+
+def test_parameters_are_validated_and_the_model_supplies_the_features(ros_context, tmp_path):
+    model = GraspClassifier(TINY).save(tmp_path / "tiny")
+    node = GraspDetectorNode(context=ros_context, parameter_overrides=[Parameter("model_path", value=str(model))])
+    try:
+        assert node._classifier is not None and node._classifier.feature_config == TINY  # cuboid params 0 = model's
+        for name, value, words in BAD:
+            before = node.get_parameter(name).value
+            result = node.set_parameters([Parameter(name, value=value)])[0]
+            assert not result.successful, name
+            assert name in result.reason and words in result.reason, result.reason
+            np.testing.assert_equal(node.get_parameter(name).value, before)  # NaN-aware
+        for name, value in (("sampler", "uniform"), ("particles", 20), ("table_height_m", math.nan)):
+            assert node.set_parameters([Parameter(name, value=value)])[0].successful
+        assert node.get_parameter("particles").value == 20
+
+        client = node.create_client(DetectGrasps, "/grasp_detector/detect_grasps")
+        executor = SingleThreadedExecutor(context=ros_context)
+        executor.add_node(node)
+        try:
+            assert client.wait_for_service(timeout_sec=10)
+            future = client.call_async(DetectGrasps.Request())
+            executor.spin_until_future_complete(future, timeout_sec=30)
+            response = future.result()
+            assert not response.success and "none has been received" in response.message
+        finally:
+            executor.shutdown()
+    finally:
+        node.destroy_node()
+
+
+def test_mismatched_or_missing_model_is_reported_not_fatal(ros_context, tmp_path):
+    model = GraspClassifier(TINY).save(tmp_path / "tiny")
+    node = GraspDetectorNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter("model_path", value=str(model)),
+            Parameter("cuboid_points", value=[20, 12, 20]),
+            Parameter("cuboid_size_m", value=[0.1, 0.06, 0.1]),
+            Parameter("image_size", value=24),
+        ],
+    )
+    try:
+        assert node._classifier is None and "trained with features" in node._model_error
+    finally:
+        node.destroy_node()
+    node = GraspDetectorNode(context=ros_context, parameter_overrides=[Parameter("model_path", value="none")])
+    try:
+        assert node._classifier is None and "no model loaded" in node._model_error
+    finally:
+        node.destroy_node()
+    missing = GraspDetectorNode(
+        context=ros_context, parameter_overrides=[Parameter("model_path", value=str(tmp_path / "nothing.pt"))]
+    )
+    try:
+        assert missing._classifier is None and "cannot read" in missing._model_error
+    finally:
+        missing.destroy_node()
+
+
+def test_shipped_default_model_loads_when_present(ros_context):
+    from glassloc_ros.grasp.models import default_model_path
+
+    path = default_model_path()
+    if path is None:
+        pytest.skip("no classifier shipped in glassloc_ros/grasp/models/")
+    node = GraspDetectorNode(context=ros_context)
+    try:
+        assert node._classifier is not None, node._model_error
+        assert node._model_path == path
+        rng = np.random.default_rng(1234)
+        S = node._classifier.feature_config.image_size
+        scores = node._classifier.scores(rng.random((3, 9, S, S), dtype=np.float32))
+        assert np.all((scores >= 0) & (scores <= 1))
+    finally:
+        node.destroy_node()

@@ -1,0 +1,76 @@
+"""Grasp training data from a tiny rendered scene: files, labels and features agree with direct core calls."""
+
+import json
+
+import numpy as np
+import pytest
+
+from glassloc_ros.grasp import FeatureConfig, FeatureExtractor, LikelihoodVolume
+from glassloc_ros.grasp.labels import LabelConfig, label_grasps
+from glassloc_ros.lightfield import LightFieldCamera
+from glassloc_sim.grasp_data import DatasetConfig, GraspDataError, generate_dataset, load_shards, scene_surface
+from glassloc_sim.grasp_data.__main__ import main as cli_main
+
+TINY = FeatureConfig(size_m=(0.10, 0.06, 0.10), points=(16, 10, 16), image_size=24)
+CAMERA = LightFieldCamera(width=32, height=32, fx=44.0, fy=44.0, cx=15.5, cy=15.5, grid=3)
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("grasp_data")
+    config = DatasetConfig(
+        scenes=1,
+        first_seed=3,
+        camera=CAMERA,
+        spp=2,
+        voxel_size_m=0.005,
+        num_depths=12,
+        features=TINY,
+        candidates=80,
+        surface_spacing_m=0.004,
+        keep_volumes=True,
+    )
+    lines: list[str] = []
+    manifest = generate_dataset(out, config, progress=lines.append)
+    return out, config, manifest, lines
+
+
+def test_files_manifest_and_progress(tiny_dataset):
+    out, config, manifest, lines = tiny_dataset
+    assert (out / "shard_00000.npz").exists() and (out / "volume_00000.npz").exists()
+    assert (out / "previews" / "scene_00000_grasps.png").stat().st_size > 0
+    assert json.loads((out / "manifest.json").read_text()) == manifest
+    entry = manifest["scenes"]["0"]
+    assert entry["seed"] == 3 and entry["candidates"] == 80
+    assert any("DLV" in m for m in lines) and any("written" in m for m in lines)
+    data = load_shards(out)
+    assert data["features"].shape == (entry["samples"], 9, 24, 24)
+    assert set(np.unique(data["labels"])) <= {0, 1} and np.all(data["scene"] == 3)
+    # Resuming with the same configuration skips the shard; another configuration is refused.
+    again: list[str] = []
+    generate_dataset(out, config, progress=again.append)
+    assert any("skipped" in m for m in again)
+    with pytest.raises(GraspDataError, match="another configuration"):
+        generate_dataset(out, DatasetConfig(scenes=1, camera=CAMERA, spp=3, features=TINY))
+
+
+def test_labels_and_features_match_direct_calls(tiny_dataset):
+    from glassloc_sim.render import scene_glass_meshes
+    from glassloc_sim.scenes import random_clutter
+
+    out, _config, _manifest, _ = tiny_dataset
+    with np.load(out / "shard_00000.npz") as z:
+        poses, codes, labels, feats = z["poses"], z["label_codes"], z["labels"], z["features"]
+    with np.load(out / "volume_00000.npz") as v:
+        volume = LikelihoodVolume(v["data"], v["T_world_grid"], float(v["voxel_size_m"]))
+    assert volume.data.max() > 0  # the DLV saw something, so the feature comparison is not 0 == 0
+    points, normals = scene_surface(scene_glass_meshes(random_clutter(3)), spacing_m=0.004, seed=3)
+    direct, _ = label_grasps(poses, points, normals, config=LabelConfig(table_height_m=0.0))
+    np.testing.assert_array_equal(direct, codes)
+    np.testing.assert_array_equal(labels, (direct == 0).astype(np.int64))
+    np.testing.assert_allclose(FeatureExtractor(volume, TINY).extract(poses).numpy(), feats, atol=1e-6)
+
+
+def test_cli_rejects_bad_sizes(tmp_path, capsys):
+    assert cli_main(["--out", str(tmp_path), "--scenes", "0"]) == 2
+    assert "scenes" in capsys.readouterr().err
