@@ -1,0 +1,145 @@
+"""The shared pick-and-place planning path (arm.pick_place) and the executor's marker conversion (ROS-free core;
+the conversion uses only message classes, no middleware)."""
+
+import numpy as np
+import pytest
+
+from glassloc_ros.arm import ArmInputError, FetchKinematics, Obstacle
+from glassloc_ros.arm.grasp_plan import GraspPlanner
+from glassloc_ros.arm.pick_place import (
+    PickScene,
+    TrayModel,
+    find_target,
+    plan_tray_pick,
+    shape_points,
+    unknown_object,
+    vertical_extent,
+)
+from glassloc_ros.arm.place import tray_place_candidates
+from glassloc_ros.arm.trajectory import TrajectoryLimits
+
+TABLE_TOP = 0.73
+
+
+def _cylinder(name, x, y, r, h):
+    T = np.eye(4)
+    T[:3, 3] = [x, y, TABLE_TOP + h / 2]
+    return Obstacle(name, "cylinder", (r, h), T)
+
+
+def _side_grasp(x, y, z, pitch_deg=0.0):
+    G = np.eye(4)
+    a = np.radians(pitch_deg)
+    G[:3, 0] = [np.cos(a), 0.0, -np.sin(a)]
+    G[:3, 2] = [0.0, 1.0, 0.0]
+    G[:3, 1] = np.cross(G[:3, 2], G[:3, 0])
+    G[:3, 3] = [x, y, z]
+    return G
+
+
+def _scene(objects=None):
+    table_T = np.eye(4)
+    table_T[:3, 3] = [0.72, 0.0, TABLE_TOP - 0.015]
+    tray_T = np.eye(4)
+    tray_T[:3, 3] = [1.04, 0.0, TABLE_TOP]
+    return PickScene([Obstacle("table", "box", (0.8, 1.2, 0.03), table_T)], TrayModel(tray_T), TABLE_TOP, objects or {})
+
+
+def test_tray_model_boxes_bound_the_tray_and_reject_bad_sizes():
+    tray = _scene().tray
+    pts = np.concatenate([shape_points(b) for b in tray.boxes()])
+    np.testing.assert_allclose(pts.min(axis=0), [1.04 - 0.125, -0.175, TABLE_TOP], atol=1e-9)
+    np.testing.assert_allclose(pts.max(axis=0), [1.04 + 0.125, 0.175, TABLE_TOP + 0.04], atol=1e-9)
+    assert tray.contains([1.04, 0.1, TABLE_TOP + 0.01]) and not tray.contains([1.2, 0.0, TABLE_TOP + 0.01])
+    with pytest.raises(ArmInputError):
+        TrayModel(np.eye(4), (0.01, 0.3, 0.04))
+
+
+def test_find_target_and_unknown_object():
+    objs = {"a": _cylinder("a", 0.70, 0.00, 0.035, 0.10), "b": _cylinder("b", 0.70, 0.15, 0.04, 0.20)}
+    assert find_target(objs, _side_grasp(0.68, 0.0, TABLE_TOP + 0.06)) == "a"  # pads inside a
+    assert find_target(objs, _side_grasp(0.64, 0.15, TABLE_TOP + 0.12)) == "b"  # 2 cm in front of b
+    assert find_target(objs, _side_grasp(0.60, -0.2, TABLE_TOP + 0.06)) is None  # empty air
+    u = unknown_object(_side_grasp(0.6, -0.2, TABLE_TOP + 0.06), 0.07, TABLE_TOP, above_m=0.02)
+    lo, hi = vertical_extent(u)
+    assert u.kind == "cylinder" and u.size[0] == pytest.approx(0.035)
+    assert lo == pytest.approx(TABLE_TOP) and hi == pytest.approx(TABLE_TOP + 0.08)
+
+
+def test_pack_order_fills_far_lateral_positions_first():
+    G = _side_grasp(0.7, 0.0, TABLE_TOP + 0.05)
+    pts = shape_points(_cylinder("c", 0.7, 0.0, 0.03, 0.08))
+    pts_g = (pts - G[:3, 3]) @ G[:3, :3]  # into grasp_link
+    tray = _scene().tray
+    centre = tray_place_candidates(G, tray.T_base_tray, tray.size, pts_g)
+    pack = tray_place_candidates(G, tray.T_base_tray, tray.size, pts_g, pack=True)
+    key = lambda T: tuple(np.round(T[:3, 3], 6))  # noqa: E731
+    assert sorted(map(key, centre)) == sorted(map(key, pack))  # same set, another order
+    np.testing.assert_allclose(centre[0][:2, 3], [1.04, 0.0], atol=1e-9)  # centre first
+    assert abs(pack[0][1, 3]) > 0.05 and pack[0][0, 3] >= pack[-1][0, 3]  # lateral and far first
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return GraspPlanner(FetchKinematics(), TrajectoryLimits.fetch())
+
+
+def test_plan_tray_pick_carries_the_target_and_avoids_the_others(planner):
+    q0 = planner.kin.solve_ik(_side_grasp(0.6, 0.0, 1.0), q_seed=np.zeros(8)).q
+    cup = _cylinder("cup", 0.76, -0.03, 0.035, 0.10)
+    G = _side_grasp(0.74, -0.03, TABLE_TOP + 0.06, pitch_deg=15.0)  # like the ground-truth grasps
+    pp = plan_tray_pick(planner, q0, G, 0.07, _scene({"cup": cup}))
+    assert pp.success, pp.plan.reason
+    assert pp.target_key == "cup" and not pp.flat and pp.n_places > 0
+    assert planner.kin.obstacles == [] and planner.kin.attached is None  # the planner's scene is restored
+    # released in the tray with the held cup's bottom 1 cm above the floor (the grasp is 6 cm above its bottom)
+    place = next(s for s in pp.plan.stages if s.name == "place").trajectory.positions[-1]
+    T_rel = planner.kin.frame_pose(place)
+    assert _scene().tray.contains(T_rel[:3, 3], above_floor_m=0.1)
+    assert T_rel[2, 3] == pytest.approx(TABLE_TOP + 0.006 + 0.01 + 0.06, abs=0.005)
+    # a shelf 6 cm above the grasp, over the whole reach: no lift can clear it, and the failure names it
+    shelf_T = np.eye(4)
+    shelf_T[:3, 3] = [0.72, 0.0, TABLE_TOP + 0.13]
+    shelf = Obstacle("shelf", "box", (0.4, 0.8, 0.02), shelf_T)
+    blocked = plan_tray_pick(planner, q0, G, 0.07, _scene({"cup": cup, "shelf": shelf}))
+    assert not blocked.success and blocked.target_key == "cup"
+    assert "shelf" in blocked.plan.reason, blocked.plan.reason
+
+
+def test_plan_tray_pick_failures_are_values(planner):
+    q0 = np.zeros(8)
+    huge = _cylinder("vase", 0.72, 0.0, 0.2, 0.1)  # wider than the tray
+    pp = plan_tray_pick(planner, q0, _side_grasp(0.70, 0.0, TABLE_TOP + 0.05), 0.06, _scene({"vase": huge}))
+    assert not pp.success and "does not fit" in pp.plan.reason
+    with pytest.raises(ArmInputError):
+        plan_tray_pick(planner, q0, _side_grasp(0.7, 0, 0.8), 0.06, _scene(), target_key="nothing")
+
+
+def test_markers_to_objects_reads_the_bridge_format():
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    from glassloc_ros.nodes.arm_executor import markers_to_objects
+    from glassloc_ros.nodes.conversions import matrix_to_pose
+
+    T_world_base = np.array([[0.0, -1, 0, 0], [1, 0, 0, -0.72], [0, 0, 1, -0.73], [0, 0, 0, 1]])
+    cyl_world = np.eye(4)
+    cyl_world[:3, 3] = [0.03, 0.02, 0.05]
+    arr = MarkerArray()
+    for ns, id_, type_, T, scale in [
+        ("base_link", 0, Marker.ARROW, T_world_base, (0.2, 0.02, 0.02)),
+        ("cup_1", 0, Marker.ARROW, cyl_world, (0.05, 0.005, 0.005)),
+        ("cup_1", 1, Marker.CYLINDER, cyl_world, (0.08, 0.08, 0.1)),
+        ("spoon_2", 1, Marker.CUBE, cyl_world, (0.15, 0.04, 0.02)),
+    ]:
+        m = Marker(ns=ns, id=id_, type=type_, pose=matrix_to_pose(T))
+        m.header.frame_id = "world"
+        m.scale.x, m.scale.y, m.scale.z = scale
+        arr.markers.append(m)
+    objs = markers_to_objects(arr, "base_link")
+    assert sorted(objs) == ["cup_1", "spoon_2"]
+    assert objs["cup_1"].kind == "cylinder" and objs["cup_1"].size == pytest.approx((0.04, 0.1))
+    np.testing.assert_allclose(objs["cup_1"].T_base_obj[:3, 3], [0.74, -0.03, 0.78], atol=1e-9)
+    assert objs["spoon_2"].kind == "box" and objs["spoon_2"].size == pytest.approx((0.15, 0.04, 0.02))
+    del arr.markers[0]  # world-frame markers without the base pose cannot be placed
+    with pytest.raises(ArmInputError):
+        markers_to_objects(arr, "base_link")
