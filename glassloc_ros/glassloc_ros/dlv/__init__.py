@@ -6,7 +6,7 @@ the world-grid fusion of eq. 1 (``fusion``) and the reflection suppression of eq
 ``builder.build_dlv`` runs it all; ``reference`` is a plain per-point implementation used to check it.
 """
 
-from glassloc_ros.dlv.builder import DLVConfig, DLVResult, build_dlv
+from glassloc_ros.dlv.builder import DLVConfig, DLVResult, build_dlv, fuse_cost_volumes
 from glassloc_ros.dlv.errors import DLVInputError, VolumeTooLargeError
 from glassloc_ros.dlv.grid import DepthHypotheses, WorkspaceGrid
 
@@ -18,4 +18,5 @@ __all__ = [
     "VolumeTooLargeError",
     "WorkspaceGrid",
     "build_dlv",
+    "fuse_cost_volumes",
 ]

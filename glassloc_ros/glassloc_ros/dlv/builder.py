@@ -179,7 +179,7 @@ def build_dlv(
     say = progress or (lambda _msg: None)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    views, costs, normalised = [], [], []
+    costs = []
     for i, lf in enumerate(light_fields):
         hyp = hypotheses_for(lf, grid, config)
         say(f"viewpoint {i + 1}/{len(light_fields)}: depths {hyp.z_min:.3f}-{hyp.z_max:.3f} m x {hyp.count}")
@@ -194,11 +194,43 @@ def build_dlv(
             progress=say,
             integer_shifts=config.integer_shifts,
         )
-        views.append(ViewProjection(lf.camera, lf.T_world_cam, hyp))
         costs.append(cv)
-        normalised.append(cv.normalised(config.normalisation))
+    timings["cost_volumes"] = time.perf_counter() - t0
+    result = fuse_cost_volumes(costs, light_fields, grid, config, progress=say)
+    result.timings_s = {**timings, **result.timings_s}
+    result.timings_s["total"] = time.perf_counter() - t0
+    if keep_cost_volumes:
+        result.cost_volumes = costs
+    return result
+
+
+def fuse_cost_volumes(
+    costs: Sequence[CostVolume],
+    light_fields: Sequence[LightField],
+    grid: WorkspaceGrid,
+    config: DLVConfig | None = None,
+    *,
+    progress: Callable[[str], None] | None = None,
+) -> DLVResult:
+    """Eqs. 1 and 3-6 from per-viewpoint cost volumes already computed (``build_dlv(..., keep_cost_volumes=True)``).
+
+    Lets one set of ray differences (the expensive part) be fused under several options (normalisation, fusion,
+    suppression, a subset of viewpoints). ``config``'s cost-stage fields are not used here; suppression needs
+    the cost volumes' ``Q``.
+    """
+    config = config or DLVConfig()
+    config.validate()
+    if len(costs) != len(light_fields) or not costs:
+        raise DLVInputError("need one cost volume per light field, at least one")
+    if config.suppress_reflections and any(cv.Q is None for cv in costs):
+        raise DLVInputError("reflection suppression needs cost volumes with Q (keep_squares=True)")
+    say = progress or (lambda _msg: None)
+    timings: dict[str, float] = {}
     t1 = time.perf_counter()
-    timings["cost_volumes"] = t1 - t0
+    views = [
+        ViewProjection(lf.camera, lf.T_world_cam, cv.hypotheses) for lf, cv in zip(light_fields, costs, strict=True)
+    ]
+    normalised = [cv.normalised(config.normalisation) for cv in costs]
     volume, seen = fuse(normalised, views, grid, voxel_chunk=config.voxel_chunk, progress=say, mode=config.fusion)
     t2 = time.perf_counter()
     timings["fusion"] = t2 - t1
@@ -228,7 +260,6 @@ def build_dlv(
         else:
             volume = before.copy()
         timings["suppression"] = time.perf_counter() - t2
-    timings["total"] = time.perf_counter() - t0
     return DLVResult(
         volume=volume,
         grid=grid,
@@ -240,5 +271,4 @@ def build_dlv(
         volume_before_suppression=before,
         suppression=supp,
         timings_s=timings,
-        cost_volumes=costs if keep_cost_volumes else [],
     )

@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 import torch
 
-from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv
+from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv, fuse_cost_volumes
 from glassloc_ros.dlv.evaluation import depth_errors, ray_argmax_depth, roc_auc, voxel_labels
 from glassloc_ros.dlv.fusion import ViewProjection, project_points
 from glassloc_ros.dlv.pictures import height_slices, to_u8, vertical_slice
@@ -75,7 +75,9 @@ def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
     grid = WorkspaceGrid.from_box(*WORKSPACE, 0.002)
     metrics, params = {}, {}
     one, metrics["seconds_per_viewpoint"], cpu1 = _timed(lambda: build_dlv(lfs[:1], grid, cfg, progress=progress))
-    two, metrics["seconds_two_viewpoints"], cpu2 = _timed(lambda: build_dlv(lfs, grid, cfg, progress=progress))
+    two, metrics["seconds_two_viewpoints"], cpu2 = _timed(
+        lambda: build_dlv(lfs, grid, cfg, keep_cost_volumes=True, progress=progress)
+    )
     params["cpu_seconds_per_viewpoint"] = round(cpu1, 2)
     params["cpu_seconds_two_viewpoints"] = round(cpu2, 2)
     params["timings_one_viewpoint_2mm"] = {k: round(v, 3) for k, v in one.timings_s.items()}
@@ -89,8 +91,12 @@ def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
         params["grid_shape_1mm"] = list(grid1.shape)
         params["timings_two_viewpoints_1mm"] = {k: round(v, 3) for k, v in fine.timings_s.items()}
         del fine
-    mean = build_dlv(lfs, grid, DLVConfig(**{**cfg.__dict__, "fusion": "mean"}), progress=progress)
-    alt = build_dlv(lfs, grid, DLVConfig(**{**cfg.__dict__, "normalisation": "ray_distribution"}), progress=progress)
+    # The options re-fuse the same ray differences.
+    mean = fuse_cost_volumes(two.cost_volumes, lfs, grid, DLVConfig(**{**cfg.__dict__, "fusion": "mean"}))
+    alt = fuse_cost_volumes(
+        two.cost_volumes, lfs, grid, DLVConfig(**{**cfg.__dict__, "normalisation": "ray_distribution"})
+    )
+    two.cost_volumes = []
     metrics["peak_rss_mb"] = _rss_mb()
     res_m = cam.depth_resolution(0.5)
     metrics["plane_depth_resolution_m"] = res_m
@@ -198,14 +204,17 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     grid = WorkspaceGrid.from_box(*WORKSPACE, 0.002)
     progress("labelling voxels (within 1 cm of glass / free space >= 2 cm from every surface)")
     labels = _labels(grid, gts, spec)
-    res = build_dlv(lfs, grid, cfg, progress=progress)
+    res = build_dlv(lfs, grid, cfg, keep_cost_volumes=True, progress=progress)
+    cvs = res.cost_volumes
     glass_rays = _glass_ray_voxels(grid, lfs[0], gts[0], res.hypotheses[0])
     ours = _glass_scores(res, labels, lfs[0], gts[0], glass_rays)
-    single = _glass_scores(build_dlv(lfs[:1], grid, cfg, progress=progress), labels, lfs[0], gts[0], glass_rays)
+    single = _glass_scores(fuse_cost_volumes(cvs[:1], lfs[:1], grid, cfg), labels, lfs[0], gts[0], glass_rays)
     alt_cfg = DLVConfig(**{**cfg.__dict__, "normalisation": "ray_distribution"})
-    alt_res = build_dlv(lfs, grid, alt_cfg, progress=progress)
+    alt_res = fuse_cost_volumes(cvs, lfs, grid, alt_cfg)
     alt = _glass_scores(alt_res, labels, lfs[0], gts[0], glass_rays)
-    alt1 = _glass_scores(build_dlv(lfs[:1], grid, alt_cfg, progress=progress), labels, lfs[0], gts[0], glass_rays)
+    alt1 = _glass_scores(fuse_cost_volumes(cvs[:1], lfs[:1], grid, alt_cfg), labels, lfs[0], gts[0], glass_rays)
+    res.cost_volumes = []
+    del cvs
     crude_cfg = DLVConfig(**{**cfg.__dict__, "integer_shifts": True, "suppress_reflections": False})
     crude = _glass_scores(build_dlv(lfs[:1], grid, crude_cfg, progress=progress), labels, lfs[0], gts[0], glass_rays)
     m = {
