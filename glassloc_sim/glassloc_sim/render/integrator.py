@@ -123,7 +123,7 @@ def _register(variant: str) -> str:
             active = mi.Bool(active)
             # True once the path has had a non-specular vertex: from then on glass is crossed straight.
             scattered = mi.Bool(False)
-            si_prev = dr.zeros(mi.SurfaceInteraction3f)
+            si_prev = dr.zeros(mi.Interaction3f)  # only what MIS needs (p, n, time, wavelengths)
             bsdf_pdf_prev = mi.Float(1.0)
             bsdf_delta_prev = mi.Bool(True)
             skip_em = mi.Bool(False)  # this ray's emitter hit was already counted by the reflection split
@@ -180,7 +180,7 @@ def _register(variant: str) -> str:
                 skip_em = split & reflected & self.split_reflection
                 d_next = dr.select(cross, ray.d, si.to_world(bs.wo))
                 ray = si.spawn_ray(d_next)
-                si_prev = dr.select(go_on, si, si_prev)
+                si_prev = dr.select(go_on, mi.Interaction3f(si), si_prev)
                 bsdf_pdf_prev = dr.select(go_on, bs.pdf, bsdf_pdf_prev)
                 bsdf_delta_prev = dr.select(go_on, delta, bsdf_delta_prev)
                 scattered |= go_on & ~delta
