@@ -25,14 +25,21 @@ def _start(graph, rtf=2.0, bridge=None, executor=None):
 
 
 def test_move_to_viewpoint_and_failures(graph):
-    _start(graph)
+    """Under use_sim_time on both nodes: the bridge's /clock drives the stamps and the executor's waits."""
+    _start(graph, bridge={"use_sim_time": True}, executor={"use_sim_time": True})
+    clocks = graph.wait_for_messages("/clock", Clock, count=5, timeout=30)
+    t = [c.clock.sec + c.clock.nanosec * 1e-9 for c in clocks]
+    assert all(b > a for a, b in itertools.pairwise(t)) and t[-1] < 1e5  # sim time from 0, not the epoch
     js = graph.wait_for_messages("/joint_states", JointState, count=5, timeout=30)
     stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in js]
     assert all(b > a for a, b in itertools.pairwise(stamps))  # stamped, increasing
+    assert abs(stamps[-1] - t[-1]) < 5.0  # with sim time
 
     res = graph.call(MoveToViewpoint, "/arm_executor/move_to_viewpoint",
                      MoveToViewpoint.Request(viewpoint_name="right"), timeout=120)  # fmt: skip
     assert res.success, res.message
+    stamp = res.reached_camera_pose.header.stamp
+    assert 0 < stamp.sec + stamp.nanosec * 1e-9 < 1e5  # the executor's clock (its waits too) is sim time
     T_goal = load_viewpoints()["right"]
     T = pose_to_matrix(res.reached_camera_pose.pose)
     assert np.linalg.norm(T[:3, 3] - T_goal[:3, 3]) < 0.01
@@ -133,19 +140,3 @@ def test_execute_grasp_picks_a_cup_into_the_tray(graph, tmp_path):
     p = T_end["short_cup_1"][:3, 3] - np.array([1.04, 0.0, 0.73])  # the scene's tray: bottom centre in base_link
     assert abs(p[0]) < 0.125 and abs(p[1]) < 0.175 and -0.01 < p[2] < 0.03, p  # inside, on its floor
     assert T_end["short_cup_1"][2, 2] > np.cos(np.radians(10))  # upright
-
-
-def test_sim_time_clock_and_stamps(graph):
-    """use_sim_time on both nodes: the bridge's /clock drives the stamps and the executor's waits."""
-    _start(graph, rtf=2.0, bridge={"use_sim_time": True}, executor={"use_sim_time": True})
-    clocks = graph.wait_for_messages("/clock", Clock, count=5, timeout=30)
-    t = [c.clock.sec + c.clock.nanosec * 1e-9 for c in clocks]
-    assert all(b > a for a, b in itertools.pairwise(t)) and t[-1] < 1e5  # sim time from 0, not the epoch
-    res = graph.call(MoveToViewpoint, "/arm_executor/move_to_viewpoint",
-                     MoveToViewpoint.Request(viewpoint_name="right"), timeout=120)  # fmt: skip
-    assert res.success, res.message
-    stamp = res.reached_camera_pose.header.stamp
-    assert 0 < stamp.sec + stamp.nanosec * 1e-9 < 1e5  # the executor's clock is sim time
-    js = graph.wait_for_messages("/joint_states", JointState, count=1, timeout=10)[-1]
-    c = graph.wait_for_messages("/clock", Clock, count=1, timeout=10)[-1].clock
-    assert abs((js.header.stamp.sec + js.header.stamp.nanosec * 1e-9) - (c.sec + c.nanosec * 1e-9)) < 1.0

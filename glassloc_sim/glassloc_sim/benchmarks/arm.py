@@ -7,7 +7,10 @@
   acceleration, jerk); planning time includes sampling at 100 Hz.
 - Sim picks: each of the paper's five objects alone on the table, ground-truth grasp, pick and place on the
   tray in the pybullet Fetch; success = at rest inside the tray, on its floor; cycle = simulated seconds of motion.
-- Clutter (extra keys ``sim_clutter_*``): the paper's fixed scene E (3 objects) cleared object by object.
+- Clutter (extra keys ``sim_clutter_*``): the paper's fixed scene E (3 objects) cleared object by object, release
+  positions filling the tray far and lateral first (``PlaceOrder.PACK``); the full run also repeats it with the
+  nearest-the-centre order for comparison (``params.clutter_centre_order_success``). ``clutter_tray.png``: the
+  tray seen from above after the PACK run, with the objects' bounding shapes.
 """
 
 from __future__ import annotations
@@ -76,12 +79,23 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
     from glassloc_sim.bridge.pick import run_scene_picks
     from glassloc_sim.scenes import load_scene
 
-    scene_file = Path(__file__).resolve().parents[3] / "config" / "scenes" / "scene_e.yaml"
-    with FetchSim(load_scene(scene_file)) as sim:
-        sim.set_arm_positions(q_view)
-        sim.step(240)
-        n_clutter = len(sim.objects)
-        clutter = run_scene_picks(sim, kin=kin, progress=progress)
+    scene_file = _scene_file("scene_e.yaml")
+    from glassloc_ros.arm.pick_place import PlaceOrder
+    from glassloc_sim.bridge.pick import pick_scene
+
+    centre_rate = None
+    for order in (PlaceOrder.PACK,) if quick else (PlaceOrder.PACK, PlaceOrder.CENTRE):
+        with FetchSim(load_scene(scene_file)) as sim:
+            sim.set_arm_positions(q_view)
+            sim.step(240)
+            n_clutter = len(sim.objects)
+            res = run_scene_picks(sim, kin=kin, progress=progress, order=order)
+            if order is PlaceOrder.PACK:
+                clutter = res
+                _plot_tray(out_dir, pick_scene(sim))
+            else:
+                centre_rate = sum(v.success for v in res.values()) / n_clutter
+                progress(f"clutter with the centre-first order: {centre_rate:.2f}")
     clutter_ok = {k: bool(v.success) for k, v in clutter.items()}
     clutter_cycles = [v.cycle_s for v in clutter.values() if v.success]
     for k, v in clutter.items():
@@ -98,6 +112,8 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
             "per_object_pick_success": per_object,
             "clutter_scene": "config/scenes/scene_e.yaml",
             "clutter_per_object_success": clutter_ok,
+            "clutter_place_order": "pack",
+            "clutter_centre_order_success": centre_rate,
         },
         "metrics": {
             "ik_success_rate": ik_ok / n_ik,
@@ -110,6 +126,19 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
             "sim_clutter_pick_cycle_s": float(np.median(clutter_cycles)) if clutter_cycles else float("nan"),
         },
     }
+
+
+def _scene_file(name: str) -> Path:
+    """config/scenes/<name> from $GLASSLOC_ROOT, the working directory or the source tree (installed copies of
+    this module live elsewhere)."""
+    import os
+
+    roots = [os.environ.get("GLASSLOC_ROOT", ""), os.getcwd(), str(Path(__file__).resolve().parents[3])]
+    for root in filter(None, roots):
+        f = Path(root) / "config" / "scenes" / name
+        if f.is_file():
+            return f
+    raise FileNotFoundError(f"config/scenes/{name} not found under $GLASSLOC_ROOT, the cwd or the source tree")
 
 
 def _plot(out_dir: Path, ik_ms, plan_ms, per_object) -> None:
@@ -129,3 +158,31 @@ def _plot(out_dir: Path, ik_ms, plan_ms, per_object) -> None:
     txt = "  ".join(f"{n}:{'ok' if v else 'x'}" for n, v in per_object.items())
     cv2.putText(img, txt, (20, 20), 0, 0.4, (0, 0, 0), 1)
     cv2.imwrite(str(out_dir / "arm_benchmark.png"), img)
+
+
+def _plot_tray(out_dir: Path, scene) -> None:
+    """Top view of the tray (base_link x up the image, 2 px/mm) with every object's bounding-shape footprint."""
+    import cv2
+
+    from glassloc_ros.arm.pick_place import shape_points
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tray = scene.tray
+    s, H, W = 2000.0, 640, 480
+    c = tray.T_base_tray[:3, 3]
+
+    def px(p):  # base xy -> image (x forward = up, y left = left)
+        return int(W / 2 - (p[1] - c[1]) * s), int(H / 2 - (p[0] - c[0]) * s)
+
+    img = np.full((H, W, 3), 255, np.uint8)
+    for b in tray.boxes()[1:]:
+        pts = shape_points(b)
+        cv2.rectangle(img, px(pts.min(axis=0)), px(pts.max(axis=0)), (60, 60, 60), -1)
+    for key, ob in scene.objects.items():
+        pts = shape_points(ob)[:, :2]
+        hull = cv2.convexHull(np.array([px(p) for p in pts], np.int32))
+        inside = tray.contains(ob.T_base_obj[:3, 3], above_floor_m=0.2)
+        cv2.polylines(img, [hull], True, (40, 160, 40) if inside else (40, 40, 200), 2)
+        cv2.putText(img, key, tuple(int(v) for v in hull[:, 0].mean(axis=0)), 0, 0.45, (0, 0, 0), 1)
+    cv2.putText(img, "robot this way (down)", (10, H - 10), 0, 0.45, (0, 0, 0), 1)
+    cv2.imwrite(str(out_dir / "clutter_tray.png"), img)
