@@ -12,7 +12,7 @@ from glassloc_sim.scenes import LightingSpec, ObjectSpec, Pose, SceneSpec, Table
 pytestmark = pytest.mark.skipif(not select_variant().startswith("llvm"), reason="needs Mitsuba llvm variant")
 
 
-def _slab_scene(integrator: str, ior: float, albedo: float = 0.5):
+def _slab_scene(integrator: str, ior: float, albedo: float = 0.5, sun=(0.0, 0.0, -1.0)):
     """Diffuse floor z=0 under a 2 cm glass slab (x in [0, 0.6]) at z=0.3, lit by a straight-down sun (1 W/m^2).
 
     An orthographic camera looks straight down, so every interface is at normal incidence.
@@ -23,7 +23,7 @@ def _slab_scene(integrator: str, ior: float, albedo: float = 0.5):
         {
             "type": "scene",
             "integrator": integrator_dict(integrator, max_depth=8),
-            "sun": {"type": "directional", "direction": [0, 0, -1], "irradiance": {"type": "rgb", "value": 1.0}},
+            "sun": {"type": "directional", "direction": list(sun), "irradiance": {"type": "rgb", "value": 1.0}},
             "floor": {
                 "type": "rectangle",
                 "to_world": mi.ScalarTransform4f().scale(2.0),
@@ -63,6 +63,30 @@ def test_shadow_rays_cross_glass_with_fresnel_transmittance(ior):
     # The stock path tracer cannot reach a delta sun through glass: the floor under the slab is black.
     img_p = np.asarray(mi.render(_slab_scene("path", ior), seed=3))[..., 0]
     assert img_p[15:25][:, (xs > 0.1) & (xs < 0.5)].mean() < 0.03 * lit
+
+
+def _fresnel(cos_i: float, ior: float) -> float:
+    """Unpolarised Fresnel reflectance of an air -> glass interface."""
+    sin_t = np.sqrt(1 - cos_i**2) / ior
+    cos_t = np.sqrt(1 - sin_t**2)
+    rs = (cos_i - ior * cos_t) / (cos_i + ior * cos_t)
+    rp = (ior * cos_i - cos_t) / (ior * cos_i + cos_t)
+    return 0.5 * (rs**2 + rp**2)
+
+
+def test_oblique_shadow_rays_are_not_blocked_by_spurious_internal_reflection():
+    import mitsuba as mi
+
+    # Sun 50 deg from vertical (beyond the 41.8 deg critical angle of ior 1.5 for an unrefracted exit ray).
+    th = np.radians(50.0)
+    img = np.asarray(mi.render(_slab_scene("glass", 1.5, sun=(-np.sin(th), 0.0, -np.cos(th))), seed=3))[..., 0]
+    x = (np.arange(40) + 0.5) / 20 - 1
+    xs = x if img[:, x > 0.7].std() < 1e-3 else -x  # x > 0.7: lit floor, seen without the slab in between
+    lit = img[:, xs > 0.7].mean()
+    assert lit == pytest.approx(0.5 / np.pi * np.cos(th), rel=1e-4)
+    # Floor at x in [-0.3, -0.05] lies in the slab's shadow but is seen directly: ratio = T(50 deg)^2.
+    shadow = img[15:25][:, (xs > -0.3) & (xs < -0.05)].mean()
+    assert shadow / lit == pytest.approx((1 - _fresnel(np.cos(th), 1.5)) ** 2, abs=0.01)
 
 
 def _table(objects: list[ObjectSpec]) -> SceneSpec:

@@ -5,7 +5,9 @@ caustic paths (diffuse -> glass -> glass -> lamp), which a path tracer finds by 
 every cup is speckled even at spp 64. This integrator changes the transport *after the first non-specular vertex*:
 
 - Shadow (emitter-sampling) rays pass straight through dielectric (glass) surfaces, each crossing multiplying the
-  light by the Fresnel transmittance ``1 - F(cos theta)`` of that interface (unpolarised, the dielectric's own ior).
+  light by the Fresnel transmittance ``1 - F(cos theta)`` of that interface (unpolarised, the dielectric's own ior),
+  evaluated as for a ray entering the glass at that angle (so there is no spurious total internal reflection on
+  the unrefracted exit; exact for parallel faces by reciprocity).
   Any opaque surface blocks them as usual.
 - Path rays continued from a non-specular vertex also pass straight through glass with the same ``1 - F`` weight,
   so emitter sampling and BSDF sampling sample the same (straight) paths and MIS stays consistent.
@@ -29,7 +31,7 @@ What it leaves out (deliberately, so name it when you interpret pictures):
 - light reflected by glass onto diffuse surfaces (the ``F`` part of an interface is dropped for shadow rays and
   for paths after a non-specular vertex), and inter-reflections inside the glass wall for those rays;
 - dispersion (single ior per object, RGB rendering), absorption inside glass (the scene's dielectrics have none),
-  polarisation, participating media; total internal reflection on a shadow ray counts as blocked.
+  polarisation, participating media.
 
 Needs a JIT variant (``llvm_ad_rgb``): the whole sample() is traced into one kernel. On ``scalar_rgb`` it runs
 but calls Python per sample (very slow).
@@ -52,14 +54,22 @@ def _mis_weight(pdf_a, pdf_b):
     return dr.detach(dr.select(dr.isfinite(w), w, 0))
 
 
-def glass_transmittance(si, bsdf, active):
+def glass_transmittance(si, bsdf, active, *, as_entering: bool = False):
     """Fresnel transmittance 1 - F of the dielectric interface at ``si`` (0 where TIR or not glass).
 
     The smooth ``dielectric`` BSDF, asked to sample with sample1 -> 1, selects transmission with probability
     (and pdf) exactly ``1 - F(cos theta_i, eta)`` for its own eta and for the side the ray arrives from;
     reading the pdf back avoids duplicating per-object iors here.
+
+    ``as_entering=True`` evaluates the interface as if the ray arrived from outside at the same angle. Used for
+    straight (unrefracted) crossings: a real ray leaving a wall does so at its refracted angle, whose
+    transmittance equals the entering one (reciprocity, exact for parallel faces); evaluating the straight ray's
+    angle from inside would add spurious total internal reflection beyond 41.8 deg and block the light.
     """
     ctx = mi.BSDFContext()
+    si = mi.SurfaceInteraction3f(si)
+    if as_entering:
+        si.wi = mi.Vector3f(si.wi.x, si.wi.y, dr.abs(si.wi.z))
     bs, _ = bsdf.sample(ctx, si, mi.Float(1.0 - 1e-7), mi.Point2f(0.5, 0.5), active)
     trans = active & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Transmission)
     return dr.select(trans, bs.pdf, 0.0)
@@ -94,7 +104,7 @@ def _register(variant: str) -> str:
                 blocked = active & hit.is_valid()
                 bsdf = hit.bsdf(ray)
                 glass = blocked & mi.has_flag(bsdf.flags(), mi.BSDFFlags.DeltaTransmission)
-                t = glass_transmittance(hit, bsdf, glass)
+                t = glass_transmittance(hit, bsdf, glass, as_entering=True)
                 tr = dr.select(blocked, tr * dr.select(glass, t, 0.0), tr)
                 ray = dr.select(glass, hit.spawn_ray_to(ds.p), ray)
                 n += 1
@@ -148,7 +158,7 @@ def _register(variant: str) -> str:
                 L = dr.select(add_em, L + beta * mis * ds.emitter.eval(si, add_em), L)
 
                 # Straight crossing of glass after a non-specular vertex.
-                beta = dr.select(cross, beta * glass_transmittance(si, bsdf, cross), beta)
+                beta = dr.select(cross, beta * glass_transmittance(si, bsdf, cross, as_entering=True), beta)
                 crossings = dr.select(cross, crossings + 1, crossings)
 
                 # A real scattering vertex: emitter sampling with the through-glass shadow ray, then BSDF sampling.
