@@ -168,7 +168,7 @@ def _plot_tray(out_dir: Path, scene) -> None:
 
     out_dir.mkdir(parents=True, exist_ok=True)
     tray = scene.tray
-    s, H, W = 2000.0, 640, 480
+    s, H, W = 2000.0, 600, 800
     c = tray.T_base_tray[:3, 3]
 
     def px(p):  # base xy -> image (x forward = up, y left = left)
