@@ -124,6 +124,9 @@ def test_execute_grasp_picks_a_cup_into_the_tray(graph, tmp_path):
     z0 = 0.0005 - make_object("short_cup").vertices[:, 2].min()
     scene = save_scene(SceneSpec("one_cup", [ObjectSpec("short_cup", Pose((0.03, 0.02, z0)), 1)]), tmp_path / "s.json")
     _start(graph, rtf=3.0, bridge={"scene_file": str(scene)}, executor={"object_poses_topic": "sim/object_poses"})
+    res = graph.call(MoveToViewpoint, "/arm_executor/move_to_viewpoint",
+                     MoveToViewpoint.Request(viewpoint_name="right"), timeout=120)  # fmt: skip
+    assert res.success, res.message  # planned with the cup as an obstacle, from a capture viewpoint
     T_obj = _poses_in_base(graph.wait_for_messages("sim/object_poses", MarkerArray, count=1, timeout=30)[0])
     G, width, _ = ground_truth_grasp("short_cup", T_obj["short_cup_1"])
     req = ExecuteGrasp.Request()

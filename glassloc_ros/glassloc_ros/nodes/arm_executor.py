@@ -359,11 +359,21 @@ class ArmExecutor(Node):
             label = f"moving to viewpoint '{req.viewpoint_name}'" if req.viewpoint_name else "moving to camera pose"
             self._set_state(ArmState.PLANNING, label)
             try:
+                scene = self.pick_scene()  # the fixed boxes, plus the objects' shapes in simulation
+            except (TimeoutError, ClockStalledError) as err:
+                res.success, res.error_code, res.message = False, E.TIMEOUT, str(err)
+                self._set_state(ArmState.ERROR, "idle", res.message)
+                return res
+            fixed = list(self.kin.obstacles)
+            self.kin.set_obstacles([*fixed, *scene.objects.values()])
+            try:
                 stage, _, fail = self.planner.move_to(
                     "viewpoint", self.robot.arm_positions(), T, frame="lf_camera_optical", finger=0.05
                 )
             except ArmInputError as err:
                 stage, fail = None, GraspPlan(GraspPlanStatus.UNREACHABLE, reason=str(err))
+            finally:
+                self.kin.set_obstacles(fixed)
             if fail is not None:
                 return self._fail_move(res, fail)
             self._set_state(ArmState.MOVING, label)
