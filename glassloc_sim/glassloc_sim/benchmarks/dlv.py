@@ -33,6 +33,9 @@ from glassloc_ros.lightfield import LightFieldCamera
 WORKSPACE = ([-0.3, -0.3, -0.02], [0.3, 0.3, 0.28])
 EYES = ([-0.15, 0.08, 0.46], [-0.15, -0.08, 0.46])
 TARGET = [0.0, 0.0, 0.03]
+# The headline numbers use the per-ray distribution (measured better on glass and when fusing, docs/dlv.md);
+# eq. 3 as printed (the core's default) is re-fused from the same ray differences and reported in params.
+NORMALISATION, ALT_NORM = "ray_distribution", "eq3"
 
 
 def _rss_mb() -> float:
@@ -93,9 +96,7 @@ def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
         del fine
     # The options re-fuse the same ray differences.
     mean = fuse_cost_volumes(two.cost_volumes, lfs, grid, DLVConfig(**{**cfg.__dict__, "fusion": "mean"}))
-    alt = fuse_cost_volumes(
-        two.cost_volumes, lfs, grid, DLVConfig(**{**cfg.__dict__, "normalisation": "ray_distribution"})
-    )
+    alt = fuse_cost_volumes(two.cost_volumes, lfs, grid, DLVConfig(**{**cfg.__dict__, "normalisation": ALT_NORM}))
     two.cost_volumes = []
     metrics["peak_rss_mb"] = _rss_mb()
     res_m = cam.depth_resolution(0.5)
@@ -119,7 +120,7 @@ def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
     params["plane_fused_fraction_all_pixels"] = fraction(two.volume, everywhere)
     params["plane_fused_mean_fraction_on_fused_region"] = fraction(mean.volume, both)
     params["plane_fused_mean_fraction_all_pixels"] = fraction(mean.volume, everywhere)
-    params["plane_fused_ray_distribution_fraction_on_fused_region"] = fraction(alt.volume, both)
+    params[f"plane_fused_{ALT_NORM}_fraction_on_fused_region"] = fraction(alt.volume, both)
     return metrics, params, [lfs, two]
 
 
@@ -209,7 +210,7 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     glass_rays = _glass_ray_voxels(grid, lfs[0], gts[0], res.hypotheses[0])
     ours = _glass_scores(res, labels, lfs[0], gts[0], glass_rays)
     single = _glass_scores(fuse_cost_volumes(cvs[:1], lfs[:1], grid, cfg), labels, lfs[0], gts[0], glass_rays)
-    alt_cfg = DLVConfig(**{**cfg.__dict__, "normalisation": "ray_distribution"})
+    alt_cfg = DLVConfig(**{**cfg.__dict__, "normalisation": ALT_NORM})
     alt_res = fuse_cost_volumes(cvs, lfs, grid, alt_cfg)
     alt = _glass_scores(alt_res, labels, lfs[0], gts[0], glass_rays)
     alt1 = _glass_scores(fuse_cost_volumes(cvs[:1], lfs[:1], grid, alt_cfg), labels, lfs[0], gts[0], glass_rays)
@@ -260,8 +261,8 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
         "glass_two_viewpoints": brief(ours),
         "glass_one_viewpoint": brief(single),
         "glass_crude_plane_sweep_one_viewpoint": brief(crude),
-        "glass_ray_distribution_two_viewpoints": brief(alt),
-        "glass_ray_distribution_one_viewpoint": brief(alt1),
+        f"glass_{ALT_NORM}_two_viewpoints": brief(alt),
+        f"glass_{ALT_NORM}_one_viewpoint": brief(alt1),
     }
     # Pictures: centre view, depth, and DLV slices before/after suppression (as the paper's figure 5).
     cv2.imwrite(
@@ -291,7 +292,7 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cam = LightFieldCamera() if not quick else LightFieldCamera(width=128, height=128, cx=63.5, cy=63.5)
-    cfg = DLVConfig()
+    cfg = DLVConfig(normalisation=NORMALISATION)
     metrics, params, (_plane_lfs, plane_two) = _timing(cam, cfg, progress, quick)
     grid = plane_two.grid
     cv2.imwrite(str(out_dir / "dlv_plane_mip_xz.png"), _u8(plane_two.volume.max(axis=1).T[::-1]))
@@ -311,6 +312,9 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
             "grid_shape": list(grid.shape),
             "device": cfg.device,
             "tau": cfg.tau,
+            "normalisation": cfg.normalisation,
+            "fusion": cfg.fusion,
+            "high_likelihood_fraction": cfg.high_likelihood_fraction,
             "quick": quick,
         }
     )
