@@ -28,3 +28,4 @@ grasp_detector:
     nms_angle_rad: 0.5
     chunk: 128                     # grasps per grid_sample call (>= particles: one call per iteration); memory
                                    # ~12 bytes x cuboid points x chunk (0.1 GB fast features, 0.9 GB paper size)
+    torch_threads: 0               # torch CPU threads; 0 = torch default (cores); 1 wins on an oversubscribed CPU

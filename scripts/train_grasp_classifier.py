@@ -23,6 +23,7 @@ import torch
 
 from glassloc_ros.fileio import atomic_write
 from glassloc_ros.grasp import FeatureConfig, GraspClassifier, TrainConfig
+from glassloc_ros.grasp.features import half_turn_features
 from glassloc_sim.grasp_data.dataset import GraspDataError, load_shards
 
 
@@ -101,8 +102,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--weight-decay", type=float, default=1e-4)
     p.add_argument("--seed", type=int, default=1234)
     p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
+    p.add_argument(
+        "--no-half-turn", action="store_true", help="do not add the pi-about-approach copies (same grasp, same label)"
+    )
     a = p.parse_args(argv)
     out = Path(a.out)
+    if a.threads > 0:
+        torch.set_num_threads(a.threads)
     try:
         data = load_shards(a.data)
         manifest = json.loads((Path(a.data) / "manifest.json").read_text())
@@ -121,12 +128,16 @@ def main(argv: list[str] | None = None) -> int:
     if len(y) == 0 or y.min() == y.max():
         print("error: the training set needs both classes", file=sys.stderr)
         return 2
+    X_fit, y_fit = X, y
+    if not a.no_half_turn:
+        X_fit, y_fit = np.concatenate([X, half_turn_features(X)]), np.concatenate([y, y])
     clf = GraspClassifier(features, device=a.device)
     cfg = TrainConfig(
         epochs=a.epochs, batch_size=a.batch_size, learning_rate=a.lr, weight_decay=a.weight_decay, seed=a.seed
     )
     start = time.perf_counter()
-    history = clf.train(X, y, cfg, progress=lambda m: print(m, flush=True), validation=(Xt, yt) if len(yt) else None)
+    validation = (Xt, yt) if len(yt) else None
+    history = clf.train(X_fit, y_fit, cfg, progress=lambda m: print(m, flush=True), validation=validation)
     seconds = time.perf_counter() - start
     majority = int(y.mean() >= 0.5)
     report = {
@@ -138,6 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         "held_out_scene_seeds": [int(s) for s in held],
         "features": features.to_dict(),
         "train_config": cfg.__dict__,
+        "half_turn_augmentation": not a.no_half_turn,
         "epochs": len(history),
         "seconds": seconds,
         "majority_class": majority,

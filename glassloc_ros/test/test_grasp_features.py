@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import torch
 from scipy.spatial.transform import Rotation
 
 from glassloc_ros.grasp import FeatureConfig, FeatureExtractor, GraspInputError, LikelihoodVolume
@@ -9,6 +10,16 @@ from glassloc_ros.grasp.features import cuboid_points, extract_features_referenc
 from glassloc_ros.grasp.synthetic import make_scene
 
 SMALL = FeatureConfig(size_m=(0.10, 0.06, 0.10), points=(20, 12, 20), image_size=24)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread():
+    """One torch thread: on the shared 2-core machine two OpenMP threads spin against other jobs (measured
+    about 4x more CPU time for the same training); restored afterwards."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
 
 
 def random_poses(rng, n, lo, hi):
@@ -90,3 +101,18 @@ def test_bad_input_raises_typed_errors():
         FeatureExtractor(vol, SMALL).extract(bad)
     with pytest.raises(GraspInputError, match=r"\(N, 4, 4\)"):
         FeatureExtractor(vol, SMALL).extract(np.eye(3))
+
+
+def test_half_turn_features_equal_features_of_the_turned_grasp():
+    from glassloc_ros.grasp.features import half_turn_features
+
+    rng = np.random.default_rng(1234)
+    scene = make_scene(rng, cups=1, voxel_size_m=0.005)
+    lo, hi = scene.volume.bounds_world()
+    T = random_poses(rng, 4, lo, hi)
+    turned = T.copy()
+    turned[:, :3, :3] = T[:, :3, :3] @ Rotation.from_rotvec([np.pi, 0, 0]).as_matrix()
+    ex = FeatureExtractor(scene.volume, SMALL)
+    a, b = ex.extract(T).numpy(), ex.extract(turned).numpy()
+    assert a.max() > 0.1
+    np.testing.assert_allclose(half_turn_features(a), b, atol=2e-5)

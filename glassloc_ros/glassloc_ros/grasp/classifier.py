@@ -48,8 +48,13 @@ class LeNet(nn.Module):
         self.classifier = nn.Sequential(
             nn.Flatten(), nn.Linear(50 * side * side, hidden), nn.ReLU(), nn.Dropout(0.5), nn.Linear(hidden, 2)
         )
+        # Per-channel input standardisation, set from the training set (DLV likelihoods are small, ~0.01-0.1,
+        # and a LeNet on raw values of that scale barely moves from its initial constant output).
+        self.register_buffer("input_mean", torch.zeros(NUM_CHANNELS))
+        self.register_buffer("input_std", torch.ones(NUM_CHANNELS))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = (x - self.input_mean[None, :, None, None]) / self.input_std[None, :, None, None]
         return self.classifier(self.features(x))
 
 
@@ -67,6 +72,7 @@ class TrainConfig:
     weight_decay: float = 1e-4
     seed: int = 1234
     max_steps: int | None = None
+    standardise: bool = True
 
 
 class GraspClassifier:
@@ -128,6 +134,9 @@ class GraspClassifier:
         torch.manual_seed(config.seed)
         gen = torch.Generator().manual_seed(config.seed)
         self.model = LeNet(self.feature_config.image_size).to(self.device)
+        if config.standardise:
+            self.model.input_mean.copy_(x.mean(dim=(0, 2, 3)))
+            self.model.input_std.copy_(x.std(dim=(0, 2, 3)).clamp(min=1e-6))
         counts = torch.bincount(y, minlength=2).clamp(min=1).float()
         loss_fn = nn.CrossEntropyLoss(weight=(counts.sum() / (2 * counts)).to(self.device))
         opt = torch.optim.Adam(self.model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
@@ -212,7 +221,11 @@ class GraspClassifier:
         clf = cls(FeatureConfig.from_dict(meta.get("features", {})), device=device)
         clf.model = LeNet(clf.feature_config.image_size, hidden=int(meta.get("hidden", 150))).to(clf.device)
         try:
-            clf.model.load_state_dict(state)
+            # checkpoints written before input standardisation existed have no input_mean/std: identity
+            missing = clf.model.load_state_dict(state, strict=False)
+            extra = set(missing.missing_keys) - {"input_mean", "input_std"}
+            if extra or missing.unexpected_keys:
+                raise RuntimeError(f"missing {sorted(extra)}, unexpected {sorted(missing.unexpected_keys)}")
         except RuntimeError as err:
             raise CheckpointError(f"{pt}: weights do not match the LeNet of {meta_path}: {err}") from err
         clf.model.eval()

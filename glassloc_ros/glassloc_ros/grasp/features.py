@@ -199,6 +199,20 @@ class FeatureExtractor:
         return out[0] if len(out) == 1 else torch.cat(out)
 
 
+def half_turn_features(features: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
+    """Features of the same grasps turned by pi about the approach axis, from (N, 9, S, S) features.
+
+    A parallel-jaw grasp and its half turn (y, z) -> (-y, -z) are the same grasp, so this doubles training data
+    with the same labels. The cuboid's cell centres are symmetric, so the turn only reverses the y and z sample
+    order: images collapsing x (rows y, cols z) flip both axes; those collapsing y (x, z) or z (x, y) flip their
+    columns. Exact (bilinear resizing with half-pixel centres commutes with flips).
+    """
+    is_torch = isinstance(features, torch.Tensor)
+    f = features if is_torch else torch.from_numpy(np.asarray(features))
+    out = torch.cat([f[:, :3].flip(-2, -1), f[:, 3:].flip(-1)], dim=1)
+    return out if is_torch else out.numpy()
+
+
 def extract_features(
     volume: LikelihoodVolume,
     T_world_grasp: np.ndarray,

@@ -41,11 +41,11 @@ def grasps_on_volume(
     gripper: GripperGeometry | None = None,
     scale: int = 4,
 ) -> np.ndarray:
-    """Top-down maximum projection of the DLV (grid x right, grid y down) with gripper outlines coloured by
-    score (red 0 -> green 1); the best grasp is drawn thickest. Returns uint8 BGR."""
+    """Top-down maximum projection of the DLV (grid x right, grid y down; grey scaled to the volume's maximum)
+    with gripper outlines coloured by score (red 0 -> green 1); the best grasp is drawn thickest. uint8 BGR."""
     gripper = gripper or GripperGeometry()
     proj = volume.data.max(axis=2).T  # rows = y, cols = x
-    img = cv2.applyColorMap(_to_u8(proj, 1.0), cv2.COLORMAP_BONE)
+    img = cv2.applyColorMap(_to_u8(proj), cv2.COLORMAP_BONE)  # scaled to the volume's maximum
     img = cv2.resize(img, (proj.shape[1] * scale, proj.shape[0] * scale), interpolation=cv2.INTER_NEAREST)
     corners = box_corners(gripper.boxes())  # (3, 8, 3)
     order = np.argsort(scores)

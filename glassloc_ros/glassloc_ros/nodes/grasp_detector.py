@@ -82,7 +82,10 @@ class GraspDetectorNode(Node):
         p("nms_translation_m", 0.02)
         p("nms_angle_rad", 0.5)
         p("chunk", 128)
+        p("torch_threads", 0)  # 0: torch's default; 1 is faster on an oversubscribed machine (docs/grasp.md)
         self.add_on_set_parameters_callback(self._validate)
+        if self._param("torch_threads") > 0:
+            torch.set_num_threads(self._param("torch_threads"))  # process-wide: this node owns its process
         for name, value in self.get_parameters_by_prefix("").items():
             if reason := _invalid_reason(name, value.value):
                 self.get_logger().error(f"parameter {name}: {reason} (detect_grasps will answer success=false)")
@@ -244,7 +247,7 @@ class GraspDetectorNode(Node):
         return arr
 
 
-_POSITIVE_INTS = {"particles": 1, "iterations": 0, "max_grasps": 1, "chunk": 1, "seed": 0}
+_POSITIVE_INTS = {"particles": 1, "iterations": 0, "max_grasps": 1, "chunk": 1, "seed": 0, "torch_threads": 0}
 
 
 def _invalid_reason(name: str, value) -> str:
