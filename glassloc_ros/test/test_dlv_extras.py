@@ -133,3 +133,20 @@ def test_ray_distribution_normalisation_sums_to_one_and_keeps_the_argmax():
     assert int(eq3[:, 0, 0].argmax()) == int(dist[:, 0, 0].argmax())
     with pytest.raises(ValueError, match="normalisation"):
         normalise(S, "softmax")
+
+
+def test_refusing_cost_volumes_reproduces_the_build_and_subsets():
+    from glassloc_ros.dlv import fuse_cost_volumes
+
+    cam = LightFieldCamera(width=32, height=32, cx=15.5, cy=15.5, grid=3)
+    sc = LambertianScene(SolidTexture.random(np.random.default_rng(1234)), planes=[Plane((0, 0, 0), (0, 0, 1))])
+    lfs = [render_lambertian(sc, cam, look_at(e, [0, 0, 0]))[0] for e in ([0.0, 0.01, 0.5], [0.08, 0.0, 0.45])]
+    grid = WorkspaceGrid.from_box([-0.04, -0.04, -0.03], [0.06, 0.04, 0.03], 0.004)
+    cfg = DLVConfig(num_depths=12)
+    res = build_dlv(lfs, grid, cfg, keep_cost_volumes=True)
+    again = fuse_cost_volumes(res.cost_volumes, lfs, grid, cfg)
+    np.testing.assert_array_equal(again.volume, res.volume)
+    one = fuse_cost_volumes(res.cost_volumes[:1], lfs[:1], grid, cfg)
+    np.testing.assert_array_equal(one.volume, build_dlv(lfs[:1], grid, cfg).volume)
+    with pytest.raises(ValueError, match="one cost volume per light field"):
+        fuse_cost_volumes(res.cost_volumes, lfs[:1], grid, cfg)

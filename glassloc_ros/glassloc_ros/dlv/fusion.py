@@ -2,8 +2,9 @@
 
 For grid point p and viewpoint i, ``rho_{v_i}(p)`` is the centre-view ray through p: p is transformed into the
 viewpoint's centre optical frame, projected to its pixel (u, v) and depth Z (optical axis) and Z is mapped to the
-fractional depth-hypothesis index. The viewpoint's normalised cost volume (eq. 3) is interpolated trilinearly at
-(k, v, u) and the contributions are summed over viewpoints.
+fractional depth-hypothesis index. The viewpoint's along-ray likelihood volume (eq. 3, or its per-ray
+distribution option) is interpolated trilinearly at (k, v, u) and the contributions are summed over viewpoints
+(``mode="mean"``, an option, divides by the number of viewpoints that see the point).
 
 Frustum handling (explicit): a viewpoint contributes 0 to a point that lies behind it, projects outside
 [0, W-1] x [0, H-1] (pixel centres) or has a depth outside the viewpoint's hypothesis range; such points are not
