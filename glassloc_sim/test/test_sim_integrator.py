@@ -152,3 +152,27 @@ def test_variance_reduction_keeps_the_expectation_and_lowers_noise():
     rmse_on = np.sqrt(((render(True, 8, 4) - on_ref) ** 2).mean())
     rmse_off = np.sqrt(((render(False, 8, 4) - off_ref) ** 2).mean())
     assert rmse_on < 0.9 * rmse_off, (rmse_on, rmse_off)
+
+
+def test_scalar_variant_falls_back_to_the_stock_path_tracer():
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    code = (
+        "import warnings; warnings.simplefilter('error')\n"
+        "from glassloc_sim.render.mitsuba_scene import effective_integrator, select_variant\n"
+        "assert select_variant() == 'scalar_rgb'\n"
+        "assert effective_integrator('path') == 'path'\n"
+        "try:\n    effective_integrator('glass')\nexcept UserWarning as w:\n    print('warned:', w)\n"
+        "warnings.simplefilter('ignore'); print(effective_integrator('glass'))\n"
+    )
+    env = {**os.environ, "GLASSLOC_MI_VARIANT": "scalar_rgb"}
+    env["PYTHONPATH"] = os.pathsep.join(
+        [str(root / "glassloc_sim"), str(root / "glassloc_ros"), env.get("PYTHONPATH", "")]
+    )
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "warned:" in out.stdout and out.stdout.strip().endswith("path")

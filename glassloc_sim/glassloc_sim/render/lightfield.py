@@ -15,7 +15,13 @@ import numpy as np
 
 from glassloc_ros.lightfield import LightField, LightFieldCamera
 from glassloc_sim.render.ground_truth import GroundTruth, cast_ground_truth
-from glassloc_sim.render.mitsuba_scene import DEFAULT_INTEGRATOR, INTEGRATORS, load_scene_mitsuba, select_variant
+from glassloc_sim.render.mitsuba_scene import (
+    DEFAULT_INTEGRATOR,
+    INTEGRATORS,
+    effective_integrator,
+    load_scene_mitsuba,
+    select_variant,
+)
 from glassloc_sim.scenes.spec import SceneSpec
 
 # Optical frame (x right, y down, z forward) -> Mitsuba camera frame (x left, y up, z forward).
@@ -217,6 +223,7 @@ def render_lightfield(
     T = _check(camera, T_world_cam, spp)
     if integrator not in INTEGRATORS:
         raise RenderError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
+    integrator = effective_integrator(integrator)
     variant = select_variant()
     scene, shapes = load_scene_mitsuba(spec, include_glass=include_glass, max_depth=max_depth, integrator=integrator)
     t0 = time.monotonic()

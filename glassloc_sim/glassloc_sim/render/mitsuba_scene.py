@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 import os
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,15 +26,31 @@ INTEGRATORS = ("glass", "path")
 DEFAULT_INTEGRATOR = "glass"
 
 
+def effective_integrator(integrator: str = DEFAULT_INTEGRATOR) -> str:
+    """The integrator actually used for ``integrator``: "glass" falls back to "path" on ``scalar_rgb``.
+
+    Why: the Python ``glass`` integrator is traced into one kernel by the llvm variant but would be called from
+    Python once per sample by the scalar one (orders of magnitude slower; not timed here). A warning says so.
+    """
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
+    if integrator == "glass" and select_variant().startswith("scalar"):
+        warnings.warn("Mitsuba scalar variant: the 'glass' integrator would be very slow; using 'path'", stacklevel=2)
+        return "path"
+    return integrator
+
+
 def integrator_dict(integrator: str = DEFAULT_INTEGRATOR, *, max_depth: int = 16) -> dict:
-    """Mitsuba integrator dict for ``integrator`` in :data:`INTEGRATORS` (no Russian roulette: deterministic depth)."""
+    """Mitsuba integrator dict for ``integrator`` in :data:`INTEGRATORS` (no Russian roulette: deterministic depth).
+
+    See :func:`effective_integrator` for the scalar-variant fallback.
+    """
+    integrator = effective_integrator(integrator)
     if integrator == "path":
         return {"type": "path", "max_depth": int(max_depth), "rr_depth": int(max_depth)}
-    if integrator == "glass":
-        from glassloc_sim.render.integrator import register_glass_integrator
+    from glassloc_sim.render.integrator import register_glass_integrator
 
-        return {"type": register_glass_integrator(), "max_depth": int(max_depth)}
-    raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
+    return {"type": register_glass_integrator(), "max_depth": int(max_depth)}
 
 
 @functools.cache
