@@ -73,7 +73,9 @@ def markdown(report: dict) -> str:
         "| set | samples | positive rate | accuracy | majority baseline | precision | recall |",
         "|---|---|---|---|---|---|---|",
     ]
-    for name in ("train", "held_out"):
+    for name in ("train", "held_out", "held_out_gt_seeded"):
+        if name not in report:
+            continue
         r = report[name]
         rows.append(
             f"| {name} | {r['samples']} | {r['positive_rate']:.3f} | {r['accuracy']:.3f} | "
@@ -86,7 +88,8 @@ def markdown(report: dict) -> str:
         f"scenes). Features {report['features']}. {report['epochs']} epochs in {report['seconds']:.0f} s.\n\n"
         + "\n".join(rows)
         + f"\n\nHeld-out accuracy {report['held_out']['accuracy']:.3f} {verdict} the majority baseline "
-        f"{report['held_out']['majority_baseline']:.3f}.\n"
+        f"{report['held_out']['majority_baseline']:.3f}. `held_out_gt_seeded`: only the held-out candidates seeded on "
+        "ground-truth surfaces (where almost all positives come from), baseline = its own majority class.\n"
     )
 
 
@@ -160,6 +163,13 @@ def main(argv: list[str] | None = None) -> int:
         r = binary_metrics(clf.scores(xs), ys) if len(ys) else binary_metrics(np.zeros(0), np.zeros(0))
         r["majority_baseline"] = float(np.mean(ys == majority)) if len(ys) else 0.0
         report[name] = r
+    # Positives come almost only from ground-truth-seeded candidates; accuracy within that source alone shows
+    # whether the network separates good from bad grasps near objects, not just candidate sources.
+    gt_seeded = data["source"][test] == 0
+    if np.any(gt_seeded):
+        r = binary_metrics(clf.scores(Xt[gt_seeded]), yt[gt_seeded])
+        r["majority_baseline"] = float(max(np.mean(yt[gt_seeded]), 1 - np.mean(yt[gt_seeded])))
+        report["held_out_gt_seeded"] = r
     report["beats_baseline"] = bool(
         len(yt) and report["held_out"]["accuracy"] > report["held_out"]["majority_baseline"]
     )

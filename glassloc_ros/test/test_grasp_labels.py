@@ -78,3 +78,20 @@ def test_gripper_defaults_match_the_arm_description():
     g = GripperGeometry()
     assert g.max_opening_m == pytest.approx(2 * description.FINGER_MAX_M)
     assert g.finger_thickness_m == pytest.approx(description.FINGER_PAD_THICKNESS_M)
+
+
+def test_seeded_sampler_works_on_low_valued_dlvs():
+    """Builder DLVs peak at a few hundredths: the seed threshold follows the volume's maximum."""
+    from glassloc_ros.grasp import LikelihoodVolume
+
+    rng = np.random.default_rng(1234)
+    scene = make_scene(rng, cups=1, voxel_size_m=0.005)
+    v = scene.volume
+    low = LikelihoodVolume(v.data * 0.04, v.T_world_grid, v.voxel_size_m)
+    ws = Workspace.around(v, table_height_m=0.0)
+    T = sample_seeded(50, low, ws, rng=rng)
+    assert len(T) == 50
+    cup = scene.cups[0]
+    # seeds lie on the cup wall, so centres are within the push depth (<= 5 cm) plus the radius of the axis
+    assert np.median(np.hypot(T[:, 0, 3] - cup.centre_xy[0], T[:, 1, 3] - cup.centre_xy[1])) < 0.06
+    assert len(sample_seeded(5, LikelihoodVolume(np.zeros((4, 4, 4)), np.eye(4), 0.01), ws, rng=rng)) == 0

@@ -126,15 +126,24 @@ def sample_seeded(
     gripper: GripperGeometry | None = None,
     neighbourhood_m: float = 0.015,
     min_likelihood: float = 0.3,
+    relative_likelihood: float = 0.3,
     roll_angles: tuple[float, ...] = (0.0, np.pi / 4, -np.pi / 4, np.pi / 2),
     max_rounds: int = 20,
 ) -> np.ndarray:
-    """GPG-like candidates seeded at high-likelihood voxels (see the module docstring); (M, 4, 4), M <= count."""
+    """GPG-like candidates seeded at high-likelihood voxels (see the module docstring); (M, 4, 4), M <= count.
+
+    Seeds are voxels >= min(``min_likelihood``, ``relative_likelihood`` x the volume's maximum): DLVs from the
+    builder peak at a few hundredths (eq. 1 sums eq. 3 values that spread over ~100 depths), where an absolute
+    0.3 would leave no seed at all.
+    """
     if count < 0:
         raise GraspInputError(f"count must be >= 0, got {count}")
     gripper = gripper or GripperGeometry()
     data = volume.data
-    flat = np.flatnonzero(data.ravel() >= min_likelihood)
+    peak = float(data.max()) if data.size else 0.0
+    if peak <= 0:
+        return np.zeros((0, 4, 4))
+    flat = np.flatnonzero(data.ravel() >= min(min_likelihood, relative_likelihood * peak))
     centres = volume.index_to_world(np.stack(np.unravel_index(flat, data.shape), axis=-1)) if len(flat) else None
     if centres is not None:
         keep = workspace.contains(centres)
