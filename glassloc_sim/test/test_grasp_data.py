@@ -54,7 +54,7 @@ def test_files_manifest_and_progress(tiny_dataset):
     entry = manifest["scenes"]["0"]
     assert entry["seed"] == 3 and entry["candidates"] == 80
     assert any("DLV" in m for m in lines) and any("written" in m for m in lines)
-    data = load_shards(out)
+    data = load_shards(out / "shard_00000.npz")  # (the mining test adds shard_mined_00000.npz to the folder)
     assert data["features"].shape == (entry["samples"], 9, 24, 24)
     assert set(np.unique(data["labels"])) <= {0, 1} and np.all(data["scene"] == 3)
     # Resuming with the same configuration skips the shard; another configuration is refused.
@@ -85,3 +85,22 @@ def test_labels_and_features_match_direct_calls(tiny_dataset):
 def test_cli_rejects_bad_sizes(tmp_path, capsys):
     assert cli_main(["--out", str(tmp_path), "--scenes", "0"]) == 2
     assert "scenes" in capsys.readouterr().err
+
+
+def test_hard_negative_mining_adds_labelled_search_results(tiny_dataset):
+    from glassloc_ros.grasp import GraspClassifier
+    from glassloc_sim.grasp_data.mining import SOURCE_SEARCH, mine_scene
+    from glassloc_sim.render import scene_glass_meshes
+    from glassloc_sim.scenes import random_clutter
+
+    out, _config, manifest, _ = tiny_dataset
+    info = mine_scene(out, 0, GraspClassifier(TINY), iterations=2, particles=10)
+    with np.load(out / "shard_mined_00000.npz") as z:
+        poses, codes, source = z["poses"], z["label_codes"], z["source"]
+    assert info["samples"] == len(poses) >= 10 and np.all(source == SOURCE_SEARCH)
+    points, normals = scene_surface(scene_glass_meshes(random_clutter(3)), spacing_m=0.004, seed=3)
+    direct, _ = label_grasps(poses, points, normals, config=LabelConfig(table_height_m=0.0))
+    np.testing.assert_array_equal(direct, codes)
+    assert len(load_shards(out)["labels"]) == manifest["scenes"]["0"]["samples"] + len(poses)
+    with pytest.raises(GraspDataError, match="features differ"):
+        mine_scene(out, 0, GraspClassifier(FeatureConfig(points=(8, 8, 8), image_size=24)), iterations=1)

@@ -1,0 +1,117 @@
+"""Hard-negative mining: run the particle search with a trained classifier on a data set's saved DLVs, label what
+it finds against the ground truth, and add those samples as extra shards (``shard_mined_<k>.npz``).
+
+A classifier trained only on sampled candidates gives false positives away from objects, and the search, which
+maximises the score, converges on exactly those (docs/grasp.md). Adding the search's own final particles and
+best grasps with their true labels is the usual remedy (as in bootstrapped detectors). Needs a data set written
+with ``keep_volumes``.
+
+    python -m glassloc_sim.grasp_data.mining --data DIR --model MODEL.pt --scenes 0 12 --iterations 30
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from glassloc_ros.fileio import atomic_write
+from glassloc_ros.grasp import FeatureExtractor, GraspClassifier, LikelihoodVolume, SearchConfig, Workspace
+from glassloc_ros.grasp.detector import DetectorConfig, initial_candidates
+from glassloc_ros.grasp.labels import GraspLabel, LabelConfig, label_grasps
+from glassloc_ros.grasp.search import particle_search
+from glassloc_sim.grasp_data.dataset import GraspDataError, scene_surface
+
+SOURCE_SEARCH = 3
+
+
+def mine_scene(
+    data_dir: Path,
+    k: int,
+    classifier: GraspClassifier,
+    *,
+    iterations: int,
+    particles: int = 100,
+    progress: Callable[[str], None] | None = None,
+) -> dict:
+    """Search scene ``k``'s saved DLV, label final particles + best grasps, write ``shard_mined_<k>.npz``."""
+    from glassloc_sim.render import scene_glass_meshes
+    from glassloc_sim.scenes import random_clutter
+
+    manifest = json.loads((data_dir / "manifest.json").read_text())
+    cfg = manifest["config"]
+    entry = manifest["scenes"].get(str(k))
+    vol_path = data_dir / f"volume_{k:05d}.npz"
+    if entry is None or not vol_path.exists():
+        raise GraspDataError(f"scene {k} has no shard or no saved volume in {data_dir} (generate with keep_volumes)")
+    if classifier.feature_config.to_dict() != cfg["features"]:
+        raise GraspDataError("the classifier's features differ from the data set's")
+    with np.load(vol_path) as v:
+        volume = LikelihoodVolume(v["data"], v["T_world_grid"], float(v["voxel_size_m"]))
+    seed = int(entry["seed"])
+    ws = Workspace(tuple(cfg["box_min"]), tuple(cfg["box_max"]), float(cfg["table_height_m"]))
+    det_cfg = DetectorConfig(search=SearchConfig(particles=particles, iterations=iterations, min_score=0.0))
+    rng = np.random.default_rng(10_000 + seed)
+    extractor = FeatureExtractor(volume, classifier.feature_config, chunk=128)
+    t0 = time.perf_counter()
+    res = particle_search(
+        lambda T: classifier.scores(extractor.extract(T)),
+        initial_candidates(volume, det_cfg, ws, rng),
+        ws,
+        config=det_cfg.search,
+        rng=rng,
+    )
+    T = np.concatenate([res.final_particles, res.poses])
+    points, normals = scene_surface(
+        scene_glass_meshes(random_clutter(seed)), spacing_m=float(cfg["surface_spacing_m"]), seed=seed
+    )
+    codes, _ = label_grasps(T, points, normals, config=LabelConfig(table_height_m=float(cfg["table_height_m"])))
+    y = (codes == GraspLabel.SUCCESS).astype(np.int64)
+    feats = extractor.extract(T).cpu().numpy()
+    buf = io.BytesIO()
+    np.savez(
+        buf,
+        features=feats,
+        labels=y,
+        label_codes=codes,
+        poses=T,
+        source=np.full(len(T), SOURCE_SEARCH),
+        scene_seed=np.int64(seed),
+    )
+    atomic_write(data_dir / f"shard_mined_{k:05d}.npz", buf.getvalue())
+    out = {"samples": len(y), "positives": int(y.sum()), "best_label": GraspLabel(int(codes[-len(res.poses)])).name
+           if len(res.poses) else "", "seconds": time.perf_counter() - t0}  # fmt: skip
+    if progress:
+        progress(f"scene {k}: mined {len(y)} samples ({int(y.sum())} positive) in {out['seconds']:.0f} s")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m glassloc_sim.grasp_data.mining", description=__doc__.splitlines()[0])
+    p.add_argument("--data", required=True)
+    p.add_argument("--model", required=True, help="classifier checkpoint (.pt + .json)")
+    p.add_argument("--scenes", type=int, nargs=2, required=True, metavar=("FIRST", "LAST"), help="inclusive range")
+    p.add_argument("--iterations", type=int, default=30)
+    p.add_argument("--threads", type=int, default=1)
+    a = p.parse_args(argv)
+    if a.threads > 0:
+        torch.set_num_threads(a.threads)
+    try:
+        clf = GraspClassifier.load(a.model)
+        for k in range(a.scenes[0], a.scenes[1] + 1):
+            mine_scene(Path(a.data), k, clf, iterations=a.iterations, progress=lambda m: print(m, flush=True))
+    except (GraspDataError, ValueError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
