@@ -102,5 +102,9 @@ def test_hard_negative_mining_adds_labelled_search_results(tiny_dataset):
     direct, _ = label_grasps(poses, points, normals, config=LabelConfig(table_height_m=0.0))
     np.testing.assert_array_equal(direct, codes)
     assert len(load_shards(out)["labels"]) == manifest["scenes"]["0"]["samples"] + len(poses)
+    from glassloc_sim.grasp_data.mining import evaluate_search
+
+    ev = evaluate_search(out, 0, GraspClassifier(TINY), iterations=1)
+    assert 1 <= ev["grasps"] == len(ev["labels"]) and 0 <= ev["successes"] <= ev["grasps"]
     with pytest.raises(GraspDataError, match="features differ"):
         mine_scene(out, 0, GraspClassifier(FeatureConfig(points=(8, 8, 8), image_size=24)), iterations=1)

@@ -32,16 +32,12 @@ from glassloc_sim.grasp_data.dataset import GraspDataError, scene_surface
 SOURCE_SEARCH = 3
 
 
-def mine_scene(
-    data_dir: Path,
-    k: int,
-    classifier: GraspClassifier,
-    *,
-    iterations: int,
-    particles: int = 100,
-    progress: Callable[[str], None] | None = None,
-) -> dict:
-    """Search scene ``k``'s saved DLV, label final particles + best grasps, write ``shard_mined_<k>.npz``."""
+def _search_and_label(
+    data_dir: Path, k: int, classifier: GraspClassifier, *, iterations: int, particles: int
+) -> tuple[np.ndarray, np.ndarray, int, FeatureExtractor, int, float]:
+    """Particle search on scene ``k``'s saved DLV (mixed sampler, table check), then ground-truth labels of the
+    final particles followed by the ranked best grasps: (poses, label codes, number of best grasps, extractor,
+    scene seed, seconds)."""
     from glassloc_sim.render import scene_glass_meshes
     from glassloc_sim.scenes import random_clutter
 
@@ -53,6 +49,7 @@ def mine_scene(
         raise GraspDataError(f"scene {k} has no shard or no saved volume in {data_dir} (generate with keep_volumes)")
     if classifier.feature_config.to_dict() != cfg["features"]:
         raise GraspDataError("the classifier's features differ from the data set's")
+    data_dir = Path(data_dir)
     with np.load(vol_path) as v:
         volume = LikelihoodVolume(v["data"], v["T_world_grid"], float(v["voxel_size_m"]))
     seed = int(entry["seed"])
@@ -73,6 +70,38 @@ def mine_scene(
         scene_glass_meshes(random_clutter(seed)), spacing_m=float(cfg["surface_spacing_m"]), seed=seed
     )
     codes, _ = label_grasps(T, points, normals, config=LabelConfig(table_height_m=float(cfg["table_height_m"])))
+    return T, codes, len(res.poses), extractor, seed, time.perf_counter() - t0
+
+
+def evaluate_search(data_dir: Path, k: int, classifier: GraspClassifier, *, iterations: int = 100) -> dict:
+    """Ground-truth labels of the ranked grasps a full search returns on scene ``k`` (nothing is written)."""
+    T, codes, n_best, _, seed, seconds = _search_and_label(
+        Path(data_dir), k, classifier, iterations=iterations, particles=100
+    )
+    best = codes[len(T) - n_best :]
+    return {
+        "scene_seed": seed,
+        "grasps": n_best,
+        "successes": int(np.sum(best == GraspLabel.SUCCESS)),
+        "labels": [GraspLabel(int(c)).name for c in best],
+        "final_particle_success_rate": float(np.mean(codes[: len(T) - n_best] == GraspLabel.SUCCESS)),
+        "seconds": seconds,
+    }
+
+
+def mine_scene(
+    data_dir: Path,
+    k: int,
+    classifier: GraspClassifier,
+    *,
+    iterations: int,
+    particles: int = 100,
+    progress: Callable[[str], None] | None = None,
+) -> dict:
+    """Search scene ``k``'s saved DLV, label final particles + best grasps, write ``shard_mined_<k>.npz``."""
+    T, codes, n_best, extractor, seed, seconds = _search_and_label(
+        Path(data_dir), k, classifier, iterations=iterations, particles=particles
+    )
     y = (codes == GraspLabel.SUCCESS).astype(np.int64)
     feats = extractor.extract(T).cpu().numpy()
     buf = io.BytesIO()
@@ -85,9 +114,8 @@ def mine_scene(
         source=np.full(len(T), SOURCE_SEARCH),
         scene_seed=np.int64(seed),
     )
-    atomic_write(data_dir / f"shard_mined_{k:05d}.npz", buf.getvalue())
-    out = {"samples": len(y), "positives": int(y.sum()), "best_label": GraspLabel(int(codes[-len(res.poses)])).name
-           if len(res.poses) else "", "seconds": time.perf_counter() - t0}  # fmt: skip
+    atomic_write(Path(data_dir) / f"shard_mined_{k:05d}.npz", buf.getvalue())
+    out = {"samples": len(y), "positives": int(y.sum()), "best_grasps": n_best, "seconds": seconds}
     if progress:
         progress(f"scene {k}: mined {len(y)} samples ({int(y.sum())} positive) in {out['seconds']:.0f} s")
     return out
@@ -100,13 +128,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenes", type=int, nargs=2, required=True, metavar=("FIRST", "LAST"), help="inclusive range")
     p.add_argument("--iterations", type=int, default=30)
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--evaluate", action="store_true", help="only report ground-truth labels of the best grasps")
     a = p.parse_args(argv)
     if a.threads > 0:
         torch.set_num_threads(a.threads)
     try:
         clf = GraspClassifier.load(a.model)
+        results = {}
         for k in range(a.scenes[0], a.scenes[1] + 1):
-            mine_scene(Path(a.data), k, clf, iterations=a.iterations, progress=lambda m: print(m, flush=True))
+            if a.evaluate:
+                results[k] = evaluate_search(Path(a.data), k, clf, iterations=a.iterations)
+                print(f"scene {k}: {json.dumps(results[k])}", flush=True)
+            else:
+                mine_scene(Path(a.data), k, clf, iterations=a.iterations, progress=lambda m: print(m, flush=True))
+        if a.evaluate:
+            n = sum(r["grasps"] for r in results.values())
+            ok = sum(r["successes"] for r in results.values())
+            print(f"{ok}/{n} returned grasps are geometric successes over {len(results)} scenes")
     except (GraspDataError, ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
