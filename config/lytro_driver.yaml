@@ -1,8 +1,8 @@
-# Lytro driver (node lytro_driver). Real first-generation camera in access-point mode: 10.100.1.1:5678.
-# Tests and the simulator point host/port at the loopback emulator instead.
+# Lytro driver (node lytro_driver). Defaults to the loopback camera emulator (lytro_emulator, port 5678).
+# For the real first-generation camera, join its Wi-Fi network and set host: "10.100.1.1" (access-point mode).
 lytro_driver:
   ros__parameters:
-    host: "10.100.1.1"
+    host: "127.0.0.1"
     port: 5678
     connect_timeout_s: 5.0
     io_timeout_s: 10.0

@@ -20,7 +20,10 @@ from glassloc_ros.lytro.errors import CameraConnectionError, CameraTimeoutError,
 _log = logging.getLogger(__name__)
 
 #: Camera address of a first-generation Lytro in access-point mode (documented default; tests use loopback).
-DEFAULT_HOST = "10.100.1.1"
+# The real camera's address in its Wi-Fi access-point mode (join its network first). Not the default: a driver
+# started without a host talks to the loopback emulator, so nothing leaves the machine by accident.
+CAMERA_ACCESS_POINT_HOST = "10.100.1.1"
+DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 5678
 #: Largest item the client accepts (a raw capture is about 16 MB; calibration archives are larger).
 MAX_DOWNLOAD = 256 * 1024 * 1024
@@ -234,4 +237,4 @@ class LytroClient:
         return self.download(p.Load.CALIBRATION, progress=progress)
 
 
-__all__ = ["DEFAULT_HOST", "DEFAULT_PORT", "ClientConfig", "LytroClient", "LytroError"]
+__all__ = ["CAMERA_ACCESS_POINT_HOST", "DEFAULT_HOST", "DEFAULT_PORT", "ClientConfig", "LytroClient", "LytroError"]

@@ -56,7 +56,7 @@ class LytroDriver(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("lytro_driver", **kwargs)
         d = self.declare_parameter
-        d("host", "10.100.1.1")
+        d("host", "127.0.0.1")  # the emulator; the real camera is 10.100.1.1 (config/lytro_driver.yaml)
         d("port", 5678)
         d("connect_timeout_s", 5.0)
         d("io_timeout_s", 10.0)
