@@ -83,3 +83,13 @@ def test_bad_light_fields_raise_typed_errors(tmp_path):
     bad.write_bytes(bad.read_bytes()[:100])
     with pytest.raises(LightFieldFormatError, match="cannot read"):
         LightField.load(bad)
+
+
+def test_saved_files_get_ordinary_permissions(tmp_path):
+    import os
+
+    umask = os.umask(0)
+    os.umask(umask)
+    cam = small_camera()
+    path = LightField(views=np.zeros((5, 5, 20, 24, 3), np.float32), camera=cam).save(tmp_path / "p.npz")
+    assert path.stat().st_mode & 0o777 == 0o666 & ~umask

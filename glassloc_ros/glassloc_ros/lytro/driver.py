@@ -13,7 +13,6 @@ import enum
 import logging
 import os
 import re
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -21,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from glassloc_ros.fileio import atomic_write
 from glassloc_ros.lightfield import LightField, LightFieldCamera
 from glassloc_ros.lytro.capture import LytroCalibration
 from glassloc_ros.lytro.client import LytroClient
@@ -60,22 +60,6 @@ class CaptureResult:
     @property
     def success(self) -> bool:
         return self.status is CaptureStatus.OK
-
-
-def write_atomic(path: Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` via a temporary file in the same folder, fsync and rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 _SAFE = re.compile(r"[^A-Za-z0-9_.-]")
@@ -130,7 +114,7 @@ class LytroCapturer:
             return
         self.progress("downloading calibration (white image)")
         data = self.client.download_calibration()
-        write_atomic(self.save_dir / "calibration.lfp", data)
+        atomic_write(self.save_dir / "calibration.lfp", data)
         self.progress("calibrating the lens grid from the white image")
         self.calibration = LytroCalibration(data)
         g = self.calibration.grid
@@ -195,7 +179,7 @@ class LytroCapturer:
             data = self.client.download_picture(pid, progress=report)
             timings["download_s"] = time.perf_counter() - t
             timings["download_bytes"] = len(data)
-            path = write_atomic(self.save_dir / f"{name}.lfp", data)
+            path = atomic_write(self.save_dir / f"{name}.lfp", data)
             try:
                 t = time.perf_counter()
                 lf, dec_t = self.calibration.decode(data, camera=self.camera, progress=self.progress)

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from glassloc_ros.fileio import atomic_write
 from glassloc_sim.glassware.meshes import MeshError, box, mass_properties, revolve, sweep_sections
 
 GLASS_DENSITY = 2500.0  # kg/m^3 soda-lime glass
@@ -160,10 +161,7 @@ def _write_obj(path: Path, parts: list[tuple[str, np.ndarray, np.ndarray]]) -> P
         lines.extend(f"v {x:.7f} {y:.7f} {z:.7f}" for x, y, z in v)
         lines.extend(f"f {a + base} {b + base} {c + base}" for a, b, c in f)
         base += len(v)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, path)
-    return path
+    return atomic_write(path, ("\n".join(lines) + "\n").encode())
 
 
 # ----------------------------------------------------------------------------------------------------------------

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from glassloc_ros.fileio import atomic_write
 from glassloc_ros.lightfield import LightFieldCamera
 from glassloc_sim.glassware import make_object
 from glassloc_sim.render.mitsuba_scene import ID_NONE, ShapeInfo
@@ -54,7 +54,6 @@ class GroundTruth:
     def save(self, path: str | os.PathLike) -> Path:
         """Atomic write to ``path`` (``.npz``)."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         meta = {
             "format_version": GT_FORMAT_VERSION,
             "camera": self.camera.to_dict(),
@@ -62,22 +61,15 @@ class GroundTruth:
             "scene": self.scene,
             "object_id_codes": {"none": 0, "table": -1, "tray": -2, "objects": ">= 1 (scene spec ids)"},
         }
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez_compressed(
-                    f,
-                    depth=self.depth,
-                    glass_mask=self.glass_mask,
-                    object_id=self.object_id,
-                    depth_opaque=self.depth_opaque,
-                    glass_interfaces=self.glass_interfaces,
-                    meta_json=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
-                )
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        arrays = {
+            "depth": self.depth,
+            "glass_mask": self.glass_mask,
+            "object_id": self.object_id,
+            "depth_opaque": self.depth_opaque,
+            "glass_interfaces": self.glass_interfaces,
+            "meta_json": np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
+        }
+        atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
         return path
 
     @classmethod
