@@ -38,13 +38,21 @@ def invert_transform(T: np.ndarray) -> np.ndarray:
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0)) -> np.ndarray:
-    """T_world_cam of an optical frame (z forward, x right, y down) at ``eye`` looking at ``target``."""
+    """T_world_cam of an optical frame (z forward, x right, y down) at ``eye`` looking at ``target``.
+
+    Looking along ``up`` (straight down at a table), the image's "up" becomes the world x axis (the robot's
+    forward direction). Raises ValueError for non-finite input or coinciding eye and target.
+    """
     eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
+    if eye.shape != (3,) or target.shape != (3,) or not (np.all(np.isfinite(eye)) and np.all(np.isfinite(target))):
+        raise ValueError("eye and target must be finite 3-vectors")
     z = target - eye
+    if np.linalg.norm(z) < 1e-6:
+        raise ValueError("eye and target coincide")
     z /= np.linalg.norm(z)
+    if abs(float(np.dot(up, z))) > 0.999 * np.linalg.norm(up):
+        up = np.array([1.0, 0.0, 0.0])
     x = np.cross(z, up)
-    if np.linalg.norm(x) < 1e-9:  # looking along up: pick any perpendicular
-        x = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     return make_transform(np.stack([x, y, z], axis=1), eye)

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from glassloc_ros.geometry import look_at
 from glassloc_ros.lightfield import LightFieldCamera
 from glassloc_sim.render import RenderError, render_lightfield, select_variant
-from glassloc_sim.render.cli import look_at
 from glassloc_sim.render.mitsuba_scene import integrator_dict
 from glassloc_sim.scenes import LightingSpec, ObjectSpec, Pose, SceneSpec, TableSpec, TraySpec
 

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from glassloc_ros.geometry import look_at
 from glassloc_ros.lightfield import LightField, LightFieldCamera
 from glassloc_sim.render import GroundTruth, render_lightfield, select_variant
-from glassloc_sim.render.cli import look_at
 from glassloc_sim.render.lightfield import view_sensor_dict
 from glassloc_sim.render.measure import estimate_shift
 from glassloc_sim.render.mitsuba_scene import INTEGRATORS, integrator_dict

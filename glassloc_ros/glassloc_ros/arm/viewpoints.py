@@ -12,30 +12,17 @@ from pathlib import Path
 
 import numpy as np
 
+from glassloc_ros import geometry
 from glassloc_ros.arm.description import config_dir
 from glassloc_ros.arm.kinematics import ArmInputError
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, *, up: np.ndarray = (0.0, 0.0, 1.0)) -> np.ndarray:
     """(4, 4) T_base_cam of an optical frame at ``eye`` looking at ``target`` (z forward, y down)."""
-    eye = np.asarray(eye, dtype=np.float64)
-    target = np.asarray(target, dtype=np.float64)
-    if eye.shape != (3,) or target.shape != (3,) or not (np.all(np.isfinite(eye)) and np.all(np.isfinite(target))):
-        raise ArmInputError("eye and target must be finite 3-vectors")
-    z = target - eye
-    if np.linalg.norm(z) < 1e-6:
-        raise ArmInputError("eye and target coincide")
-    z /= np.linalg.norm(z)
-    up = np.asarray(up, dtype=np.float64)
-    if abs(float(np.dot(up, z))) > 0.999:  # looking straight down/up: image "up" is the robot's forward axis
-        up = np.array([1.0, 0.0, 0.0])
-    x = np.cross(z, up)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([x, y, z], axis=1)
-    T[:3, 3] = eye
-    return T
+    try:
+        return geometry.look_at(eye, target, up)
+    except ValueError as err:
+        raise ArmInputError(str(err)) from err
 
 
 def load_viewpoints(path: str | os.PathLike | None = None) -> dict[str, np.ndarray]:

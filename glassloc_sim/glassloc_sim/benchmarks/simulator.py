@@ -23,9 +23,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from glassloc_ros.geometry import look_at
 from glassloc_ros.lightfield import LightFieldCamera
 from glassloc_sim.render import render_lightfield
-from glassloc_sim.render.cli import SIZES, default_viewpoints, look_at
+from glassloc_sim.render.cli import SIZES, default_viewpoints
 from glassloc_sim.render.measure import estimate_shift
 from glassloc_sim.render.mitsuba_scene import DEFAULT_INTEGRATOR, INTEGRATORS
 from glassloc_sim.render.pictures import to_srgb8, write_pictures

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from glassloc_ros.geometry import look_at
 from glassloc_ros.lightfield import LightFieldCamera
 from glassloc_sim.render.ground_truth import gt_path_for
 from glassloc_sim.render.lightfield import render_lightfield
@@ -27,24 +28,6 @@ SIZES = {
     # Full: the Lytro-like default camera, 7x7 views of 320^2, spp 32.
     "full": (LightFieldCamera(), 32),
 }
-
-
-def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0)) -> np.ndarray:
-    """T_world_cam of an optical frame (x right, y down, z forward) at ``eye`` looking at ``target``."""
-    eye, target, up = (np.asarray(a, dtype=np.float64) for a in (eye, target, up))
-    z = target - eye
-    if np.linalg.norm(z) < 1e-9:
-        raise ValueError("eye and target coincide")
-    z /= np.linalg.norm(z)
-    x = np.cross(z, up)
-    if np.linalg.norm(x) < 1e-9:
-        raise ValueError("viewing direction is parallel to up")
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([x, y, z], axis=1)
-    T[:3, 3] = eye
-    return T
 
 
 def default_viewpoints(target: np.ndarray = (0.0, 0.0, 0.03)) -> list[np.ndarray]:
