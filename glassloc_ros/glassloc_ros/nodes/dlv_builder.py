@@ -2,8 +2,9 @@
 
 Subscribes ``light_field_topic`` (glassloc_msgs/LightField) and buffers the newest ``max_buffered`` light fields
 (one per capture_id). Service ``~/build_volume`` (glassloc_msgs/BuildVolume) fuses the request's light fields, or
-the buffered ones when the request has none, publishes the volume on ``volume_topic`` (latched) and three
-maximum-intensity projections as mono8 sensor_msgs/Image on ``<volume_topic>/mip_xy``, ``/mip_xz``, ``/mip_yz``
+the buffered ones (in stamp order) when the request has none, publishes the volume on ``volume_topic`` (latched)
+and three maximum-intensity projections as mono8 sensor_msgs/Image on ``<volume_topic>/mip_xy``, ``/mip_xz``,
+``/mip_yz``
 (PNG-ready: 0-255 scaled to the volume maximum), and horizontal slices of the volume at the world heights
 ``slice_heights_m`` on ``<volume_topic>/slice_xy_<i>`` (mono8, same scale; rows = y from the top).
 Service ``~/clear`` (std_srvs/Trigger) empties the buffer.
@@ -192,7 +193,9 @@ class DLVBuilder(Node):
                 source = "request"
             else:
                 with self._lock:
-                    fields = list(self._buffer.values())
+                    # Stamp order, not arrival order: a replayed bag may deliver out of order, and the fused
+                    # volume (float sums) and its capture_ids must not depend on that.
+                    fields = sorted(self._buffer.values(), key=lambda lf: (lf.stamp_ns, lf.capture_id))
                 source = "buffer"
             grid = self._grid()
             config = self._config()
