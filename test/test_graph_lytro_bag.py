@@ -72,7 +72,8 @@ def test_recorded_captures_replay_into_the_same_dlv(graph, tmp_path):
     graph.wait_for_subscribers("/replayed")  # the player exits after publishing: its latched copies go with it
     graph.start(
         "glassloc_ros", "bag_play", name="bag_play",
-        extra_args=[str(bag), "--wait-for-subscribers", "1"], remappings={"/light_field": "/replayed"}, oneshot=True,
+        extra_args=[str(bag), "--wait-for-subscribers", "1", "--linger", "3"], remappings={"/light_field": "/replayed"},
+        oneshot=True,
     )  # fmt: skip
     replayed = build_buffered(graph, "/dlv_replay/build_volume", 2)
 
