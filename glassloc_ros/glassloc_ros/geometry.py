@@ -21,6 +21,26 @@ def quaternion_from_matrix(R: np.ndarray) -> np.ndarray:
     return -q if q[3] < 0 else q
 
 
+def check_transform(
+    T: np.ndarray, what: str = "pose", *, error: type[ValueError] = ValueError, atol: float = 1e-6
+) -> np.ndarray:
+    """Validate a (4, 4) rigid transform (finite, proper rotation, [0 0 0 1] last row); return it as float64.
+
+    ``error`` is the ValueError subclass to raise, so each capability keeps its own typed error.
+    """
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (4, 4):
+        raise error(f"{what} must be a 4x4 matrix, got shape {T.shape}")
+    if not np.all(np.isfinite(T)):
+        raise error(f"{what} contains NaN or infinite values")
+    R = T[:3, :3]
+    if not np.allclose(R @ R.T, np.eye(3), atol=atol) or np.linalg.det(R) < 0:
+        raise error(f"{what} rotation is not a proper rotation matrix")
+    if not np.allclose(T[3], [0, 0, 0, 1]):
+        raise error(f"{what} last row must be [0, 0, 0, 1]")
+    return T
+
+
 def make_transform(R: np.ndarray | None = None, t: np.ndarray | None = None) -> np.ndarray:
     """Build a (4, 4) homogeneous transform from a rotation and a translation."""
     T = np.eye(4)

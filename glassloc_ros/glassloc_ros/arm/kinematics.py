@@ -27,6 +27,7 @@ from glassloc_ros.arm.description import (
     fetch_urdf,
     load_hand_eye,
 )
+from glassloc_ros.geometry import check_transform
 
 
 class ArmInputError(ValueError):
@@ -76,18 +77,8 @@ class Obstacle:
 
 
 def check_pose(T: np.ndarray, what: str = "pose") -> np.ndarray:
-    """Validate a (4, 4) rigid transform; return it as float64."""
-    T = np.asarray(T, dtype=np.float64)
-    if T.shape != (4, 4):
-        raise ArmInputError(f"{what} must be a 4x4 matrix, got shape {T.shape}")
-    if not np.all(np.isfinite(T)):
-        raise ArmInputError(f"{what} contains NaN or infinite values")
-    R = T[:3, :3]
-    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-        raise ArmInputError(f"{what} rotation is not a proper rotation matrix")
-    if not np.allclose(T[3], [0, 0, 0, 1]):
-        raise ArmInputError(f"{what} last row must be [0, 0, 0, 1]")
-    return T
+    """Validate a (4, 4) rigid transform; return it as float64 (ArmInputError otherwise)."""
+    return check_transform(T, what, error=ArmInputError)
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from glassloc_ros.fileio import atomic_write
+from glassloc_ros.geometry import check_transform
 from glassloc_ros.lightfield.camera import LightFieldCamera
 
 FORMAT_VERSION = 1
@@ -21,17 +22,7 @@ class LightFieldFormatError(ValueError):
 
 
 def _check_pose(T: np.ndarray, what: str = "T_world_cam") -> np.ndarray:
-    T = np.asarray(T, dtype=np.float64)
-    if T.shape != (4, 4):
-        raise LightFieldFormatError(f"{what} must be a 4x4 matrix, got shape {T.shape}")
-    if not np.all(np.isfinite(T)):
-        raise LightFieldFormatError(f"{what} contains NaN or infinite values")
-    R = T[:3, :3]
-    if not np.allclose(R @ R.T, np.eye(3), atol=1e-5) or np.linalg.det(R) < 0:
-        raise LightFieldFormatError(f"{what} rotation is not a proper rotation matrix")
-    if not np.allclose(T[3], [0, 0, 0, 1]):
-        raise LightFieldFormatError(f"{what} last row must be [0, 0, 0, 1]")
-    return T
+    return check_transform(T, what, error=LightFieldFormatError, atol=1e-5)
 
 
 @dataclass

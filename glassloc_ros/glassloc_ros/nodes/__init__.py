@@ -16,14 +16,16 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None, *, th
     subscriptions or a stop request (use a ReentrantCallbackGroup in the node for that).
     """
     rclpy.init(args=args)
-    node = make_node()
+    node = None
     executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
-    executor.add_node(node)
     try:
+        node = make_node()
+        executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         executor.shutdown()
-        node.destroy_node()
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()

@@ -19,10 +19,8 @@ import time
 from collections import OrderedDict
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
@@ -39,6 +37,7 @@ from glassloc_ros.dlv.grid import SPACINGS
 from glassloc_ros.dlv.pictures import height_slices, projections
 from glassloc_ros.lightfield import LightField
 from glassloc_ros.lightfield.lightfield import LightFieldFormatError
+from glassloc_ros.nodes import run_node
 from glassloc_ros.nodes.conversions import lightfield_from_msg, ns_to_stamp, volume_to_msg
 from glassloc_ros.nodes.lightfield_player import LIGHT_FIELD_QOS
 
@@ -251,18 +250,7 @@ class DLVBuilder(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = DLVBuilder()
-    executor = MultiThreadedExecutor(num_threads=3)
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(DLVBuilder, args, threads=3)
 
 
 if __name__ == "__main__":

@@ -14,9 +14,7 @@ import os
 import threading
 
 import numpy as np
-import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from scipy.spatial.transform import Rotation
@@ -25,6 +23,7 @@ from sensor_msgs.msg import JointState
 from glassloc_msgs.msg import LightField as LightFieldMsg
 from glassloc_msgs.srv import Capture
 from glassloc_ros.lytro import ClientConfig, LytroCapturer, LytroClient, PoseStamper
+from glassloc_ros.nodes import run_node
 from glassloc_ros.nodes.conversions import lightfield_to_msg, stamp_to_ns
 
 LIGHT_FIELD_QOS = QoSProfile(
@@ -153,19 +152,7 @@ class LytroDriver(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = LytroDriver()
-        executor = MultiThreadedExecutor(num_threads=3)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(LytroDriver, args, threads=3)
 
 
 if __name__ == "__main__":
