@@ -13,6 +13,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from glassloc_ros.geometry import check_transform
 from glassloc_ros.lightfield import LightField, LightFieldCamera
 from glassloc_sim.render.ground_truth import GroundTruth, cast_ground_truth
 from glassloc_sim.render.mitsuba_scene import (
@@ -65,12 +66,7 @@ def _check(camera: LightFieldCamera, T_world_cam: np.ndarray, spp: int) -> np.nd
         raise RenderError(f"camera must be a LightFieldCamera, got {type(camera).__name__}")
     if abs(camera.fx - camera.fy) > 1e-9 * camera.fx:
         raise RenderError(f"the renderer needs square pixels (fx == fy), got fx={camera.fx}, fy={camera.fy}")
-    T = np.asarray(T_world_cam, dtype=np.float64)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise RenderError("T_world_cam must be a finite 4x4 matrix")
-    R = T[:3, :3]
-    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-        raise RenderError("T_world_cam rotation is not a proper rotation")
+    T = check_transform(T_world_cam, "T_world_cam", error=RenderError)
     if int(spp) < 1:
         raise RenderError(f"spp must be >= 1, got {spp}")
     return T
