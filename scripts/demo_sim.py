@@ -1,0 +1,318 @@
+#!/usr/bin/env python3
+"""The simulated GlassLoc pick demo: the whole node graph as separate processes, driven like a task planner.
+
+Starts ``fetch_bridge`` (pybullet Fetch + a scene), ``lytro_emulator --scene --ros`` (Mitsuba light fields at the
+arm's camera pose), ``lytro_driver``, ``dlv_builder``, ``grasp_detector`` (shipped model) and ``arm_executor`` on a
+private loopback-only DDS domain (``glassloc_ros.testing.graph.GraphHarness``, which runs every node through
+``glassloc_ros.launcher.NodeProcess``), then: for each named viewpoint ``move_to_viewpoint`` + ``capture``;
+``build_volume``; ``detect_grasps``; ``execute_grasp`` with the best grasp (world -> base_link via the bridge's
+``base_link`` marker). Writes pictures, node logs and ``summary.json`` (each stage's success, message, seconds)
+into the output folder.
+
+Exit code: 0 when every stage ran and its service answered (even if the grasp itself failed); 1 when a stage
+could not run because an earlier one failed; 2 when a node died or a service did not answer in time; 130 on
+Ctrl-C. Every process is stopped (SIGINT, then SIGTERM/SIGKILL) in all cases.
+
+Run: ``. scripts/activate && python scripts/demo_sim.py [--out out/demo] [--scene config/scenes/scene_a.yaml]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import signal
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import yaml
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
+
+from glassloc_msgs.srv import BuildVolume, Capture, DetectGrasps, ExecuteGrasp, MoveToViewpoint
+from glassloc_ros.dlv.pictures import projections, to_u8
+from glassloc_ros.grasp.pictures import grasps_on_volume, write_png
+from glassloc_ros.grasp.volume import LikelihoodVolume
+from glassloc_ros.nodes.conversions import lightfield_from_msg, matrix_to_pose, pose_to_matrix, volume_from_msg
+from glassloc_ros.testing.graph import GraphError, GraphHarness
+
+ROOT = Path(__file__).resolve().parents[1]
+# Where config/fetch_bridge.yaml (and the emulator's default) put base_link in the scene frame: x y z yaw.
+BASE_XYZ_YAW = (0.0, -0.72, -0.73, math.pi / 2)
+
+
+def log(text: str) -> None:
+    print(f"[demo {time.strftime('%H:%M:%S')}] {text}", flush=True)
+
+
+def workspace_box(scene_file: Path, margin_m: float, height_m: float) -> tuple[list[float], list[float]]:
+    """Axis-aligned world box (metres, scene frame: table top z = 0) around the scene's object positions."""
+    spec = yaml.safe_load(scene_file.read_text())
+    xy = np.array([o["pose"]["position"][:2] for o in spec.get("objects", [])], dtype=float)
+    if xy.size == 0:
+        raise ValueError(f"{scene_file}: the scene has no objects to grasp")
+    lo, hi = xy.min(axis=0) - margin_m, xy.max(axis=0) + margin_m
+    return [float(lo[0]), float(lo[1]), -0.01], [float(hi[0]), float(hi[1]), height_m]
+
+
+def start_emulator(graph: GraphHarness, args: argparse.Namespace) -> int:
+    """Start the Lytro emulator on a free loopback port and return the port it reports."""
+    emu = graph.start(
+        "glassloc_sim", "lytro_emulator",
+        extra_args=["--port", "0", "--scene", str(args.scene), "--ros", "--grid", str(args.grid),
+                    "--width", str(args.width), "--spp", str(args.spp), "--seed", "0"],
+    )  # fmt: skip
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        m = re.search(r"LYTRO_EMULATOR_PORT=(\d+)", emu.log_text())
+        if m:
+            return int(m.group(1))
+        if not emu.alive():
+            break
+        time.sleep(0.1)
+    raise GraphError(f"lytro_emulator did not report its port\n{graph.logs()}")
+
+
+def start_graph(graph: GraphHarness, args: argparse.Namespace, ws_min: list[float], ws_max: list[float]) -> None:
+    x, y, z, yaw = BASE_XYZ_YAW
+    graph.start("glassloc_sim", "fetch_bridge", params_files=[ROOT / "config/fetch_bridge.yaml"],
+                params={"scene_file": str(args.scene), "real_time_factor": args.rtf})  # fmt: skip
+    port = start_emulator(graph, args)
+    log(f"lytro_emulator serves on 127.0.0.1:{port}")
+    graph.start(
+        "glassloc_ros", "lytro_driver", params_files=[ROOT / "config/lytro_driver.yaml"],
+        params={"host": "127.0.0.1", "port": port, "save_dir": str(args.out / "captures"),
+                "pose_source": "joint_states",
+                "T_world_base": [x, y, z, 0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]},
+    )  # fmt: skip
+    graph.start(
+        "glassloc_ros", "dlv_builder", params_files=[ROOT / "config/dlv_builder.yaml"],
+        params={"workspace_min": ws_min, "workspace_max": ws_max, "voxel_size_m": args.voxel,
+                "num_depths": args.depths, "normalisation": "ray_distribution",
+                "slice_heights_m": [0.02, 0.06, 0.10]},
+    )  # fmt: skip
+    graph.start(
+        "glassloc_ros", "grasp_detector", params_files=[ROOT / "config/grasp_detector.yaml"],
+        params={"particles": args.particles, "iterations": args.iterations, "min_score": 0.0, "max_grasps": 5,
+                "workspace_min": [ws_min[0], ws_min[1], 0.0], "workspace_max": ws_max, "table_height_m": 0.0},
+    )  # fmt: skip
+    graph.start(
+        "glassloc_ros", "arm_executor", params_files=[ROOT / "config/arm_executor.yaml"],
+        params={"object_poses_topic": "sim/object_poses", "velocity_scale": 1.0},
+    )  # fmt: skip
+    for name, srv in (
+        ("/arm_executor/move_to_viewpoint", MoveToViewpoint),
+        ("/arm_executor/execute_grasp", ExecuteGrasp),
+        ("/lytro_driver/capture", Capture),
+        ("/dlv_builder/build_volume", BuildVolume),
+        ("/grasp_detector/detect_grasps", DetectGrasps),
+    ):
+        graph.wait_for_service(name, srv, timeout=120)
+    # The emulator and the driver both need the bridge's joint states before a capture can be stamped.
+    graph.spin_until(lambda: graph.node.count_subscribers("/joint_states") >= 3, 60, "joint-state subscribers")
+    graph.wait_for_messages("/joint_states", JointState, count=1, timeout=30)
+
+
+class Stages:
+    """Runs the stages in order and records each one's outcome for summary.json."""
+
+    def __init__(self, graph: GraphHarness) -> None:
+        self.graph = graph
+        self.records: list[dict[str, Any]] = []
+
+    def call(self, stage: str, srv_type: type, service: str, request: Any, timeout: float) -> Any:
+        log(f"{stage}: calling {service} ...")
+        t0 = time.monotonic()
+        res = self.graph.call(srv_type, service, request, timeout=timeout)  # GraphError on death / no answer
+        seconds = time.monotonic() - t0
+        rec: dict[str, Any] = {"stage": stage, "answered": True, "success": bool(res.success),
+                               "message": res.message, "seconds": round(seconds, 3)}  # fmt: skip
+        if hasattr(res, "error_code"):
+            rec["error_code"] = int(res.error_code)
+        self.records.append(rec)
+        log(f"{stage}: {'ok' if res.success else 'FAILED'} in {seconds:.1f} s: {res.message}")
+        return res
+
+    def skip(self, stage: str, why: str) -> None:
+        self.records.append({"stage": stage, "answered": False, "success": False, "message": why, "seconds": 0.0})
+        log(f"{stage}: skipped: {why}")
+
+
+def error_name(srv_type: type, code: int) -> str:
+    names = [k for k in dir(srv_type.Response) if k.isupper() and getattr(srv_type.Response, k) == code]
+    return names[0] if names else str(code)
+
+
+def centre_view_png(path: Path, light_field_msg: Any) -> None:
+    lf = lightfield_from_msg(light_field_msg)
+    c = lf.views.shape[0] // 2
+    rgb = np.clip(lf.views[c, c], 0.0, 1.0)
+    img = (rgb[..., ::-1] * 255.0 + 0.5).astype(np.uint8)
+    write_png(path, cv2.resize(img, (img.shape[1] * 4, img.shape[0] * 4), interpolation=cv2.INTER_NEAREST))
+
+
+def volume_pngs(out: Path, volume: np.ndarray, T_world_grid: np.ndarray, voxel: float) -> list[Path]:
+    """MIPs and horizontal slices (4 px per voxel, one common peak) of the DLV."""
+    peak = float(volume.max()) if volume.size else 0.0
+    zoom = 4
+
+    def big(img: np.ndarray) -> np.ndarray:
+        return cv2.resize(img, (img.shape[1] * zoom, img.shape[0] * zoom), interpolation=cv2.INTER_NEAREST)
+
+    paths = [write_png(out / f"dlv_{k}.png", big(v)) for k, v in projections(volume, peak).items()]
+    for h in (0.02, 0.06, 0.10):
+        iz = round((h - T_world_grid[2, 3]) / voxel)
+        if 0 <= iz < volume.shape[2]:
+            img = to_u8(volume[:, :, iz].T[::-1], peak)
+            paths.append(write_png(out / f"dlv_slice_z{round(h * 1000):03d}mm.png", big(img)))
+    return paths
+
+
+def base_pose_from_markers(msg: MarkerArray) -> np.ndarray:
+    for m in msg.markers:
+        if m.ns == "base_link" and m.id == 0:
+            return pose_to_matrix(m.pose)
+    raise GraphError("sim/object_poses carries no base_link marker")
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    ws_min, ws_max = workspace_box(args.scene, margin_m=0.07, height_m=0.16)
+    summary: dict[str, Any] = {"scene": str(args.scene), "workspace_min": ws_min, "workspace_max": ws_max,
+                               "stages": [], "outcome": "", "exit_code": None}  # fmt: skip
+    t_start = time.monotonic()
+    code = 0
+    stages: Stages | None = None
+
+    def write_summary() -> None:
+        summary["stages"] = stages.records if stages else []
+        summary["total_seconds"] = round(time.monotonic() - t_start, 1)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+
+    try:
+        with GraphHarness(out / "logs", node_name="demo_task_planner") as graph:
+            stages = Stages(graph)
+            log(f"starting the graph on ROS_DOMAIN_ID={graph.domain_id} (logs in {out / 'logs'})")
+            t0 = time.monotonic()
+            start_graph(graph, args, ws_min, ws_max)
+            summary["startup_seconds"] = round(time.monotonic() - t0, 1)
+            log(f"graph up in {summary['startup_seconds']} s; workspace {ws_min} .. {ws_max}")
+
+            captures = []
+            for vp in args.viewpoints:
+                res = stages.call(f"move_to_viewpoint:{vp}", MoveToViewpoint, "/arm_executor/move_to_viewpoint",
+                                  MoveToViewpoint.Request(viewpoint_name=vp), timeout=180)  # fmt: skip
+                if not res.success:
+                    stages.skip(f"capture:{vp}", f"move to '{vp}' failed")
+                    continue
+                cap = stages.call(f"capture:{vp}", Capture, "/lytro_driver/capture",
+                                  Capture.Request(label=vp), timeout=300)  # fmt: skip
+                if cap.success:
+                    captures.append(cap.light_field)
+                    centre_view_png(out / f"capture_{vp}_centre.png", cap.light_field)
+
+            volume_msg = None
+            if captures:
+                res = stages.call("build_volume", BuildVolume, "/dlv_builder/build_volume",
+                                  BuildVolume.Request(light_fields=captures), timeout=600)  # fmt: skip
+                if res.success:
+                    volume_msg = res.volume
+                    vol, T_world_grid, voxel = volume_from_msg(volume_msg)
+                    volume_pngs(out, vol, T_world_grid, voxel)
+                    summary["volume_shape"] = list(vol.shape)
+            else:
+                stages.skip("build_volume", "no capture succeeded")
+
+            best = None
+            if volume_msg is not None:
+                res = stages.call("detect_grasps", DetectGrasps, "/grasp_detector/detect_grasps",
+                                  DetectGrasps.Request(volume=volume_msg, max_grasps=5), timeout=600)  # fmt: skip
+                grasps = list(res.grasps.grasps) if res.success else []
+                summary["grasps"] = [
+                    {"score": float(g.score), "width_m": float(g.width_m),
+                     "position_world": [g.pose.position.x, g.pose.position.y, g.pose.position.z]}
+                    for g in grasps
+                ]  # fmt: skip
+                if grasps:
+                    poses = np.stack([pose_to_matrix(g.pose) for g in grasps])
+                    lv = LikelihoodVolume(vol, T_world_grid, voxel, res.grasps.header.frame_id or "world")
+                    write_png(
+                        out / "grasps_top_down.png", grasps_on_volume(lv, poses, np.array([g.score for g in grasps]))
+                    )
+                    best = grasps[0]
+                    frame = res.grasps.header.frame_id or "world"
+            else:
+                stages.skip("detect_grasps", "no volume")
+
+            if best is not None:
+                G = pose_to_matrix(best.pose)
+                if frame != "base_link":  # the detector works in the world (scene) frame; the executor in base_link
+                    markers = graph.wait_for_messages("sim/object_poses", MarkerArray, count=1, timeout=30)[0]
+                    G = np.linalg.inv(base_pose_from_markers(markers)) @ G
+                req = ExecuteGrasp.Request()
+                req.grasp_frame.frame_id = "base_link"
+                req.grasp = best
+                req.grasp.pose = matrix_to_pose(G)
+                res = stages.call("execute_grasp", ExecuteGrasp, "/arm_executor/execute_grasp", req, timeout=300)
+                if res.success:
+                    summary["outcome"] = f"grasp executed: {res.message}"
+                else:
+                    summary["outcome"] = (
+                        f"execute_grasp failed: {error_name(ExecuteGrasp, res.error_code)} {res.message}"
+                    )
+            else:
+                stages.skip("execute_grasp", "no grasp to execute")
+                summary["outcome"] = "no grasp to execute"
+            code = 0 if all(r["answered"] for r in stages.records) else 1
+    except GraphError as exc:
+        code = 2
+        summary["outcome"] = f"graph error: {str(exc).splitlines()[0]}"
+        log(str(exc)[-6000:])
+    except KeyboardInterrupt:
+        code = 130
+        summary["outcome"] = "interrupted"
+    finally:
+        summary["exit_code"] = code
+        write_summary()
+    log(f"outcome: {summary['outcome']}")
+    log(f"exit code {code}; {summary['total_seconds']} s in all; summary in {out / 'summary.json'}")
+    return code
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", type=Path, default=ROOT / "out" / "demo", help="output folder (pictures, logs, summary)")
+    p.add_argument("--scene", type=Path, default=ROOT / "config" / "scenes" / "scene_a.yaml")
+    p.add_argument("--viewpoints", nargs="+", default=["left", "right"], help="names from config/viewpoints.yaml")
+    p.add_argument("--grid", type=int, default=7, help="emulated camera: views per axis")
+    p.add_argument("--width", type=int, default=64, help="emulated camera: view width (px)")
+    p.add_argument("--spp", type=int, default=4, help="Mitsuba samples per pixel")
+    p.add_argument("--voxel", type=float, default=0.004, help="DLV voxel edge (m)")
+    p.add_argument("--depths", type=int, default=32, help="DLV depth hypotheses per viewpoint")
+    p.add_argument("--particles", type=int, default=50, help="grasp search particles")
+    p.add_argument("--iterations", type=int, default=20, help="grasp search iterations")
+    p.add_argument("--rtf", type=float, default=2.0, help="simulator real-time factor")
+    args = p.parse_args(argv)
+    args.out = args.out.resolve()
+    args.scene = args.scene.resolve()
+    return args
+
+
+def _sigterm(_signum: int, _frame: Callable[..., Any] | None) -> None:
+    raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    signal.signal(signal.SIGTERM, _sigterm)  # treated like Ctrl-C: the harness stops every process
+    return run_demo(parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
