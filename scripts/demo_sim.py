@@ -45,6 +45,8 @@ from glassloc_ros.testing.graph import GraphError, GraphHarness
 ROOT = Path(__file__).resolve().parents[1]
 # Where config/fetch_bridge.yaml (and the emulator's default) put base_link in the scene frame: x y z yaw.
 BASE_XYZ_YAW = (0.0, -0.72, -0.73, math.pi / 2)
+# Executor answers that mean "rejected while planning, the arm did not move": the next ranked grasp may be tried.
+PLANNING_REJECTIONS = (ExecuteGrasp.Response.UNREACHABLE, ExecuteGrasp.Response.COLLISION)
 
 
 def log(text: str) -> None:
@@ -230,43 +232,50 @@ def run_demo(args: argparse.Namespace) -> int:
             else:
                 stages.skip("build_volume", "no capture succeeded")
 
-            best = None
+            ranked: list[Any] = []
+            frame = "world"
             if volume_msg is not None:
                 res = stages.call("detect_grasps", DetectGrasps, "/grasp_detector/detect_grasps",
                                   DetectGrasps.Request(volume=volume_msg, max_grasps=5), timeout=600)  # fmt: skip
-                grasps = list(res.grasps.grasps) if res.success else []
+                ranked = list(res.grasps.grasps) if res.success else []
+                frame = res.grasps.header.frame_id or "world"
+                summary["grasp_frame"] = frame
                 summary["grasps"] = [
                     {"score": float(g.score), "width_m": float(g.width_m),
-                     "position_world": [g.pose.position.x, g.pose.position.y, g.pose.position.z]}
-                    for g in grasps
+                     "position": [g.pose.position.x, g.pose.position.y, g.pose.position.z]}
+                    for g in ranked
                 ]  # fmt: skip
-                if grasps:
-                    poses = np.stack([pose_to_matrix(g.pose) for g in grasps])
-                    lv = LikelihoodVolume(vol, T_world_grid, voxel, res.grasps.header.frame_id or "world")
-                    write_png(
-                        out / "grasps_top_down.png", grasps_on_volume(lv, poses, np.array([g.score for g in grasps]))
-                    )
-                    best = grasps[0]
-                    frame = res.grasps.header.frame_id or "world"
+                if ranked:
+                    poses = np.stack([pose_to_matrix(g.pose) for g in ranked])
+                    lv = LikelihoodVolume(vol, T_world_grid, voxel, frame)
+                    scores = np.array([g.score for g in ranked])
+                    write_png(out / "grasps_top_down.png", grasps_on_volume(lv, poses, scores))
             else:
                 stages.skip("detect_grasps", "no volume")
 
-            if best is not None:
-                G = pose_to_matrix(best.pose)
+            if ranked:
+                T_base_frame = np.eye(4)
                 if frame != "base_link":  # the detector works in the world (scene) frame; the executor in base_link
                     markers = graph.wait_for_messages("sim/object_poses", MarkerArray, count=1, timeout=30)[0]
-                    G = np.linalg.inv(base_pose_from_markers(markers)) @ G
-                req = ExecuteGrasp.Request()
-                req.grasp_frame.frame_id = "base_link"
-                req.grasp = best
-                req.grasp.pose = matrix_to_pose(G)
-                res = stages.call("execute_grasp", ExecuteGrasp, "/arm_executor/execute_grasp", req, timeout=300)
-                if res.success:
-                    summary["outcome"] = f"grasp executed: {res.message}"
-                else:
+                    T_base_frame = np.linalg.inv(base_pose_from_markers(markers))
+                # Best grasp first; the next ranked grasp only when the executor rejected one before moving
+                # (no IK solution / in collision), as a task planner would.
+                for k, grasp in enumerate(ranked[: max(1, args.attempts)]):
+                    req = ExecuteGrasp.Request()
+                    req.grasp_frame.frame_id = "base_link"
+                    req.grasp = grasp
+                    req.grasp.pose = matrix_to_pose(T_base_frame @ pose_to_matrix(grasp.pose))
+                    stage = "execute_grasp" if k == 0 else f"execute_grasp:{k + 1}"
+                    res = stages.call(stage, ExecuteGrasp, "/arm_executor/execute_grasp", req, timeout=300)
+                    if res.success:
+                        summary["outcome"] = f"grasp executed (grasp #{k + 1}): {res.message}"
+                        break
                     summary["outcome"] = (
-                        f"execute_grasp failed: {error_name(ExecuteGrasp, res.error_code)} {res.message}"
+                        f"execute_grasp failed (grasp #{k + 1}): {error_name(ExecuteGrasp, res.error_code)} "
+                        f"{res.message}"
                     )
+                    if res.error_code not in PLANNING_REJECTIONS:
+                        break
             else:
                 stages.skip("execute_grasp", "no grasp to execute")
                 summary["outcome"] = "no grasp to execute"
@@ -298,6 +307,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--depths", type=int, default=32, help="DLV depth hypotheses per viewpoint")
     p.add_argument("--particles", type=int, default=50, help="grasp search particles")
     p.add_argument("--iterations", type=int, default=20, help="grasp search iterations")
+    p.add_argument("--attempts", type=int, default=3, help="ranked grasps to try while planning rejects them")
     p.add_argument("--rtf", type=float, default=2.0, help="simulator real-time factor")
     args = p.parse_args(argv)
     args.out = args.out.resolve()

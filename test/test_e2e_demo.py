@@ -24,10 +24,11 @@ def test_demo_runs_every_stage(tmp_path: Path, request: pytest.FixtureRequest) -
     assert proc.returncode == 0, proc.stdout[-6000:] + proc.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
     names = [s["stage"] for s in summary["stages"]]
-    assert names == [
+    assert names[:7] == [
         "move_to_viewpoint:left", "capture:left", "move_to_viewpoint:right", "capture:right",
         "build_volume", "detect_grasps", "execute_grasp",
     ]  # fmt: skip
+    assert all(n.startswith("execute_grasp:") for n in names[7:]) and len(names) <= 9, names  # retries
     assert all(s["answered"] for s in summary["stages"]), summary
     assert all(s["success"] for s in summary["stages"][:6]), summary  # only the grasp itself may fail
     assert summary["outcome"].startswith(("grasp executed", "execute_grasp failed")), summary["outcome"]
