@@ -320,7 +320,10 @@ def _sigterm(_signum: int, _frame: Callable[..., Any] | None) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    signal.signal(signal.SIGTERM, _sigterm)  # treated like Ctrl-C: the harness stops every process
+    # Ctrl-C (also when started in the background, where SIGINT may arrive ignored) and SIGTERM both raise
+    # KeyboardInterrupt, so the harness stops every process on the way out.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, _sigterm)
     return run_demo(parse_args(argv))
 
 
