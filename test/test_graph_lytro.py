@@ -36,7 +36,7 @@ def test_driver_captures_stamps_and_survives_camera_loss(graph, tmp_path):
         "glassloc_ros",
         "lytro_driver",
         params={"host": "127.0.0.1", "port": port, "save_dir": str(tmp_path), "io_timeout_s": 2.0, "retries": 1,
-                "encoding": "32FC3"},
+                "encoding": "32FC3", "pose_wait_s": 5.0},
     )  # fmt: skip
     # This process plays the arm: /joint_states at 100 Hz of a moving arm.
     pub = graph.node.create_publisher(JointState, "/joint_states", 10)
@@ -53,6 +53,10 @@ def test_driver_captures_stamps_and_survives_camera_loss(graph, tmp_path):
 
     timer = graph.node.create_timer(0.01, publish)
     graph.wait_for_service("/lytro_driver/capture", Capture, timeout=30)
+    # The driver must be receiving the arm's joint states before the trigger (discovery is asynchronous).
+    graph.spin_until(lambda: pub.get_subscription_count() >= 1, 30, "the driver's /joint_states subscription")
+    settle = time.monotonic() + 0.5
+    graph.spin_until(lambda: time.monotonic() > settle, 5, "joint states flowing")
     resp = graph.call(Capture, "/lytro_driver/capture", Capture.Request(label="left", include_raw=True), timeout=60)
     assert resp.success, resp.message + graph.logs()
     lf = lightfield_from_msg(resp.light_field)

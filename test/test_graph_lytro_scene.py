@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import cv2
 import numpy as np
 import pytest
@@ -29,7 +31,7 @@ def test_scene_capture_at_the_joint_state_pose(graph, tmp_path, request):
     x, y, z, yaw = BRIDGE_BASE_XYZ_YAW
     graph.start(
         "glassloc_ros", "lytro_driver",
-        params={"host": "127.0.0.1", "port": port, "save_dir": str(tmp_path), "encoding": "32FC3",
+        params={"host": "127.0.0.1", "port": port, "save_dir": str(tmp_path), "encoding": "32FC3", "pose_wait_s": 5.0,
                 "T_world_base": [x, y, z, 0.0, 0.0, float(np.sin(yaw / 2)), float(np.cos(yaw / 2))]},
     )  # fmt: skip
     # This process plays the Fetch bridge: the arm holds still at the 'left' viewpoint, 100 Hz joint states.
@@ -42,7 +44,10 @@ def test_scene_capture_at_the_joint_state_pose(graph, tmp_path, request):
 
     timer = graph.node.create_timer(0.01, publish)
     graph.wait_for_service("/lytro_driver/capture", Capture, timeout=30)
-    graph.spin_until(lambda: graph.node.count_subscribers("/joint_states") >= 2, 30, "emulator and driver")
+    # Matched (not just discovered) subscriptions, and a moment of joint states, before the trigger.
+    graph.spin_until(lambda: pub.get_subscription_count() >= 2, 30, "emulator and driver on /joint_states")
+    settle = time.monotonic() + 0.5
+    graph.spin_until(lambda: time.monotonic() > settle, 5, "joint states flowing")
     res = graph.call(Capture, "/lytro_driver/capture", Capture.Request(label="left"), timeout=120)
     graph.node.destroy_timer(timer)
     assert res.success, res.message + graph.logs()
