@@ -14,7 +14,7 @@ import os
 import threading
 
 import numpy as np
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from scipy.spatial.transform import Rotation
@@ -99,7 +99,9 @@ class LytroDriver(Node):
             )  # fmt: skip
             self.create_subscription(
                 JointState, g("joint_states_topic").value, self._on_joint_state, 200,
-                callback_group=ReentrantCallbackGroup(),
+                # One at a time and in order: concurrent callbacks could add samples out of order, and the
+                # buffer drops out-of-order samples, leaving gaps around the trigger time.
+                callback_group=MutuallyExclusiveCallbackGroup(),
             )  # fmt: skip
         elif source != "fixed":
             raise ValueError(f"pose_source must be 'joint_states' or 'fixed', got {source!r}")

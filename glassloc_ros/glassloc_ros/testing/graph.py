@@ -64,6 +64,8 @@ class GraphHarness:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self._node_name = node_name
         self.processes: list[NodeProcess] = []
+        self._clients: dict[tuple[type, str], Any] = {}
+        self.service_settle_s = 0.5
 
     def __enter__(self) -> GraphHarness:
         self._lease = DomainLease()
@@ -146,9 +148,22 @@ class GraphHarness:
 
     # ------------------------------------------------------------------------------------------ services
     def wait_for_service(self, name: str, srv_type: type, timeout: float = 30.0) -> Any:
-        """Wait until service ``name`` is served; returns the client."""
-        client = self.node.create_client(srv_type, name)
+        """Wait until service ``name`` is served; returns the (cached) client.
+
+        A new client is ready as soon as the server's request reader is matched, but the server's reply writer
+        may not have matched this client's reply reader yet, and Fast DDS then drops the first response. So a new
+        client waits a short settling time after it first sees the service.
+        """
+        key = (srv_type, name)
+        client = self._clients.get(key)
+        if client is None:
+            client = self.node.create_client(srv_type, name)
+        if client.service_is_ready() and key in self._clients:
+            return client
         self.spin_until(client.service_is_ready, timeout, f"service {name}")
+        settle = time.monotonic() + self.service_settle_s
+        self.spin_until(lambda: time.monotonic() > settle, timeout, f"service {name} to settle")
+        self._clients[key] = client
         return client
 
     def call(self, srv_type: type, name: str, request: Any, timeout: float = 60.0) -> Any:
