@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import threading
 import time
 from pathlib import Path
 
@@ -36,14 +37,15 @@ def test_driver_captures_stamps_and_survives_camera_loss(graph, tmp_path):
         "glassloc_ros",
         "lytro_driver",
         params={"host": "127.0.0.1", "port": port, "save_dir": str(tmp_path), "io_timeout_s": 2.0, "retries": 1,
-                "encoding": "32FC3", "pose_wait_s": 5.0},
+                "encoding": "32FC3", "pose_wait_s": 5.0, "max_joint_gap_s": 0.5},
     )  # fmt: skip
-    # This process plays the arm: /joint_states at 100 Hz of a moving arm.
-    pub = graph.node.create_publisher(JointState, "/joint_states", 10)
+    # This process plays the arm: /joint_states at 100 Hz of a moving arm, from a thread of its own so the
+    # stream does not depend on how often the test's executor spins.
+    pub = graph.node.create_publisher(JointState, "/joint_states", 200)
     names = list(ARM_JOINTS)
 
     def q_at(t: float) -> list[float]:
-        return [0.3 + 0.2 * np.sin(0.5 * t + k) if n != "torso_lift_joint" else 0.1 for k, n in enumerate(names)]
+        return [0.3 + 0.2 * np.sin(0.25 * t + k) if n != "torso_lift_joint" else 0.1 for k, n in enumerate(names)]
 
     def publish() -> None:
         now = graph.node.get_clock().now().nanoseconds
@@ -51,7 +53,14 @@ def test_driver_captures_stamps_and_survives_camera_loss(graph, tmp_path):
         msg.header.stamp = ns_to_stamp(now)
         pub.publish(msg)
 
-    timer = graph.node.create_timer(0.01, publish)
+    stop = threading.Event()
+
+    def stream() -> None:
+        while not stop.wait(0.01):
+            publish()
+
+    streamer = threading.Thread(target=stream, daemon=True)
+    streamer.start()
     graph.wait_for_service("/lytro_driver/capture", Capture, timeout=30)
     # The driver must be receiving the arm's joint states before the trigger (discovery is asynchronous).
     graph.spin_until(lambda: pub.get_subscription_count() >= 1, 30, "the driver's /joint_states subscription")
@@ -74,4 +83,5 @@ def test_driver_captures_stamps_and_survives_camera_loss(graph, tmp_path):
     for _ in range(2):
         bad = graph.call(Capture, "/lytro_driver/capture", Capture.Request(), timeout=60)
         assert not bad.success and "camera unreachable" in bad.message, bad.message
-    graph.node.destroy_timer(timer)
+    stop.set()
+    streamer.join(timeout=2)
