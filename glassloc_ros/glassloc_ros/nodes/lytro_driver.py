@@ -98,7 +98,9 @@ class LytroDriver(Node):
                 max_gap_ns=int(g("max_joint_gap_s").value * 1e9),
             )  # fmt: skip
             self.create_subscription(
-                JointState, g("joint_states_topic").value, self._on_joint_state, 200,
+                # Deep queue: while calibration or decoding holds the interpreter for seconds, the joint states
+                # around the trigger wait here instead of being dropped (2000 = 20 s at 100 Hz).
+                JointState, g("joint_states_topic").value, self._on_joint_state, 2000,
                 # One at a time and in order: concurrent callbacks could add samples out of order, and the
                 # buffer drops out-of-order samples, leaving gaps around the trigger time.
                 callback_group=MutuallyExclusiveCallbackGroup(),
