@@ -31,8 +31,8 @@ def start_emulator(graph, *extra: str):
     raise AssertionError(f"emulator did not report its port:\n{graph.logs()}")
 
 
-# Known flaky in full-suite runs on a fresh machine (1 in 3 runs): the driver sometimes sees no joint state after
-# the trigger while it calibrates and decodes; not yet explained (see the issue note). Rerun up to five times.
+# Known flaky in full-suite runs on a fresh machine (most runs need a rerun): the driver sometimes sees no joint
+# state after the trigger while it calibrates and decodes; not yet explained (see the issue note). Up to 5 reruns.
 @pytest.mark.flaky(reruns=5, reruns_delay=2)
 def test_driver_captures_stamps_and_survives_camera_loss(graph, tmp_path):
     emu, port = start_emulator(graph)
