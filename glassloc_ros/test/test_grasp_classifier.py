@@ -27,14 +27,7 @@ from glassloc_ros.grasp.synthetic import make_scene, make_training_set, side_gra
 TINY = FeatureConfig(size_m=(0.10, 0.06, 0.10), points=(16, 10, 16), image_size=24)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """One torch thread: on the shared 2-core machine two OpenMP threads spin against other jobs (measured
-    about 4x more CPU time for the same training); restored afterwards."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_lenet_has_about_0_9m_parameters_at_paper_size():

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-import torch
 from scipy.spatial.transform import Rotation
 
 from glassloc_ros.grasp import FeatureConfig, FeatureExtractor, GraspInputError, LikelihoodVolume
@@ -12,14 +11,7 @@ from glassloc_ros.grasp.synthetic import make_scene
 SMALL = FeatureConfig(size_m=(0.10, 0.06, 0.10), points=(20, 12, 20), image_size=24)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """One torch thread: on the shared 2-core machine two OpenMP threads spin against other jobs (measured
-    about 4x more CPU time for the same training); restored afterwards."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def random_poses(rng, n, lo, hi):

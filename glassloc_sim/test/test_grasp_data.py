@@ -4,7 +4,6 @@ import json
 
 import numpy as np
 import pytest
-import torch
 
 from glassloc_ros.grasp import FeatureConfig, FeatureExtractor, LikelihoodVolume
 from glassloc_ros.grasp.labels import LabelConfig, label_grasps
@@ -16,14 +15,7 @@ TINY = FeatureConfig(size_m=(0.10, 0.06, 0.10), points=(16, 10, 16), image_size=
 CAMERA = LightFieldCamera(width=32, height=32, fx=44.0, fy=44.0, cx=15.5, cy=15.5, grid=3)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """One torch thread: on the shared 2-core machine two OpenMP threads spin against other jobs (measured
-    about 4x more CPU time for the same training); restored afterwards."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

@@ -22,6 +22,18 @@ def _private_ros_domain() -> Iterator[int]:
     lease.release()
 
 
+@pytest.fixture(scope="module")
+def one_torch_thread() -> Iterator[None]:
+    """One torch thread for a test module: on the shared 2-core machine two OpenMP threads spin against other
+    jobs (measured about 4x more CPU time for the same training); restored afterwards."""
+    import torch  # only the modules that ask for it pay for the import
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @pytest.fixture
 def ros_context() -> Iterator[Context]:
     """An initialised rclpy Context of its own for in-process node tests (tier b)."""
