@@ -33,7 +33,7 @@ def start_emulator(graph, *extra: str):
 
 # Known flaky in full-suite runs on a fresh machine (most runs need a rerun): the driver sometimes sees no joint
 # state after the trigger while it calibrates and decodes; not yet explained (see the issue note). Up to 5 reruns.
-@pytest.mark.flaky(reruns=5, reruns_delay=2)
+@pytest.mark.flaky(reruns=0, reruns_delay=2)
 def test_driver_captures_stamps_and_survives_camera_loss(graph, tmp_path):
     emu, port = start_emulator(graph)
     graph.start(
@@ -58,9 +58,12 @@ def test_driver_captures_stamps_and_survives_camera_loss(graph, tmp_path):
 
     stop = threading.Event()
 
+    sent: list[float] = []
+
     def stream() -> None:
         while not stop.wait(0.01):
             publish()
+            sent.append(time.monotonic())
 
     streamer = threading.Thread(target=stream, daemon=True)
     streamer.start()
@@ -70,7 +73,9 @@ def test_driver_captures_stamps_and_survives_camera_loss(graph, tmp_path):
     settle = time.monotonic() + 0.5
     graph.spin_until(lambda: time.monotonic() > settle, 5, "joint states flowing")
     resp = graph.call(Capture, "/lytro_driver/capture", Capture.Request(label="left", include_raw=True), timeout=60)
-    assert resp.success, resp.message + graph.logs()
+    gaps = np.diff(sent) if len(sent) > 1 else np.zeros(1)
+    diag = f"\nstreamer: {len(sent)} sent, largest gap {gaps.max():.3f} s; threads {threading.enumerate()}\n"
+    assert resp.success, resp.message + diag + graph.logs()
     lf = lightfield_from_msg(resp.light_field)
     assert lf.views.shape == (7, 7, 32, 32, 3)
     assert Path(resp.lfp_path).is_file() and Path(resp.lfp_path).read_bytes() == bytes(resp.light_field.lfp_data)

@@ -79,6 +79,20 @@ class JointStateBuffer:
         with self._lock:
             return self._t[-1] if self._t else None
 
+    def describe_around(self, stamp_ns: int) -> str:
+        """What the buffer holds relative to ``stamp_ns``: for failure reasons a person can act on."""
+        with self._lock:
+            if not self._t:
+                return "buffer empty"
+            ts = list(self._t)
+        k = bisect.bisect_left(ts, stamp_ns)
+        parts = [f"{len(ts)} samples from {(ts[0] - stamp_ns) * 1e-9:+.3f} s to {(ts[-1] - stamp_ns) * 1e-9:+.3f} s"]
+        if 0 < k < len(ts):
+            parts.append(f"bracketing gap {(ts[k] - ts[k - 1]) * 1e-9:.3f} s")
+        if len(ts) > 1:
+            parts.append(f"largest gap {max(np.diff(ts)) * 1e-9:.3f} s")
+        return ", ".join(parts) + " relative to the trigger"
+
     def interpolate(self, stamp_ns: int, *, max_gap_ns: int) -> tuple[PoseStatus, dict[str, float] | None]:
         with self._lock:
             if not self._t:
@@ -138,7 +152,8 @@ class PoseStamper:
     def pose_at(self, stamp_ns: int) -> PoseResult:
         status, q = self.buffer.interpolate(stamp_ns, max_gap_ns=self.max_gap_ns)
         if status is not PoseStatus.OK:
-            return PoseResult(status, reason=f"{status.value} (trigger at {stamp_ns} ns)")
+            detail = self.buffer.describe_around(stamp_ns)
+            return PoseResult(status, reason=f"{status.value} (trigger at {stamp_ns} ns; {detail})")
         assert q is not None
         missing = [n for n in self.joint_names if n not in q]
         if missing:
