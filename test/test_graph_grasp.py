@@ -22,7 +22,7 @@ TINY = FeatureConfig(size_m=(0.10, 0.06, 0.10), points=(16, 10, 16), image_size=
 
 def test_detector_serves_grasps_and_reports_bad_input(graph, tmp_path):
     model = GraspClassifier(TINY).save(tmp_path / "tiny")
-    graph.start(
+    detector = graph.start(
         "glassloc_ros",
         "grasp_detector",
         params={
@@ -76,11 +76,10 @@ def test_detector_serves_grasps_and_reports_bad_input(graph, tmp_path):
     pub = graph.node.create_publisher(type(vol_msg), "/depth_likelihood_volume", VOLUME_QOS)
     pub.publish(vol_msg)
     graph.wait_for_subscribers("/depth_likelihood_volume")
-    latest = None
-    for _ in range(40):
-        latest = graph.call(DetectGrasps, name, DetectGrasps.Request(max_grasps=2), timeout=120)
-        if latest.success:
-            break
+    # Transient-local delivery happens when the endpoints match, asynchronously: wait for the node to say it has
+    # the volume (a burst of immediate calls once answered "none received" 40 times within 3 ms).
+    graph.spin_until(lambda: "received a" in detector.log_text(), 30, "the detector receiving the volume")
+    latest = graph.call(DetectGrasps, name, DetectGrasps.Request(max_grasps=2), timeout=120)
     assert latest.success, latest.message
     assert len(latest.grasps.grasps) <= 2
     assert graph.processes[0].alive()
