@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from glassloc_ros.dlv import shift
+from glassloc_ros.dlv import chebyshev, kernels, shift
 from glassloc_ros.dlv.grid import DepthHypotheses
 from glassloc_ros.lightfield import LightField
 
@@ -44,12 +44,18 @@ class CostVolume:
         ``sum_{a != centre} T_{a,d_k}(u, v)^2`` (kept for reflection suppression, eq. 4).
     num_subapertures : int
         Number of sub-apertures summed (N(A) - 1).
+    shift_nodes : (A,) int or None
+        Exact phase shifts computed per sub-aperture (K for the exact method; None for integer shifts).
+    shift_error_bound : float
+        Bound on |shifted pixel - exact phase shift| of the chebyshev method (0 when exact).
     """
 
     hypotheses: DepthHypotheses
     S: torch.Tensor
     Q: torch.Tensor | None
     num_subapertures: int
+    shift_nodes: np.ndarray | None = None
+    shift_error_bound: float = 0.0
 
     def normalised(self, mode: str = "eq3") -> torch.Tensor:
         """Likelihood along each pixel's ray, (K, H, W) float32 >= 0; see :func:`normalise`."""
@@ -110,6 +116,10 @@ def _integer_shift(padded: torch.Tensor, sx: torch.Tensor, sy: torch.Tensor, rin
     return out
 
 
+SHIFT_METHODS = ("chebyshev", "exact")
+KERNELS = ("auto", "numba", "torch")
+
+
 def ray_difference_volume(
     lf: LightField,
     hypotheses: DepthHypotheses,
@@ -121,6 +131,9 @@ def ray_difference_volume(
     memory_budget_bytes: int = 512 * 2**20,
     progress: Callable[[str], None] | None = None,
     integer_shifts: bool = False,
+    shift_method: str = "chebyshev",
+    shift_tolerance: float = 1e-6,
+    kernel: str = "auto",
 ) -> CostVolume:
     """Summed ray differences of one light field over its centre-view pixels and ``hypotheses``.
 
@@ -139,22 +152,50 @@ def ray_difference_volume(
     keep_squares : bool
         Also accumulate ``Q = sum_a T^2`` (needed by reflection suppression).
     memory_budget_bytes : int
-        Bound on the working memory of one depth chunk; depths are processed in chunks that fit.
+        Bound on the working memory of one depth chunk (exact) or one group of views' node images (chebyshev).
     progress : callable, optional
-        Receives a short text line every ~10 % of the depths.
+        Receives a short text line every ~10 % of the work.
     integer_shifts : bool
         Round every correspondence to whole pixels and shift by slicing instead of the frequency-domain phase
         shift: the crude plane sweep that the issue compares against (a baseline, not the method).
+    shift_method : {"chebyshev", "exact"}
+        "exact": one phase shift (inverse FFT) per (depth, view, channel). "chebyshev" (default): exact phase
+        shifts at a few Chebyshev nodes of each view's shift segment, interpolated to every depth; the number of
+        nodes per view is the smallest whose error bound (:mod:`glassloc_ros.dlv.chebyshev`) is at most
+        ``shift_tolerance``; a view that would need as many nodes as depths is shifted exactly.
+    shift_tolerance : float
+        Bound on |interpolated - exact| shifted pixel value (image units, [0, 1] images), chebyshev only.
+    kernel : {"auto", "numba", "torch"}
+        Ray-difference arithmetic: the fused numba kernel (CPU only), or torch (any device). "auto": numba on CPU
+        when it imports, torch otherwise.
 
     Returns
     -------
     CostVolume
+        With ``shift_nodes`` (nodes per sub-aperture) and ``shift_error_bound`` (max bound, 0 for exact).
+
+    Raises
+    ------
+    ValueError
+        Bad option (weight, pad, method, tolerance, kernel; numba requested where it cannot run).
     """
     if not 0.0 <= gradient_weight <= 1.0:
         raise ValueError(f"gradient_weight must be in [0, 1], got {gradient_weight}")
     if pad < 1:
         raise ValueError(f"pad must be >= 1, got {pad}")
+    if shift_method not in SHIFT_METHODS:
+        raise ValueError(f"shift_method must be one of {SHIFT_METHODS}, got {shift_method!r}")
+    if not (np.isfinite(shift_tolerance) and shift_tolerance > 0):
+        raise ValueError(f"shift_tolerance must be finite and > 0, got {shift_tolerance}")
+    if kernel not in KERNELS:
+        raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
     dev = torch.device(device)
+    if kernel == "numba" and (dev.type != "cpu" or not kernels.available()):
+        raise ValueError(
+            f"kernel 'numba' needs device 'cpu' and numba installed (device {dev}, numba "
+            f"{'available' if kernels.available() else 'missing'})"
+        )
+    use_numba = kernel != "torch" and dev.type == "cpu" and kernels.available() and not integer_shifts
     cam = lf.camera
     g, c, H, W = cam.grid, cam.centre, cam.height, cam.width
     views = torch.as_tensor(lf.views, device=dev).permute(0, 1, 4, 2, 3)  # (g, g, 3, H, W)
@@ -162,54 +203,214 @@ def ray_difference_volume(
     keep = [i for i in range(g * g) if i != c * g + c]
     subs = views.reshape(g * g, 3, H, W)[keep]  # (A, 3, H, W)
     A = len(keep)
-    dt = torch.as_tensor(offsets[keep, 0], device=dev, dtype=torch.float64)
-    ds = torch.as_tensor(offsets[keep, 1], device=dev, dtype=torch.float64)
+    dt_np, ds_np = offsets[keep, 0], offsets[keep, 1]
 
     padded, top, left = shift.pad_images(subs, pad)
     Hp, Wp = padded.shape[-2:]
-    if integer_shifts:
-        X = None
-        if disparity_range_px(lf, hypotheses) + 0.5 > pad - 1:
-            raise ValueError(f"pad {pad} px is smaller than the largest integer shift plus the gradient ring")
-    else:
-        X = shift.spectra(padded)  # (A, 3, Hp, Wr) complex64
-        del padded
     centre_p, _, _ = shift.pad_images(views[c, c], pad)
     ring = (slice(top - 1, top + H + 1), slice(left - 1, left + W + 1))
-    centre_ring = centre_p[..., ring[0], ring[1]]  # (3, H+2, W+2)
-
-    dx_step, dy_step = cam.disparity_per_step(hypotheses.depths)
-    dx_step = torch.as_tensor(dx_step, device=dev)
-    dy_step = torch.as_tensor(dy_step, device=dev)
+    centre_ring = centre_p[..., ring[0], ring[1]].contiguous()  # (3, H+2, W+2)
+    dx_step, dy_step = cam.disparity_per_step(hypotheses.depths)  # (K,) pixels per view step
 
     K = hypotheses.count
-    S = torch.empty((K, H, W), dtype=torch.float32, device=dev)
-    Q = torch.empty((K, H, W), dtype=torch.float32, device=dev) if keep_squares else None
-    per_depth = A * 3 * Hp * Wp * 4 * 4  # spectrum product, real images and the difference, bytes
-    chunk = int(max(1, min(K, memory_budget_bytes // per_depth)))
+    S = torch.zeros((K, H, W), dtype=torch.float32, device=dev)
+    Q = torch.zeros((K, H, W), dtype=torch.float32, device=dev) if keep_squares else None
     w_col, w_grad = (1.0 - gradient_weight) / 3.0, gradient_weight / 2.0
-    next_report = 0.0
-    for k0 in range(0, K, chunk):
-        k1 = min(K, k0 + chunk)
-        sx = dt[None, :] * dx_step[k0:k1, None]  # (kc, A) pixels
-        sy = ds[None, :] * dy_step[k0:k1, None]
-        if integer_shifts:
-            shifted = _integer_shift(padded, sx.round().long(), sy.round().long(), ring)
+    ctx = _Context(S, Q, centre_ring, gradient_weight, w_col, w_grad, use_numba, progress)
+    if integer_shifts:
+        if disparity_range_px(lf, hypotheses) + 0.5 > pad - 1:
+            raise ValueError(f"pad {pad} px is smaller than the largest integer shift plus the gradient ring")
+        sx = np.rint(dt_np[None, :] * dx_step[:, None]).astype(np.int64)  # (K, A)
+        sy = np.rint(ds_np[None, :] * dy_step[:, None]).astype(np.int64)
+        chunk = _depth_chunk(K, A, Hp, Wp, memory_budget_bytes)
+        for k0 in range(0, K, chunk):
+            k1 = min(K, k0 + chunk)
+            ctx.torch_add(k0, _integer_shift(padded, torch.as_tensor(sx[k0:k1]), torch.as_tensor(sy[k0:k1]), ring))
+            ctx.report(k1 / K, f"ray differences: {k1}/{K} depths")
+        return CostVolume(hypotheses, S, Q, A)
+    X = shift.spectra(padded)  # (A, 3, Hp, Wr) complex64
+    del padded
+    if shift_method == "exact":
+        sx = dt_np[None, :] * dx_step[:, None]  # (K, A) pixels
+        sy = ds_np[None, :] * dy_step[:, None]
+        chunk = _depth_chunk(K, A, Hp, Wp, memory_budget_bytes)
+        for k0 in range(0, K, chunk):
+            k1 = min(K, k0 + chunk)
+            shifted = _shifted_ring(X, sx[k0:k1], sy[k0:k1], ring, (Hp, Wp))  # (kc, A, 3, H+2, W+2)
+            if use_numba:
+                kc = k1 - k0
+                nodes = shifted.transpose(0, 1).contiguous().reshape(A * kc, 3, H + 2, W + 2)
+                eye = np.broadcast_to(np.eye(kc, dtype=np.float32), (A, kc, kc)).copy()
+                ctx.numba_add(k0, k1, nodes, np.arange(A) * kc, np.full(A, kc), eye)
+            else:
+                ctx.torch_add(k0, shifted)
+            del shifted
+            ctx.report(k1 / K, f"ray differences: {k1}/{K} depths")
+        return CostVolume(hypotheses, S, Q, A, shift_nodes=np.full(A, K), shift_error_bound=0.0)
+    return _chebyshev_volume(
+        ctx, X, hypotheses, dt_np, ds_np, dx_step, dy_step, ring, (Hp, Wp), shift_tolerance, memory_budget_bytes
+    )
+
+
+@dataclass
+class _Context:
+    """Accumulators and options shared by the shift methods of :func:`ray_difference_volume`."""
+
+    S: torch.Tensor
+    Q: torch.Tensor | None
+    centre_ring: torch.Tensor
+    gradient_weight: float
+    w_col: float
+    w_grad: float
+    use_numba: bool
+    progress: Callable[[str], None] | None
+    next_report: float = 0.0
+
+    def torch_add(self, k0: int, shifted: torch.Tensor) -> None:
+        """Add the ray differences of (kc, A, 3, H+2, W+2) shifted ring images to depths k0.. (torch path)."""
+        k1 = k0 + shifted.shape[0]
+        T = _ray_difference(shifted, self.centre_ring, self.w_col, self.w_grad)  # (kc, A, H, W)
+        self.S[k0:k1] += T.sum(dim=1)
+        if self.Q is not None:
+            self.Q[k0:k1] += T.square_().sum(dim=1)
+
+    def numba_add(self, k0: int, k1: int, nodes: torch.Tensor, start, count, weights: np.ndarray) -> None:
+        """Add the ray differences of interpolated node images to depths k0..k1 (fused numba kernel)."""
+        kernels.accumulate_ray_differences(
+            nodes.numpy(),
+            np.asarray(start, dtype=np.int64),
+            np.asarray(count, dtype=np.int64),
+            np.ascontiguousarray(weights, dtype=np.float32),
+            self.centre_ring.numpy(),
+            self.gradient_weight,
+            self.S.numpy()[k0:k1],
+            None if self.Q is None else self.Q.numpy()[k0:k1],
+        )
+
+    def report(self, fraction: float, text: str) -> None:
+        if self.progress is not None and fraction >= self.next_report:
+            self.progress(text)
+            self.next_report = fraction + 0.1
+
+
+def _depth_chunk(K: int, A: int, Hp: int, Wp: int, budget: int) -> int:
+    per_depth = A * 3 * Hp * Wp * 4 * 4  # spectrum product, real images and the difference, bytes
+    return int(max(1, min(K, budget // per_depth)))
+
+
+def _shifted_ring(
+    X: torch.Tensor, sx: np.ndarray, sy: np.ndarray, ring: tuple[slice, slice], size: tuple[int, int]
+) -> torch.Tensor:
+    """Exact phase shifts of the (A, 3, Hp, Wr) spectra by (m, A) shifts, cropped: (m, A, 3, H+2, W+2)."""
+    dev = X.device
+    ey, ex = shift.phase_ramps(torch.as_tensor(sx, device=dev), torch.as_tensor(sy, device=dev), *size)
+    Y = X[None] * (ey * ex)[:, :, None]  # (m, A, 3, Hp, Wr)
+    return shift.irfft2(Y, size)[..., ring[0], ring[1]]
+
+
+def _chebyshev_volume(
+    ctx: _Context,
+    X: torch.Tensor,
+    hypotheses: DepthHypotheses,
+    dt: np.ndarray,
+    ds: np.ndarray,
+    dx_step: np.ndarray,
+    dy_step: np.ndarray,
+    ring: tuple[slice, slice],
+    size: tuple[int, int],
+    tolerance: float,
+    budget: int,
+) -> CostVolume:
+    """The chebyshev shift method of :func:`ray_difference_volume` (see there and :mod:`.chebyshev`)."""
+    K, A = hypotheses.count, len(dt)
+    Hr, Wr = ring[0].stop - ring[0].start, ring[1].stop - ring[1].start
+    # Shifts are dt * Dx(d), ds * Dy(d) with Dy affine in Dx (the camera model: Dy = fy/fx Dx): one scalar tau.
+    p = dx_step if np.ptp(dx_step) > 0 else dy_step
+    lo, hi = float(p.min()), float(p.max())
+    tau = (2.0 * p - (hi + lo)) / (hi - lo) if hi > lo else np.zeros(K)
+    basis = np.stack([np.ones(K), tau], axis=1)
+    fx_, *_ = np.linalg.lstsq(basis, dx_step, rcond=None)
+    fy_, *_ = np.linalg.lstsq(basis, dy_step, rcond=None)
+    scale = 1e-9 * (1.0 + np.abs(dx_step).max() + np.abs(dy_step).max())
+    if np.abs(basis @ fx_ - dx_step).max() > scale or np.abs(basis @ fy_ - dy_step).max() > scale:
+        raise ValueError("chebyshev shifts need Dx, Dy affine in one parameter; use shift_method='exact'")
+    mag = X.abs().cpu().numpy()  # (A, 3, Hp, Wr)
+    counts, node_tau, bounds = np.zeros(A, dtype=np.int64), [], np.zeros(A)
+    for a in range(A):
+        r = (float(dt[a] * fx_[1]), float(ds[a] * fy_[1]))
+        n, bounds[a] = chebyshev.nodes_for_tolerance(mag[a], r, tolerance, full_size=size, max_nodes=K - 1)
+        if n >= K:  # no saving: shift exactly at the hypotheses themselves (one-hot weights)
+            n, bounds[a] = K, 0.0
+            node_tau.append(tau.copy())
         else:
-            ey, ex = shift.phase_ramps(sx, sy, Hp, Wp)  # (kc, A, Hp, 1), (kc, A, 1, Wr)
-            Y = X[None] * (ey * ex)[:, :, None]  # (kc, A, 3, Hp, Wr)
-            shifted = shift.irfft2(Y, (Hp, Wp))[..., ring[0], ring[1]]  # (kc, A, 3, H+2, W+2)
-            del Y
-        T = _ray_difference(shifted, centre_ring, w_col, w_grad)  # (kc, A, H, W)
-        del shifted
-        S[k0:k1] = T.sum(dim=1)
-        if Q is not None:
-            Q[k0:k1] = T.square_().sum(dim=1)
-        del T
-        if progress is not None and k1 / K >= next_report:
-            progress(f"ray differences: {k1}/{K} depths")
-            next_report = k1 / K + 0.1
-    return CostVolume(hypotheses, S, Q, A)
+            node_tau.append(chebyshev.lobatto_nodes(n))
+        counts[a] = n
+    del mag
+    nmax = int(counts.max())
+    weights = np.zeros((A, K, nmax), dtype=np.float32)
+    for a in range(A):
+        weights[a, :, : counts[a]] = chebyshev.lagrange_weights(node_tau[a], tau)
+    per_node = 3 * Hr * Wr * 4
+    groups, cur, used = [], [], 0
+    for a in range(A):  # groups of views whose node images fit the budget
+        if cur and used + counts[a] * per_node > budget:
+            groups.append(cur)
+            cur, used = [], 0
+        cur.append(a)
+        used += int(counts[a]) * per_node
+    groups.append(cur)
+    done = 0
+    for members in groups:
+        nodes = _node_images(X, members, counts, node_tau, fx_, fy_, dt, ds, ring, size)
+        start = np.concatenate([[0], np.cumsum(counts[members])[:-1]])
+        if ctx.use_numba:
+            ctx.numba_add(0, K, nodes, start, counts[members], weights[members])
+        else:
+            kc = _depth_chunk(K, len(members), *size, budget)
+            w = torch.as_tensor(weights[members], device=X.device)
+            for k0 in range(0, K, kc):
+                k1 = min(K, k0 + kc)
+                shifted = torch.empty((k1 - k0, len(members), 3, Hr, Wr), dtype=torch.float32, device=X.device)
+                for m, a in enumerate(members):
+                    n = int(counts[a])
+                    block = nodes[start[m] : start[m] + n].reshape(n, -1)
+                    shifted[:, m] = (w[m, k0:k1, :n] @ block).reshape(k1 - k0, 3, Hr, Wr)
+                ctx.torch_add(k0, shifted)
+                del shifted
+        done += len(members)
+        ctx.report(done / A, f"ray differences: {done}/{A} sub-apertures ({int(counts[members].sum())} nodes)")
+    return CostVolume(hypotheses, ctx.S, ctx.Q, A, shift_nodes=counts, shift_error_bound=float(bounds.max(initial=0.0)))
+
+
+def _node_images(
+    X: torch.Tensor,
+    members: list[int],
+    counts: np.ndarray,
+    node_tau: list[np.ndarray],
+    fx_: np.ndarray,
+    fy_: np.ndarray,
+    dt: np.ndarray,
+    ds: np.ndarray,
+    ring: tuple[slice, slice],
+    size: tuple[int, int],
+    batch: int = 32,
+) -> torch.Tensor:
+    """Exact phase-shifted ring images at each member view's nodes: (sum of counts, 3, H+2, W+2) float32."""
+    Hr, Wr = ring[0].stop - ring[0].start, ring[1].stop - ring[1].start
+    dev = X.device
+    out = torch.empty((int(counts[members].sum()), 3, Hr, Wr), dtype=torch.float32, device=dev)
+    i = 0
+    for a in members:
+        t = node_tau[a]
+        for j0 in range(0, len(t), batch):  # one view's spectra times a batch of its node ramps: no gather copy
+            tj = t[j0 : j0 + batch]
+            sx = torch.as_tensor(dt[a] * (fx_[0] + fx_[1] * tj), device=dev)
+            sy = torch.as_tensor(ds[a] * (fy_[0] + fy_[1] * tj), device=dev)
+            ey, ex = shift.phase_ramps(sx, sy, *size)
+            Y = X[a][None] * (ey * ex)[:, None]  # (b, 3, Hp, Wr)
+            out[i : i + len(tj)] = shift.irfft2(Y, size)[..., ring[0], ring[1]]
+            i += len(tj)
+    return out
 
 
 def disparity_range_px(lf: LightField, hypotheses: DepthHypotheses) -> float:
