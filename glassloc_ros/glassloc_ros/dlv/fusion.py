@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from glassloc_ros.dlv import kernels
 from glassloc_ros.dlv.grid import DepthHypotheses, WorkspaceGrid
 from glassloc_ros.lightfield import LightFieldCamera
 
@@ -100,6 +101,7 @@ def fuse(
     voxel_chunk: int = 2_000_000,
     progress: Callable[[str], None] | None = None,
     mode: str = "sum",
+    kernel: str = "auto",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Eq. 1 over every voxel of ``grid``.
 
@@ -114,6 +116,11 @@ def fuse(
         Voxels processed at once (bounds working memory to about 60 bytes per voxel).
     mode : {"sum", "mean"}
         "sum" is eq. 1; "mean" divides by the number of viewpoints that see the voxel (not the paper; an option).
+    kernel : {"auto", "numba", "torch"}
+        "numba" (CPU volumes): one fused pass per viewpoint (projection in float64 from the voxel index, frustum
+        test, trilinear sample) with no point/index temporaries; "torch": slabs of world points through
+        ``grid_sample`` (any device). "auto": numba on CPU when it imports. The two agree to float32 rounding
+        (a voxel exactly on a frustum boundary may fall on the other side of it).
 
     Returns
     -------
@@ -126,10 +133,33 @@ def fuse(
         raise ValueError(f"mode must be one of {FUSIONS}, got {mode!r}")
     if len(normalised) != len(views) or not views:
         raise ValueError("need one normalised volume per viewpoint, at least one")
+    if kernel not in ("auto", "numba", "torch"):
+        raise ValueError(f"kernel must be 'auto', 'numba' or 'torch', got {kernel!r}")
     device = normalised[0].device
+    cpu = all(F.device.type == "cpu" for F in normalised)
+    if kernel == "numba" and not (cpu and kernels.available()):
+        raise ValueError("kernel 'numba' needs CPU volumes and numba installed")
     nx, ny, nz = grid.shape
     out = np.zeros(grid.shape, dtype=np.float32)
     seen = np.zeros(grid.shape, dtype=np.uint8)
+    if kernel != "torch" and cpu and kernels.available():
+        for F, view in zip(normalised, views, strict=True):
+            cam = view.camera
+            kernels.fuse_view(
+                F.contiguous().numpy(),
+                kernels.index_to_camera(grid.T_world_grid, grid.voxel_size_m, view.T_world_cam),
+                0,
+                grid.shape,
+                (cam.fx, cam.fy, cam.cx, cam.cy),
+                view.hypotheses.index_coefficients(),
+                out,
+                seen,
+            )
+        if mode == "mean":
+            np.divide(out, np.maximum(seen, 1).astype(np.float32), out=out)
+        if progress is not None:
+            progress(f"fusion: {nx}/{nx} x-slabs")
+        return out, seen
     slab = max(1, voxel_chunk // (ny * nz))
     for x0 in range(0, nx, slab):
         x1 = min(nx, x0 + slab)

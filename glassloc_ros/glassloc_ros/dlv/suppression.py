@@ -25,7 +25,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+from scipy.ndimage import binary_dilation
 
+from glassloc_ros.dlv import kernels
 from glassloc_ros.dlv.fusion import ViewProjection, project_points
 from glassloc_ros.dlv.grid import WorkspaceGrid
 
@@ -73,10 +75,17 @@ def suppress_reflections(
     peak = float(volume.max()) if volume.size else 0.0
     if peak <= 0:
         return SuppressionResult(excluded)
+    sat_imgs = [img.max(axis=-1) >= saturation_level for img in centre_views]
+    if not any(m.any() for m in sat_imgs):  # no saturated pixel: no candidate can exist
+        return SuppressionResult(excluded, variance=np.zeros(0))
     cand = np.argwhere(volume >= high_fraction * peak)  # (M, 3) voxel indices
     if cand.size == 0:
         return SuppressionResult(excluded)
     device = S[0].device
+    if kernels.available() and device.type == "cpu":
+        cand = cand[_near_saturated(cand, grid, views, sat_imgs)]
+        if cand.size == 0:
+            return SuppressionResult(excluded, variance=np.zeros(0))
     pts = torch.as_tensor(grid.index_to_world(cand), dtype=torch.float32, device=device)
     M = len(cand)
     sum_s = torch.zeros(M, dtype=torch.float64, device=device)
@@ -114,6 +123,31 @@ def suppress_reflections(
     return SuppressionResult(
         excluded, candidates=int(is_cand.sum()), high_variance=int(high.sum()), variance=var[is_cand].cpu().numpy()
     )
+
+
+def _near_saturated(
+    cand: np.ndarray, grid: WorkspaceGrid, views: list[ViewProjection], sat_imgs: list[np.ndarray]
+) -> np.ndarray:
+    """(M,) bool pre-filter: voxels whose rounded projection lies within 1 px of a saturated pixel in some view.
+
+    Conservative (a superset of the voxels the exact float32 test below can find saturated, whose rounding may
+    differ by one pixel at half-pixel positions), so filtering with it leaves the result unchanged; it avoids
+    projecting the millions of high-likelihood voxels of a textured scene in torch.
+    """
+    keep = np.zeros(len(cand), dtype=bool)
+    for view, sat in zip(views, sat_imgs, strict=True):
+        if not sat.any():
+            continue
+        near = binary_dilation(sat, structure=np.ones((3, 3), dtype=bool))
+        cam = view.camera
+        keep |= kernels.near_mask(
+            cand,
+            kernels.index_to_camera(grid.T_world_grid, grid.voxel_size_m, view.T_world_cam),
+            (cam.fx, cam.fy, cam.cx, cam.cy),
+            (cam.width, cam.height),
+            near,
+        )
+    return keep
 
 
 def saturated_voxel_mask(

@@ -1,0 +1,214 @@
+"""The fast paths of the DLV agree with the exact ones: Chebyshev-interpolated shifts (with their error bound), the
+fused numba kernels (ray differences, fusion, the suppression pre-filter) against the torch code.
+
+Small sizes only (64x64 views); the speed itself is measured by ``glassloc-bench dlv``, not here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv, chebyshev, kernels
+from glassloc_ros.dlv import suppression as suppression_mod
+from glassloc_ros.dlv.cost import ray_difference_volume
+from glassloc_ros.dlv.fusion import ViewProjection, fuse
+from glassloc_ros.dlv.grid import DepthHypotheses
+from glassloc_ros.dlv.shift import pad_images, spectra, subpixel_shift
+from glassloc_ros.dlv.synthetic import Box, Highlight, LambertianScene, Plane, SolidTexture, look_at, render_lambertian
+from glassloc_ros.lightfield import LightFieldCamera
+
+CAM = LightFieldCamera(width=64, height=64, cx=31.5, cy=31.5)
+EYES = ([0.02, 0.01, 0.5], [0.25, 0.05, 0.42])
+needs_numba = pytest.mark.skipif(not kernels.available(), reason="numba not installed")
+
+
+@pytest.fixture(scope="module")
+def light_fields():
+    tex = SolidTexture.random(np.random.default_rng(1234))
+    sc = LambertianScene(
+        tex, planes=[Plane((0, 0, 0), (0, 0, 1))], boxes=[Box((-0.02, -0.02, 0.0), (0.02, 0.02, 0.04))]
+    )
+    return [render_lambertian(sc, CAM, look_at(e, [0, 0, 0]), capture_id=f"v{i}")[0] for i, e in enumerate(EYES)]
+
+
+def test_lagrange_weights_reproduce_polynomials_and_nodes():
+    nodes = chebyshev.lobatto_nodes(7)
+    tau = np.linspace(-1, 1, 33)
+    w = chebyshev.lagrange_weights(nodes, tau)
+    coeffs = np.random.default_rng(1234).standard_normal(7)  # degree 6 = n - 1: reproduced exactly
+    np.testing.assert_allclose(w @ np.polyval(coeffs, nodes), np.polyval(coeffs, tau), atol=1e-12)
+    np.testing.assert_array_equal(chebyshev.lagrange_weights(nodes, nodes[[2, 5]]), np.eye(7)[[2, 5]])
+    with pytest.raises(ValueError, match="at least one node"):
+        chebyshev.lobatto_nodes(0)
+
+
+@pytest.mark.parametrize("omega", [0.3, 2.0, 6.5, 13.0])
+def test_tail_bound_holds_for_a_complex_exponential(omega):
+    tau = np.linspace(-1, 1, 2001)
+    for n in (4, 8, 12, 20, 28):
+        nodes = chebyshev.lobatto_nodes(n)
+        err = np.abs(chebyshev.lagrange_weights(nodes, tau) @ np.exp(1j * omega * nodes) - np.exp(1j * omega * tau))
+        bound = float(chebyshev.tail_bound(np.array([omega]), n)[0])
+        assert err.max() <= bound + 1e-13, (n, err.max(), bound)
+
+
+def test_image_error_bound_is_honoured_and_picks_the_fewest_nodes():
+    """Interpolated phase shifts of a real image stay within the bound; one node fewer would break it."""
+    rng = np.random.default_rng(1234)
+    img = torch.as_tensor(rng.random((1, 40, 48), dtype=np.float32))
+    padded, _, _ = pad_images(img, 4)
+    X = spectra(padded)
+    size = tuple(padded.shape[-2:])
+    c, r = np.array([0.4, -0.3]), np.array([1.1, 0.8])  # segment s(tau) = c + tau r (pixels)
+    tol = 1e-3
+    n, bound = chebyshev.nodes_for_tolerance(X.abs().numpy(), tuple(r), tol, full_size=size, max_nodes=40)
+    assert 2 <= n <= 40 and bound <= tol
+    assert chebyshev.interpolation_error_bound(X.abs().numpy(), tuple(r), n, full_size=size) == pytest.approx(bound)
+    assert chebyshev.interpolation_error_bound(X.abs().numpy(), tuple(r), n - 1, full_size=size) > tol
+    nodes = chebyshev.lobatto_nodes(n)
+    base = img[0].numpy().astype(np.float64)
+    node_imgs = np.stack([subpixel_shift(base, *(c + t * r), pad=4) for t in nodes])
+    tau = np.linspace(-1, 1, 17)
+    interp = np.tensordot(chebyshev.lagrange_weights(nodes, tau), node_imgs, axes=1)
+    exact = np.stack([subpixel_shift(base, *(c + t * r), pad=4) for t in tau])
+    err = np.abs(interp - exact).max()
+    assert err <= bound + 1e-6, (err, bound)  # + float32 rounding of the transforms
+    with pytest.raises(ValueError, match="tolerance"):
+        chebyshev.nodes_for_tolerance(X.abs().numpy(), tuple(r), 0.0, full_size=size, max_nodes=40)
+
+
+@pytest.mark.parametrize("kernel", ["torch", pytest.param("numba", marks=needs_numba)])
+def test_chebyshev_shifts_match_exact_shifts(light_fields, kernel):
+    hyp = DepthHypotheses(0.3, 0.7, 30)
+    exact = ray_difference_volume(light_fields[0], hyp, shift_method="exact", kernel="torch")
+    cheb = ray_difference_volume(light_fields[0], hyp, shift_method="chebyshev", shift_tolerance=1e-6, kernel=kernel)
+    assert cheb.shift_error_bound <= 1e-6
+    assert cheb.shift_nodes.max() < hyp.count and cheb.shift_nodes.sum() < 0.5 * 48 * hyp.count
+    scale = float(exact.S.max())
+    # S sums 48 ray differences, each off by at most ~2 x the shift bound; float32 rounding adds ~1e-7 relative.
+    np.testing.assert_allclose(cheb.S.numpy(), exact.S.numpy(), atol=2e-6 * scale, rtol=0)
+    np.testing.assert_allclose(cheb.Q.numpy(), exact.Q.numpy(), atol=2e-6 * float(exact.Q.max()), rtol=0)
+    assert (cheb.normalised().argmax(0) != exact.normalised().argmax(0)).float().mean() < 1e-3
+
+
+@needs_numba
+def test_exact_shifts_numba_kernel_matches_torch(light_fields):
+    hyp = DepthHypotheses(0.4, 0.6, 12)
+    a = ray_difference_volume(light_fields[1], hyp, shift_method="exact", kernel="torch", keep_squares=False)
+    b = ray_difference_volume(
+        light_fields[1], hyp, shift_method="exact", kernel="numba", keep_squares=False, memory_budget_bytes=2**24
+    )
+    assert b.Q is None
+    np.testing.assert_allclose(b.S.numpy(), a.S.numpy(), atol=1e-6 * float(a.S.max()), rtol=0)
+
+
+def test_tolerance_too_tight_falls_back_to_exact_shifts(light_fields):
+    """A view that would need as many nodes as depths is shifted exactly at every depth (one-hot weights)."""
+    hyp = DepthHypotheses(0.3, 0.7, 6)
+    exact = ray_difference_volume(light_fields[0], hyp, shift_method="exact")
+    tight = ray_difference_volume(light_fields[0], hyp, shift_tolerance=1e-12)
+    assert tight.shift_nodes.max() == hyp.count and tight.shift_error_bound <= 1e-12
+    np.testing.assert_allclose(tight.S.numpy(), exact.S.numpy(), atol=1e-6 * float(exact.S.max()), rtol=0)
+
+
+def test_bad_speed_options_raise_typed_errors(light_fields):
+    hyp = DepthHypotheses(0.4, 0.6, 4)
+    with pytest.raises(ValueError, match="shift_method"):
+        ray_difference_volume(light_fields[0], hyp, shift_method="lagrange")
+    for tol in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="shift_tolerance"):
+            ray_difference_volume(light_fields[0], hyp, shift_tolerance=tol)
+    with pytest.raises(ValueError, match="kernel"):
+        ray_difference_volume(light_fields[0], hyp, kernel="cuda")
+    with pytest.raises(ValueError, match="numba"):
+        ray_difference_volume(light_fields[0], hyp, kernel="numba", device="meta")
+    with pytest.raises(ValueError, match="kernel"):
+        fuse(
+            [torch.zeros(4, 64, 64)],
+            [ViewProjection(CAM, np.eye(4), hyp)],
+            WorkspaceGrid(np.eye(4), 0.01, (2, 2, 2)),
+            kernel="fast",
+        )
+
+
+@needs_numba
+def test_ray_difference_kernel_rejects_bad_arrays():
+    S = np.zeros((2, 4, 4), np.float32)
+    nodes = np.zeros((2, 3, 6, 6), np.float32)
+    w = np.ones((1, 2, 2), np.float32)
+    with pytest.raises(TypeError, match="float32"):
+        kernels.accumulate_ray_differences(
+            nodes.astype(np.float64), np.array([0]), np.array([2]), w, np.zeros((3, 6, 6), np.float32), 0.5, S, None
+        )
+    with pytest.raises(ValueError, match="outside"):
+        kernels.accumulate_ray_differences(
+            nodes, np.array([1]), np.array([2]), w, np.zeros((3, 6, 6), np.float32), 0.5, S, None
+        )
+
+
+@needs_numba
+@pytest.mark.parametrize("mode", ["sum", "mean"])
+def test_numba_fusion_matches_torch_fusion(light_fields, mode):
+    grid = WorkspaceGrid.from_box([-0.06, -0.06, -0.03], [0.06, 0.06, 0.07], 0.004)
+    rng = np.random.default_rng(1234)
+    views, vols = [], []
+    for lf, (z0, z1, spacing) in zip(light_fields, [(0.42, 0.58, "linear"), (0.35, 0.5, "inverse")], strict=True):
+        hyp = DepthHypotheses(z0, z1, 9, spacing)
+        views.append(ViewProjection(lf.camera, lf.T_world_cam, hyp))
+        vols.append(torch.as_tensor(rng.random((9, CAM.height, CAM.width), dtype=np.float32)))
+    a, sa = fuse(vols, views, grid, kernel="torch", mode=mode, voxel_chunk=5000)
+    b, sb = fuse(vols, views, grid, kernel="numba", mode=mode)
+    assert sa.max() == 2 and sa.min() == 0  # both frustum edges and both depth-range ends cross the grid
+    same = sa == sb
+    assert same.mean() > 0.999  # a voxel exactly on a frustum boundary may flip (float64 vs float32 projection)
+    # Random volumes change by up to ~1 per pixel/index; torch's float32 coordinates (normalised to [-1, 1] for
+    # grid_sample) are good to ~1e-5 px, the kernel's float64 ones much better: values agree to ~1e-5.
+    np.testing.assert_allclose(b[same], a[same], atol=5e-5, rtol=0)
+    assert np.all(b[sb == 0] == 0)
+
+
+@needs_numba
+def test_suppression_prefilter_changes_nothing(monkeypatch):
+    """The numba pre-filter (near a saturated pixel) gives the same exclusions as the plain torch path."""
+    sc = LambertianScene(SolidTexture.random(np.random.default_rng(1234)), planes=[Plane((0, 0, 0), (0, 0, 1))])
+    virtual = [(0.0, 0.0, -0.04), (0.012, 0.0, -0.04)]
+    lfs = [
+        render_lambertian(sc, CAM, look_at(eye, [0, 0, 0]), highlights=(Highlight(virtual[i], sigma_px=2.5),))[0]
+        for i, eye in enumerate(EYES)
+    ]
+    grid = WorkspaceGrid.from_box([-0.04, -0.04, -0.07], [0.04, 0.04, 0.03], 0.004)
+    cfg = DLVConfig(num_depths=24, tau=1e-4)
+    res = build_dlv(lfs, grid, cfg, keep_cost_volumes=True)
+    views = [ViewProjection(lf.camera, lf.T_world_cam, h) for lf, h in zip(lfs, res.hypotheses, strict=True)]
+    args = (
+        res.volume_before_suppression,
+        grid,
+        views,
+        [cv.S for cv in res.cost_volumes],
+        [cv.Q for cv in res.cost_volumes],
+        [lf.centre_view for lf in lfs],
+        48,
+    )
+    fast = suppression_mod.suppress_reflections(*args, tau=1e-4)
+    monkeypatch.setattr(kernels, "available", lambda: False)
+    plain = suppression_mod.suppress_reflections(*args, tau=1e-4)
+    assert plain.excluded_rays > 0
+    assert (fast.candidates, fast.high_variance) == (plain.candidates, plain.high_variance)
+    for m_fast, m_plain in zip(fast.excluded, plain.excluded, strict=True):
+        np.testing.assert_array_equal(m_fast, m_plain)
+    np.testing.assert_allclose(fast.variance, plain.variance, rtol=1e-12)
+
+
+def test_torch_fallback_without_numba_matches(light_fields, monkeypatch):
+    """With numba absent ("auto" falls back to torch everywhere) a build gives the same volume."""
+    grid = WorkspaceGrid.from_box([-0.04, -0.04, -0.02], [0.04, 0.04, 0.05], 0.004)
+    cfg = DLVConfig(num_depths=16, suppress_reflections=False, normalisation="ray_distribution")
+    fast = build_dlv(light_fields, grid, cfg)
+    monkeypatch.setattr(kernels, "available", lambda: False)
+    plain = build_dlv(light_fields, grid, cfg)
+    same = fast.seen == plain.seen
+    assert same.mean() > 0.999
+    # Shifts differ by <= the 1e-6 bound; fusion coordinates by float32 rounding (~1e-5 px, see the fusion test).
+    np.testing.assert_allclose(fast.volume[same], plain.volume[same], atol=5e-5 * float(plain.volume.max()), rtol=0)
