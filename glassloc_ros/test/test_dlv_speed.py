@@ -65,8 +65,11 @@ def test_image_error_bound_is_honoured_and_picks_the_fewest_nodes():
     tol = 1e-3
     n, bound = chebyshev.nodes_for_tolerance(X.abs().numpy(), tuple(r), tol, full_size=size, max_nodes=40)
     assert 2 <= n <= 40 and bound <= tol
-    assert chebyshev.interpolation_error_bound(X.abs().numpy(), tuple(r), n, full_size=size) == pytest.approx(bound)
-    assert chebyshev.interpolation_error_bound(X.abs().numpy(), tuple(r), n - 1, full_size=size) > tol
+    # The search bins |omega| conservatively: its bound is at or just above the per-frequency sum.
+    per_freq = chebyshev.interpolation_error_bound(X.abs().numpy(), tuple(r), n, full_size=size)
+    assert per_freq <= bound <= 1.1 * per_freq
+    fewer = chebyshev.nodes_for_tolerance(X.abs().numpy(), tuple(r), tol, full_size=size, max_nodes=n - 1)
+    assert fewer[0] == n and fewer[1] > tol  # n - 1 nodes do not reach the tolerance
     nodes = chebyshev.lobatto_nodes(n)
     base = img[0].numpy().astype(np.float64)
     node_imgs = np.stack([subpixel_shift(base, *(c + t * r), pad=4) for t in nodes])

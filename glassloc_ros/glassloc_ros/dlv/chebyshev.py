@@ -118,8 +118,8 @@ def nodes_for_tolerance(
 ) -> tuple[int, float]:
     """Fewest Chebyshev nodes (>= 2, or 1 for a view that does not move) whose bound is <= ``tolerance``.
 
-    The same bound as :func:`interpolation_error_bound` (max over channels), evaluated for n = 2, 3, ... with the
-    recurrence ``(x/2)^n / n! = (x/2)^(n-1) / (n-1)! * (x/2) / n`` on the spectrum once. Returns ``(n, bound)``;
+    The same bound as :func:`interpolation_error_bound` (max over channels); it decreases with n once
+    n + 1 > max |omega| / 2, so the smallest n is found by bisection over [2, max_nodes]. Returns ``(n, bound)``;
     ``n = max_nodes + 1`` (and the bound at ``max_nodes``) when no n <= ``max_nodes`` reaches the tolerance: the
     caller then shifts exactly at every hypothesis.
     """
@@ -131,21 +131,35 @@ def nodes_for_tolerance(
     ky = np.fft.fftfreq(Hp)[:, None]
     kx = np.fft.rfftfreq(Wp)[None, :]
     x = np.abs(np.pi * (kx * half_range_px[0] + ky * half_range_px[1])).reshape(-1)  # |omega| / 2
-    mult = np.full(kx.shape, 2.0)
+    mult = np.full(kx.shape, 2.0)  # rfft columns 1.. stand for two conjugate frequencies
     mult[0, 0] = 1.0
     if Wp % 2 == 0:
         mult[0, -1] = 1.0
     mult = np.broadcast_to(mult, (Hp, kx.size)).reshape(1, -1) / (Hp * Wp)
     mag = np.asarray(magnitude, dtype=np.float64).reshape(-1, Hp * kx.size) * mult
-    lead = x * x / 2.0  # (x/2)^n / n! at n = 2 (x already is |omega|/2)
-    bound = math.inf
-    for n in range(2, max_nodes + 1):
-        ratio = x / (n + 1)
-        if ratio.max() >= 1.0:
-            bound = math.inf
+    # E_n grows with |omega|: summing |X| into bins of |omega| / 2 and taking each bin's upper edge keeps the bound
+    # an upper bound (about 2 % above the per-frequency sum for n ~ 20) and makes each evaluation cheap.
+    xmax = float(x.max())
+    bins = 1024
+    which = np.minimum((x / xmax * bins).astype(np.int64), bins - 1)
+    hist = np.stack([np.bincount(which, weights=m, minlength=bins) for m in mag])  # (channels, bins)
+    edge = xmax * np.arange(1, bins + 1) / bins
+    logx = np.log(edge)
+
+    def bound_at(n: int) -> float:
+        if xmax >= n + 1:
+            return math.inf
+        lead = np.exp(n * logx - gammaln(n + 1))  # (|omega|/2)^n / n! at the bin edges
+        return float((hist @ (4.0 * lead / (1.0 - edge / (n + 1)))).max())
+
+    lo = max(2, math.floor(xmax))  # below this the bound is infinite
+    if lo > max_nodes or bound_at(max_nodes) > tolerance:
+        return max_nodes + 1, bound_at(max_nodes)
+    hi = max_nodes  # invariant: bound_at(hi) <= tolerance
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if bound_at(mid) <= tolerance:
+            hi = mid
         else:
-            bound = float((mag @ (4.0 * lead / (1.0 - ratio))).max())
-            if bound <= tolerance:
-                return n, bound
-        lead = lead * x / (n + 1)
-    return max_nodes + 1, bound
+            lo = mid + 1
+    return hi, bound_at(hi)

@@ -393,7 +393,7 @@ def _node_images(
     ds: np.ndarray,
     ring: tuple[slice, slice],
     size: tuple[int, int],
-    batch: int = 32,
+    batch: int = 16,
 ) -> torch.Tensor:
     """Exact phase-shifted ring images at each member view's nodes: (sum of counts, 3, H+2, W+2) float32."""
     Hr, Wr = ring[0].stop - ring[0].start, ring[1].stop - ring[1].start
