@@ -214,8 +214,6 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     alt_res = fuse_cost_volumes(cvs, lfs, grid, alt_cfg)
     alt = _glass_scores(alt_res, labels, lfs[0], gts[0], glass_rays)
     alt1 = _glass_scores(fuse_cost_volumes(cvs[:1], lfs[:1], grid, alt_cfg), labels, lfs[0], gts[0], glass_rays)
-    res.cost_volumes = []
-    del cvs
     crude_cfg = DLVConfig(**{**cfg.__dict__, "integer_shifts": True, "suppress_reflections": False})
     crude = _glass_scores(build_dlv(lfs[:1], grid, crude_cfg, progress=progress), labels, lfs[0], gts[0], glass_rays)
     m = {
@@ -241,6 +239,21 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
         alt_res.volume_before_suppression[labels.negative & alt_seen],
     )
     del alt_res
+    # tau of eq. 4: re-fuse the same ray differences under thresholds spanning the candidates' variances.
+    tau_sweep = []
+    cand_var = res.suppression.variance if res.suppression is not None else np.zeros(0)
+    taus = [cfg.tau] + ([float(q) for q in np.quantile(cand_var, [0.25, 0.5, 0.75, 0.95])] if len(cand_var) else [])
+    for tau in taus:
+        r = fuse_cost_volumes(cvs, lfs, grid, DLVConfig(**{**cfg.__dict__, "tau": tau}))
+        r_seen = r.seen > 0
+        tau_sweep.append({
+            "tau": round(tau, 6), "excluded_rays": r.suppression.excluded_rays,
+            "highlight_false_voxels_after": int(np.sum((r.volume >= high) & neg & at_hl)),
+            "voxel_auc": round(roc_auc(r.volume[labels.positive & r_seen], r.volume[labels.negative & r_seen]), 4),
+        })  # fmt: skip
+        progress(f"tau {tau:.4g}: {tau_sweep[-1]}")
+    res.cost_volumes = []
+    del cvs
 
     def brief(d):
         return {k: round(v, 4) if isinstance(v, float) else v for k, v in d.items() if k != "est"}
@@ -258,6 +271,10 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
         "saturated_voxels": int(at_hl.sum()),
         "highlight_candidates": res.suppression.candidates if res.suppression else 0,
         "excluded_rays": res.suppression.excluded_rays if res.suppression else 0,
+        "candidate_variance_quantiles_5_50_95": [round(float(q), 4) for q in np.quantile(cand_var, [0.05, 0.5, 0.95])]
+        if len(cand_var)
+        else [],
+        "tau_sweep": tau_sweep,
         "glass_two_viewpoints": brief(ours),
         "glass_one_viewpoint": brief(single),
         "glass_crude_plane_sweep_one_viewpoint": brief(crude),
