@@ -31,3 +31,19 @@ arm_executor:
     goal_tolerance: 0.02         # rad / m, final-state check after each trajectory
     timeout_margin_s: 5.0
     state_rate_hz: 2.0
+    # ---- pick action (~/pick, glassloc_msgs/Pick; docs/arm.md "pick action") ----
+    default_viewpoints: [left, right]    # used when a goal names none (names from viewpoints_file)
+    # The stages it calls, in order: capture at each viewpoint, build the DLV from those captures, detect.
+    capture_service: /lytro_driver/capture          # or /lightfield_player/capture (light fields from files)
+    build_volume_service: /dlv_builder/build_volume
+    detect_service: /grasp_detector/detect_grasps
+    service_wait_s: 5.0                  # a service that does not appear in this time fails the stage
+    capture_timeout_s: 120.0             # wall seconds for each answer (a stage fails, never hangs)
+    build_timeout_s: 600.0
+    detect_timeout_s: 300.0
+    # The detector's grasps are in world_frame (the DLV frame); the executor takes base_link, so it needs
+    # T_world_base: "parameter" = the T_world_base below (x y z qx qy qz qw, as the Lytro driver's);
+    # "object_poses" = the bridge's base_link marker on object_poses_topic (simulation ground truth).
+    world_frame: world
+    base_pose_source: parameter
+    T_world_base: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]

@@ -12,22 +12,37 @@
         rclpy.spin_once(node, timeout_sec=0.1)
     print(arm.result())            # TaskResult.SUCCEEDED / FAILED + arm.message()
 
-Verbs return immediately; ``is_done`` / ``result`` / ``message`` follow progress, ``cancel`` stops the arm
-(the executor's ``stop`` service, a jerk-limited stop). It attaches to the caller's node (as pymoveit2 does) and
-never spins it from a callback. The ``pick`` action (capture, volume, detection, execution) joins these verbs
-when the end-to-end work lands.
+    arm.pick(["left", "right"], max_attempts=3, feedback_callback=print)   # the executor's ~/pick action
+    while not arm.is_done():
+        rclpy.spin_once(node, timeout_sec=0.1)
+    print(arm.result(), arm.response().error_code, arm.message())
+
+Verbs return immediately; ``is_done`` / ``result`` / ``message`` / ``response`` follow the latest verb;
+``cancel`` cancels a running pick goal, or else stops the arm (the executor's ``stop`` service, a jerk-limited
+stop). It attaches to the caller's node (as pymoveit2 does) and never spins it from a callback.
+
+From a shell (``. scripts/activate`` first): ``python -m glassloc_ros.commander pick --viewpoints left right
+--attempts 3`` prints every feedback line and the result; Ctrl-C cancels the goal. Exit code 0 when the pick
+succeeded, 1 when it failed or was rejected, 2 when the executor was not found, 130 when cancelled.
 """
 
 from __future__ import annotations
 
+import argparse
 import enum
+import sys
 import time
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
+from action_msgs.msg import GoalStatus
 from geometry_msgs.msg import PoseStamped
+from rclpy.action import ActionClient
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
+from glassloc_msgs.action import Pick
 from glassloc_msgs.msg import Grasp
 from glassloc_msgs.srv import ExecuteGrasp, MoveToViewpoint
 from glassloc_ros.nodes.conversions import matrix_to_pose
@@ -49,8 +64,13 @@ class GlassLocCommander:
         self._move = node.create_client(MoveToViewpoint, f"/{executor}/move_to_viewpoint")
         self._grasp = node.create_client(ExecuteGrasp, f"/{executor}/execute_grasp")
         self._stop = node.create_client(Trigger, f"/{executor}/stop")
+        self._pick = ActionClient(node, Pick, f"/{executor}/pick")
         self._future = None
         self._cancelled = False
+        self._goal_future = None  # pick: goal acceptance, then the result
+        self._goal_handle = None
+        self._result_future = None
+        self._last_feedback: Pick.Feedback | None = None
 
     def wait_until_ready(self, timeout_s: float = 30.0) -> bool:
         """Wait for the executor's services (spins nothing)."""
@@ -58,7 +78,45 @@ class GlassLocCommander:
         for c in (self._move, self._grasp, self._stop):
             if not c.wait_for_service(timeout_sec=max(0.0, deadline - time.monotonic())):
                 return False
-        return True
+        return self._pick.wait_for_server(timeout_sec=max(0.0, deadline - time.monotonic()))
+
+    def pick(
+        self,
+        viewpoints: Sequence[str] = (),
+        *,
+        place: np.ndarray | None = None,
+        max_attempts: int = 1,
+        feedback_callback: Callable[[Pick.Feedback], None] | None = None,
+    ) -> None:
+        """Send a ``pick`` goal: capture at ``viewpoints`` (empty = the executor's default), build the volume,
+        detect, try up to ``max_attempts`` ranked grasps; ``place`` ((4, 4) base_link) or the tray.
+
+        ``feedback_callback`` gets every Pick.Feedback (from the caller's spin)."""
+        if not self.is_done():
+            self.cancel()
+        goal = Pick.Goal(viewpoint_names=[str(v) for v in viewpoints], max_attempts=int(max_attempts))
+        if place is not None:
+            goal.place_pose = self._stamped(place)
+
+        def on_feedback(msg) -> None:
+            self._last_feedback = msg.feedback
+            if feedback_callback is not None:
+                feedback_callback(msg.feedback)
+
+        self._future, self._cancelled, self._goal_handle, self._result_future = None, False, None, None
+        self._last_feedback = None
+        self._goal_future = self._pick.send_goal_async(goal, feedback_callback=on_feedback)
+        self._goal_future.add_done_callback(self._on_goal_response)
+
+    def _on_goal_response(self, future) -> None:
+        handle = future.result()
+        self._goal_handle = handle
+        if handle is not None and handle.accepted:
+            self._result_future = handle.get_result_async()
+
+    def feedback(self) -> Pick.Feedback | None:
+        """The latest pick feedback (stage, progress, detail), or None."""
+        return self._last_feedback
 
     def move_to_viewpoint(self, name: str = "", *, camera_pose: np.ndarray | None = None) -> None:
         """Move the camera to a named viewpoint or to ``camera_pose`` ((4, 4) T_base_cam)."""
@@ -78,16 +136,40 @@ class GlassLocCommander:
         self._send(self._grasp, req)
 
     def cancel(self) -> None:
-        """Stop the arm now (the running request ends ABORTED)."""
+        """Cancel the running pick goal (it ends CANCELED); otherwise stop the arm now (the running request
+        ends ABORTED)."""
         self._cancelled = True
+        if self._goal_future is not None and not self.is_done():
+            if self._goal_handle is not None:
+                self._goal_handle.cancel_goal_async()
+            else:  # not yet accepted: cancel as soon as it is
+                self._goal_future.add_done_callback(
+                    lambda f: f.result() is not None and f.result().accepted and f.result().cancel_goal_async()
+                )
+            return
         self._stop.call_async(Trigger.Request())
 
     def is_done(self) -> bool:
+        if self._goal_future is not None:
+            if not self._goal_future.done():
+                return False
+            return self._result_future is None or self._result_future.done()
         return self._future is None or self._future.done()
 
     def result(self) -> TaskResult:
-        if self._future is None or not self._future.done():
+        if not self.is_done() or (self._future is None and self._goal_future is None):
             return TaskResult.UNKNOWN
+        if self._goal_future is not None:
+            if self._result_future is None:  # rejected (or no answer)
+                return TaskResult.FAILED
+            wrapped = self._result_future.result()
+            if wrapped is None:
+                return TaskResult.FAILED
+            if wrapped.status == GoalStatus.STATUS_SUCCEEDED:
+                return TaskResult.SUCCEEDED
+            if wrapped.status == GoalStatus.STATUS_CANCELED or wrapped.result.error_code == Pick.Result.CANCELED:
+                return TaskResult.CANCELED
+            return TaskResult.FAILED
         res = self._future.result()
         if res is None:
             return TaskResult.FAILED
@@ -95,11 +177,19 @@ class GlassLocCommander:
             return TaskResult.SUCCEEDED
         return TaskResult.CANCELED if self._cancelled else TaskResult.FAILED
 
-    def response(self):
-        """The raw service response (error_code, message, ...) once done, else None."""
-        return self._future.result() if self._future is not None and self._future.done() else None
+    def response(self) -> Any:
+        """Once done: the raw service response, or the pick's Pick.Result (error_code, message, attempts,
+        executed_grasp); else None (also for a rejected goal)."""
+        if not self.is_done():
+            return None
+        if self._goal_future is not None:
+            wrapped = self._result_future.result() if self._result_future is not None else None
+            return None if wrapped is None else wrapped.result
+        return self._future.result() if self._future is not None else None
 
     def message(self) -> str:
+        if self._goal_future is not None and self.is_done() and self._result_future is None:
+            return "pick goal rejected (the executor runs another pick or the arm is busy)"
         r = self.response()
         return "" if r is None else r.message
 
@@ -107,6 +197,7 @@ class GlassLocCommander:
         if not self.is_done():
             self.cancel()  # one motion at a time: the executor also stops the running one itself
         self._cancelled = False
+        self._goal_future = self._goal_handle = self._result_future = None
         self._future = client.call_async(req)
 
     def _stamped(self, T: np.ndarray) -> PoseStamped:
@@ -115,3 +206,64 @@ class GlassLocCommander:
         ps.header.stamp = self.node.get_clock().now().to_msg()
         ps.pose = matrix_to_pose(np.asarray(T, dtype=np.float64))
         return ps
+
+
+def _error_name(code: int) -> str:
+    names = [
+        k
+        for k in dir(Pick.Result)
+        if k.isupper() and isinstance(getattr(Pick.Result, k), int) and getattr(Pick.Result, k) == code
+    ]
+    return names[0] if names else str(code)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m glassloc_ros.commander pick ...``: send one pick goal, print feedback and the result."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    p = argparse.ArgumentParser(prog="python -m glassloc_ros.commander", description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="verb", required=True)
+    pk = sub.add_parser("pick", help="capture, build the DLV, detect and execute (the executor's ~/pick action)")
+    pk.add_argument("--viewpoints", nargs="*", default=[], help="viewpoint names in order (default: executor's)")
+    pk.add_argument("--attempts", type=int, default=1, help="ranked grasps to try while planning rejects them")
+    pk.add_argument("--executor", default="arm_executor", help="the executor's node name")
+    pk.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the executor")
+    args = p.parse_args(argv)
+    rclpy.init()
+    node = rclpy.create_node("glassloc_commander")
+    arm = GlassLocCommander(node, executor=args.executor)
+    code = 1
+    try:
+        if not arm.wait_until_ready(args.wait):
+            print(f"no executor '/{args.executor}' found in {args.wait:g} s", file=sys.stderr)
+            return 2
+
+        def show(fb: Pick.Feedback) -> None:
+            print(f"[{fb.progress:4.0%}] {fb.stage}: {fb.detail}", flush=True)
+
+        arm.pick(args.viewpoints, max_attempts=args.attempts, feedback_callback=show)
+        try:
+            while not arm.is_done():
+                rclpy.spin_once(node, timeout_sec=0.1)
+        except KeyboardInterrupt:
+            print("Ctrl-C: cancelling the pick goal ...", flush=True)
+            arm.cancel()
+            deadline = time.monotonic() + 30.0
+            while not arm.is_done() and time.monotonic() < deadline:
+                rclpy.spin_once(node, timeout_sec=0.1)
+        outcome = arm.result()
+        res = arm.response()
+        detail = f"{_error_name(res.error_code)} after {res.attempts} attempt(s)" if res is not None else "no result"
+        print(f"result: {outcome.name} ({detail}): {arm.message()}", flush=True)
+        code = {TaskResult.SUCCEEDED: 0, TaskResult.CANCELED: 130}.get(outcome, 1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 130
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -20,11 +20,16 @@ from __future__ import annotations
 import contextlib
 import threading
 import time
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import PoseStamped
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action.server import ServerGoalHandle
 from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.client import Client
 from rclpy.node import Node
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
@@ -33,8 +38,9 @@ from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 from trajectory_msgs.msg import JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
-from glassloc_msgs.msg import ArmState
-from glassloc_msgs.srv import ExecuteGrasp, MoveToViewpoint
+from glassloc_msgs.action import Pick
+from glassloc_msgs.msg import ArmState, Grasp
+from glassloc_msgs.srv import BuildVolume, Capture, DetectGrasps, ExecuteGrasp, MoveToViewpoint
 from glassloc_ros.arm import ARM_JOINTS, FINGER_JOINTS, ArmInputError, FetchKinematics, Obstacle
 from glassloc_ros.arm.execution import ExecStatus, execute_plan
 from glassloc_ros.arm.grasp_plan import GraspPlan, GraspPlanConfig, GraspPlanner, GraspPlanStatus
@@ -43,6 +49,8 @@ from glassloc_ros.arm.trajectory import JointTrajectory, TrajectoryLimits, plan_
 from glassloc_ros.arm.viewpoints import load_viewpoints
 from glassloc_ros.nodes import run_node
 from glassloc_ros.nodes.conversions import matrix_to_pose, pose_to_matrix
+from glassloc_ros.nodes.lytro_driver import pose_list_to_matrix
+from glassloc_ros.pick import Outcome, PickError, PickGoalError, run_pick, validate_goal
 
 
 def _duration(t: float) -> Duration:
@@ -243,6 +251,18 @@ class ArmExecutor(Node):
         d("goal_tolerance", 0.02)
         d("timeout_margin_s", 5.0)
         d("state_rate_hz", 2.0)
+        # pick action
+        d("default_viewpoints", ["left", "right"])
+        d("capture_service", "/lytro_driver/capture")
+        d("build_volume_service", "/dlv_builder/build_volume")
+        d("detect_service", "/grasp_detector/detect_grasps")
+        d("service_wait_s", 5.0)
+        d("capture_timeout_s", 120.0)
+        d("build_timeout_s", 600.0)
+        d("detect_timeout_s", 300.0)
+        d("world_frame", "world")
+        d("base_pose_source", "parameter")
+        d("T_world_base", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         self.base_frame = g("base_frame")
         self.limits = TrajectoryLimits.fetch(
@@ -283,6 +303,7 @@ class ArmExecutor(Node):
         self.create_service(ExecuteGrasp, "~/execute_grasp", self._on_grasp, callback_group=cb)
         self.create_service(Trigger, "~/stop", self._on_stop, callback_group=cb)
         self.create_timer(1.0 / float(g("state_rate_hz")), self._publish_state, callback_group=cb)
+        self._init_pick(cb)
         src = f"parameters + objects from {self.objects_topic}" if self.objects_topic else "parameters (table, tray)"
         self.get_logger().info(f"arm executor ready; viewpoints: {', '.join(self.viewpoints)}; scene: {src}")
 
@@ -357,41 +378,46 @@ class ArmExecutor(Node):
             return res
         try:
             label = f"moving to viewpoint '{req.viewpoint_name}'" if req.viewpoint_name else "moving to camera pose"
-            self._set_state(ArmState.PLANNING, label)
-            try:
-                scene = self.pick_scene()  # the fixed boxes, plus the objects' shapes in simulation
-            except (TimeoutError, ClockStalledError) as err:
-                res.success, res.error_code, res.message = False, E.TIMEOUT, str(err)
-                self._set_state(ArmState.ERROR, "idle", res.message)
-                return res
-            fixed = list(self.kin.obstacles)
-            self.kin.set_obstacles([*fixed, *scene.objects.values()])
-            try:
-                stage, _, fail = self.planner.move_to(
-                    "viewpoint", self.robot.arm_positions(), T, frame="lf_camera_optical", finger=0.05
-                )
-            except ArmInputError as err:
-                stage, fail = None, GraspPlan(GraspPlanStatus.UNREACHABLE, reason=str(err))
-            finally:
-                self.kin.set_obstacles(fixed)
-            if fail is not None:
-                return self._fail_move(res, fail)
-            self._set_state(ArmState.MOVING, label)
-            out = execute_plan(GraspPlan(GraspPlanStatus.SUCCESS, [stage]), self.robot, self.limits,
-                               cancel=self.robot.cancel, timeout_margin_s=self.timeout_margin)  # fmt: skip
-            T_reached = self.kin.camera_pose(self.robot.arm_positions())
-            res.reached_camera_pose.header.frame_id = self.base_frame
-            res.reached_camera_pose.header.stamp = self.get_clock().now().to_msg()
-            res.reached_camera_pose.pose = matrix_to_pose(T_reached)
-            res.success = out.success
-            codes = {ExecStatus.SUCCESS: E.NONE, ExecStatus.TIMEOUT: E.TIMEOUT, ExecStatus.ABORTED: E.ABORTED}
-            res.error_code = codes.get(out.status, E.LIMITS)
-            err = float(np.linalg.norm(T_reached[:3, 3] - T[:3, 3]))
-            res.message = f"reached, position error {err * 1000:.1f} mm" if out.success else out.reason
-            self._set_state(ArmState.IDLE if out.success else ArmState.ERROR, "idle", "" if out.success else out.reason)
-            return res
+            return self.move_camera(T, label, res)
         finally:
             self._motion_lock.release()
+
+    def move_camera(self, T: np.ndarray, label: str, res: MoveToViewpoint.Response) -> MoveToViewpoint.Response:
+        """Plan and execute a camera move to ``T`` ((4, 4) T_base_cam); the caller owns the arm. Fills ``res``."""
+        E = MoveToViewpoint.Response  # error-code constants
+        self._set_state(ArmState.PLANNING, label)
+        try:
+            scene = self.pick_scene()  # the fixed boxes, plus the objects' shapes in simulation
+        except (TimeoutError, ClockStalledError) as err:
+            res.success, res.error_code, res.message = False, E.TIMEOUT, str(err)
+            self._set_state(ArmState.ERROR, "idle", res.message)
+            return res
+        fixed = list(self.kin.obstacles)
+        self.kin.set_obstacles([*fixed, *scene.objects.values()])
+        try:
+            stage, _, fail = self.planner.move_to(
+                "viewpoint", self.robot.arm_positions(), T, frame="lf_camera_optical", finger=0.05
+            )
+        except ArmInputError as err:
+            stage, fail = None, GraspPlan(GraspPlanStatus.UNREACHABLE, reason=str(err))
+        finally:
+            self.kin.set_obstacles(fixed)
+        if fail is not None:
+            return self._fail_move(res, fail)
+        self._set_state(ArmState.MOVING, label)
+        out = execute_plan(GraspPlan(GraspPlanStatus.SUCCESS, [stage]), self.robot, self.limits,
+                           cancel=self.robot.cancel, timeout_margin_s=self.timeout_margin)  # fmt: skip
+        T_reached = self.kin.camera_pose(self.robot.arm_positions())
+        res.reached_camera_pose.header.frame_id = self.base_frame
+        res.reached_camera_pose.header.stamp = self.get_clock().now().to_msg()
+        res.reached_camera_pose.pose = matrix_to_pose(T_reached)
+        res.success = out.success
+        codes = {ExecStatus.SUCCESS: E.NONE, ExecStatus.TIMEOUT: E.TIMEOUT, ExecStatus.ABORTED: E.ABORTED}
+        res.error_code = codes.get(out.status, E.LIMITS)
+        err = float(np.linalg.norm(T_reached[:3, 3] - T[:3, 3]))
+        res.message = f"reached, position error {err * 1000:.1f} mm" if out.success else out.reason
+        self._set_state(ArmState.IDLE if out.success else ArmState.ERROR, "idle", "" if out.success else out.reason)
+        return res
 
     def _fail_move(self, res, fail: GraspPlan):
         E = type(res)  # MoveToViewpoint.Response or ExecuteGrasp.Response: both carry the codes
@@ -468,11 +494,249 @@ class ArmExecutor(Node):
         return res
 
     def _on_stop(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        self._cancel_pick("stop requested")  # a running pick ends (CANCELED) rather than going on to its next stage
         self.robot.cancel.set()
         with self._motion_lock:  # the running request stops the arm and returns ABORTED
             self.robot.cancel.clear()
         res.success, res.message = True, "stopped"
         return res
+
+    # ----------------------------------------------------------------------------------------- pick action
+    def _init_pick(self, cb: ReentrantCallbackGroup) -> None:
+        """The ``~/pick`` action: parameters, the three service clients, one goal at a time."""
+        g = lambda n: self.get_parameter(n).value  # noqa: E731
+        self.default_viewpoints = [str(n) for n in g("default_viewpoints")]
+        self.world_frame = str(g("world_frame"))
+        self.base_pose_source = str(g("base_pose_source"))
+        if self.base_pose_source not in ("parameter", "object_poses"):
+            raise ValueError(f"base_pose_source must be 'parameter' or 'object_poses', got '{self.base_pose_source}'")
+        if self.base_pose_source == "object_poses" and not self.objects_topic:
+            raise ValueError("base_pose_source 'object_poses' needs object_poses_topic (the bridge's sim/object_poses)")
+        self.T_world_base = pose_list_to_matrix(list(g("T_world_base")), "T_world_base")
+        self.service_wait = float(g("service_wait_s"))
+        self.stage_timeouts = {k: float(g(f"{k}_timeout_s")) for k in ("capture", "build", "detect")}
+        self.capture_client = self.create_client(Capture, g("capture_service"), callback_group=cb)
+        self.build_client = self.create_client(BuildVolume, g("build_volume_service"), callback_group=cb)
+        self.detect_client = self.create_client(DetectGrasps, g("detect_service"), callback_group=cb)
+        self._pick_lock = threading.Lock()
+        self._pick_active = False
+        self._pick_cancel: threading.Event | None = None
+        self._pick_in_motion = False
+        self.pick_server = ActionServer(
+            self, Pick, "~/pick", execute_callback=self._on_pick, goal_callback=self._on_pick_goal,
+            cancel_callback=self._on_pick_cancel, callback_group=cb,
+        )  # fmt: skip
+
+    def _on_pick_goal(self, goal: Pick.Goal) -> GoalResponse:
+        """Accept one pick at a time, and none while a service request moves the arm."""
+        with self._pick_lock:
+            if self._pick_active or self._motion_lock.locked():
+                why = "a pick goal is running" if self._pick_active else "the arm is busy with a request"
+                self.get_logger().warning(f"pick goal rejected: {why}")
+                return GoalResponse.REJECT
+            self._pick_active = True  # reserved from here; released when the goal's execution ends
+        return GoalResponse.ACCEPT
+
+    def _on_pick_cancel(self, goal_handle: ServerGoalHandle) -> CancelResponse:
+        """Cancel the running pick: the sequence stops after (or, for a motion or a service wait, in) the stage."""
+        self._cancel_pick("cancel requested")
+        return CancelResponse.ACCEPT
+
+    def _cancel_pick(self, why: str) -> None:
+        with self._pick_lock:
+            if self._pick_cancel is None:
+                return
+            self._pick_cancel.set()
+            if self._pick_in_motion:
+                self.robot.cancel.set()  # the running motion stops (jerk-limited) and reports ABORTED
+        self.get_logger().info(f"pick: {why}")
+
+    def _on_pick(self, goal_handle: ServerGoalHandle) -> Pick.Result:
+        cancel = threading.Event()
+        with self._pick_lock:
+            self._pick_cancel = cancel
+        result = Pick.Result()
+        try:
+            goal = goal_handle.request
+            try:
+                names, attempts = validate_goal(
+                    list(goal.viewpoint_names), list(self.viewpoints), self.default_viewpoints, int(goal.max_attempts)
+                )
+                place = goal.place_pose
+                T_place = self._pose_in_base(place, "place_pose") if place.header.frame_id else None
+            except (PickGoalError, ArmInputError) as err:
+                code = err.code if isinstance(err, PickGoalError) else PickError.EXECUTION_FAILED
+                result.success, result.error_code, result.message = False, int(code), f"invalid goal: {err}"
+                self.get_logger().warning(f"pick: {result.message}")
+                goal_handle.abort()
+                return result
+
+            def feedback(f) -> None:
+                goal_handle.publish_feedback(Pick.Feedback(stage=f.stage.value, progress=f.progress, detail=f.detail))
+                self.get_logger().info(f"pick [{f.progress:4.0%}] {f.stage.value}: {f.detail}")
+
+            self.get_logger().info(f"pick: viewpoints {names}, up to {attempts} grasp(s)")
+            out = run_pick(_PickOps(self, T_place), names, max_attempts=attempts, cancel=cancel, feedback=feedback)
+            result.success, result.error_code, result.message = out.success, int(out.error), out.message
+            result.attempts = out.attempts
+            if out.grasp is not None:
+                result.executed_grasp = out.grasp
+            if out.error is PickError.CANCELED and goal_handle.is_cancel_requested:
+                goal_handle.canceled()
+            elif out.success:
+                goal_handle.succeed()
+            else:
+                goal_handle.abort()
+            self.get_logger().info(f"pick: {PickError(out.error).name}: {out.message}")
+            return result
+        finally:
+            with self._pick_lock:
+                self._pick_active, self._pick_cancel = False, None
+
+    def world_in_base(self) -> np.ndarray:
+        """(4, 4) T_base_world from ``T_world_base`` or the bridge's ``base_link`` marker (``base_pose_source``).
+
+        Raises TimeoutError / ClockStalledError (no fresh object poses) or ArmInputError (no base marker)."""
+        if self.base_pose_source == "parameter":
+            return np.linalg.inv(self.T_world_base)
+        fresh = lambda: self._objects is not None and self.robot.now() - self._objects[0] <= self.objects_max_age  # noqa: E731
+        if not self.robot.wait_until(fresh, self.objects_max_age):
+            raise TimeoutError(f"no object poses on {self.objects_topic} in the last {self.objects_max_age} s")
+        for m in self._objects[1].markers:
+            if m.ns == self.base_frame and m.id == 0:
+                if m.header.frame_id not in ("", self.world_frame):
+                    raise ArmInputError(f"the '{self.base_frame}' marker is in '{m.header.frame_id}', not the "
+                                        f"world frame '{self.world_frame}'")  # fmt: skip
+                return np.linalg.inv(pose_to_matrix(m.pose))
+        raise ArmInputError(
+            f"{self.objects_topic} carries no '{self.base_frame}' pose marker (ns '{self.base_frame}', id 0)"
+        )
+
+    def call_service(self, client: Client, request: Any, timeout_s: float, cancel: threading.Event) -> tuple[Any, str]:
+        """Call a service from a callback thread: wait on the future, never spin. (response, "") or (None, why).
+
+        Waits ``service_wait_s`` for the server to appear and ``timeout_s`` for the answer (wall time); returns
+        early, abandoning the request, when ``cancel`` is set."""
+        name = client.srv_name
+        deadline = time.monotonic() + self.service_wait
+        while not client.service_is_ready():
+            if cancel.is_set():
+                return None, "canceled"
+            if time.monotonic() > deadline:
+                return None, f"service {name} is not available (waited {self.service_wait:g} s)"
+            time.sleep(0.05)
+        done = threading.Event()
+        future = client.call_async(request)
+        future.add_done_callback(lambda _f: done.set())
+        deadline = time.monotonic() + timeout_s
+        while not done.wait(0.05):
+            if cancel.is_set() or time.monotonic() > deadline:
+                client.remove_pending_request(future)
+                return None, "canceled" if cancel.is_set() else f"{name} did not answer in {timeout_s:g} s"
+        res = future.result()
+        if res is None:
+            return None, f"{name} returned no response"
+        return res, ""
+
+    def pick_motion(self, cancel: threading.Event, run) -> Outcome | None:
+        """Own the arm for one motion of the pick (like a service request) with the pick's cancel wired to it.
+
+        None if no joint states arrive."""
+        if not self._take_arm():
+            return None
+        try:
+            with self._pick_lock:
+                self._pick_in_motion = True
+                if cancel.is_set():
+                    self.robot.cancel.set()
+            return run()
+        finally:
+            with self._pick_lock:
+                self._pick_in_motion = False
+            self._motion_lock.release()
+
+
+class _PickOps:
+    """The pick's stage operations (:class:`glassloc_ros.pick.StageOps`) on this node: moves and grasps
+    in-process, capture / volume / detection over the configured services. One instance per goal."""
+
+    REJECTIONS = (ExecuteGrasp.Response.UNREACHABLE, ExecuteGrasp.Response.COLLISION,
+                  ExecuteGrasp.Response.INVALID_REQUEST)  # fmt: skip
+
+    def __init__(self, node: ArmExecutor, T_place: np.ndarray | None) -> None:
+        self.node = node
+        self.T_place = T_place
+        self.volume = None
+
+    def move_to_viewpoint(self, name: str, cancel: threading.Event) -> Outcome:
+        res = MoveToViewpoint.Response()
+        done = self.node.pick_motion(
+            cancel, lambda: self.node.move_camera(self.node.viewpoints[name], f"pick: viewpoint '{name}'", res)
+        )
+        if done is None:
+            return Outcome(False, "no joint states from the robot")
+        return Outcome(bool(res.success), res.message)
+
+    def capture(self, label: str, cancel: threading.Event) -> Outcome:
+        n = self.node
+        res, why = n.call_service(n.capture_client, Capture.Request(label=label), n.stage_timeouts["capture"], cancel)
+        if res is None:
+            return Outcome(False, why)
+        return Outcome(bool(res.success), res.message, value=res.light_field if res.success else None)
+
+    def build_volume(self, captures: Sequence[Any], cancel: threading.Event) -> Outcome:
+        # This goal's light fields go in the request: the builder's topic buffer (which may hold older captures,
+        # or not yet hold these) is neither used nor changed.
+        n = self.node
+        req = BuildVolume.Request(light_fields=list(captures), clear_buffer=False)
+        res, why = n.call_service(n.build_client, req, n.stage_timeouts["build"], cancel)
+        if res is None:
+            return Outcome(False, why)
+        self.volume = res.volume if res.success else None
+        msg = f"{res.message} ({res.build_seconds:.1f} s)" if res.success else res.message
+        return Outcome(bool(res.success), msg, value=self.volume)
+
+    def detect(self, max_grasps: int, cancel: threading.Event) -> Outcome:
+        n = self.node
+        req = DetectGrasps.Request(volume=self.volume, max_grasps=int(max_grasps))
+        res, why = n.call_service(n.detect_client, req, n.stage_timeouts["detect"], cancel)
+        if res is None or not res.success:
+            return Outcome(False, why if res is None else res.message)
+        frame = res.grasps.header.frame_id
+        try:
+            if frame in ("", n.base_frame):
+                T_base_frame = np.eye(4)
+            elif frame == n.world_frame:
+                T_base_frame = n.world_in_base()
+            else:
+                raise ArmInputError(f"grasps in frame '{frame}': only '{n.world_frame}' and '{n.base_frame}' are known")
+        except (ArmInputError, TimeoutError, ClockStalledError) as err:
+            return Outcome(False, f"cannot convert the grasps to {n.base_frame}: {err}")
+        grasps = [
+            Grasp(pose=matrix_to_pose(T_base_frame @ pose_to_matrix(g.pose)), width_m=g.width_m, score=g.score)
+            for g in res.grasps.grasps
+        ]
+        return Outcome(True, f"{len(grasps)} grasp(s) in {frame or n.base_frame}: {res.message}", value=grasps)
+
+    def execute(self, grasp: Grasp, cancel: threading.Event) -> Outcome:
+        E = ExecuteGrasp.Response
+        res = E()
+        T = pose_to_matrix(grasp.pose)
+        if not np.all(np.isfinite(T)) or not (np.isfinite(grasp.width_m) and 0 < grasp.width_m <= 0.1):
+            return Outcome(False, f"INVALID_REQUEST: bad grasp (width {grasp.width_m} m)", rejected=True)
+
+        def run() -> Outcome:
+            try:
+                self.node.run_grasp(T, float(grasp.width_m), self.T_place, res)
+            except ArmInputError as err:
+                res.success, res.error_code, res.message = False, E.INVALID_REQUEST, str(err)
+            return Outcome(True)
+
+        if self.node.pick_motion(cancel, run) is None:
+            return Outcome(False, "no joint states from the robot")
+        names = {getattr(E, k): k for k in dir(E) if k.isupper() and isinstance(getattr(E, k), int)}
+        msg = res.message if res.success else f"{names.get(res.error_code, res.error_code)}: {res.message}"
+        return Outcome(bool(res.success), msg, rejected=not res.success and res.error_code in self.REJECTIONS)
 
 
 def main(args: list[str] | None = None) -> None:
