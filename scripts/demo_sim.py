@@ -4,14 +4,17 @@
 Starts ``fetch_bridge`` (pybullet Fetch + a scene), ``lytro_emulator --scene --ros`` (Mitsuba light fields at the
 arm's camera pose), ``lytro_driver``, ``dlv_builder``, ``grasp_detector`` (shipped model) and ``arm_executor`` on a
 private loopback-only DDS domain (``glassloc_ros.testing.graph.GraphHarness``, which runs every node through
-``glassloc_ros.launcher.NodeProcess``), then: for each named viewpoint ``move_to_viewpoint`` + ``capture``;
-``build_volume``; ``detect_grasps``; ``execute_grasp`` with the best grasp (world -> base_link via the bridge's
-``base_link`` marker). Writes pictures, node logs and ``summary.json`` (each stage's success, message, seconds)
-into the output folder.
+``glassloc_ros.launcher.NodeProcess``), then sends ONE goal to the executor's ``pick`` action
+(``/arm_executor/pick``, glassloc_msgs/Pick) and prints its feedback: for each named viewpoint move + capture;
+build the volume; detect grasps; execute the best one, the next ranked one while the executor refuses them in
+planning (the executor converts the detector's world-frame grasps to base_link with the bridge's ``base_link``
+marker, ``base_pose_source: object_poses``). The pictures come from the graph's latched topics (``light_field``,
+``depth_likelihood_volume``, ``grasps``). Writes pictures, node logs and ``summary.json`` (each stage's success,
+message and seconds, from the feedback; the action's result) into the output folder.
 
-Exit code: 0 when every stage ran and its service answered (even if the grasp itself failed); 1 when a stage
-could not run because an earlier one failed; 2 when a node died or a service did not answer in time; 130 on
-Ctrl-C. Every process is stopped (SIGINT, then SIGTERM/SIGKILL) in all cases.
+Exit code: 0 when every stage ran and answered (even if the grasp itself failed); 1 when a stage could not run
+because an earlier one failed; 2 when a node died or the action did not answer in time; 130 on Ctrl-C (the pick
+goal is cancelled first). Every process is stopped (SIGINT, then SIGTERM/SIGKILL) in all cases.
 
 Run: ``. scripts/activate && python scripts/demo_sim.py [--out out/demo] [--scene config/scenes/scene_a.yaml]``.
 """
@@ -19,6 +22,7 @@ Run: ``. scripts/activate && python scripts/demo_sim.py [--out out/demo] [--scen
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import re
@@ -32,21 +36,28 @@ from typing import Any
 import cv2
 import numpy as np
 import yaml
+from action_msgs.msg import GoalStatus
+from rclpy.action import ActionClient
 from sensor_msgs.msg import JointState
-from visualization_msgs.msg import MarkerArray
 
-from glassloc_msgs.srv import BuildVolume, Capture, DetectGrasps, ExecuteGrasp, MoveToViewpoint
+from glassloc_msgs.action import Pick
+from glassloc_msgs.msg import DepthLikelihoodVolume, GraspArray, LightField
+from glassloc_msgs.srv import BuildVolume, Capture, DetectGrasps, MoveToViewpoint
 from glassloc_ros.dlv.pictures import projections, to_u8
 from glassloc_ros.grasp.pictures import grasps_on_volume, write_png
 from glassloc_ros.grasp.volume import LikelihoodVolume
-from glassloc_ros.nodes.conversions import lightfield_from_msg, matrix_to_pose, pose_to_matrix, volume_from_msg
+from glassloc_ros.nodes.conversions import lightfield_from_msg, pose_to_matrix, volume_from_msg
+from glassloc_ros.nodes.dlv_builder import VOLUME_QOS
+from glassloc_ros.nodes.grasp_detector import LATCHED_QOS
+from glassloc_ros.nodes.lytro_driver import LIGHT_FIELD_QOS
 from glassloc_ros.testing.graph import GraphError, GraphHarness
 
 ROOT = Path(__file__).resolve().parents[1]
 # Where config/fetch_bridge.yaml (and the emulator's default) put base_link in the scene frame: x y z yaw.
 BASE_XYZ_YAW = (0.0, -0.72, -0.73, math.pi / 2)
-# Executor answers that mean "rejected while planning, the arm did not move": the next ranked grasp may be tried.
-PLANNING_REJECTIONS = (ExecuteGrasp.Response.UNREACHABLE, ExecuteGrasp.Response.COLLISION)
+# summary.json stage names per action feedback stage (the names the service-by-service demo used).
+STAGE_NAMES = {"moving_to_viewpoint": "move_to_viewpoint", "capturing": "capture", "building_volume": "build_volume",
+               "detecting": "detect_grasps", "executing": "execute_grasp"}  # fmt: skip
 
 
 def log(text: str) -> None:
@@ -106,11 +117,11 @@ def start_graph(graph: GraphHarness, args: argparse.Namespace, ws_min: list[floa
     )  # fmt: skip
     graph.start(
         "glassloc_ros", "arm_executor", params_files=[ROOT / "config/arm_executor.yaml"],
-        params={"object_poses_topic": "sim/object_poses", "velocity_scale": 1.0},
+        params={"object_poses_topic": "sim/object_poses", "velocity_scale": 1.0, "base_pose_source": "object_poses",
+                "capture_timeout_s": 300.0, "build_timeout_s": 600.0, "detect_timeout_s": 600.0},
     )  # fmt: skip
     for name, srv in (
         ("/arm_executor/move_to_viewpoint", MoveToViewpoint),
-        ("/arm_executor/execute_grasp", ExecuteGrasp),
         ("/lytro_driver/capture", Capture),
         ("/dlv_builder/build_volume", BuildVolume),
         ("/grasp_detector/detect_grasps", DetectGrasps),
@@ -121,33 +132,44 @@ def start_graph(graph: GraphHarness, args: argparse.Namespace, ws_min: list[floa
     graph.wait_for_messages("/joint_states", JointState, count=1, timeout=30)
 
 
-class Stages:
-    """Runs the stages in order and records each one's outcome for summary.json."""
+class PickRecords:
+    """Turns the pick action's feedback into per-stage records for summary.json (and prints each line)."""
 
-    def __init__(self, graph: GraphHarness) -> None:
-        self.graph = graph
+    def __init__(self) -> None:
         self.records: list[dict[str, Any]] = []
+        self.lines: list[dict[str, Any]] = []
+        self._t0: float | None = None
 
-    def call(self, stage: str, srv_type: type, service: str, request: Any, timeout: float) -> Any:
-        log(f"{stage}: calling {service} ...")
-        t0 = time.monotonic()
-        res = self.graph.call(srv_type, service, request, timeout=timeout)  # GraphError on death / no answer
-        seconds = time.monotonic() - t0
-        rec: dict[str, Any] = {"stage": stage, "answered": True, "success": bool(res.success),
-                               "message": res.message, "seconds": round(seconds, 3)}  # fmt: skip
-        if hasattr(res, "error_code"):
-            rec["error_code"] = int(res.error_code)
-        self.records.append(rec)
-        log(f"{stage}: {'ok' if res.success else 'FAILED'} in {seconds:.1f} s: {res.message}")
-        return res
+    def on_feedback(self, msg: Any) -> None:
+        fb = msg.feedback
+        log(f"[{fb.progress:4.0%}] {fb.stage}: {fb.detail}")
+        self.lines.append({"stage": fb.stage, "progress": round(float(fb.progress), 4), "detail": fb.detail})
+        item, _, rest = fb.detail.partition(": ")
+        status, _, message = rest.partition(": ")
+        if status == "started":
+            self._t0 = time.monotonic()
+            return
+        name = STAGE_NAMES.get(fb.stage, fb.stage)
+        if fb.stage in ("moving_to_viewpoint", "capturing"):
+            name = f"{name}:{item}"
+        elif fb.stage == "executing":
+            k = int(item.split()[1].split("/")[0]) if item.startswith("grasp ") else 1
+            if status == "done":
+                return
+            name = name if k == 1 else f"{name}:{k}"
+        seconds = time.monotonic() - self._t0 if self._t0 is not None else 0.0
+        self.records.append({"stage": name, "answered": status in ("ok", "failed"), "success": status == "ok",
+                             "message": message or status, "seconds": round(seconds, 3)})  # fmt: skip
 
     def skip(self, stage: str, why: str) -> None:
         self.records.append({"stage": stage, "answered": False, "success": False, "message": why, "seconds": 0.0})
-        log(f"{stage}: skipped: {why}")
+        log(f"{stage}: not run: {why}")
 
 
-def error_name(srv_type: type, code: int) -> str:
-    names = [k for k in dir(srv_type.Response) if k.isupper() and getattr(srv_type.Response, k) == code]
+def error_name(code: int) -> str:
+    """The Pick result constant's name for ``code``."""
+    R = Pick.Result
+    names = [k for k in dir(R) if k.isupper() and isinstance(getattr(R, k), int) and getattr(R, k) == code]
     return names[0] if names else str(code)
 
 
@@ -176,13 +198,6 @@ def volume_pngs(out: Path, volume: np.ndarray, T_world_grid: np.ndarray, voxel: 
     return paths
 
 
-def base_pose_from_markers(msg: MarkerArray) -> np.ndarray:
-    for m in msg.markers:
-        if m.ns == "base_link" and m.id == 0:
-            return pose_to_matrix(m.pose)
-    raise GraphError("sim/object_poses carries no base_link marker")
-
-
 def run_demo(args: argparse.Namespace) -> int:
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -191,7 +206,7 @@ def run_demo(args: argparse.Namespace) -> int:
                                "stages": [], "outcome": "", "exit_code": None}  # fmt: skip
     t_start = time.monotonic()
     code = 0
-    stages: Stages | None = None
+    stages: PickRecords | None = None
 
     def write_summary() -> None:
         summary["stages"] = stages.records if stages else []
@@ -200,85 +215,97 @@ def run_demo(args: argparse.Namespace) -> int:
 
     try:
         with GraphHarness(out / "logs", node_name="demo_task_planner") as graph:
-            stages = Stages(graph)
+            stages = PickRecords()
             log(f"starting the graph on ROS_DOMAIN_ID={graph.domain_id} (logs in {out / 'logs'})")
             t0 = time.monotonic()
             start_graph(graph, args, ws_min, ws_max)
             summary["startup_seconds"] = round(time.monotonic() - t0, 1)
             log(f"graph up in {summary['startup_seconds']} s; workspace {ws_min} .. {ws_max}")
 
-            captures = []
-            for vp in args.viewpoints:
-                res = stages.call(f"move_to_viewpoint:{vp}", MoveToViewpoint, "/arm_executor/move_to_viewpoint",
-                                  MoveToViewpoint.Request(viewpoint_name=vp), timeout=180)  # fmt: skip
-                if not res.success:
-                    stages.skip(f"capture:{vp}", f"move to '{vp}' failed")
-                    continue
-                cap = stages.call(f"capture:{vp}", Capture, "/lytro_driver/capture",
-                                  Capture.Request(label=vp), timeout=300)  # fmt: skip
-                if cap.success:
-                    captures.append(cap.light_field)
-                    centre_view_png(out / f"capture_{vp}_centre.png", cap.light_field)
+            # The pictures' sources: the graph's latched topics (the action's result carries only the grasp).
+            got: dict[str, list[Any]] = {"lf": [], "volume": [], "grasps": []}
+            n = graph.node
+            n.create_subscription(LightField, "light_field", got["lf"].append, LIGHT_FIELD_QOS)
+            n.create_subscription(DepthLikelihoodVolume, "depth_likelihood_volume", got["volume"].append, VOLUME_QOS)
+            n.create_subscription(GraspArray, "grasps", got["grasps"].append, LATCHED_QOS)
+            client = ActionClient(n, Pick, "/arm_executor/pick")
+            graph.spin_until(client.server_is_ready, 60, "the /arm_executor/pick action server")
 
-            volume_msg = None
-            if captures:
-                res = stages.call("build_volume", BuildVolume, "/dlv_builder/build_volume",
-                                  BuildVolume.Request(light_fields=captures), timeout=600)  # fmt: skip
-                if res.success:
-                    volume_msg = res.volume
-                    vol, T_world_grid, voxel = volume_from_msg(volume_msg)
-                    volume_pngs(out, vol, T_world_grid, voxel)
-                    summary["volume_shape"] = list(vol.shape)
-            else:
-                stages.skip("build_volume", "no capture succeeded")
+            goal = Pick.Goal(viewpoint_names=list(args.viewpoints), max_attempts=max(1, args.attempts))
+            log(f"pick goal: viewpoints {goal.viewpoint_names}, up to {goal.max_attempts} grasp(s)")
+            sent = client.send_goal_async(goal, feedback_callback=stages.on_feedback)
+            graph.spin_until(sent.done, 30, "the pick goal to be accepted")
+            handle = sent.result()
+            if not handle.accepted:
+                raise GraphError("the executor rejected the pick goal")
+            result_future = handle.get_result_async()
+            try:
+                graph.spin_until(result_future.done, 1800, "the pick result")
+            except KeyboardInterrupt:
+                log("Ctrl-C: cancelling the pick goal ...")
+                cancel = handle.cancel_goal_async()
+                with contextlib.suppress(GraphError):
+                    graph.spin_until(lambda: cancel.done() and result_future.done(), 30, "the cancelled pick")
+                raise
+            wrapped = result_future.result()
+            res = wrapped.result
+            summary["pick"] = {
+                "status": int(wrapped.status), "success": bool(res.success), "error_code": int(res.error_code),
+                "error": error_name(res.error_code), "message": res.message, "attempts": int(res.attempts),
+                "feedback": stages.lines,
+            }  # fmt: skip
+            log(f"pick result: {error_name(res.error_code)} after {res.attempts} attempt(s): {res.message}")
 
-            ranked: list[Any] = []
-            frame = "world"
-            if volume_msg is not None:
-                res = stages.call("detect_grasps", DetectGrasps, "/grasp_detector/detect_grasps",
-                                  DetectGrasps.Request(volume=volume_msg, max_grasps=5), timeout=600)  # fmt: skip
-                ranked = list(res.grasps.grasps) if res.success else []
-                frame = res.grasps.header.frame_id or "world"
-                summary["grasp_frame"] = frame
-                summary["grasps"] = [
-                    {"score": float(g.score), "width_m": float(g.width_m),
-                     "position": [g.pose.position.x, g.pose.position.y, g.pose.position.z]}
-                    for g in ranked
-                ]  # fmt: skip
-                if ranked:
-                    poses = np.stack([pose_to_matrix(g.pose) for g in ranked])
-                    lv = LikelihoodVolume(vol, T_world_grid, voxel, frame)
-                    scores = np.array([g.score for g in ranked])
-                    write_png(out / "grasps_top_down.png", grasps_on_volume(lv, poses, scores))
-            else:
-                stages.skip("detect_grasps", "no volume")
+            # Stages the pick did not reach (it stops at the first failing one).
+            done = {r["stage"] for r in stages.records}
+            planned = [f"{s}:{vp}" for vp in args.viewpoints for s in ("move_to_viewpoint", "capture")]
+            for name in [*planned, "build_volume", "detect_grasps", "execute_grasp"]:
+                if name not in done:
+                    stages.skip(name, f"{error_name(res.error_code)}: {res.message}")
 
-            if ranked:
-                T_base_frame = np.eye(4)
-                if frame != "base_link":  # the detector works in the world (scene) frame; the executor in base_link
-                    markers = graph.wait_for_messages("sim/object_poses", MarkerArray, count=1, timeout=30)[0]
-                    T_base_frame = np.linalg.inv(base_pose_from_markers(markers))
-                # Best grasp first; the next ranked grasp only when the executor rejected one before moving
-                # (no IK solution / in collision), as a task planner would.
-                for k, grasp in enumerate(ranked[: max(1, args.attempts)]):
-                    req = ExecuteGrasp.Request()
-                    req.grasp_frame.frame_id = "base_link"
-                    req.grasp = grasp
-                    req.grasp.pose = matrix_to_pose(T_base_frame @ pose_to_matrix(grasp.pose))
-                    stage = "execute_grasp" if k == 0 else f"execute_grasp:{k + 1}"
-                    res = stages.call(stage, ExecuteGrasp, "/arm_executor/execute_grasp", req, timeout=300)
-                    if res.success:
-                        summary["outcome"] = f"grasp executed (grasp #{k + 1}): {res.message}"
-                        break
-                    summary["outcome"] = (
-                        f"execute_grasp failed (grasp #{k + 1}): {error_name(ExecuteGrasp, res.error_code)} "
-                        f"{res.message}"
-                    )
-                    if res.error_code not in PLANNING_REJECTIONS:
-                        break
+            # Pictures from the topics (give late latched messages a moment).
+            ok = [r["stage"] for r in stages.records if r["success"]]
+            want = {"lf": sum(n.startswith("capture:") for n in ok), "volume": int("build_volume" in ok),
+                    "grasps": int("detect_grasps" in ok)}  # fmt: skip
+            with contextlib.suppress(GraphError):
+                graph.spin_until(lambda: all(len(got[k]) >= v for k, v in want.items()), 15, "the latched topics")
+            captured = [r["stage"].split(":", 1)[1] for r in stages.records
+                        if r["stage"].startswith("capture:") and r["success"]]  # fmt: skip
+            for vp, lf_msg in zip(captured, got["lf"], strict=False):  # the driver publishes in capture order
+                centre_view_png(out / f"capture_{vp}_centre.png", lf_msg)
+            if got["volume"]:
+                vol, T_world_grid, voxel = volume_from_msg(got["volume"][-1])
+                volume_pngs(out, vol, T_world_grid, voxel)
+                summary["volume_shape"] = list(vol.shape)
+                if got["grasps"]:
+                    arr = got["grasps"][-1]
+                    ranked = list(arr.grasps)
+                    frame = arr.header.frame_id or "world"
+                    summary["grasp_frame"] = frame
+                    summary["grasps"] = [
+                        {"score": float(g.score), "width_m": float(g.width_m),
+                         "position": [g.pose.position.x, g.pose.position.y, g.pose.position.z]}
+                        for g in ranked
+                    ]  # fmt: skip
+                    if ranked:
+                        poses = np.stack([pose_to_matrix(g.pose) for g in ranked])
+                        lv = LikelihoodVolume(vol, T_world_grid, voxel, frame)
+                        scores = np.array([g.score for g in ranked])
+                        write_png(out / "grasps_top_down.png", grasps_on_volume(lv, poses, scores))
+
+            k = max(1, int(res.attempts))
+            if res.error_code == Pick.Result.NONE:
+                summary["outcome"] = f"grasp executed (grasp #{k}): {res.message}"
+            elif res.error_code == Pick.Result.EXECUTION_FAILED:
+                summary["outcome"] = f"execute_grasp failed (grasp #{k}): {res.message}"
             else:
-                stages.skip("execute_grasp", "no grasp to execute")
-                summary["outcome"] = "no grasp to execute"
+                summary["outcome"] = f"{error_name(res.error_code)}: {res.message}"
+            if wrapped.status not in (
+                GoalStatus.STATUS_SUCCEEDED,
+                GoalStatus.STATUS_ABORTED,
+                GoalStatus.STATUS_CANCELED,
+            ):
+                raise GraphError(f"the pick goal ended with status {wrapped.status}")
             code = 0 if all(r["answered"] for r in stages.records) else 1
     except GraphError as exc:
         code = 2
@@ -307,7 +334,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--depths", type=int, default=32, help="DLV depth hypotheses per viewpoint")
     p.add_argument("--particles", type=int, default=50, help="grasp search particles")
     p.add_argument("--iterations", type=int, default=20, help="grasp search iterations")
-    p.add_argument("--attempts", type=int, default=3, help="ranked grasps to try while planning rejects them")
+    p.add_argument("--attempts", type=int, default=3, help="ranked grasps to try while planning rejects them (goal)")
     p.add_argument("--rtf", type=float, default=2.0, help="simulator real-time factor")
     args = p.parse_args(argv)
     args.out = args.out.resolve()

@@ -1,4 +1,5 @@
-"""End to end: scripts/demo_sim.py runs the whole simulated graph as processes and every stage answers."""
+"""End to end: scripts/demo_sim.py runs the whole simulated graph as processes, sends one ``pick`` goal to the
+executor, and every stage of the pick answers."""
 
 from __future__ import annotations
 
@@ -33,6 +34,12 @@ def test_demo_runs_every_stage(tmp_path: Path, request: pytest.FixtureRequest) -
     assert all(s["success"] for s in summary["stages"][:6]), summary  # only the grasp itself may fail
     assert summary["outcome"].startswith(("grasp executed", "execute_grasp failed")), summary["outcome"]
     assert summary["exit_code"] == 0
+    pick = summary["pick"]  # the action's result and feedback
+    assert pick["error"] in ("NONE", "EXECUTION_FAILED") and pick["attempts"] == len(names) - 6, pick
+    progress = [f["progress"] for f in pick["feedback"]]
+    assert progress == sorted(progress) and progress[0] >= 0.0 and progress[-1] <= 1.0
+    starts = [f["stage"] for f in pick["feedback"] if f["detail"].endswith(": started")]
+    assert starts[:7] == ["moving_to_viewpoint", "capturing"] * 2 + ["building_volume", "detecting", "executing"]
     for name in ("capture_left_centre", "capture_right_centre", "dlv_mip_xy", "dlv_mip_xz", "grasps_top_down"):
         img = cv2.imread(str(out / f"{name}.png"))
         assert img is not None and img.size > 0 and img.std() > 0, name  # a real picture, not a blank
