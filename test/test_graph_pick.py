@@ -147,6 +147,19 @@ def test_pick_action_stages_errors_and_cancel(graph, tmp_path):
     assert r.success, r.message
     handle = send(graph, client, Pick.Goal(viewpoint_names=["right", "nowhere"]), [])
     assert handle.accepted and result_of(graph, handle, 30).result.error_code == Pick.Result.CAPTURE_FAILED
+
+    # The commander's pick verb: a goal that captures at one viewpoint, cancelled by the commander meanwhile.
+    from glassloc_ros.commander import GlassLocCommander, TaskResult
+
+    arm = GlassLocCommander(graph.node)
+    assert arm.wait_until_ready(30)
+    lines: list = []
+    arm.pick(["left"], feedback_callback=lines.append)
+    graph.spin_until(lambda: any(f.stage == "capturing" for f in lines), 60, "the commander's pick capturing")
+    arm.cancel()
+    graph.spin_until(arm.is_done, 60, "the commander's cancelled pick")
+    assert arm.result() is TaskResult.CANCELED, arm.message()
+    assert arm.response().error_code == Pick.Result.CANCELED and arm.feedback() in lines
     assert all(p.alive() for p in graph.processes)
 
 
