@@ -1,9 +1,10 @@
 """``arm_executor``: moves the Fetch arm to capture viewpoints and executes grasps; nothing unchecked is sent.
 
 Services ``~/move_to_viewpoint`` (glassloc_msgs/MoveToViewpoint), ``~/execute_grasp`` (ExecuteGrasp) and
-``~/stop`` (std_srvs/Trigger); publishes ``~/state`` (glassloc_msgs/ArmState). Talks to the robot (or the
-pybullet bridge) with trajectory_msgs/JointTrajectory on ``trajectory_topic`` / ``gripper_topic`` and reads
-``/joint_states``. All planning and checking is in :mod:`glassloc_ros.arm`; this node converts and waits.
+``~/stop`` (std_srvs/Trigger); the action ``~/pick`` (glassloc_msgs/Pick); publishes ``~/state`` (ArmState).
+Talks to the robot (or the pybullet bridge) with trajectory_msgs/JointTrajectory on ``trajectory_topic`` /
+``gripper_topic`` and reads ``/joint_states``. All planning and checking is in :mod:`glassloc_ros.arm`; this node
+converts and waits.
 
 Grasps are planned by :func:`glassloc_ros.arm.pick_place.plan_tray_pick`, the code path of the simulator's pick
 core: the carried object is attached to the collision model from the lift to the release, release poses are
@@ -11,8 +12,15 @@ reachable tray candidates, free moves use the via-point fallbacks. The collision
 from parameters (a real robot) plus, when ``object_poses_topic`` is set (simulation), every object's
 ground-truth bounding shape from the bridge (``sim/object_poses``): the other objects are obstacles and the
 grasped one is carried. A new request while the arm moves stops the running one (a jerk-limited stop) first.
-All waits use the node clock, so ``use_sim_time:=true`` with the bridge's ``/clock`` works. The ``pick`` action
-will chain capture/volume/detection around :meth:`ArmExecutor.run_grasp`.
+All waits use the node clock, so ``use_sim_time:=true`` with the bridge's ``/clock`` works.
+
+The ``pick`` action runs :func:`glassloc_ros.pick.run_pick` (one goal at a time; a goal arriving while a pick runs
+or a service request moves the arm is rejected): viewpoint moves in-process (the ``move_to_viewpoint`` code),
+capture / DLV build / detection as clients of ``capture_service`` / ``build_volume_service`` / ``detect_service``
+(waited on from the action's thread through futures; a missing or silent service fails the stage after
+``service_wait_s`` / its timeout), the detector's world-frame grasps converted to base_link (``T_world_base``, or
+the bridge's ``base_link`` marker with ``base_pose_source: object_poses``), then :meth:`ArmExecutor.run_grasp`.
+A cancel request (or ``~/stop``) sets the pick's cancel event and, during a motion, the robot's stop.
 """
 
 from __future__ import annotations
