@@ -106,13 +106,18 @@ class GlassLocCommander:
         self._future, self._cancelled, self._goal_handle, self._result_future = None, False, None, None
         self._last_feedback = None
         self._goal_future = self._pick.send_goal_async(goal, feedback_callback=on_feedback)
-        self._goal_future.add_done_callback(self._on_goal_response)
 
-    def _on_goal_response(self, future) -> None:
-        handle = future.result()
-        self._goal_handle = handle
-        if handle is not None and handle.accepted:
-            self._result_future = handle.get_result_async()
+    def _goal_answered(self) -> bool:
+        """True once the executor accepted or rejected the goal; asks for the result once it is accepted.
+
+        (Polled rather than a done-callback: a future reads done before its callbacks have run.)"""
+        if self._goal_future is None or not self._goal_future.done():
+            return False
+        if self._goal_handle is None:
+            self._goal_handle = self._goal_future.result()
+            if self._goal_handle is not None and self._goal_handle.accepted:
+                self._result_future = self._goal_handle.get_result_async()
+        return True
 
     def feedback(self) -> Pick.Feedback | None:
         """The latest pick feedback (stage, progress, detail), or None."""
@@ -140,7 +145,7 @@ class GlassLocCommander:
         ends ABORTED)."""
         self._cancelled = True
         if self._goal_future is not None and not self.is_done():
-            if self._goal_handle is not None:
+            if self._goal_answered():
                 self._goal_handle.cancel_goal_async()
             else:  # not yet accepted: cancel as soon as it is
                 self._goal_future.add_done_callback(
@@ -151,7 +156,7 @@ class GlassLocCommander:
 
     def is_done(self) -> bool:
         if self._goal_future is not None:
-            if not self._goal_future.done():
+            if not self._goal_answered():
                 return False
             return self._result_future is None or self._result_future.done()
         return self._future is None or self._future.done()
@@ -221,6 +226,7 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m glassloc_ros.commander pick ...``: send one pick goal, print feedback and the result."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
 
     p = argparse.ArgumentParser(prog="python -m glassloc_ros.commander", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="verb", required=True)
@@ -230,7 +236,9 @@ def main(argv: list[str] | None = None) -> int:
     pk.add_argument("--executor", default="arm_executor", help="the executor's node name")
     pk.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the executor")
     args = p.parse_args(argv)
-    rclpy.init()
+    # rclpy's own SIGINT handler shuts the context down; without it Ctrl-C is a KeyboardInterrupt and the node
+    # can still send the cancel request and wait for the CANCELED result.
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("glassloc_commander")
     arm = GlassLocCommander(node, executor=args.executor)
     code = 1
