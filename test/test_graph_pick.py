@@ -12,6 +12,10 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
+import signal
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -160,6 +164,25 @@ def test_pick_action_stages_errors_and_cancel(graph, tmp_path):
     graph.spin_until(arm.is_done, 60, "the commander's cancelled pick")
     assert arm.result() is TaskResult.CANCELED, arm.message()
     assert arm.response().error_code == Pick.Result.CANCELED and arm.feedback() in lines
+
+    # The command line: one goal with feedback lines and the result; Ctrl-C cancels it.
+    env = dict(os.environ, ROS_DOMAIN_ID=str(graph.domain_id))
+    cmd = [sys.executable, "-m", "glassloc_ros.commander", "pick", "--viewpoints"]
+    bad = subprocess.run([*cmd, "nowhere"], env=env, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 1 and "result: FAILED (CAPTURE_FAILED" in bad.stdout, bad.stdout + bad.stderr
+    executor = next(p for p in graph.processes if p.name == "arm_executor")
+    started = executor.log_text().count("moving_to_viewpoint: centre: started")
+    cli = subprocess.Popen([*cmd, "centre"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        graph.spin_until(lambda: executor.log_text().count("moving_to_viewpoint: centre: started") > started, 60,
+                         "the command line's goal moving")  # fmt: skip
+        cli.send_signal(signal.SIGINT)
+        out, _ = cli.communicate(timeout=60)
+    finally:
+        if cli.poll() is None:
+            cli.kill()
+    assert cli.returncode == 130 and "moving_to_viewpoint: centre: started" in out, out
+    assert "result: CANCELED (CANCELED" in out, out
     assert all(p.alive() for p in graph.processes)
 
 
