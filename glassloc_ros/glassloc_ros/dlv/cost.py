@@ -23,6 +23,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.fft
 import torch
 
 from glassloc_ros.dlv import chebyshev, kernels, shift
@@ -399,17 +400,28 @@ def _node_images(
     Hr, Wr = ring[0].stop - ring[0].start, ring[1].stop - ring[1].start
     dev = X.device
     out = torch.empty((int(counts[members].sum()), 3, Hr, Wr), dtype=torch.float32, device=dev)
+    cpu = dev.type == "cpu"
+    # CPU: the complex products in numpy into one reused buffer (measured 3-4x less CPU than torch's complex
+    # multiply here, and no page faults from a fresh 20 MB array per batch), then scipy's inverse transform.
+    buf = np.empty((batch, *X.shape[1:]), dtype=np.complex64) if cpu else None
     i = 0
     for a in members:
         t = node_tau[a]
+        Xa = X[a].numpy() if cpu else X[a]
         for j0 in range(0, len(t), batch):  # one view's spectra times a batch of its node ramps: no gather copy
             tj = t[j0 : j0 + batch]
+            b = len(tj)
             sx = torch.as_tensor(dt[a] * (fx_[0] + fx_[1] * tj), device=dev)
             sy = torch.as_tensor(ds[a] * (fy_[0] + fy_[1] * tj), device=dev)
             ey, ex = shift.phase_ramps(sx, sy, *size)
-            Y = X[a][None] * (ey * ex)[:, None]  # (b, 3, Hp, Wr)
-            out[i : i + len(tj)] = shift.irfft2(Y, size)[..., ring[0], ring[1]]
-            i += len(tj)
+            if cpu:
+                np.multiply(Xa[None], (ey.numpy() * ex.numpy())[:, None], out=buf[:b])  # (b, 3, Hp, Wr)
+                img = scipy.fft.irfft2(buf[:b], s=size, workers=shift.workers())
+                out[i : i + b] = torch.from_numpy(img[..., ring[0], ring[1]])
+            else:
+                Y = Xa[None] * (ey * ex)[:, None]  # (b, 3, Hp, Wr)
+                out[i : i + b] = shift.irfft2(Y, size)[..., ring[0], ring[1]]
+            i += b
     return out
 
 

@@ -27,21 +27,22 @@ def padded_size(n: int, pad: int) -> int:
     return int(scipy.fft.next_fast_len(n + 2 * pad, real=True))
 
 
-def _workers() -> int:
+def workers() -> int:
+    """Threads for scipy.fft: torch's thread setting, at most the CPU count."""
     return max(1, min(torch.get_num_threads(), os.cpu_count() or 1))
 
 
 def rfft2(x: torch.Tensor) -> torch.Tensor:
     """Real 2-D FFT over the last two axes (complex64), scipy on CPU, torch elsewhere."""
     if x.device.type == "cpu":
-        return torch.from_numpy(scipy.fft.rfft2(x.numpy(), workers=_workers()))
+        return torch.from_numpy(scipy.fft.rfft2(x.numpy(), workers=workers()))
     return torch.fft.rfft2(x)
 
 
 def irfft2(X: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     """Inverse of :func:`rfft2` to real images of ``size`` = (Hp, Wp)."""
     if X.device.type == "cpu":
-        return torch.from_numpy(scipy.fft.irfft2(X.numpy(), s=size, workers=_workers()))
+        return torch.from_numpy(scipy.fft.irfft2(X.numpy(), s=size, workers=workers()))
     return torch.fft.irfft2(X, s=size)
 
 
