@@ -72,12 +72,12 @@ def suppress_reflections(
     tau : variance threshold of eq. 4 (same units as the sum of squared ray differences).
     """
     excluded = [np.zeros((v.camera.height, v.camera.width), dtype=bool) for v in views]
+    sat_imgs = [img.max(axis=-1) >= saturation_level for img in centre_views]
+    if not any(m.any() for m in sat_imgs):  # no saturated pixel: no candidate can exist (checked first: cheap)
+        return SuppressionResult(excluded, variance=np.zeros(0))
     peak = float(volume.max()) if volume.size else 0.0
     if peak <= 0:
         return SuppressionResult(excluded)
-    sat_imgs = [img.max(axis=-1) >= saturation_level for img in centre_views]
-    if not any(m.any() for m in sat_imgs):  # no saturated pixel: no candidate can exist
-        return SuppressionResult(excluded, variance=np.zeros(0))
     cand = np.argwhere(volume >= high_fraction * peak)  # (M, 3) voxel indices
     if cand.size == 0:
         return SuppressionResult(excluded)
