@@ -38,6 +38,7 @@ import numpy as np
 import yaml
 from action_msgs.msg import GoalStatus
 from rclpy.action import ActionClient
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
 from glassloc_msgs.action import Pick
@@ -228,7 +229,7 @@ def run_demo(args: argparse.Namespace) -> int:
             n.create_subscription(LightField, "light_field", got["lf"].append, LIGHT_FIELD_QOS)
             n.create_subscription(DepthLikelihoodVolume, "depth_likelihood_volume", got["volume"].append, VOLUME_QOS)
             n.create_subscription(GraspArray, "grasps", got["grasps"].append, LATCHED_QOS)
-            client = ActionClient(n, Pick, "/arm_executor/pick")
+            client = ActionClient(n, Pick, "/arm_executor/pick", feedback_sub_qos_profile=QoSProfile(depth=100))
             graph.spin_until(client.server_is_ready, 60, "the /arm_executor/pick action server")
 
             goal = Pick.Goal(viewpoint_names=list(args.viewpoints), max_attempts=max(1, args.attempts))
@@ -249,6 +250,11 @@ def run_demo(args: argparse.Namespace) -> int:
                 raise
             wrapped = result_future.result()
             res = wrapped.result
+            # Feedback is a topic, the result a service: the last feedback line may arrive just after the result.
+            # The executor's last line before a result always ends a stage (not "started").
+            with contextlib.suppress(GraphError):
+                graph.spin_until(lambda: not stages.lines or not stages.lines[-1]["detail"].endswith(": started"),
+                                 10, "the last feedback line")  # fmt: skip
             summary["pick"] = {
                 "status": int(wrapped.status), "success": bool(res.success), "error_code": int(res.error_code),
                 "error": error_name(res.error_code), "message": res.message, "attempts": int(res.attempts),

@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 from action_msgs.msg import GoalStatus
 from rclpy.action import ActionClient
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
 from glassloc_msgs.action import Pick
@@ -69,10 +70,15 @@ def start(graph, tmp_path):
     for name, srv in (("/dlv_builder/build_volume", BuildVolume), ("/grasp_detector/detect_grasps", DetectGrasps),
                       ("/arm_executor/move_to_viewpoint", MoveToViewpoint)):  # fmt: skip
         graph.wait_for_service(name, srv, timeout=120)
-    client = ActionClient(graph.node, Pick, "/arm_executor/pick")
+    client = ActionClient(graph.node, Pick, "/arm_executor/pick", feedback_sub_qos_profile=QoSProfile(depth=100))
     graph.spin_until(client.server_is_ready, 60, "the /arm_executor/pick action server")
     graph.wait_for_messages("/joint_states", JointState, count=1, timeout=30)
     return client
+
+
+def settle(graph, feedback):
+    """Feedback is a topic, the result a service: wait for the last line, which always ends a stage."""
+    graph.spin_until(lambda: feedback and not feedback[-1].detail.endswith(": started"), 10, "the last feedback")
 
 
 def send(graph, client, goal, feedback):
@@ -107,6 +113,7 @@ def test_pick_action_stages_errors_and_cancel(graph, tmp_path):
     handle = send(graph, client, Pick.Goal(viewpoint_names=["left", "right"], max_attempts=2), fb)
     assert handle.accepted
     res = result_of(graph, handle, 200)
+    settle(graph, fb)
     starts = [f.stage for f in fb if f.detail.endswith(": started")]
     assert starts[:7] == STAGE_ORDER, [(f.stage, f.detail) for f in fb]
     ends = [f for f in fb if not f.detail.endswith(": started")]
@@ -139,6 +146,7 @@ def test_pick_action_stages_errors_and_cancel(graph, tmp_path):
     graph.spin_until(cancel.done, 30, "the cancel response")
     assert len(cancel.result().goals_canceling) == 1
     res = result_of(graph, handle, 60)
+    settle(graph, fb)
     assert res.status == GoalStatus.STATUS_CANCELED and res.result.error_code == Pick.Result.CANCELED
     assert res.result.message.startswith("canceled while"), res.result.message
     assert not any(f.stage == "building_volume" for f in fb)  # stopped during the viewpoints
@@ -163,6 +171,7 @@ def test_pick_action_stages_errors_and_cancel(graph, tmp_path):
     arm.cancel()
     graph.spin_until(arm.is_done, 60, "the commander's cancelled pick")
     assert arm.result() is TaskResult.CANCELED, arm.message()
+    settle(graph, lines)
     assert arm.response().error_code == Pick.Result.CANCELED and arm.feedback() in lines
 
     # The command line: one goal with feedback lines and the result; Ctrl-C cancels it.
@@ -191,12 +200,13 @@ def test_missing_service_is_a_clear_failure_not_a_hang(graph):
     graph.start("glassloc_sim", "fetch_bridge", params={"real_time_factor": 3.0})
     graph.start("glassloc_ros", "arm_executor", params={"velocity_scale": 1.0, "service_wait_s": 1.0,
                                                         "capture_service": "/no_such_camera/capture"})  # fmt: skip
-    client = ActionClient(graph.node, Pick, "/arm_executor/pick")
+    client = ActionClient(graph.node, Pick, "/arm_executor/pick", feedback_sub_qos_profile=QoSProfile(depth=100))
     graph.spin_until(client.server_is_ready, 60, "the /arm_executor/pick action server")
     graph.wait_for_messages("/joint_states", JointState, count=1, timeout=30)
     fb: list = []
     handle = send(graph, client, Pick.Goal(viewpoint_names=["centre"]), fb)
     res = result_of(graph, handle, 120)
+    settle(graph, fb)
     assert res.result.error_code == Pick.Result.CAPTURE_FAILED
     assert "/no_such_camera/capture is not available (waited 1 s)" in res.result.message, res.result.message
     assert [f.stage for f in fb] == ["moving_to_viewpoint", "moving_to_viewpoint", "capturing", "capturing"]

@@ -30,7 +30,9 @@ from __future__ import annotations
 
 import argparse
 import enum
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -40,6 +42,7 @@ from action_msgs.msg import GoalStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.action import ActionClient
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from std_srvs.srv import Trigger
 
 from glassloc_msgs.action import Pick
@@ -64,7 +67,7 @@ class GlassLocCommander:
         self._move = node.create_client(MoveToViewpoint, f"/{executor}/move_to_viewpoint")
         self._grasp = node.create_client(ExecuteGrasp, f"/{executor}/execute_grasp")
         self._stop = node.create_client(Trigger, f"/{executor}/stop")
-        self._pick = ActionClient(node, Pick, f"/{executor}/pick")
+        self._pick = ActionClient(node, Pick, f"/{executor}/pick", feedback_sub_qos_profile=QoSProfile(depth=100))
         self._future = None
         self._cancelled = False
         self._goal_future = None  # pick: goal acceptance, then the result
@@ -120,7 +123,8 @@ class GlassLocCommander:
         return True
 
     def feedback(self) -> Pick.Feedback | None:
-        """The latest pick feedback (stage, progress, detail), or None."""
+        """The latest pick feedback (stage, progress, detail), or None. Feedback is a topic and the result a
+        service: the last line may arrive just after ``is_done()``."""
         return self._last_feedback
 
     def move_to_viewpoint(self, name: str = "", *, camera_pose: np.ndarray | None = None) -> None:
@@ -194,6 +198,8 @@ class GlassLocCommander:
 
     def message(self) -> str:
         if self._goal_future is not None and self.is_done() and self._result_future is None:
+            if self._goal_handle is None:
+                return "no answer to the pick goal"
             return "pick goal rejected (the executor runs another pick or the arm is busy)"
         r = self.response()
         return "" if r is None else r.message
@@ -250,16 +256,24 @@ def main(argv: list[str] | None = None) -> int:
         def show(fb: Pick.Feedback) -> None:
             print(f"[{fb.progress:4.0%}] {fb.stage}: {fb.detail}", flush=True)
 
+        # Ctrl-C only sets a flag: an exception raised inside rclpy's handling of the goal response could lose it.
+        interrupted = threading.Event()
+        signal.signal(signal.SIGINT, lambda *_: interrupted.set())
         arm.pick(args.viewpoints, max_attempts=args.attempts, feedback_callback=show)
-        try:
-            while not arm.is_done():
-                rclpy.spin_once(node, timeout_sec=0.1)
-        except KeyboardInterrupt:
-            print("Ctrl-C: cancelling the pick goal ...", flush=True)
-            arm.cancel()
-            deadline = time.monotonic() + 30.0
-            while not arm.is_done() and time.monotonic() < deadline:
-                rclpy.spin_once(node, timeout_sec=0.1)
+        deadline = None
+        while not arm.is_done():
+            if interrupted.is_set() and deadline is None:
+                print("Ctrl-C: cancelling the pick goal ...", flush=True)
+                interrupted.clear()
+                arm.cancel()
+                deadline = time.monotonic() + 30.0
+            elif deadline is not None and (interrupted.is_set() or time.monotonic() > deadline):
+                break  # a second Ctrl-C, or no answer to the cancel
+            rclpy.spin_once(node, timeout_sec=0.1)
+        # The last feedback line (a topic) may come just after the result (a service): give it a moment.
+        deadline = time.monotonic() + 2.0
+        while (fb := arm.feedback()) is not None and fb.detail.endswith(": started") and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
         outcome = arm.result()
         res = arm.response()
         detail = f"{_error_name(res.error_code)} after {res.attempts} attempt(s)" if res is not None else "no result"

@@ -39,6 +39,7 @@ from rclpy.action.server import ServerGoalHandle
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.client import Client
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -533,6 +534,7 @@ class ArmExecutor(Node):
         self.pick_server = ActionServer(
             self, Pick, "~/pick", execute_callback=self._on_pick, goal_callback=self._on_pick_goal,
             cancel_callback=self._on_pick_cancel, callback_group=cb,
+            feedback_pub_qos_profile=QoSProfile(depth=100),  # a burst of fast stages must not drop lines
         )  # fmt: skip
 
     def _on_pick_goal(self, goal: Pick.Goal) -> GoalResponse:
