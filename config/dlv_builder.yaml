@@ -6,7 +6,8 @@ dlv_builder:
     workspace_min: [-0.3, -0.3, -0.02]
     workspace_max: [0.3, 0.3, 0.28]
     voxel_size_m: 0.002
-    # Depth hypotheses per viewpoint; depth_min_m/depth_max_m <= 0: span the workspace corners' depths.
+    # Depth hypotheses per viewpoint; depth_min_m/depth_max_m <= 0: span the depths of the workspace part that
+    # the viewpoint sees (the box clipped by the image frustum).
     num_depths: 100
     depth_min_m: 0.0
     depth_max_m: 0.0
@@ -25,6 +26,12 @@ dlv_builder:
     max_buffered: 8
     # Along-ray likelihood: eq3 (as printed) | ray_distribution (each ray sums to 1; better on glass, docs/dlv.md).
     normalisation: eq3
+    # Sub-pixel shifts: chebyshev (exact phase shifts at a few nodes per view, interpolated within
+    # shift_tolerance, an explicit bound) | exact (one phase shift per depth and view). kernel: auto (numba on
+    # CPU, torch on CUDA) | numba | torch.
+    shift_method: chebyshev
+    shift_tolerance: 1.0e-6
+    kernel: auto
     # Eq. 1 fusion: sum (the paper) | mean (divide by the viewpoints that see a voxel; an option).
     fusion: sum
     # Horizontal slices published as mono8 images on <volume_topic>/slice_xy_<i> (world heights, metres).

@@ -6,12 +6,14 @@ import numpy as np
 import pytest
 
 from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv
+from glassloc_ros.dlv.builder import hypotheses_for
 from glassloc_ros.dlv.cost import ray_difference_volume
+from glassloc_ros.dlv.errors import DLVInputError
 from glassloc_ros.dlv.evaluation import depth_errors, roc_auc, voxel_labels
 from glassloc_ros.dlv.grid import DepthHypotheses
 from glassloc_ros.dlv.pictures import height_slice_indices, height_slices, projections, vertical_slice
 from glassloc_ros.dlv.synthetic import LambertianScene, Plane, SolidTexture, look_at, render_lambertian
-from glassloc_ros.lightfield import LightFieldCamera
+from glassloc_ros.lightfield import LightField, LightFieldCamera
 
 
 def cube_mesh(lo, hi):
@@ -150,3 +152,32 @@ def test_refusing_cost_volumes_reproduces_the_build_and_subsets():
     np.testing.assert_array_equal(one.volume, build_dlv(lfs[:1], grid, cfg).volume)
     with pytest.raises(ValueError, match="one cost volume per light field"):
         fuse_cost_volumes(res.cost_volumes, lfs[:1], grid, cfg)
+
+
+def test_automatic_depth_range_is_the_workspace_inside_the_view():
+    """The hypotheses span exactly the depths of the voxel centres the viewpoint sees (not the box corners')."""
+    cam = LightFieldCamera(width=40, height=30, cx=19.5, cy=14.5, fx=40.0, fy=40.0, grid=3)
+    grid = WorkspaceGrid.from_box([-0.3, -0.3, -0.02], [0.3, 0.3, 0.28], 0.01)
+    lf = LightField(views=np.zeros((3, 3, 30, 40, 3), np.float32), camera=cam, T_world_cam=look_at(
+        [-0.15, 0.08, 0.46], [0.0, 0.0, 0.03]))  # fmt: skip
+    hyp = hypotheses_for(lf, grid, DLVConfig())
+    T_cw = np.linalg.inv(lf.T_world_cam)
+    pc = grid.voxel_centres().reshape(-1, 3) @ T_cw[:3, :3].T + T_cw[:3, 3]
+    Z = pc[:, 2]
+    front = Z > 0.05
+    u = cam.fx * pc[:, 0] / np.where(front, Z, 1) + cam.cx
+    v = cam.fy * pc[:, 1] / np.where(front, Z, 1) + cam.cy
+    seen = front & (u >= 0) & (u <= cam.width - 1) & (v >= 0) & (v <= cam.height - 1)
+    # The LP bounds the continuous hull, the voxel centres sample it: within one voxel diagonal.
+    assert Z[seen].min() - 0.0174 <= hyp.z_min <= Z[seen].min() + 1e-9
+    assert Z[seen].max() - 1e-9 <= hyp.z_max <= Z[seen].max() + 0.0174
+    corners_z = grid.corners() @ T_cw[:3, :3].T[:, 2] + T_cw[2, 3]
+    assert hyp.z_min > corners_z.min() + 0.05  # the nearest corner is out of view: the range is tighter
+    # A workspace beside the view (in front of the camera, outside the frustum) is refused clearly.
+    beside = WorkspaceGrid.from_box([2.0, 2.0, -0.02], [2.2, 2.2, 0.1], 0.01)
+    with pytest.raises(DLVInputError, match="outside the view"):
+        hypotheses_for(lf, beside, DLVConfig())
+    with pytest.raises(DLVInputError, match="shift_method"):
+        DLVConfig(shift_method="fast").validate()
+    with pytest.raises(DLVInputError, match="kernel"):
+        DLVConfig(kernel="cuda").validate()

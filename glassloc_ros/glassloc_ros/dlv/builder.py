@@ -8,8 +8,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+from scipy.optimize import linprog
 
-from glassloc_ros.dlv.cost import NORMALISATIONS, CostVolume, ray_difference_volume
+from glassloc_ros.dlv.cost import KERNELS, NORMALISATIONS, SHIFT_METHODS, CostVolume, ray_difference_volume
 from glassloc_ros.dlv.errors import DLVInputError, VolumeTooLargeError
 from glassloc_ros.dlv.fusion import FUSIONS, ViewProjection, fuse
 from glassloc_ros.dlv.grid import SPACINGS, DepthHypotheses, WorkspaceGrid
@@ -21,8 +22,13 @@ from glassloc_ros.lightfield import LightField
 class DLVConfig:
     """Parameters of the DLV build (the node's ROS parameters map onto these one to one).
 
-    ``depth_min_m``/``depth_max_m`` <= 0 mean "automatic": the range of depths of the workspace box corners in
-    each viewpoint (clamped to at least ``min_auto_depth_m``), so the hypotheses cover exactly the workspace.
+    ``depth_min_m``/``depth_max_m`` <= 0 mean "automatic": the range of depths of the part of the workspace that
+    each viewpoint sees (the box clipped by the image frustum and ``min_auto_depth_m``; see
+    :func:`hypotheses_for`), so the hypotheses cover exactly the voxels that viewpoint can contribute to.
+    ``shift_method`` "chebyshev" (default) computes exact phase shifts at a few Chebyshev nodes of each view's
+    shift segment and interpolates between them within ``shift_tolerance`` (an explicit bound,
+    :mod:`glassloc_ros.dlv.chebyshev`); "exact" shifts every view at every depth. ``kernel`` "auto" uses the numba
+    kernels on CPU and torch elsewhere; "numba" / "torch" force one.
     ``integer_shifts`` replaces the sub-pixel phase shift by whole-pixel shifts (the crude plane-sweep baseline).
     ``fusion``: "sum" is eq. 1 as written (default); "mean" divides the sum by the number of viewpoints that see
     each voxel (an option, not the paper: it removes the step at the edge of a second viewpoint's frustum).
@@ -48,6 +54,9 @@ class DLVConfig:
     integer_shifts: bool = False
     fusion: str = "sum"
     normalisation: str = "eq3"
+    shift_method: str = "chebyshev"
+    shift_tolerance: float = 1.0e-6
+    kernel: str = "auto"
 
     def validate(self) -> None:
         """Raise :class:`DLVInputError` on an unusable configuration."""
@@ -65,6 +74,12 @@ class DLVConfig:
             raise DLVInputError(f"normalisation must be one of {NORMALISATIONS}, got {self.normalisation!r}")
         if self.fusion not in FUSIONS:
             raise DLVInputError(f"fusion must be one of {FUSIONS}, got {self.fusion!r}")
+        if self.shift_method not in SHIFT_METHODS:
+            raise DLVInputError(f"shift_method must be one of {SHIFT_METHODS}, got {self.shift_method!r}")
+        if not (np.isfinite(self.shift_tolerance) and self.shift_tolerance > 0):
+            raise DLVInputError(f"shift_tolerance must be finite and > 0, got {self.shift_tolerance}")
+        if self.kernel not in KERNELS:
+            raise DLVInputError(f"kernel must be one of {KERNELS}, got {self.kernel!r}")
         if self.pad_px < 1:
             raise DLVInputError(f"pad_px must be >= 1, got {self.pad_px}")
         if not (np.isfinite(self.tau) and self.tau >= 0):
@@ -136,15 +151,46 @@ def validate_inputs(light_fields: Sequence[LightField], grid: WorkspaceGrid, con
 
 
 def hypotheses_for(lf: LightField, grid: WorkspaceGrid, config: DLVConfig) -> DepthHypotheses:
-    """Depth hypotheses of one viewpoint: fixed from the config, or spanning the workspace corners' depths."""
+    """Depth hypotheses of one viewpoint: fixed from the config, or spanning the depths it sees of the workspace.
+
+    Automatic range: the smallest and largest centre-view depth of the workspace box (its voxel centres' hull)
+    clipped by the image frustum (pixel centres [0, W-1] x [0, H-1]) and by ``depth >= min_auto_depth_m``: two
+    linear programs (depth is linear in the point, the clipped box is a convex polyhedron). Fusion skips every
+    voxel outside that region anyway, so hypotheses beyond it would be wasted; the box corners alone can lie far
+    outside the view (a corner 8 cm from the camera stretched the range to 0.08 m before, and with it every
+    sub-aperture's shift span, which is what the Chebyshev shifts pay for).
+    """
     if config.depth_min_m > 0:
         return DepthHypotheses(config.depth_min_m, config.depth_max_m, config.num_depths, config.depth_spacing)
+    cam = lf.camera
     T_cw = np.linalg.inv(lf.T_world_cam)
-    z = grid.corners() @ T_cw[:3, :3].T[:, 2] + T_cw[2, 3]
-    z_max = float(z.max())
-    if z_max <= config.min_auto_depth_m:
-        raise DLVInputError(f"the workspace lies behind viewpoint {lf.capture_id!r} (max depth {z_max:.3f} m)")
-    z_min = max(float(z.min()), config.min_auto_depth_m)
+    # Camera coordinates of a voxel index i: pc = A @ i + b.
+    A = T_cw[:3, :3] @ grid.T_world_grid[:3, :3] * grid.voxel_size_m
+    b = T_cw[:3, :3] @ grid.T_world_grid[:3, 3] + T_cw[:3, 3]
+    X, Y, Z = (A[r] for r in range(3))
+    # u = fx X/Z + cx in [0, W-1] and v in [0, H-1], multiplied by Z > 0; Z >= min_auto_depth_m.
+    rows, rhs = [], []
+    axes = ((X, b[0], cam.fx, cam.cx, cam.width - 1.0), (Y, b[1], cam.fy, cam.cy, cam.height - 1.0))
+    for coef, off, f, c, last in axes:
+        for edge, sign in ((0.0, -1.0), (last, 1.0)):  # sign * (f X + (c - edge) Z) <= 0
+            g = f * coef + (c - edge) * Z
+            rows.append(sign * g)
+            rhs.append(-sign * (f * off + (c - edge) * b[2]))
+    rows.append(-Z)
+    rhs.append(b[2] - config.min_auto_depth_m)
+    bounds = [(0.0, n - 1.0) for n in grid.shape]
+    span = []
+    for sense in (1.0, -1.0):
+        lp = linprog(sense * Z, A_ub=np.array(rows), b_ub=np.array(rhs), bounds=bounds, method="highs")
+        if lp.status != 0:
+            raise DLVInputError(
+                f"the workspace lies behind or outside the view of viewpoint {lf.capture_id!r} (no part of it in "
+                f"the image frustum beyond {config.min_auto_depth_m} m)"
+            )
+        span.append(float(Z @ lp.x + b[2]))
+    z_min, z_max = span
+    if z_max - z_min < 1e-6:  # a single visible point: give the hypotheses a width of one voxel
+        z_min, z_max = max(z_min - grid.voxel_size_m, config.min_auto_depth_m / 2), z_max + grid.voxel_size_m
     return DepthHypotheses(z_min, z_max, config.num_depths, config.depth_spacing)
 
 
@@ -193,6 +239,9 @@ def build_dlv(
             memory_budget_bytes=config.depth_chunk_bytes,
             progress=say,
             integer_shifts=config.integer_shifts,
+            shift_method=config.shift_method,
+            shift_tolerance=config.shift_tolerance,
+            kernel=config.kernel,
         )
         costs.append(cv)
     timings["cost_volumes"] = time.perf_counter() - t0
@@ -231,7 +280,9 @@ def fuse_cost_volumes(
         ViewProjection(lf.camera, lf.T_world_cam, cv.hypotheses) for lf, cv in zip(light_fields, costs, strict=True)
     ]
     normalised = [cv.normalised(config.normalisation) for cv in costs]
-    volume, seen = fuse(normalised, views, grid, voxel_chunk=config.voxel_chunk, progress=say, mode=config.fusion)
+    volume, seen = fuse(
+        normalised, views, grid, voxel_chunk=config.voxel_chunk, progress=say, mode=config.fusion, kernel=config.kernel
+    )
     t2 = time.perf_counter()
     timings["fusion"] = t2 - t1
     before, supp = None, None
@@ -256,7 +307,9 @@ def fuse_cost_volumes(
         if supp.excluded_rays:
             for F, mask in zip(normalised, supp.excluded, strict=True):
                 F[:, torch.as_tensor(mask, device=F.device)] = 0.0
-            volume, seen = fuse(normalised, views, grid, voxel_chunk=config.voxel_chunk, mode=config.fusion)
+            volume, seen = fuse(
+                normalised, views, grid, voxel_chunk=config.voxel_chunk, mode=config.fusion, kernel=config.kernel
+            )
         else:
             volume = before.copy()
         timings["suppression"] = time.perf_counter() - t2

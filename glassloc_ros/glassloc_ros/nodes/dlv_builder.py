@@ -31,7 +31,7 @@ from glassloc_msgs.msg import DepthLikelihoodVolume
 from glassloc_msgs.msg import LightField as LightFieldMsg
 from glassloc_msgs.srv import BuildVolume
 from glassloc_ros.dlv import DLVConfig, DLVInputError, WorkspaceGrid, build_dlv
-from glassloc_ros.dlv.cost import NORMALISATIONS
+from glassloc_ros.dlv.cost import KERNELS, NORMALISATIONS, SHIFT_METHODS
 from glassloc_ros.dlv.fusion import FUSIONS
 from glassloc_ros.dlv.grid import SPACINGS
 from glassloc_ros.dlv.pictures import height_slices, projections
@@ -78,6 +78,9 @@ class DLVBuilder(Node):
         self.declare_parameter("slice_heights_m", [0.02, 0.06, 0.10, 0.14])
         self.declare_parameter("fusion", defaults.fusion)
         self.declare_parameter("normalisation", defaults.normalisation)
+        self.declare_parameter("shift_method", defaults.shift_method)
+        self.declare_parameter("shift_tolerance", defaults.shift_tolerance)
+        self.declare_parameter("kernel", defaults.kernel)
         self.add_on_set_parameters_callback(self._validate_parameters)
 
         self._lock = threading.Lock()
@@ -115,6 +118,10 @@ class DLVBuilder(Node):
                 return SetParametersResult(successful=False, reason=f"{p.name} must have 3 values")
             if p.name == "normalisation" and p.value not in NORMALISATIONS:
                 return SetParametersResult(successful=False, reason=f"normalisation must be one of {NORMALISATIONS}")
+            if p.name == "shift_method" and p.value not in SHIFT_METHODS:
+                return SetParametersResult(successful=False, reason=f"shift_method must be one of {SHIFT_METHODS}")
+            if p.name == "kernel" and p.value not in KERNELS:
+                return SetParametersResult(successful=False, reason=f"kernel must be one of {KERNELS}")
             if p.name == "fusion" and p.value not in FUSIONS:
                 return SetParametersResult(successful=False, reason=f"fusion must be one of {FUSIONS}")
             if p.name == "slice_heights_m" and len(p.value) != len(self._slice_pubs):
@@ -142,6 +149,9 @@ class DLVBuilder(Node):
             memory_budget_bytes=int(g("memory_budget_mb").value) * 2**20,
             fusion=str(g("fusion").value),
             normalisation=str(g("normalisation").value),
+            shift_method=str(g("shift_method").value),
+            shift_tolerance=float(g("shift_tolerance").value),
+            kernel=str(g("kernel").value),
         )
 
     def _grid(self) -> WorkspaceGrid:
