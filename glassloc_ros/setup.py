@@ -32,6 +32,7 @@ setup(
             "bag_record = glassloc_ros.nodes.bag_record:main",
             "bag_play = glassloc_ros.nodes.bag_play:main",
             "glassloc_launch = glassloc_ros.launcher:launch_main",
+            "glassloc_commander = glassloc_ros.commander:main",
         ],
     },
 )

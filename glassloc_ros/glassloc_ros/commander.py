@@ -21,9 +21,10 @@ Verbs return immediately; ``is_done`` / ``result`` / ``message`` / ``response`` 
 ``cancel`` cancels a running pick goal, or else stops the arm (the executor's ``stop`` service, a jerk-limited
 stop). It attaches to the caller's node (as pymoveit2 does) and never spins it from a callback.
 
-From a shell (``. scripts/activate`` first): ``python -m glassloc_ros.commander pick --viewpoints left right
---attempts 3`` prints every feedback line and the result; Ctrl-C cancels the goal. Exit code 0 when the pick
-succeeded, 1 when it failed or was rejected, 2 when the executor was not found, 130 when cancelled.
+From a shell (``. scripts/activate`` first): ``glassloc_commander pick --viewpoints left right --attempts 3``
+(``ros2 run glassloc_ros glassloc_commander ...`` on a ROS install; ``python -m glassloc_ros.commander`` works
+too) prints every feedback line and the result; Ctrl-C cancels the goal. Exit code 0 when the pick succeeded,
+1 when it failed or was rejected, 2 when the executor was not found, 130 when cancelled.
 """
 
 from __future__ import annotations
@@ -234,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
-    p = argparse.ArgumentParser(prog="python -m glassloc_ros.commander", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="glassloc_commander", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="verb", required=True)
     pk = sub.add_parser("pick", help="capture, build the DLV, detect and execute (the executor's ~/pick action)")
     pk.add_argument("--viewpoints", nargs="*", default=[], help="viewpoint names in order (default: executor's)")
