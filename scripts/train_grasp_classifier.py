@@ -85,7 +85,8 @@ def markdown(report: dict) -> str:
     return (
         f"# Grasp classifier training report\n\n{report['date']}, {report['machine']}\n\n"
         f"Data: `{report['data']}` ({report['train_scenes']} training scenes, {report['held_out_scenes']} held-out "
-        f"scenes). Features {report['features']}. {report['epochs']} epochs in {report['seconds']:.0f} s.\n\n"
+        f"scenes). Features {report['features']}, DLV normalisation '{report['dlv_normalisation']}'. "
+        f"{report['epochs']} epochs in {report['seconds']:.0f} s.\n\n"
         + "\n".join(rows)
         + f"\n\nHeld-out accuracy {report['held_out']['accuracy']:.3f} {verdict} the majority baseline "
         f"{report['held_out']['majority_baseline']:.3f}. `held_out_gt_seeded`: only the held-out candidates seeded on "
@@ -117,6 +118,8 @@ def main(argv: list[str] | None = None) -> int:
         data = load_shards(a.data)
         manifest = json.loads((Path(a.data) / "manifest.json").read_text())
         features = FeatureConfig.from_dict(manifest["config"]["features"])
+        # data sets from grasp_data.rebuild record their DLV options; the original generator used eq. 3
+        normalisation = manifest["config"].get("dlv", {}).get("normalisation", "eq3")
     except (GraspDataError, OSError, KeyError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -134,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     X_fit, y_fit = X, y
     if not a.no_half_turn:
         X_fit, y_fit = np.concatenate([X, half_turn_features(X)]), np.concatenate([y, y])
-    clf = GraspClassifier(features, device=a.device)
+    clf = GraspClassifier(features, device=a.device, dlv_normalisation=normalisation)
     cfg = TrainConfig(
         epochs=a.epochs, batch_size=a.batch_size, learning_rate=a.lr, weight_decay=a.weight_decay, seed=a.seed
     )
@@ -151,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
         "held_out_scenes": int(n_held),
         "held_out_scene_seeds": [int(s) for s in held],
         "features": features.to_dict(),
+        "dlv_normalisation": normalisation,
         "train_config": cfg.__dict__,
         "half_turn_augmentation": not a.no_half_turn,
         "epochs": len(history),

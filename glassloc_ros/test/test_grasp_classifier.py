@@ -64,6 +64,22 @@ def test_checkpoint_round_trip_and_errors(tmp_path):
         clf.scores(torch.zeros(2, 9, 10, 10))
 
 
+def test_checkpoint_records_the_dlv_normalisation(tmp_path):
+    path = GraspClassifier(TINY, dlv_normalisation="ray_distribution").save(tmp_path / "rd")
+    meta = json.loads(path.with_suffix(".json").read_text())
+    assert meta["dlv_normalisation"] == "ray_distribution"
+    assert GraspClassifier.load(path).dlv_normalisation == "ray_distribution"
+    del meta["dlv_normalisation"]  # checkpoints from before the field: trained on eq. 3 volumes
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    assert GraspClassifier.load(path).dlv_normalisation == "eq3"
+    meta["dlv_normalisation"] = "softmax"
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match="dlv_normalisation must be one of"):
+        GraspClassifier.load(path)
+    with pytest.raises(GraspInputError, match="dlv_normalisation"):
+        GraspClassifier(TINY, dlv_normalisation="eq.3")
+
+
 def test_lenet_driven_search_converges_to_the_high_score_region():
     """Teach a LeNet the analytic side-grasp score of one cup, then search with the network as the scorer."""
     rng = np.random.default_rng(1234)

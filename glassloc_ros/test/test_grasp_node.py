@@ -26,6 +26,7 @@ BAD = [
     ("seed", -3, ">= 0"),
     ("device", "tpu-of-nowhere", "torch device"),
     ("table_height_m", math.inf, "finite"),
+    ("dlv_normalisation", "eq.3", "ray_distribution"),
 ]
 
 
@@ -86,6 +87,23 @@ def test_mismatched_or_missing_model_is_reported_not_fatal(ros_context, tmp_path
         assert missing._classifier is None and "cannot read" in missing._model_error
     finally:
         missing.destroy_node()
+
+
+def test_dlv_normalisation_mismatch_is_warned(ros_context, tmp_path):
+    model = GraspClassifier(TINY, dlv_normalisation="ray_distribution").save(tmp_path / "rd")
+    for told, warned in (("", False), ("ray_distribution", False), ("eq3", True)):
+        node = GraspDetectorNode(
+            context=ros_context,
+            parameter_overrides=[Parameter("model_path", value=str(model)), Parameter("dlv_normalisation", value=told)],
+        )
+        try:
+            assert node._classifier is not None
+            warning = node._normalisation_warning()
+            assert bool(warning) == warned, (told, warning)
+            if warned:
+                assert "'eq3'" in warning and "'ray_distribution'" in warning
+        finally:
+            node.destroy_node()
 
 
 def test_shipped_default_model_loads_when_present(ros_context):

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from glassloc_ros.dlv.cost import NORMALISATIONS
 from glassloc_ros.fileio import atomic_write
 from glassloc_ros.grasp.errors import CheckpointError, GraspInputError
 from glassloc_ros.grasp.features import NUM_CHANNELS, FeatureConfig
@@ -76,11 +77,25 @@ class TrainConfig:
 
 
 class GraspClassifier:
-    """A LeNet with its feature parameters: score features, train, save and load."""
+    """A LeNet with its feature parameters: score features, train, save and load.
 
-    def __init__(self, feature_config: FeatureConfig | None = None, *, device: str | torch.device = "cpu") -> None:
+    ``dlv_normalisation`` is the ``DLVConfig.normalisation`` of the volumes it was trained on (saved in the
+    ``.json``; checkpoints without it were trained on "eq3"): features of volumes built otherwise have another
+    scale and contrast, so the detector warns on a mismatch.
+    """
+
+    def __init__(
+        self,
+        feature_config: FeatureConfig | None = None,
+        *,
+        device: str | torch.device = "cpu",
+        dlv_normalisation: str = "eq3",
+    ) -> None:
+        if dlv_normalisation not in NORMALISATIONS:
+            raise GraspInputError(f"dlv_normalisation must be one of {NORMALISATIONS}, got {dlv_normalisation!r}")
         self.feature_config = feature_config or FeatureConfig()
         self.device = torch.device(device)
+        self.dlv_normalisation = dlv_normalisation
         self.model = LeNet(self.feature_config.image_size).to(self.device)
         self.info: dict = {}
 
@@ -197,6 +212,7 @@ class GraspClassifier:
             "architecture": "LeNet",
             "hidden": self.model.hidden,
             "features": self.feature_config.to_dict(),
+            "dlv_normalisation": self.dlv_normalisation,
             "info": self.info,
         }
         for target, write in (
@@ -218,7 +234,14 @@ class GraspClassifier:
             raise CheckpointError(f"cannot read classifier checkpoint {pt} (+ .json): {err}") from err
         if meta.get("format") != CHECKPOINT_FORMAT or meta.get("architecture") != "LeNet":
             raise CheckpointError(f"{meta_path}: unsupported checkpoint format {meta.get('format')}")
-        clf = cls(FeatureConfig.from_dict(meta.get("features", {})), device=device)
+        try:
+            clf = cls(
+                FeatureConfig.from_dict(meta.get("features", {})),
+                device=device,
+                dlv_normalisation=meta.get("dlv_normalisation", "eq3"),
+            )
+        except GraspInputError as err:
+            raise CheckpointError(f"{meta_path}: {err}") from err
         clf.model = LeNet(clf.feature_config.image_size, hidden=int(meta.get("hidden", 150))).to(clf.device)
         try:
             # checkpoints written before input standardisation existed have no input_mean/std: identity

@@ -9,7 +9,10 @@ invalid volume, when no model is loaded, or when no grasp scores above ``min_sco
 
 ``model_path`` "" = the classifier shipped with the package (``glassloc_ros/grasp/models/``) if there is one,
 "none" = no model. ``cuboid_size_m`` / ``cuboid_points`` / ``image_size`` all 0 = the model's own feature
-parameters; explicit values must match the model's (checked at load).
+parameters; explicit values must match the model's (checked at load). ``dlv_normalisation`` says how the DLVs
+arriving here are built (set it to the dlv_builder's ``normalisation``; the volume message does not carry it);
+when it differs from the normalisation the model was trained on, a warning is logged at load and with every
+search ("" = not checked).
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from glassloc_msgs.msg import DepthLikelihoodVolume, Grasp, GraspArray
 from glassloc_msgs.srv import DetectGrasps
+from glassloc_ros.dlv.cost import NORMALISATIONS
 from glassloc_ros.grasp import (
     CheckpointError,
     DetectionStatus,
@@ -83,6 +87,7 @@ class GraspDetectorNode(Node):
         p("nms_angle_rad", 0.5)
         p("chunk", 128)
         p("torch_threads", 0)  # 0: torch's default; 1 is faster on an oversubscribed machine (docs/grasp.md)
+        p("dlv_normalisation", "")  # the dlv_builder's normalisation; "" = not checked against the model's
         self.add_on_set_parameters_callback(self._validate)
         if self._param("torch_threads") > 0:
             torch.set_num_threads(self._param("torch_threads"))  # process-wide: this node owns its process
@@ -147,7 +152,23 @@ class GraspDetectorNode(Node):
             return
         self._classifier = clf
         self._model_path = Path(path)
-        self.get_logger().info(f"loaded grasp classifier {path} on {clf.device} ({clf.feature_config.to_dict()})")
+        self.get_logger().info(
+            f"loaded grasp classifier {path} on {clf.device} ({clf.feature_config.to_dict()}, trained on "
+            f"'{clf.dlv_normalisation}' DLVs)"
+        )
+        if warning := self._normalisation_warning():
+            self.get_logger().warn(warning)
+
+    def _normalisation_warning(self) -> str:
+        """A mismatch between the ``dlv_normalisation`` parameter and the model's training volumes ("" if none)."""
+        told = self._param("dlv_normalisation")
+        if self._classifier is None or not told or told == self._classifier.dlv_normalisation:
+            return ""
+        return (
+            f"dlv_normalisation is '{told}' but the grasp model was trained on '{self._classifier.dlv_normalisation}'"
+            " DLVs: its scores on these volumes are not meaningful; build the DLV with the model's normalisation "
+            "(dlv_builder parameter 'normalisation') or load a model trained on these"
+        )
 
     def _detector_config(self) -> DetectorConfig:
         lo, hi = self._param("workspace_min"), self._param("workspace_max")
@@ -202,6 +223,8 @@ class GraspDetectorNode(Node):
         if float(volume.data.max()) <= 0.0:
             return self._fail(response, "the volume is empty (all likelihoods are 0)")
         self.get_logger().info(f"searching grasps in a {volume.shape} volume")
+        if warning := self._normalisation_warning():
+            self.get_logger().warn(warning)
         last = [-1]
 
         def progress(k: int, total: int, best: float) -> None:
@@ -274,6 +297,8 @@ def _invalid_reason(name: str, value) -> str:
         return f"must be in [0, 1], got {value}"
     if name == "table_height_m" and math.isinf(value):
         return "must be finite (or NaN for no table check)"
+    if name == "dlv_normalisation" and value not in ("", *NORMALISATIONS):
+        return f"must be '' (not checked) or one of {NORMALISATIONS}, got {value!r}"
     if name == "device":
         try:
             torch.device(value)

@@ -3,10 +3,13 @@ it finds against the ground truth, and add those samples as extra shards (``shar
 
 A classifier trained only on sampled candidates gives false positives away from objects, and the search, which
 maximises the score, converges on exactly those (docs/grasp.md). Adding the search's own final particles and
-best grasps with their true labels is the usual remedy (as in bootstrapped detectors). Needs a data set written
-with ``keep_volumes``.
+best grasps with their true labels is the usual remedy (as in bootstrapped detectors). ``trajectory`` > 0 also
+keeps that many poses of every iteration's particles (the whole search path, not only where it ended), and
+``tag`` names the shards of one mining round (``shard_mined_<tag>_<k>.npz``) so that rounds add up. Needs a data
+set written with ``keep_volumes``.
 
     python -m glassloc_sim.grasp_data.mining --data DIR --model MODEL.pt --scenes 0 12 --iterations 30
+    python -m glassloc_sim.grasp_data.mining --data DIR --model MODEL.pt --scenes 0 12 --trajectory 10 --tag r1
 """
 
 from __future__ import annotations
@@ -33,11 +36,19 @@ SOURCE_SEARCH = 3
 
 
 def _search_and_label(
-    data_dir: Path, k: int, classifier: GraspClassifier, *, iterations: int, particles: int
+    data_dir: Path,
+    k: int,
+    classifier: GraspClassifier,
+    *,
+    iterations: int,
+    particles: int,
+    trajectory: int = 0,
+    search_seed: int = 10_000,
 ) -> tuple[np.ndarray, np.ndarray, int, FeatureExtractor, int, float]:
-    """Particle search on scene ``k``'s saved DLV (mixed sampler, table check), then ground-truth labels of the
-    final particles followed by the ranked best grasps: (poses, label codes, number of best grasps, extractor,
-    scene seed, seconds)."""
+    """Particle search on scene ``k``'s saved DLV (mixed sampler, table check), then ground-truth labels of
+    ``trajectory`` poses drawn from each scored iteration (none when 0), the final particles and last the ranked
+    best grasps: (poses, label codes, number of best grasps, extractor, scene seed, seconds). The search's rng is
+    ``search_seed + scene seed``."""
     from glassloc_sim.render import scene_glass_meshes
     from glassloc_sim.scenes import random_clutter
 
@@ -55,17 +66,21 @@ def _search_and_label(
     seed = int(entry["seed"])
     ws = Workspace(tuple(cfg["box_min"]), tuple(cfg["box_max"]), float(cfg["table_height_m"]))
     det_cfg = DetectorConfig(search=SearchConfig(particles=particles, iterations=iterations, min_score=0.0))
-    rng = np.random.default_rng(10_000 + seed)
+    rng = np.random.default_rng(search_seed + seed)
     extractor = FeatureExtractor(volume, classifier.feature_config, chunk=128)
+    path: list[np.ndarray] = []  # the poses of every scoring (the particles the search actually visited)
+
+    def scorer(T: np.ndarray) -> np.ndarray:
+        path.append(T)
+        return classifier.scores(extractor.extract(T))
+
     t0 = time.perf_counter()
-    res = particle_search(
-        lambda T: classifier.scores(extractor.extract(T)),
-        initial_candidates(volume, det_cfg, ws, rng),
-        ws,
-        config=det_cfg.search,
-        rng=rng,
-    )
-    T = np.concatenate([res.final_particles, res.poses])
+    res = particle_search(scorer, initial_candidates(volume, det_cfg, ws, rng), ws, config=det_cfg.search, rng=rng)
+    parts = [res.final_particles, res.poses]
+    if trajectory > 0:
+        pick = np.random.default_rng(seed)  # its own stream: the search above is unchanged by ``trajectory``
+        parts.insert(0, np.concatenate([p[pick.choice(len(p), min(trajectory, len(p)), replace=False)] for p in path]))
+    T = np.concatenate(parts)
     points, normals = scene_surface(
         scene_glass_meshes(random_clutter(seed)), spacing_m=float(cfg["surface_spacing_m"]), seed=seed
     )
@@ -96,11 +111,23 @@ def mine_scene(
     *,
     iterations: int,
     particles: int = 100,
+    trajectory: int = 0,
+    tag: str = "",
+    search_seed: int = 10_000,
     progress: Callable[[str], None] | None = None,
 ) -> dict:
-    """Search scene ``k``'s saved DLV, label final particles + best grasps, write ``shard_mined_<k>.npz``."""
+    """Search scene ``k``'s saved DLV, label (trajectory samples +) final particles + best grasps, write
+    ``shard_mined_<k>.npz`` (``shard_mined_<tag>_<k>.npz`` with a tag)."""
+    if tag and not tag.isidentifier():
+        raise GraspDataError(f"tag must be letters, digits and underscores, got {tag!r}")
     T, codes, n_best, extractor, seed, seconds = _search_and_label(
-        Path(data_dir), k, classifier, iterations=iterations, particles=particles
+        Path(data_dir),
+        k,
+        classifier,
+        iterations=iterations,
+        particles=particles,
+        trajectory=trajectory,
+        search_seed=search_seed,
     )
     y = (codes == GraspLabel.SUCCESS).astype(np.int64)
     feats = extractor.extract(T).cpu().numpy()
@@ -114,7 +141,8 @@ def mine_scene(
         source=np.full(len(T), SOURCE_SEARCH),
         scene_seed=np.int64(seed),
     )
-    atomic_write(Path(data_dir) / f"shard_mined_{k:05d}.npz", buf.getvalue())
+    name = f"shard_mined_{tag}_{k:05d}.npz" if tag else f"shard_mined_{k:05d}.npz"
+    atomic_write(Path(data_dir) / name, buf.getvalue())
     out = {"samples": len(y), "positives": int(y.sum()), "best_grasps": n_best, "seconds": seconds}
     if progress:
         progress(f"scene {k}: mined {len(y)} samples ({int(y.sum())} positive) in {out['seconds']:.0f} s")
@@ -128,6 +156,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenes", type=int, nargs=2, required=True, metavar=("FIRST", "LAST"), help="inclusive range")
     p.add_argument("--iterations", type=int, default=30)
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--trajectory", type=int, default=0, help="poses kept from every iteration (mining only)")
+    p.add_argument("--tag", default="", help="mining round name: shard_mined_<tag>_<k>.npz")
+    p.add_argument("--search-seed", type=int, default=10_000, help="search rng = this + scene seed (mining only)")
     p.add_argument("--evaluate", action="store_true", help="only report ground-truth labels of the best grasps")
     a = p.parse_args(argv)
     if a.threads > 0:
@@ -140,7 +171,16 @@ def main(argv: list[str] | None = None) -> int:
                 results[k] = evaluate_search(Path(a.data), k, clf, iterations=a.iterations)
                 print(f"scene {k}: {json.dumps(results[k])}", flush=True)
             else:
-                mine_scene(Path(a.data), k, clf, iterations=a.iterations, progress=lambda m: print(m, flush=True))
+                mine_scene(
+                    Path(a.data),
+                    k,
+                    clf,
+                    iterations=a.iterations,
+                    trajectory=a.trajectory,
+                    tag=a.tag,
+                    search_seed=a.search_seed,
+                    progress=lambda m: print(m, flush=True),
+                )
         if a.evaluate:
             n = sum(r["grasps"] for r in results.values())
             ok = sum(r["successes"] for r in results.values())
