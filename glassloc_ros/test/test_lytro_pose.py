@@ -71,3 +71,17 @@ def test_wait_for_after_wakes_up():
     threading.Timer(0.05, lambda: buf.add(10, ["a"], [0.0])).start()
     assert buf.wait_for_after(5, timeout_s=2.0)
     assert not buf.wait_for_after(10, timeout_s=0.05)
+
+
+def test_failure_reasons_say_what_the_buffer_held():
+    """A pose failure tells a stalled stream (a large gap) from a late one (a span ending before the trigger)."""
+    buf = JointStateBuffer()
+    stamper = PoseStamper(camera_pose, NAMES, buffer=buf, max_gap_ns=200_000_000)
+    assert "buffer empty" in stamper.pose_at(0).reason
+    for t in [0.0, 0.01, 0.02, 0.9, 0.91]:  # a 0.88 s stall between 0.02 and 0.9 s
+        buf.add(int(t * 1e9), NAMES, _q(t))
+    gap = stamper.pose_at(int(0.5e9))
+    assert gap.status is PoseStatus.GAP
+    assert "5 samples from -0.500 s to +0.410 s" in gap.reason and "bracketing gap 0.880 s" in gap.reason
+    late = stamper.pose_at(int(2.0e9))
+    assert late.status is PoseStatus.NOT_YET and "to -1.090 s" in late.reason and "largest gap 0.880 s" in late.reason
