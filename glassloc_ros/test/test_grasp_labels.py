@@ -71,6 +71,23 @@ def test_samplers_respect_workspace_and_table():
 def test_workspace_rejects_bad_boxes():
     with pytest.raises(GraspInputError, match="min < max"):
         Workspace((0, 0, 0), (1, -1, 1))
+    with pytest.raises(GraspInputError, match="max_approach_elevation_rad"):
+        Workspace((0, 0, 0), (1, 1, 1), max_approach_elevation_rad=2.0)
+
+
+def test_approach_elevation_bound():
+    """Approach (grasp x) within the bound of the horizontal plane; both samplers honour it."""
+    rng = np.random.default_rng(1234)
+    scene = make_scene(rng, cups=2, voxel_size_m=0.005)
+    bound = np.radians(20)
+    ws = Workspace.around(scene.volume, table_height_m=0.0, max_approach_elevation_rad=bound)
+    tilt = np.radians([0.0, 19.0, 21.0, 90.0])  # approach pitched down by these angles
+    R = np.stack([[[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]] for a in tilt])
+    T = poses_from(R, np.tile(np.array([0.0, 0.0, 0.08]), (4, 1)))
+    assert Workspace.around(scene.volume).valid(T, GripperGeometry()).all()
+    np.testing.assert_array_equal(ws.valid(T, GripperGeometry()), [True, True, False, False])
+    for S in (sample_uniform(100, ws, rng=rng), sample_seeded(100, scene.volume, ws, rng=rng)):
+        assert len(S) == 100 and np.all(np.abs(S[:, 2, 0]) <= np.sin(bound) + 1e-9)
 
 
 def test_gripper_defaults_match_the_arm_description():

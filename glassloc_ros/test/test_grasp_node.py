@@ -27,6 +27,7 @@ BAD = [
     ("device", "tpu-of-nowhere", "torch device"),
     ("table_height_m", math.inf, "finite"),
     ("dlv_normalisation", "eq.3", "ray_distribution"),
+    ("max_approach_elevation_rad", 2.0, "pi/2"),
 ]
 
 

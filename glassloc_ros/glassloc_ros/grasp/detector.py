@@ -23,13 +23,15 @@ SAMPLERS = ("uniform", "seeded", "mixed")
 @dataclass(frozen=True)
 class DetectorConfig:
     """Everything but the model. ``workspace_min/max`` None = the volume's bounds; ``table_height_m`` None = no
-    table check. ``sampler``: uniform (paper), seeded (GPG-like) or mixed (half each)."""
+    table check; ``max_approach_elevation_rad`` None = any approach direction (see ``Workspace``). ``sampler``:
+    uniform (paper), seeded (GPG-like) or mixed (half each)."""
 
     search: SearchConfig = field(default_factory=SearchConfig)
     gripper: GripperGeometry = field(default_factory=GripperGeometry)
     workspace_min: tuple[float, float, float] | None = None
     workspace_max: tuple[float, float, float] | None = None
     table_height_m: float | None = None
+    max_approach_elevation_rad: float | None = None
     sampler: str = "mixed"
     seed: int = 1234
     chunk: int = 16
@@ -41,9 +43,15 @@ class DetectorConfig:
             raise GraspInputError("give both workspace_min and workspace_max, or neither")
 
     def workspace(self, volume: LikelihoodVolume) -> Workspace:
+        e = self.max_approach_elevation_rad
         if self.workspace_min is None:
-            return Workspace.around(volume, table_height_m=self.table_height_m)
-        return Workspace(self.workspace_min, self.workspace_max, self.table_height_m)  # type: ignore[arg-type]
+            return Workspace.around(volume, table_height_m=self.table_height_m, max_approach_elevation_rad=e)
+        return Workspace(
+            self.workspace_min,  # type: ignore[arg-type]
+            self.workspace_max,  # type: ignore[arg-type]
+            self.table_height_m,
+            max_approach_elevation_rad=e,
+        )
 
 
 class DetectionStatus(Enum):

@@ -23,12 +23,19 @@ from glassloc_ros.grasp.volume import LikelihoodVolume
 
 @dataclass(frozen=True)
 class Workspace:
-    """Axis-aligned box (world frame, metres) the grasp centres must lie in, and the table plane below it."""
+    """Axis-aligned box (world frame, metres) the grasp centres must lie in, and the table plane below it.
+
+    ``max_approach_elevation_rad`` (None = any approach) bounds the angle between the approach axis (grasp x) and
+    the horizontal (world xy) plane: pi/2 allows everything, 0 only horizontal side grasps. The simulator's
+    positive training grasps are all side grasps (docs/grasp.md), so outside such a bound the classifier's score
+    is an extrapolation.
+    """
 
     box_min: tuple[float, float, float]
     box_max: tuple[float, float, float]
     table_height_m: float | None = None
     table_margin_m: float = 0.005
+    max_approach_elevation_rad: float | None = None
 
     def __post_init__(self) -> None:
         lo = np.asarray(self.box_min, dtype=np.float64)
@@ -39,14 +46,23 @@ class Workspace:
             raise GraspInputError(f"workspace box needs min < max on every axis, got {lo.tolist()}, {hi.tolist()}")
         if self.table_height_m is not None and not np.isfinite(self.table_height_m):
             raise GraspInputError("table_height_m must be finite")
+        e = self.max_approach_elevation_rad
+        if e is not None and not (0.0 <= e <= np.pi / 2):
+            raise GraspInputError(f"max_approach_elevation_rad must be in [0, pi/2] (or None), got {e}")
         object.__setattr__(self, "box_min", tuple(lo.tolist()))
         object.__setattr__(self, "box_max", tuple(hi.tolist()))
 
     @classmethod
-    def around(cls, volume: LikelihoodVolume, *, table_height_m: float | None = None) -> Workspace:
+    def around(
+        cls,
+        volume: LikelihoodVolume,
+        *,
+        table_height_m: float | None = None,
+        max_approach_elevation_rad: float | None = None,
+    ) -> Workspace:
         """The volume's own bounding box."""
         lo, hi = volume.bounds_world()
-        return cls(tuple(lo), tuple(hi), table_height_m)
+        return cls(tuple(lo), tuple(hi), table_height_m, max_approach_elevation_rad=max_approach_elevation_rad)
 
     def contains(self, p: np.ndarray) -> np.ndarray:
         """(N, 3) points -> (N,) bool inside the box."""
@@ -54,8 +70,10 @@ class Workspace:
         return np.all((p >= np.array(self.box_min)) & (p <= np.array(self.box_max)), axis=-1)
 
     def valid(self, T_world_grasp: np.ndarray, gripper: GripperGeometry) -> np.ndarray:
-        """(N, 4, 4) poses -> (N,) bool: centre in the box and gripper clear of the table."""
+        """(N, 4, 4) poses -> (N,) bool: centre in the box, gripper clear of the table, approach within bound."""
         ok = self.contains(T_world_grasp[:, :3, 3])
+        if self.max_approach_elevation_rad is not None:
+            ok &= np.abs(T_world_grasp[:, 2, 0]) <= np.sin(self.max_approach_elevation_rad) + 1e-12
         if self.table_height_m is not None:
             ok &= ~table_collision(
                 T_world_grasp, gripper, table_height_m=self.table_height_m, margin_m=self.table_margin_m

@@ -80,6 +80,7 @@ class GraspDetectorNode(Node):
         p("workspace_min", [0.0, 0.0, 0.0])
         p("workspace_max", [0.0, 0.0, 0.0])  # min == max: use the volume's bounds
         p("table_height_m", math.nan)  # NaN: no table check
+        p("max_approach_elevation_rad", math.nan)  # NaN: any approach; else |angle of approach to horizontal| bound
         p("seed", 1234)
         p("max_grasps", 10)
         p("min_score", 0.5)
@@ -173,6 +174,7 @@ class GraspDetectorNode(Node):
     def _detector_config(self) -> DetectorConfig:
         lo, hi = self._param("workspace_min"), self._param("workspace_max")
         table = self._param("table_height_m")
+        elevation = self._param("max_approach_elevation_rad")
         explicit = any(abs(a - b) > 0 for a, b in zip(lo, hi, strict=True))
         return DetectorConfig(
             search=SearchConfig(
@@ -189,6 +191,7 @@ class GraspDetectorNode(Node):
             workspace_min=tuple(lo) if explicit else None,
             workspace_max=tuple(hi) if explicit else None,
             table_height_m=None if math.isnan(table) else float(table),
+            max_approach_elevation_rad=None if math.isnan(elevation) else float(elevation),
             sampler=self._param("sampler"),
             seed=self._param("seed"),
             chunk=self._param("chunk"),
@@ -297,6 +300,8 @@ def _invalid_reason(name: str, value) -> str:
         return f"must be in [0, 1], got {value}"
     if name == "table_height_m" and math.isinf(value):
         return "must be finite (or NaN for no table check)"
+    if name == "max_approach_elevation_rad" and not (math.isnan(value) or 0.0 <= value <= math.pi / 2):
+        return f"must be in [0, pi/2] (or NaN for any approach), got {value}"
     if name == "dlv_normalisation" and value not in ("", *NORMALISATIONS):
         return f"must be '' (not checked) or one of {NORMALISATIONS}, got {value!r}"
     if name == "device":

@@ -44,6 +44,7 @@ def _search_and_label(
     particles: int,
     trajectory: int = 0,
     search_seed: int = 10_000,
+    max_approach_elevation_rad: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, int, FeatureExtractor, int, float]:
     """Particle search on scene ``k``'s saved DLV (mixed sampler, table check), then ground-truth labels of
     ``trajectory`` poses drawn from each scored iteration (none when 0), the final particles and last the ranked
@@ -64,7 +65,12 @@ def _search_and_label(
     with np.load(vol_path) as v:
         volume = LikelihoodVolume(v["data"], v["T_world_grid"], float(v["voxel_size_m"]))
     seed = int(entry["seed"])
-    ws = Workspace(tuple(cfg["box_min"]), tuple(cfg["box_max"]), float(cfg["table_height_m"]))
+    ws = Workspace(
+        tuple(cfg["box_min"]),
+        tuple(cfg["box_max"]),
+        float(cfg["table_height_m"]),
+        max_approach_elevation_rad=max_approach_elevation_rad,
+    )
     det_cfg = DetectorConfig(search=SearchConfig(particles=particles, iterations=iterations, min_score=0.0))
     rng = np.random.default_rng(search_seed + seed)
     extractor = FeatureExtractor(volume, classifier.feature_config, chunk=128)
@@ -88,10 +94,22 @@ def _search_and_label(
     return T, codes, len(res.poses), extractor, seed, time.perf_counter() - t0
 
 
-def evaluate_search(data_dir: Path, k: int, classifier: GraspClassifier, *, iterations: int = 100) -> dict:
+def evaluate_search(
+    data_dir: Path,
+    k: int,
+    classifier: GraspClassifier,
+    *,
+    iterations: int = 100,
+    max_approach_elevation_rad: float | None = None,
+) -> dict:
     """Ground-truth labels of the ranked grasps a full search returns on scene ``k`` (nothing is written)."""
     T, codes, n_best, _, seed, seconds = _search_and_label(
-        Path(data_dir), k, classifier, iterations=iterations, particles=100
+        Path(data_dir),
+        k,
+        classifier,
+        iterations=iterations,
+        particles=100,
+        max_approach_elevation_rad=max_approach_elevation_rad,
     )
     best = codes[len(T) - n_best :]
     return {
@@ -114,6 +132,7 @@ def mine_scene(
     trajectory: int = 0,
     tag: str = "",
     search_seed: int = 10_000,
+    max_approach_elevation_rad: float | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> dict:
     """Search scene ``k``'s saved DLV, label (trajectory samples +) final particles + best grasps, write
@@ -128,6 +147,7 @@ def mine_scene(
         particles=particles,
         trajectory=trajectory,
         search_seed=search_seed,
+        max_approach_elevation_rad=max_approach_elevation_rad,
     )
     y = (codes == GraspLabel.SUCCESS).astype(np.int64)
     feats = extractor.extract(T).cpu().numpy()
@@ -159,6 +179,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--trajectory", type=int, default=0, help="poses kept from every iteration (mining only)")
     p.add_argument("--tag", default="", help="mining round name: shard_mined_<tag>_<k>.npz")
     p.add_argument("--search-seed", type=int, default=10_000, help="search rng = this + scene seed (mining only)")
+    p.add_argument(
+        "--max-approach-elevation", type=float, default=None, help="radians from horizontal (default: any approach)"
+    )
     p.add_argument("--evaluate", action="store_true", help="only report ground-truth labels of the best grasps")
     a = p.parse_args(argv)
     if a.threads > 0:
@@ -168,7 +191,9 @@ def main(argv: list[str] | None = None) -> int:
         results = {}
         for k in range(a.scenes[0], a.scenes[1] + 1):
             if a.evaluate:
-                results[k] = evaluate_search(Path(a.data), k, clf, iterations=a.iterations)
+                results[k] = evaluate_search(
+                    Path(a.data), k, clf, iterations=a.iterations, max_approach_elevation_rad=a.max_approach_elevation
+                )
                 print(f"scene {k}: {json.dumps(results[k])}", flush=True)
             else:
                 mine_scene(
@@ -179,6 +204,7 @@ def main(argv: list[str] | None = None) -> int:
                     trajectory=a.trajectory,
                     tag=a.tag,
                     search_seed=a.search_seed,
+                    max_approach_elevation_rad=a.max_approach_elevation,
                     progress=lambda m: print(m, flush=True),
                 )
         if a.evaluate:
