@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from glassloc_ros.fileio import atomic_write
-from glassloc_ros.grasp import FeatureConfig, GraspClassifier, TrainConfig
+from glassloc_ros.grasp import CheckpointError, FeatureConfig, GraspClassifier, TrainConfig
 from glassloc_ros.grasp.features import half_turn_features
 from glassloc_sim.grasp_data.dataset import GraspDataError, load_shards
 
@@ -106,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--weight-decay", type=float, default=1e-4)
     p.add_argument("--seed", type=int, default=1234)
     p.add_argument("--device", default="cpu")
+    p.add_argument("--init", help="start from this checkpoint (its weights and input standardisation)")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
     p.add_argument(
         "--no-half-turn", action="store_true", help="do not add the pi-about-approach copies (same grasp, same label)"
@@ -138,8 +139,22 @@ def main(argv: list[str] | None = None) -> int:
     if not a.no_half_turn:
         X_fit, y_fit = np.concatenate([X, half_turn_features(X)]), np.concatenate([y, y])
     clf = GraspClassifier(features, device=a.device, dlv_normalisation=normalisation)
+    if a.init:
+        try:
+            clf = GraspClassifier.load(a.init, device=a.device)
+        except CheckpointError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        if clf.feature_config != features or clf.dlv_normalisation != normalisation:
+            print(f"error: {a.init} was trained on other features or DLVs than {a.data}", file=sys.stderr)
+            return 2
     cfg = TrainConfig(
-        epochs=a.epochs, batch_size=a.batch_size, learning_rate=a.lr, weight_decay=a.weight_decay, seed=a.seed
+        epochs=a.epochs,
+        batch_size=a.batch_size,
+        learning_rate=a.lr,
+        weight_decay=a.weight_decay,
+        seed=a.seed,
+        warm_start=bool(a.init),
     )
     start = time.perf_counter()
     validation = (Xt, yt) if len(yt) else None
@@ -156,6 +171,7 @@ def main(argv: list[str] | None = None) -> int:
         "features": features.to_dict(),
         "dlv_normalisation": normalisation,
         "train_config": cfg.__dict__,
+        "init": a.init,
         "half_turn_augmentation": not a.no_half_turn,
         "epochs": len(history),
         "seconds": seconds,

@@ -44,6 +44,10 @@ def test_training_loss_decreases_on_labelled_synthetic_scenes():
     assert history[-1] < history[0]
     again = GraspClassifier(TINY)
     assert again.train(X, y, TrainConfig(epochs=4, batch_size=32, learning_rate=2e-3)) == history  # seeded
+    # warm start (mining rounds): continues from the trained weights, so its first epoch starts near the end
+    more = clf.train(X, y, TrainConfig(epochs=1, batch_size=32, learning_rate=2e-3, warm_start=True))
+    fresh = GraspClassifier(TINY).train(X, y, TrainConfig(epochs=1, batch_size=32, learning_rate=2e-3))
+    assert more[0] < fresh[0] and more[0] < history[1]
 
 
 def test_checkpoint_round_trip_and_errors(tmp_path):

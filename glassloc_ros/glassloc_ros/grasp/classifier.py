@@ -74,6 +74,7 @@ class TrainConfig:
     seed: int = 1234
     max_steps: int | None = None
     standardise: bool = True
+    warm_start: bool = False  # continue from the current weights and input standardisation (mining rounds)
 
 
 class GraspClassifier:
@@ -148,8 +149,9 @@ class GraspClassifier:
             raise GraspInputError("labels must be 0 (not graspable) or 1 (graspable)")
         torch.manual_seed(config.seed)
         gen = torch.Generator().manual_seed(config.seed)
-        self.model = LeNet(self.feature_config.image_size).to(self.device)
-        if config.standardise:
+        if not config.warm_start:
+            self.model = LeNet(self.feature_config.image_size, hidden=self.model.hidden).to(self.device)
+        if config.standardise and not config.warm_start:
             self.model.input_mean.copy_(x.mean(dim=(0, 2, 3)))
             self.model.input_std.copy_(x.std(dim=(0, 2, 3)).clamp(min=1e-6))
         counts = torch.bincount(y, minlength=2).clamp(min=1).float()
