@@ -101,6 +101,7 @@ def evaluate_search(
     *,
     iterations: int = 100,
     max_approach_elevation_rad: float | None = None,
+    search_seed: int = 10_000,
 ) -> dict:
     """Ground-truth labels of the ranked grasps a full search returns on scene ``k`` (nothing is written)."""
     T, codes, n_best, _, seed, seconds = _search_and_label(
@@ -110,6 +111,7 @@ def evaluate_search(
         iterations=iterations,
         particles=100,
         max_approach_elevation_rad=max_approach_elevation_rad,
+        search_seed=search_seed,
     )
     best = codes[len(T) - n_best :]
     return {
@@ -178,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--trajectory", type=int, default=0, help="poses kept from every iteration (mining only)")
     p.add_argument("--tag", default="", help="mining round name: shard_mined_<tag>_<k>.npz")
-    p.add_argument("--search-seed", type=int, default=10_000, help="search rng = this + scene seed (mining only)")
+    p.add_argument("--search-seed", type=int, default=10_000, help="search rng = this + scene seed")
     p.add_argument(
         "--max-approach-elevation", type=float, default=None, help="radians from horizontal (default: any approach)"
     )
@@ -192,7 +194,12 @@ def main(argv: list[str] | None = None) -> int:
         for k in range(a.scenes[0], a.scenes[1] + 1):
             if a.evaluate:
                 results[k] = evaluate_search(
-                    Path(a.data), k, clf, iterations=a.iterations, max_approach_elevation_rad=a.max_approach_elevation
+                    Path(a.data),
+                    k,
+                    clf,
+                    iterations=a.iterations,
+                    max_approach_elevation_rad=a.max_approach_elevation,
+                    search_seed=a.search_seed,
                 )
                 print(f"scene {k}: {json.dumps(results[k])}", flush=True)
             else:
