@@ -21,6 +21,8 @@ grasp_detector:
     workspace_min: [0.0, 0.0, 0.0] # grasp centres must lie in this world box; min == max: the volume's bounds
     workspace_max: [0.0, 0.0, 0.0]
     table_height_m: .nan           # world z of the table top; .nan = no table-collision check
+    max_approach_elevation_rad: .nan # bound on |angle between approach and horizontal|; .nan = any approach
+    dlv_normalisation: eq3         # must equal dlv_builder's normalisation; warns when the model's differs ("" = off)
     seed: 1234
     max_grasps: 10
     min_score: 0.5
