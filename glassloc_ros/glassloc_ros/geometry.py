@@ -51,6 +51,14 @@ def make_transform(R: np.ndarray | None = None, t: np.ndarray | None = None) -> 
     return T
 
 
+def transform_from_pose_list(values, what: str = "pose") -> np.ndarray:
+    """[x, y, z, qx, qy, qz, qw] (a ROS parameter) -> (4, 4); raises ValueError naming ``what``."""
+    v = np.asarray(values, dtype=np.float64)
+    if v.shape != (7,) or not np.all(np.isfinite(v)) or np.linalg.norm(v[3:]) < 1e-9:
+        raise ValueError(f"{what} must be [x, y, z, qx, qy, qz, qw] with a non-zero quaternion, got {values}")
+    return make_transform(matrix_from_quaternion(v[3:]), v[:3])
+
+
 def invert_transform(T: np.ndarray) -> np.ndarray:
     """Inverse of a rigid (4, 4) transform without a general matrix inverse."""
     R, t = T[:3, :3], T[:3, 3]

@@ -56,9 +56,9 @@ from glassloc_ros.arm.grasp_plan import GraspPlan, GraspPlanConfig, GraspPlanner
 from glassloc_ros.arm.pick_place import PickScene, PlaceOrder, TrayModel, plan_tray_pick
 from glassloc_ros.arm.trajectory import JointTrajectory, TrajectoryLimits, plan_stop
 from glassloc_ros.arm.viewpoints import load_viewpoints
+from glassloc_ros.geometry import transform_from_pose_list
 from glassloc_ros.nodes import run_node
 from glassloc_ros.nodes.conversions import matrix_to_pose, pose_to_matrix
-from glassloc_ros.nodes.lytro_driver import pose_list_to_matrix
 from glassloc_ros.pick import Outcome, PickError, PickGoalError, run_pick, validate_goal
 
 
@@ -521,7 +521,7 @@ class ArmExecutor(Node):
             raise ValueError(f"base_pose_source must be 'parameter' or 'object_poses', got '{self.base_pose_source}'")
         if self.base_pose_source == "object_poses" and not self.objects_topic:
             raise ValueError("base_pose_source 'object_poses' needs object_poses_topic (the bridge's sim/object_poses)")
-        self.T_world_base = pose_list_to_matrix(list(g("T_world_base")), "T_world_base")
+        self.T_world_base = transform_from_pose_list(list(g("T_world_base")), "T_world_base")
         self.service_wait = float(g("service_wait_s"))
         self.stage_timeouts = {k: float(g(f"{k}_timeout_s")) for k in ("capture", "build", "detect")}
         self.capture_client = self.create_client(Capture, g("capture_service"), callback_group=cb)

@@ -13,15 +13,14 @@ import importlib
 import os
 import threading
 
-import numpy as np
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 
 from glassloc_msgs.msg import LightField as LightFieldMsg
 from glassloc_msgs.srv import Capture
+from glassloc_ros.geometry import transform_from_pose_list
 from glassloc_ros.lytro import ClientConfig, LytroCapturer, LytroClient, PoseStamper
 from glassloc_ros.nodes import run_node
 from glassloc_ros.nodes.conversions import lightfield_to_msg, stamp_to_ns
@@ -30,17 +29,6 @@ LIGHT_FIELD_QOS = QoSProfile(
     depth=4, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
 )
 IDENTITY_POSE = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
-
-
-def pose_list_to_matrix(values: list[float], what: str) -> np.ndarray:
-    """[x, y, z, qx, qy, qz, qw] -> (4, 4); raises ValueError with the parameter name."""
-    v = np.asarray(values, dtype=np.float64)
-    if v.shape != (7,) or not np.all(np.isfinite(v)) or np.linalg.norm(v[3:]) < 1e-9:
-        raise ValueError(f"{what} must be [x, y, z, qx, qy, qz, qw] with a non-zero quaternion, got {values}")
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_quat(v[3:] / np.linalg.norm(v[3:])).as_matrix()
-    T[:3, 3] = v[:3]
-    return T
 
 
 def load_callable(spec: str):
@@ -93,8 +81,8 @@ class LytroDriver(Node):
                 joints = list(ARM_JOINTS)
             stamper = PoseStamper(
                 fk, joints,
-                T_world_base=pose_list_to_matrix(g("T_world_base").value, "T_world_base"),
-                T_fk_cam=pose_list_to_matrix(g("T_fk_cam").value, "T_fk_cam"),
+                T_world_base=transform_from_pose_list(g("T_world_base").value, "T_world_base"),
+                T_fk_cam=transform_from_pose_list(g("T_fk_cam").value, "T_fk_cam"),
                 max_gap_ns=int(g("max_joint_gap_s").value * 1e9),
             )  # fmt: skip
             self.create_subscription(
@@ -112,7 +100,7 @@ class LytroDriver(Node):
             g("save_dir").value,
             clock=lambda: self.get_clock().now().nanoseconds,
             stamper=stamper,
-            fixed_T_world_cam=pose_list_to_matrix(g("fixed_T_world_cam").value, "fixed_T_world_cam"),
+            fixed_T_world_cam=transform_from_pose_list(g("fixed_T_world_cam").value, "fixed_T_world_cam"),
             frame_id=g("frame_id").value,
             world_frame_id=g("world_frame_id").value,
             integrity_retries=g("integrity_retries").value,
