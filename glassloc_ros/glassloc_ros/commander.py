@@ -50,6 +50,7 @@ from glassloc_msgs.action import Pick
 from glassloc_msgs.msg import Grasp
 from glassloc_msgs.srv import ExecuteGrasp, MoveToViewpoint
 from glassloc_ros.nodes.conversions import matrix_to_pose
+from glassloc_ros.pick import PickError
 
 
 class TaskResult(enum.Enum):
@@ -221,12 +222,10 @@ class GlassLocCommander:
 
 
 def _error_name(code: int) -> str:
-    names = [
-        k
-        for k in dir(Pick.Result)
-        if k.isupper() and isinstance(getattr(Pick.Result, k), int) and getattr(Pick.Result, k) == code
-    ]
-    return names[0] if names else str(code)
+    try:
+        return PickError(code).name
+    except ValueError:
+        return str(code)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -241,3 +241,11 @@ def test_codes_match_the_action_definition():
     assert consts == {e.name: e.value for e in PickError}
     text = action.read_text()
     assert all(s.value in text for s in Stage)
+
+
+def test_error_codes_mirror_the_action_interface():
+    """PickError is the ROS-free copy of Pick.Result's constants: the same names and values."""
+    from glassloc_msgs.action import Pick
+
+    for e in PickError:
+        assert getattr(Pick.Result, e.name) == e.value
