@@ -30,18 +30,15 @@ import torch  # noqa: E402
 from glassloc_ros.dlv import DLVConfig, WorkspaceGrid  # noqa: E402
 from glassloc_ros.dlv.builder import hypotheses_for  # noqa: E402
 from glassloc_ros.dlv.cost import normalise, ray_difference_volume  # noqa: E402
-from glassloc_ros.dlv.evaluation import roc_auc, voxel_labels  # noqa: E402
+from glassloc_ros.dlv.evaluation import roc_auc  # noqa: E402
 from glassloc_ros.dlv.fusion import ViewProjection, fuse  # noqa: E402
 from glassloc_ros.dlv.synthetic import look_at  # noqa: E402
 from glassloc_ros.lightfield import LightFieldCamera  # noqa: E402
+from glassloc_sim.benchmarks.dlv import EYES as BENCH_EYES  # noqa: E402
+from glassloc_sim.benchmarks.dlv import TARGET, WORKSPACE, scene_voxel_labels  # noqa: E402
 
-WORKSPACE = ([-0.3, -0.3, -0.02], [0.3, 0.3, 0.28])
-TARGET = [0.0, 0.0, 0.03]
 # The benchmark's two viewpoints first, then four more around the objects.
-EYES = (
-    [-0.15, 0.08, 0.46], [-0.15, -0.08, 0.46], [0.12, 0.10, 0.46],
-    [0.12, -0.10, 0.46], [0.0, 0.18, 0.42], [0.0, -0.18, 0.42],
-)  # fmt: skip
+EYES = (*BENCH_EYES, [0.12, 0.10, 0.46], [0.12, -0.10, 0.46], [0.0, 0.18, 0.42], [0.0, -0.18, 0.42])
 
 
 def likelihood(S: torch.Tensor, kind: str, p: float) -> torch.Tensor:
@@ -84,14 +81,7 @@ def main() -> int:
         lfs.append(lf)
         gts.append(gt)
     grid = WorkspaceGrid.from_box(*WORKSPACE, args.voxel)
-    boxes = []
-    if spec.tray.enabled:
-        c = np.asarray(spec.tray.pose.position, dtype=np.float64)
-        half = 0.5 * np.asarray(spec.tray.size[:2], dtype=np.float64)
-        boxes.append(
-            ((c[0] - half[0], c[1] - half[1], c[2]), (c[0] + half[0], c[1] + half[1], c[2] + spec.tray.size[2]))
-        )
-    labels = voxel_labels(grid, np.ones(grid.shape, np.uint8), gts[0].world_meshes(), opaque_boxes=boxes)
+    labels = scene_voxel_labels(grid, gts, spec)
     cfg = DLVConfig()
     costs, crude = [], []
     for i, lf in enumerate(lfs):

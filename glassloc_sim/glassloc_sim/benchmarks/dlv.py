@@ -146,8 +146,8 @@ def _speedup(progress) -> tuple[float, dict]:
     return t_ref / t_fast, {"reference_grid": list(grid.shape), "reference_max_abs_diff": err}
 
 
-def _labels(grid, gts, spec):
-    """The issue's voxel classes (cached per process: they depend on the scene and grid only)."""
+def scene_voxel_labels(grid, gts, spec):
+    """The issue's voxel classes for a rendered scene spec: its glass meshes, the table, the tray as a box."""
     tray = spec.tray
     boxes = []
     if tray.enabled:
@@ -204,7 +204,7 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
         gts.append(gt)
     grid = WorkspaceGrid.from_box(*WORKSPACE, 0.002)
     progress("labelling voxels (within 1 cm of glass / free space >= 2 cm from every surface)")
-    labels = _labels(grid, gts, spec)
+    labels = scene_voxel_labels(grid, gts, spec)
     res = build_dlv(lfs, grid, cfg, keep_cost_volumes=True, progress=progress)
     cvs = res.cost_volumes
     glass_rays = _glass_ray_voxels(grid, lfs[0], gts[0], res.hypotheses[0])
@@ -243,8 +243,8 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     tau_sweep = []
     cand_var = res.suppression.variance if res.suppression is not None else np.zeros(0)
     taus = [cfg.tau] + ([float(q) for q in np.quantile(cand_var, [0.25, 0.5, 0.75, 0.95])] if len(cand_var) else [])
-    for tau in taus:
-        r = fuse_cost_volumes(cvs, lfs, grid, DLVConfig(**{**cfg.__dict__, "tau": tau}))
+    for tau in taus:  # the configured tau is the headline build itself
+        r = res if tau == cfg.tau else fuse_cost_volumes(cvs, lfs, grid, DLVConfig(**{**cfg.__dict__, "tau": tau}))
         r_seen = r.seen > 0
         tau_sweep.append({
             "tau": round(tau, 6), "excluded_rays": r.suppression.excluded_rays,
