@@ -503,6 +503,7 @@ class ArmExecutor(Node):
         return res
 
     def _on_stop(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        self._pick_stopped = True  # set before the cancel: the pick then does not wait for a cancel request
         self._cancel_pick("stop requested")  # a running pick ends (CANCELED) rather than going on to its next stage
         self.robot.cancel.set()
         with self._motion_lock:  # the running request stops the arm and returns ABORTED
@@ -530,6 +531,7 @@ class ArmExecutor(Node):
         self._pick_lock = threading.Lock()
         self._pick_active = False
         self._pick_cancel: threading.Event | None = None
+        self._pick_stopped = False  # the running pick was cancelled by ~/stop, not by an action cancel request
         self._pick_in_motion = False
         self.pick_server = ActionServer(
             self, Pick, "~/pick", execute_callback=self._on_pick, goal_callback=self._on_pick_goal,
@@ -565,6 +567,7 @@ class ArmExecutor(Node):
         cancel = threading.Event()
         with self._pick_lock:
             self._pick_cancel = cancel
+            self._pick_stopped = False
         result = Pick.Result()
         try:
             goal = goal_handle.request
@@ -591,7 +594,7 @@ class ArmExecutor(Node):
             result.attempts = out.attempts
             if out.grasp is not None:
                 result.executed_grasp = out.grasp
-            if out.error is PickError.CANCELED and goal_handle.is_cancel_requested:
+            if out.error is PickError.CANCELED and self._cancel_request_seen(goal_handle):
                 goal_handle.canceled()
             elif out.success:
                 goal_handle.succeed()
@@ -602,6 +605,17 @@ class ArmExecutor(Node):
         finally:
             with self._pick_lock:
                 self._pick_active, self._pick_cancel = False, None
+
+    def _cancel_request_seen(self, goal_handle: ServerGoalHandle, wait_s: float = 2.0) -> bool:
+        """Whether the goal is in CANCELING. The cancel callback sets the pick's event *before* rclpy moves the
+        goal to CANCELING, so a pick that stops quickly can get here first: wait for the transition then, so the
+        goal ends CANCELED (and the cancel response lists it) instead of ABORTED. ``~/stop`` sends no request."""
+        deadline = time.monotonic() + wait_s
+        while not goal_handle.is_cancel_requested:
+            if self._pick_stopped or time.monotonic() > deadline:
+                return False
+            time.sleep(0.01)
+        return True
 
     def world_in_base(self) -> np.ndarray:
         """(4, 4) T_base_world from ``T_world_base`` or the bridge's ``base_link`` marker (``base_pose_source``).
