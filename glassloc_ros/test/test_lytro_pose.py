@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -85,3 +87,8 @@ def test_failure_reasons_say_what_the_buffer_held():
     assert "5 samples from -0.500 s to +0.410 s" in gap.reason and "bracketing gap 0.880 s" in gap.reason
     late = stamper.pose_at(int(2.0e9))
     assert late.status is PoseStatus.NOT_YET and "to -1.090 s" in late.reason and "largest gap 0.880 s" in late.reason
+    # Arrivals are counted apart from stamps (a backlog: old stamps, recent arrivals); dropped samples count too.
+    buf.add(int(0.5e9), NAMES, _q(0.5))  # out of order: dropped, but it arrived
+    reason = stamper.pose_at(int(2.0e9)).reason
+    m = re.search(r"6 received, the last (\d+\.\d+) s ago", reason)
+    assert m and float(m.group(1)) < 1.0, reason

@@ -12,6 +12,7 @@ from __future__ import annotations
 import bisect
 import enum
 import threading
+import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -51,6 +52,9 @@ class JointStateBuffer:
         self._q: deque[dict[str, float]] = deque(maxlen=maxlen)
         self._lock = threading.Lock()
         self._new = threading.Condition(self._lock)
+        # Arrival bookkeeping (monotonic clock), so a failure tells "no callbacks" from "old stamps".
+        self._received = 0
+        self._last_arrival: float | None = None
 
     def wait_for_after(self, stamp_ns: int, timeout_s: float) -> bool:
         """Block until a sample newer than ``stamp_ns`` arrived (True) or ``timeout_s`` passed (False)."""
@@ -59,6 +63,10 @@ class JointStateBuffer:
 
     def add(self, stamp_ns: int, names: Sequence[str], positions: Sequence[float]) -> None:
         """Add one sample; out-of-order or non-finite samples are dropped (they would break interpolation)."""
+        arrival = time.monotonic()
+        with self._lock:
+            self._received += 1
+            self._last_arrival = arrival
         if len(names) != len(positions) or not np.all(np.isfinite(positions)):
             return
         with self._lock:
@@ -82,16 +90,18 @@ class JointStateBuffer:
     def describe_around(self, stamp_ns: int) -> str:
         """What the buffer holds relative to ``stamp_ns``: for failure reasons a person can act on."""
         with self._lock:
+            received, last = self._received, self._last_arrival
             if not self._t:
-                return "buffer empty"
+                return f"buffer empty ({received} received)"
             ts = list(self._t)
+        arrival = f"{received} received, the last {time.monotonic() - last:.3f} s ago" if last is not None else ""
         k = bisect.bisect_left(ts, stamp_ns)
         parts = [f"{len(ts)} samples from {(ts[0] - stamp_ns) * 1e-9:+.3f} s to {(ts[-1] - stamp_ns) * 1e-9:+.3f} s"]
         if 0 < k < len(ts):
             parts.append(f"bracketing gap {(ts[k] - ts[k - 1]) * 1e-9:.3f} s")
         if len(ts) > 1:
             parts.append(f"largest gap {max(np.diff(ts)) * 1e-9:.3f} s")
-        return ", ".join(parts) + " relative to the trigger"
+        return ", ".join(parts) + f" relative to the trigger; {arrival}"
 
     def interpolate(self, stamp_ns: int, *, max_gap_ns: int) -> tuple[PoseStatus, dict[str, float] | None]:
         with self._lock:

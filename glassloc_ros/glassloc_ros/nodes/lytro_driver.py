@@ -14,6 +14,7 @@ import os
 import threading
 
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.event_handler import QoSMessageLostInfo, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -92,6 +93,8 @@ class LytroDriver(Node):
                 # One at a time and in order: concurrent callbacks could add samples out of order, and the
                 # buffer drops out-of-order samples, leaving gaps around the trigger time.
                 callback_group=MutuallyExclusiveCallbackGroup(),
+                # Samples the middleware dropped before this node took them: part of a pose failure's reason.
+                event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_joint_states_lost),
             )  # fmt: skip
         elif source != "fixed":
             raise ValueError(f"pose_source must be 'joint_states' or 'fixed', got {source!r}")
@@ -107,6 +110,7 @@ class LytroDriver(Node):
             pose_wait_s=g("pose_wait_s").value,
             progress=lambda msg: self.get_logger().info(msg),
         )
+        self._joint_states_lost = 0
         self._lock = threading.Lock()
         self._publisher = self.create_publisher(LightFieldMsg, g("topic").value, LIGHT_FIELD_QOS)
         self.create_service(Capture, "~/capture", self._on_capture, callback_group=MutuallyExclusiveCallbackGroup())
@@ -119,6 +123,9 @@ class LytroDriver(Node):
         if self.capturer.stamper is not None:
             self.capturer.stamper.buffer.add(stamp_to_ns(msg.header.stamp), list(msg.name), list(msg.position))
 
+    def _on_joint_states_lost(self, info: QoSMessageLostInfo) -> None:
+        self._joint_states_lost = info.total_count
+
     def _on_capture(self, request: Capture.Request, response: Capture.Response) -> Capture.Response:
         with self._lock:
             result = self.capturer.capture(label=request.label)
@@ -126,6 +133,8 @@ class LytroDriver(Node):
         if not result.success:
             response.success = False
             response.message = f"{result.status.value}: {result.reason}"
+            if self._joint_states_lost:
+                response.message += f" ({self._joint_states_lost} joint states lost by the middleware so far)"
             self.get_logger().error(f"capture failed: {response.message}")
             return response
         lf = result.light_field
