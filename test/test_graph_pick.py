@@ -16,6 +16,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -179,18 +180,23 @@ def test_pick_action_stages_errors_and_cancel(graph, tmp_path):
     cmd = [sys.executable, "-m", "glassloc_ros.commander", "pick", "--viewpoints"]
     bad = subprocess.run([*cmd, "nowhere"], env=env, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 1 and "result: FAILED (CAPTURE_FAILED" in bad.stdout, bad.stdout + bad.stderr
-    executor = next(p for p in graph.processes if p.name == "arm_executor")
-    started = executor.log_text().count("moving_to_viewpoint: centre: started")
+    # Ctrl-C once the command line itself printed the goal's first stage (the executor logging it is earlier:
+    # the feedback still has to reach the command line's process).
     cli = subprocess.Popen([*cmd, "centre"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    printed: list[str] = []
+    reader = threading.Thread(target=lambda: printed.extend(iter(cli.stdout.readline, "")), daemon=True)
+    reader.start()
     try:
-        graph.spin_until(lambda: executor.log_text().count("moving_to_viewpoint: centre: started") > started, 60,
-                         "the command line's goal moving")  # fmt: skip
+        graph.spin_until(lambda: any("moving_to_viewpoint: centre: started" in line for line in printed), 60,
+                         "the command line printing its goal moving")  # fmt: skip
         cli.send_signal(signal.SIGINT)
-        out, _ = cli.communicate(timeout=60)
+        cli.wait(timeout=60)
+        reader.join(timeout=10)
     finally:
         if cli.poll() is None:
             cli.kill()
-    assert cli.returncode == 130 and "moving_to_viewpoint: centre: started" in out, out
+    out = "".join(printed)
+    assert cli.returncode == 130 and "Ctrl-C: cancelling the pick goal" in out, out
     assert "result: CANCELED (CANCELED" in out, out
     assert all(p.alive() for p in graph.processes)
 
