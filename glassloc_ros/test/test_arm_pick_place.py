@@ -7,9 +7,11 @@ import pytest
 from glassloc_ros.arm import ArmInputError, FetchKinematics, Obstacle
 from glassloc_ros.arm.grasp_plan import GraspPlanner
 from glassloc_ros.arm.pick_place import (
+    FLAT_PLACE_YAWS_DEG,
     PickScene,
     TrayModel,
     find_target,
+    place_yaws,
     plan_tray_pick,
     shape_points,
     unknown_object,
@@ -104,6 +106,58 @@ def test_plan_tray_pick_carries_the_target_and_avoids_the_others(planner):
     blocked = plan_tray_pick(planner, q0, G, 0.07, _scene({"cup": cup, "shelf": shelf}))
     assert not blocked.success and blocked.target_key == "cup"
     assert "shelf" in blocked.plan.reason, blocked.plan.reason
+
+
+def _heading_grasp(x, y, z, az_deg):
+    """Horizontal approach at azimuth ``az_deg`` (base_link, 0 = straight ahead), fingers closing horizontally."""
+    a = np.radians(az_deg)
+    G = np.eye(4)
+    G[:3, 0] = [np.cos(a), np.sin(a), 0.0]
+    G[:3, 2] = [-np.sin(a), np.cos(a), 0.0]
+    G[:3, 1] = np.cross(G[:3, 2], G[:3, 0])
+    G[:3, 3] = [x, y, z]
+    return G
+
+
+def test_plan_tray_pick_turns_the_release_when_the_grasp_heading_cannot_reach_the_tray(planner):
+    """A side grasp approaching the cup 45 degrees across the robot (the detector's grasps come from any side)
+    picks fine, but the Fetch reaches the tray 1.04 m out only with the hand pointing within about 30 degrees of
+    straight ahead: every release with the grasp's heading fails; turned about the vertical, one plans."""
+    kin = planner.kin
+    q0 = kin.solve_ik(_side_grasp(0.6, 0.0, 1.0), q_seed=np.zeros(8)).q
+    cup = _cylinder("cup", 0.72, 0.0, 0.035, 0.10)
+    G = _heading_grasp(0.72 - 0.02 * np.cos(np.pi / 4), 0.02 * np.sin(np.pi / 4), TABLE_TOP + 0.06, -45.0)
+    scene = _scene({"cup": cup})
+    fixed = plan_tray_pick(planner, q0, G, 0.07, scene, place_yaws_deg=(0.0,))
+    assert not fixed.success and fixed.plan.failed_stage == "place", fixed.plan.reason
+    assert f"all {fixed.n_places} place poses failed" in fixed.plan.reason
+    pp = plan_tray_pick(planner, q0, G, 0.07, scene)
+    assert pp.success, pp.plan.reason
+    assert pp.n_places > fixed.n_places and pp.target_key == "cup"
+    stages = {s.name: s for s in pp.plan.stages}
+    T_held = kin.frame_pose(stages["approach"].trajectory.positions[-1])  # the grasp as executed (or flipped)
+    T_rel = kin.frame_pose(stages["place"].trajectory.positions[-1])
+    D = T_rel[:3, :3] @ T_held[:3, :3].T  # grasp -> release: a turn about base z only
+    np.testing.assert_allclose(D[:, 2], [0.0, 0.0, 1.0], atol=2e-3)
+    turn = np.degrees(np.arctan2(D[1, 0], D[0, 0]))
+    assert 40.0 < turn < 50.0  # the grasp's heading (-45) turned straight ahead, the first turn tried
+    assert abs(np.degrees(np.arctan2(T_rel[1, 0], T_rel[0, 0]))) < 5.0
+    # the carried cup, turned with the hand, is inside the tray's inner walls with its bottom 1 cm above the floor
+    cup_rel = shape_points(cup) @ (T_rel @ np.linalg.inv(T_held))[:3, :3].T + (T_rel @ np.linalg.inv(T_held))[:3, 3]
+    assert np.all(np.abs(cup_rel[:, 0] - 1.04) <= 0.125 - 0.006 + 1e-3)
+    assert np.all(np.abs(cup_rel[:, 1]) <= 0.175 - 0.006 + 1e-3)
+    assert cup_rel[:, 2].min() == pytest.approx(TABLE_TOP + 0.006 + 0.01, abs=3e-3)
+
+
+def test_place_yaws_for_upright_and_flat_objects():
+    tray = _scene().tray.T_base_tray
+    side = _heading_grasp(0.7, 0.0, TABLE_TOP + 0.06, -45.0)
+    assert place_yaws(side, tray, flat=False) == (0.0, 45.0, 90.0, -45.0, 135.0)  # never pointing back
+    top = np.eye(4)
+    top[:3, 0] = [0.0, 0.0, -1.0]
+    top[:3, 2] = [0.0, 1.0, 0.0]
+    top[:3, 1] = np.cross(top[:3, 2], top[:3, 0])
+    assert place_yaws(top, tray, flat=True) == FLAT_PLACE_YAWS_DEG  # held from above: every turn, in order
 
 
 def test_plan_tray_pick_failures_are_values(planner):

@@ -17,14 +17,14 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from glassloc_ros.arm.grasp_plan import GraspPlan, GraspPlanner, GraspPlanStatus
 from glassloc_ros.arm.kinematics import ArmInputError, Obstacle, check_pose
-from glassloc_ros.arm.place import tray_place_candidates
+from glassloc_ros.arm.place import PLACE_YAWS_DEG, release_yaws, tray_place_candidates
 
 #: Objects whose bounding shape is lower than this (m) are flat (the spoon): held from above, released tilted if
 #: needed, with a lower gripper force.
@@ -36,6 +36,16 @@ FLAT_GRIPPER_FORCE_N = 15.0
 
 #: Tilts (degrees) allowed when releasing a flat object held from above (see glassloc_ros.arm.place).
 FLAT_PLACE_TILTS_DEG = (0.0, 30.0, 45.0, 60.0, 75.0)
+
+#: Turns (degrees) about the vertical allowed when releasing a flat object. Upright objects (glassware rests on the
+#: tray floor the same way turned) get glassloc_ros.arm.place.PLACE_YAWS_DEG, a 45-degree grid. A flat object
+#: lies on the floor the same way turned too, and the tilts (about the fixed horizontal axis across the
+#: robot-to-tray direction, after the turn) still tip the hand away from the robot. Held from above, a turn only
+#: rolls the hand about its approach and turns the footprint: these four lay the object's long axis in the four
+#: 45-degree directions. A half turn more gives the hand orientations of the planner's flipped grasp (half a turn
+#: about the approach) and only puts the handle on the other side, so those are left out: with five tilts each
+#: turn adds about 40 candidates (about 1.4 s per planning pass of a refused grasp).
+FLAT_PLACE_YAWS_DEG = (0.0, 45.0, -45.0, 90.0)
 
 
 class PlaceOrder(enum.Enum):
@@ -173,6 +183,12 @@ def unknown_object(T_base_grasp: np.ndarray, width_m: float, table_top_z: float,
     return Obstacle("target", "cylinder", (max(width_m / 2, 0.005), h), T)
 
 
+def place_yaws(T_base_grasp: np.ndarray, T_base_tray: np.ndarray, *, flat: bool) -> tuple[float, ...]:
+    """Turns (degrees) for the tray release candidates of a grasp: :data:`FLAT_PLACE_YAWS_DEG` or
+    :data:`PLACE_YAWS_DEG`, ordered (0 first) and trimmed by :func:`~glassloc_ros.arm.place.release_yaws`."""
+    return release_yaws(T_base_grasp, T_base_tray, FLAT_PLACE_YAWS_DEG if flat else PLACE_YAWS_DEG)
+
+
 def plan_tray_pick(
     planner: GraspPlanner,
     q_current: np.ndarray,
@@ -187,6 +203,7 @@ def plan_tray_pick(
     drop_m: float = 0.01,
     rng: np.random.Generator | None = None,
     unknown_above_m: float = 0.02,
+    place_yaws_deg: Sequence[float] | None = None,
 ) -> PickPlan:
     """Plan picking the object at ``T_base_grasp`` (grasp_link, base_link) and releasing it in the tray.
 
@@ -201,6 +218,11 @@ def plan_tray_pick(
         An explicit release pose (grasp_link, base_link) instead of the tray candidates.
     order
         Order of the tray candidates (:class:`PlaceOrder`).
+    place_yaws_deg
+        Turns (degrees) about the vertical the held object may be released with
+        (:func:`~glassloc_ros.arm.place.release_yaws` orders them and drops those pointing the hand back at the
+        robot); None: :func:`place_yaws` (the default sets for upright and flat objects); ``(0.0,)``: keep the
+        grasp's heading.
 
     Returns
     -------
@@ -227,9 +249,14 @@ def plan_tray_pick(
         G_inv = np.linalg.inv(T_base_grasp)
         pts = shape_points(target) @ G_inv[:3, :3].T + G_inv[:3, 3]
         tray = scene.tray
+        if place_yaws_deg is None:
+            yaws = place_yaws(T_base_grasp, tray.T_base_tray, flat=flat)
+        else:
+            yaws = release_yaws(T_base_grasp, tray.T_base_tray, place_yaws_deg)
         places = tray_place_candidates(
             T_base_grasp, tray.T_base_tray, tray.size, pts, wall_m=tray.wall_m, drop_m=drop_m,
             tilts_deg=FLAT_PLACE_TILTS_DEG if flat else (0.0,), pack=order is PlaceOrder.PACK,
+            yaws_deg=yaws,
         )  # fmt: skip
     if not places:
         why = "the object does not fit in the tray"

@@ -202,8 +202,9 @@ def place_candidates(
     pts_grasp = (G_inv[:3, :3] @ pts_base.T).T + G_inv[:3, 3]
     tilts = FLAT_PLACE_TILTS_DEG if obj.height < 0.03 else (0.0,)
     return tray_place_candidates(
-        T_base_grasp, Tbw @ sim.tray_T, sim.tray_size, pts_grasp, wall_m=Tray().wall, drop_m=drop_m, tilts_deg=tilts
-    )
+        T_base_grasp, Tbw @ sim.tray_T, sim.tray_size, pts_grasp, wall_m=Tray().wall, drop_m=drop_m, tilts_deg=tilts,
+        yaws_deg=_pp.place_yaws(T_base_grasp, Tbw @ sim.tray_T, flat=obj.height < 0.03),  # as plan_tray_pick
+    )  # fmt: skip
 
 
 def run_pick(
