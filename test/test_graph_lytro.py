@@ -31,10 +31,9 @@ def start_emulator(graph, *extra: str):
     raise AssertionError(f"emulator did not report its port:\n{graph.logs()}")
 
 
-# Failed intermittently in session-1 full-suite runs under heavy load ("no camera pose at the trigger time");
-# not reproduced since (alone, full suite, fresh clone, load 12). A failure now reports the streamer's largest
-# publishing gap and the driver's buffer around the trigger, which tells a test-side stall from a driver-side one.
-@pytest.mark.flaky(reruns=2, reruns_delay=2)
+# Failed intermittently ("no camera pose at the trigger time") until the nodes spun NodeExecutor: Jazzy's
+# MultiThreadedExecutor (rclpy#1452) starved the driver's /joint_states callback during a capture (docs/lytro.md).
+# A failure reports the streamer's largest publishing gap and the driver's buffer around the trigger.
 def test_driver_captures_stamps_and_survives_camera_loss(graph, tmp_path):
     emu, port = start_emulator(graph)
     graph.start(
