@@ -262,7 +262,8 @@ def run_scene_picks(
     Each round tries the remaining objects in scene order and executes the first pick that plans (a plan needs
     the carried object and every other object clear of the arm); a failed plan leaves the scene untouched, so
     the next object is tried. Release positions fill the tray in ``order`` (default ``PACK``: far and lateral
-    first, so later objects still fit; scene E: 3/3 placed, ``CENTRE``: 1/3). Stops when every object is placed
+    first, so later objects still fit; scene E: 3/3 placed, ``CENTRE``: 1/3 before releases could turn about the
+    vertical, 3/3 since). Stops when every object is placed
     or none of the rest can be planned.
     Returns ``{key: outcome}`` for the executed picks and the last planning failure of the others.
     """
