@@ -1,10 +1,23 @@
-"""Particle search (Algorithm 1): convergence to an analytically known high-score set, determinism, NMS."""
+"""Particle search (Algorithm 1): convergence to an analytically known high-score set, determinism, NMS; the
+approach-azimuth constraint (grasps pointing away from the robot) in the workspace, the samplers and the search."""
 
 import numpy as np
+import pytest
 from scipy.spatial.transform import Rotation
 
-from glassloc_ros.grasp import SearchConfig, SearchStatus, Workspace, particle_search
-from glassloc_ros.grasp.sampling import sample_uniform
+from glassloc_ros.grasp import (
+    DetectorConfig,
+    FeatureConfig,
+    GraspClassifier,
+    GraspDetector,
+    GraspInputError,
+    GripperGeometry,
+    SearchConfig,
+    SearchStatus,
+    Workspace,
+    particle_search,
+)
+from glassloc_ros.grasp.sampling import poses_from, sample_seeded, sample_uniform
 from glassloc_ros.grasp.search import diffuse, grasp_distance, non_maximum_suppression, systematic_resample
 from glassloc_ros.grasp.synthetic import make_scene, side_grasp_score
 
@@ -89,3 +102,144 @@ def test_nms_treats_a_half_turn_about_the_approach_as_the_same_grasp():
     np.testing.assert_allclose(dt, [0, 0, 0.05], atol=1e-12)
     keep = non_maximum_suppression(T, np.array([0.9, 0.8, 0.7]), translation_m=0.02, angle_rad=0.5, max_keep=10)
     assert keep.tolist() == [0, 2]
+
+
+# ---- approach azimuth constraint -------------------------------------------------------------------------------
+
+ORIGIN = (0.0, -0.72)  # the demo's base_link xy in the scene frame: the robot looks along +y
+
+
+def _approach(directions: list[tuple[float, float, float]], centre=(0.0, 0.0, 0.06)) -> np.ndarray:
+    """Poses at ``centre`` whose approach axis (grasp x) is each direction (any closing axis)."""
+    R = []
+    for d in directions:
+        x = np.asarray(d, dtype=np.float64) / np.linalg.norm(d)
+        hint = np.array([0.0, 0.0, 1.0]) if abs(x[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        z = np.cross(x, hint)
+        z /= np.linalg.norm(z)
+        R.append(np.stack([x, np.cross(z, x), z], axis=1))
+    return poses_from(np.array(R), np.tile(centre, (len(R), 1)))
+
+
+def _ws(**kwargs) -> Workspace:
+    return Workspace((-0.1, -0.1, 0.0), (0.1, 0.1, 0.15), table_height_m=0.0, **kwargs)
+
+
+def test_approach_azimuth_keeps_grasps_pointing_away_from_the_robot():
+    ws = _ws(approach_origin_xy=ORIGIN, max_approach_azimuth_rad=np.radians(60))
+    c, s = np.cos(np.radians(50)), np.sin(np.radians(50))
+    T = _approach(
+        [
+            (0, 1, 0),  # away from the robot (the origin is at -y): passes
+            (0, -1, 0),  # from the far side, pointing back at the robot: refused
+            (s, c, 0),  # 50 deg off the outward heading: passes
+            (1, 0, 0),  # 90 deg: refused
+            (0, 1, -1),  # 45 deg down, heading away: passes (the bound is on the heading only)
+            (0, -1, -1),  # 45 deg down, heading back: refused
+            (0, 0, -1),  # top-down: no heading, passes
+            (0, -0.05, -1),  # 3 deg off vertical, heading back: within the vertical tolerance, passes
+            (0, -0.6, -1),  # 31 deg off vertical, heading back: refused
+        ]
+    )
+    expect = [True, False, True, False, True, False, True, True, False]
+    assert ws.approach_azimuth_ok(T).tolist() == expect
+    assert ws.valid(T, GripperGeometry()).tolist() == expect
+    # The heading is measured from the origin to each grasp's own centre: a grasp at the box's +x side
+    # pointing along +x is outward there (this tests the direction, not a fixed axis).
+    side = Workspace(
+        (-1.0, -1.0, 0.0), (1.0, 1.0, 0.15), approach_origin_xy=(0.0, 0.0), max_approach_azimuth_rad=np.radians(30)
+    )
+    T_side = _approach([(1, 0, 0), (1, 0, 0)])
+    T_side[:, :3, 3] = [[0.5, 0.0, 0.06], [0.0, 0.5, 0.06]]
+    assert side.approach_azimuth_ok(T_side).tolist() == [True, False]
+
+
+def test_approach_azimuth_off_changes_nothing_and_bad_values_are_refused():
+    rng = np.random.default_rng(1234)
+    T = sample_uniform(200, _ws(), rng=rng)
+    off = _ws()
+    assert off.approach_azimuth_ok(T).all() and off.valid(T, GripperGeometry()).all()
+    # pi admits every heading
+    assert _ws(approach_origin_xy=ORIGIN, max_approach_azimuth_rad=np.pi).valid(T, GripperGeometry()).all()
+    for kwargs, words in (
+        ({"approach_origin_xy": ORIGIN}, "both"),
+        ({"max_approach_azimuth_rad": 1.0}, "both"),
+        ({"approach_origin_xy": (0.0, 1.0, 2.0), "max_approach_azimuth_rad": 1.0}, "two finite"),
+        ({"approach_origin_xy": (np.nan, 0.0), "max_approach_azimuth_rad": 1.0}, "two finite"),
+        ({"approach_origin_xy": ORIGIN, "max_approach_azimuth_rad": 0.0}, "(0, pi]"),
+        ({"approach_origin_xy": ORIGIN, "max_approach_azimuth_rad": 4.0}, "(0, pi]"),
+        ({"approach_origin_xy": ORIGIN, "max_approach_azimuth_rad": np.nan}, "(0, pi]"),
+        ({"vertical_tolerance_rad": -0.1}, "vertical_tolerance_rad"),
+    ):
+        with pytest.raises(GraspInputError, match=words.replace("(", r"\(").replace("]", r"\]")):
+            _ws(**kwargs)
+    with pytest.raises(GraspInputError, match="both"):
+        DetectorConfig(max_approach_azimuth_rad=1.0)
+
+
+def test_samplers_respect_the_approach_azimuth():
+    rng = np.random.default_rng(1234)
+    scene = make_scene(rng, cups=2, voxel_size_m=0.005)
+    free = Workspace.around(scene.volume, table_height_m=0.0)
+    bound = Workspace.around(
+        scene.volume, table_height_m=0.0, approach_origin_xy=ORIGIN, max_approach_azimuth_rad=np.radians(45)
+    )
+    for sample, at_least in (
+        (lambda ws: sample_uniform(80, ws, rng=rng), 80),
+        # GPG-like seeds approach along surface normals: those on a cup's far wall point back at the robot, and
+        # rejection in its 20 rounds may leave a few short (M <= count; the detector fills up with uniform ones).
+        (lambda ws: sample_seeded(80, scene.volume, ws, rng=rng), 60),
+    ):
+        unconstrained = sample(free)
+        assert not bound.approach_azimuth_ok(unconstrained).all()  # so the next check can fail
+        T = sample(bound)
+        assert at_least <= len(T) <= 80
+        assert bound.approach_azimuth_ok(T).all() and bound.valid(T, GripperGeometry()).all()
+
+
+def test_search_output_respects_the_approach_azimuth():
+    """Particles diffusing out of the constraint score 0 and are never returned, even with min_score 0."""
+    _scene, centre, _, rng = _setup()
+    ws = Workspace.around(
+        _scene.volume, table_height_m=0.0, approach_origin_xy=ORIGIN, max_approach_azimuth_rad=np.radians(45)
+    )
+    init = sample_uniform(60, ws, rng=rng)
+    cfg = SearchConfig(particles=60, iterations=15, min_score=0.0, max_grasps=60, nms_translation_m=0.0)
+    res = particle_search(lambda T: side_grasp_score(T, centre), init, ws, config=cfg, rng=rng)
+    assert res.status is SearchStatus.OK and len(res.poses) > 10
+    assert not ws.approach_azimuth_ok(res.final_particles).all()  # some walked out during the search ...
+    assert ws.valid(res.poses, GripperGeometry()).all()  # ... but none is returned
+    # The best grasp is still the analytic optimum's side grasp, approached from the robot's side.
+    assert res.scores[0] > 0.8 and np.linalg.norm(res.poses[0][:3, 3] - centre) < 0.015
+    # No valid particle at all: a status with a reason, not a grasp outside the workspace.
+    away = Workspace.around(
+        _scene.volume, table_height_m=0.0, approach_origin_xy=(0.0, 5.0), max_approach_azimuth_rad=0.01
+    )
+    T_back = _approach([(0, 1, 0)] * 4, centre=centre)  # heading to +y, the origin is beyond: refused
+    none = particle_search(
+        lambda T: side_grasp_score(T, centre),
+        T_back,
+        away,
+        config=SearchConfig(particles=4, iterations=0, min_score=0.0),
+        rng=rng,
+    )
+    assert none.status is SearchStatus.NO_GRASP and "workspace constraints" in none.reason
+
+
+def test_detector_applies_the_configured_approach_azimuth():
+    rng = np.random.default_rng(1234)
+    scene = make_scene(rng, cups=1, voxel_size_m=0.005)
+    clf = GraspClassifier(FeatureConfig(size_m=(0.10, 0.06, 0.10), points=(12, 8, 12), image_size=24))
+    search = SearchConfig(particles=24, iterations=3, min_score=0.0, max_grasps=24, nms_translation_m=0.0)
+    bound = np.radians(40)
+    det = GraspDetector(
+        clf,
+        DetectorConfig(
+            search=search, table_height_m=0.0, approach_origin_xy=ORIGIN, max_approach_azimuth_rad=bound, chunk=32
+        ),
+    ).detect(scene.volume)
+    assert len(det.poses) > 0
+    ws = Workspace.around(scene.volume, approach_origin_xy=ORIGIN, max_approach_azimuth_rad=bound)
+    assert ws.approach_azimuth_ok(det.poses).all()
+    free = GraspDetector(clf, DetectorConfig(search=search, table_height_m=0.0, chunk=32)).detect(scene.volume)
+    assert not ws.approach_azimuth_ok(free.poses).all()  # without the constraint some point elsewhere

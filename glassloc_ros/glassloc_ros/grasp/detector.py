@@ -23,8 +23,9 @@ SAMPLERS = ("uniform", "seeded", "mixed")
 @dataclass(frozen=True)
 class DetectorConfig:
     """Everything but the model. ``workspace_min/max`` None = the volume's bounds; ``table_height_m`` None = no
-    table check; ``max_approach_elevation_rad`` None = any approach direction (see ``Workspace``). ``sampler``:
-    uniform (paper), seeded (GPG-like) or mixed (half each)."""
+    table check; ``max_approach_elevation_rad`` None = any approach direction; ``approach_origin_xy`` (world xy of
+    the robot base, metres) with ``max_approach_azimuth_rad``: only grasps pointing away from the robot (both None
+    = off; see ``Workspace``). ``sampler``: uniform (paper), seeded (GPG-like) or mixed (half each)."""
 
     search: SearchConfig = field(default_factory=SearchConfig)
     gripper: GripperGeometry = field(default_factory=GripperGeometry)
@@ -32,6 +33,8 @@ class DetectorConfig:
     workspace_max: tuple[float, float, float] | None = None
     table_height_m: float | None = None
     max_approach_elevation_rad: float | None = None
+    approach_origin_xy: tuple[float, float] | None = None
+    max_approach_azimuth_rad: float | None = None
     sampler: str = "mixed"
     seed: int = 1234
     chunk: int = 16
@@ -41,16 +44,29 @@ class DetectorConfig:
             raise GraspInputError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
         if (self.workspace_min is None) != (self.workspace_max is None):
             raise GraspInputError("give both workspace_min and workspace_max, or neither")
+        # The approach bounds are checked now (by Workspace, on a placeholder box), not at the first search.
+        Workspace(
+            (0.0, 0.0, 0.0),
+            (1.0, 1.0, 1.0),
+            max_approach_elevation_rad=self.max_approach_elevation_rad,
+            approach_origin_xy=self.approach_origin_xy,
+            max_approach_azimuth_rad=self.max_approach_azimuth_rad,
+        )
 
     def workspace(self, volume: LikelihoodVolume) -> Workspace:
-        e = self.max_approach_elevation_rad
+        """The search's ``Workspace`` for ``volume`` (its bounds unless ``workspace_min/max`` are given)."""
+        approach = {
+            "max_approach_elevation_rad": self.max_approach_elevation_rad,
+            "approach_origin_xy": self.approach_origin_xy,
+            "max_approach_azimuth_rad": self.max_approach_azimuth_rad,
+        }
         if self.workspace_min is None:
-            return Workspace.around(volume, table_height_m=self.table_height_m, max_approach_elevation_rad=e)
+            return Workspace.around(volume, table_height_m=self.table_height_m, **approach)
         return Workspace(
             self.workspace_min,  # type: ignore[arg-type]
             self.workspace_max,  # type: ignore[arg-type]
             self.table_height_m,
-            max_approach_elevation_rad=e,
+            **approach,
         )
 
 

@@ -29,6 +29,14 @@ class Workspace:
     the horizontal (world xy) plane: pi/2 allows everything, 0 only horizontal side grasps. The simulator's
     positive training grasps are all side grasps (docs/grasp.md), so outside such a bound the classifier's score
     is an extrapolation.
+
+    ``approach_origin_xy`` and ``max_approach_azimuth_rad`` (both None = off; give both or neither) keep grasps the
+    arm can approach from where it stands: the approach axis' horizontal heading (grasp x projected on world xy)
+    must lie within ``max_approach_azimuth_rad`` of the heading from ``approach_origin_xy`` (world xy, metres: the
+    robot base) to the grasp centre, i.e. the gripper points away from the robot. A grasp from the far side of an
+    object points back at the robot and puts its pregrasp beyond the object, out of the arm's reach. Approaches
+    within ``vertical_tolerance_rad`` of vertical have no meaningful heading and pass, as does a grasp centred
+    on the origin itself.
     """
 
     box_min: tuple[float, float, float]
@@ -36,6 +44,9 @@ class Workspace:
     table_height_m: float | None = None
     table_margin_m: float = 0.005
     max_approach_elevation_rad: float | None = None
+    approach_origin_xy: tuple[float, float] | None = None
+    max_approach_azimuth_rad: float | None = None
+    vertical_tolerance_rad: float = 0.1
 
     def __post_init__(self) -> None:
         lo = np.asarray(self.box_min, dtype=np.float64)
@@ -49,6 +60,22 @@ class Workspace:
         e = self.max_approach_elevation_rad
         if e is not None and not (0.0 <= e <= np.pi / 2):
             raise GraspInputError(f"max_approach_elevation_rad must be in [0, pi/2] (or None), got {e}")
+        origin, a = self.approach_origin_xy, self.max_approach_azimuth_rad
+        if (origin is None) != (a is None):
+            raise GraspInputError(
+                "the approach azimuth constraint needs both approach_origin_xy and max_approach_azimuth_rad "
+                f"(or neither), got {origin} and {a}"
+            )
+        if origin is not None:
+            o = np.asarray(origin, dtype=np.float64)
+            if o.shape != (2,) or not np.all(np.isfinite(o)):
+                raise GraspInputError(f"approach_origin_xy must be two finite numbers (world x, y), got {origin}")
+            if not (a is not None and 0.0 < a <= np.pi):
+                raise GraspInputError(f"max_approach_azimuth_rad must be in (0, pi] (or None), got {a}")
+            object.__setattr__(self, "approach_origin_xy", (float(o[0]), float(o[1])))
+        v = self.vertical_tolerance_rad
+        if not (0.0 <= v <= np.pi / 2):
+            raise GraspInputError(f"vertical_tolerance_rad must be in [0, pi/2], got {v}")
         object.__setattr__(self, "box_min", tuple(lo.tolist()))
         object.__setattr__(self, "box_max", tuple(hi.tolist()))
 
@@ -59,21 +86,47 @@ class Workspace:
         *,
         table_height_m: float | None = None,
         max_approach_elevation_rad: float | None = None,
+        approach_origin_xy: tuple[float, float] | None = None,
+        max_approach_azimuth_rad: float | None = None,
     ) -> Workspace:
         """The volume's own bounding box."""
         lo, hi = volume.bounds_world()
-        return cls(tuple(lo), tuple(hi), table_height_m, max_approach_elevation_rad=max_approach_elevation_rad)
+        return cls(
+            tuple(lo),
+            tuple(hi),
+            table_height_m,
+            max_approach_elevation_rad=max_approach_elevation_rad,
+            approach_origin_xy=approach_origin_xy,
+            max_approach_azimuth_rad=max_approach_azimuth_rad,
+        )
 
     def contains(self, p: np.ndarray) -> np.ndarray:
         """(N, 3) points -> (N,) bool inside the box."""
         p = np.asarray(p)
         return np.all((p >= np.array(self.box_min)) & (p <= np.array(self.box_max)), axis=-1)
 
+    def approach_azimuth_ok(self, T_world_grasp: np.ndarray) -> np.ndarray:
+        """(N, 4, 4) poses -> (N,) bool: approach heading within ``max_approach_azimuth_rad`` of the heading from
+        ``approach_origin_xy`` to the grasp centre (all True when the constraint is off)."""
+        T = np.asarray(T_world_grasp)
+        if self.approach_origin_xy is None or self.max_approach_azimuth_rad is None:
+            return np.ones(len(T), dtype=bool)
+        heading = T[:, :2, 0]  # approach axis, horizontal part (norm = cos(elevation))
+        outward = T[:, :2, 3] - np.asarray(self.approach_origin_xy)
+        h_norm = np.linalg.norm(heading, axis=1)
+        o_norm = np.linalg.norm(outward, axis=1)
+        free = (h_norm <= np.sin(self.vertical_tolerance_rad) + 1e-12) | (o_norm < 1e-9)
+        cos_angle = np.sum(heading * outward, axis=1) / np.maximum(h_norm * o_norm, 1e-300)
+        return free | (cos_angle >= np.cos(self.max_approach_azimuth_rad) - 1e-12)
+
     def valid(self, T_world_grasp: np.ndarray, gripper: GripperGeometry) -> np.ndarray:
-        """(N, 4, 4) poses -> (N,) bool: centre in the box, gripper clear of the table, approach within bound."""
+        """(N, 4, 4) poses -> (N,) bool: centre in the box, gripper clear of the table, approach within the
+        elevation and azimuth bounds."""
         ok = self.contains(T_world_grasp[:, :3, 3])
         if self.max_approach_elevation_rad is not None:
             ok &= np.abs(T_world_grasp[:, 2, 0]) <= np.sin(self.max_approach_elevation_rad) + 1e-12
+        if self.approach_origin_xy is not None:
+            ok &= self.approach_azimuth_ok(T_world_grasp)
         if self.table_height_m is not None:
             ok &= ~table_collision(
                 T_world_grasp, gripper, table_height_m=self.table_height_m, margin_m=self.table_margin_m

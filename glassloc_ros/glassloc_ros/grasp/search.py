@@ -4,9 +4,10 @@ Each of K iterations scores the particles (classifier confidence), resamples the
 normalised scores (systematic resampling) and diffuses them with zero-mean Gaussian noise: translation with
 covariance ``sigma_t2 * I`` (paper: 1e-4 m^2), rotation by a random rotation vector with covariance
 ``sigma_r2 * I`` (paper: 0.03 rad^2) composed on the right (in the grasp frame). Particles that leave the
-workspace box or hit the table score 0. After the last diffusion the particles are scored once more (the paper
-returns C; we need its scores to rank it), pooled with the best particles seen during the search, and reduced
-by non-maximum suppression on pose distance. A parallel-jaw grasp turned by pi about its approach axis is the
+workspace (box, table, approach bounds: ``Workspace.valid``) score 0, so resampling drops them, and are never
+returned. After the last diffusion the particles are scored once more (the paper returns C; we need its scores
+to rank it), pooled with the best particles seen during the search, and reduced by non-maximum suppression on
+pose distance. A parallel-jaw grasp turned by pi about its approach axis is the
 same grasp, so the angular distance takes the smaller of the two.
 """
 
@@ -171,7 +172,10 @@ def particle_search(
     final_T, final_s = C, s
     pool_T = np.concatenate([best_T, final_T]) if config.keep_best_seen else final_T
     pool_s = np.concatenate([best_s, final_s]) if config.keep_best_seen else final_s
-    good = pool_s >= config.min_score
+    # Only grasps inside the workspace constraints are returned: with min_score 0 an invalid particle (scored 0)
+    # would otherwise pass the threshold.
+    inside = workspace.valid(pool_T, gripper)
+    good = (pool_s >= config.min_score) & inside
     result = SearchResult(
         SearchStatus.OK,
         "",
@@ -185,7 +189,11 @@ def particle_search(
     )
     if not np.any(good):
         result.status = SearchStatus.NO_GRASP
-        result.reason = f"no grasp scored >= {config.min_score} (best {pool_s.max():.3f}) after {evals} evaluations"
+        if not np.any(inside):
+            result.reason = f"no grasp inside the workspace constraints after {evals} evaluations"
+        else:
+            best = float(pool_s[inside].max())
+            result.reason = f"no grasp scored >= {config.min_score} (best {best:.3f}) after {evals} evaluations"
         return result
     keep = non_maximum_suppression(
         pool_T[good],
