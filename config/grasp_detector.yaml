@@ -22,6 +22,11 @@ grasp_detector:
     workspace_max: [0.0, 0.0, 0.0]
     table_height_m: .nan           # world z of the table top; .nan = no table-collision check
     max_approach_elevation_rad: .nan # bound on |angle between approach and horizontal|; .nan = any approach
+    # Reachability: keep grasps whose approach heading (grasp x on world xy) is within max_approach_azimuth_rad
+    # of the direction from approach_origin_xy (world x, y of the robot base, m) to the grasp centre, i.e. the
+    # gripper points away from the robot (near-vertical approaches pass). Off unless both are set: [] / <= 0.
+    approach_origin_xy: []
+    max_approach_azimuth_rad: 0.0
     dlv_normalisation: eq3         # must equal dlv_builder's normalisation; warns when the model's differs ("" = off)
     seed: 1234
     max_grasps: 10

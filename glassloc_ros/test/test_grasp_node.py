@@ -28,6 +28,12 @@ BAD = [
     ("table_height_m", math.inf, "finite"),
     ("dlv_normalisation", "eq.3", "ray_distribution"),
     ("max_approach_elevation_rad", 2.0, "pi/2"),
+    ("approach_origin_xy", [0.0, -0.72, 0.0], "two numbers"),
+    ("approach_origin_xy", [math.nan, -0.72], "finite"),
+    ("approach_origin_xy", ["x", "y"], "two numbers"),
+    ("approach_origin_xy", "base_link", "two numbers"),
+    ("max_approach_azimuth_rad", 4.0, "pi"),
+    ("max_approach_azimuth_rad", math.nan, "pi"),
 ]
 
 
@@ -123,3 +129,92 @@ def test_shipped_default_model_loads_when_present(ros_context):
         assert np.all((scores >= 0) & (scores <= 1))
     finally:
         node.destroy_node()
+
+
+def test_approach_azimuth_parameters_reach_the_detector_at_runtime(ros_context, tmp_path):
+    """Off by default; set at runtime the search honours it; one of the two alone is off with a warning; bad
+    values are refused and the node keeps serving."""
+    from glassloc_ros.grasp import Workspace
+    from glassloc_ros.grasp.synthetic import make_scene
+    from glassloc_ros.nodes.conversions import pose_to_matrix, volume_to_msg
+
+    model = GraspClassifier(TINY).save(tmp_path / "tiny")
+    params = {"model_path": str(model), "particles": 16, "iterations": 2, "min_score": 0.0, "max_grasps": 16,
+              "nms_translation_m": 0.0, "table_height_m": 0.0}  # fmt: skip
+    node = GraspDetectorNode(
+        context=ros_context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]
+    )
+    scene = make_scene(np.random.default_rng(1234), cups=1, voxel_size_m=0.005)
+    volume = volume_to_msg(
+        scene.volume.data, T_world_grid=scene.volume.T_world_grid, voxel_size_m=0.005, frame_id="world"
+    )
+    origin, bound = [0.0, -0.72], 0.7
+    ws = Workspace.around(scene.volume, approach_origin_xy=tuple(origin), max_approach_azimuth_rad=bound)
+    client = node.create_client(DetectGrasps, "/grasp_detector/detect_grasps")
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+
+    def detect() -> list[np.ndarray]:
+        future = client.call_async(DetectGrasps.Request(volume=volume))
+        executor.spin_until_future_complete(future, timeout_sec=60)
+        response = future.result()
+        assert response is not None and response.success, response and response.message
+        return [pose_to_matrix(g.pose) for g in response.grasps.grasps]
+
+    try:
+        cfg = node._detector_config()
+        assert cfg.approach_origin_xy is None and cfg.max_approach_azimuth_rad is None  # off by default
+        assert client.wait_for_service(timeout_sec=10)
+        assert not ws.approach_azimuth_ok(np.stack(detect())).all()  # some point elsewhere when off
+
+        result = node.set_parameters(
+            [Parameter("approach_origin_xy", value=origin), Parameter("max_approach_azimuth_rad", value=bound)]
+        )
+        assert all(r.successful for r in result)
+        cfg = node._detector_config()
+        assert cfg.approach_origin_xy == (0.0, -0.72) and cfg.max_approach_azimuth_rad == pytest.approx(bound)
+        poses = detect()
+        assert poses and ws.approach_azimuth_ok(np.stack(poses)).all()
+
+        bad = node.set_parameters([Parameter("approach_origin_xy", value=[0.0])])[0]
+        assert not bad.successful and "approach_origin_xy" in bad.reason
+        assert list(node.get_parameter("approach_origin_xy").value) == origin
+        assert ws.approach_azimuth_ok(np.stack(detect())).all()  # still serving, still constrained
+
+        assert node.set_parameters([Parameter("approach_origin_xy", value=[])])[0].successful
+        origin_off, bound_off, warning = node._approach_azimuth()
+        assert origin_off is None and bound_off is None and "approach_origin_xy is empty" in warning
+        assert node.set_parameters([Parameter("max_approach_azimuth_rad", value=0.0)])[0].successful
+        assert node._approach_azimuth() == (None, None, "")
+        assert detect()
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+
+
+def test_approach_azimuth_from_the_params_files(tmp_path):
+    """The shipped YAML leaves it off ([] arrives unset); a later params file (as the demo's) switches it on."""
+    from pathlib import Path
+
+    import rclpy
+    from rclpy.context import Context
+
+    from glassloc_ros.launcher import write_params_file
+
+    shipped = Path(__file__).resolve().parents[2] / "config" / "grasp_detector.yaml"
+    demo = write_params_file(
+        tmp_path / "demo.yaml", {"approach_origin_xy": [0.0, -0.72], "max_approach_azimuth_rad": 1.0}
+    )
+    for files, expect in (([shipped], (None, None)), ([shipped, demo], ((0.0, -0.72), 1.0))):
+        context = Context()
+        args = ["--ros-args", *[a for f in files for a in ("--params-file", str(f))]]
+        rclpy.init(context=context, args=args)
+        try:
+            node = GraspDetectorNode(context=context, parameter_overrides=[Parameter("model_path", value="none")])
+            try:
+                cfg = node._detector_config()
+                assert (cfg.approach_origin_xy, cfg.max_approach_azimuth_rad) == expect
+            finally:
+                node.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=context)

@@ -12,7 +12,9 @@ invalid volume, when no model is loaded, or when no grasp scores above ``min_sco
 parameters; explicit values must match the model's (checked at load). ``dlv_normalisation`` says how the DLVs
 arriving here are built (set it to the dlv_builder's ``normalisation``; the volume message does not carry it);
 when it differs from the normalisation the model was trained on, a warning is logged at load and with every
-search ("" = not checked).
+search ("" = not checked). ``approach_origin_xy`` (world x, y of the robot base; [] = off) with
+``max_approach_azimuth_rad`` (<= 0 = off) keeps only grasps whose approach heads away from the robot (see
+``glassloc_ros.grasp.Workspace``); when only one of the two is set the constraint is off and every search warns.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from geometry_msgs.msg import Point
-from rcl_interfaces.msg import SetParametersResult
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -81,6 +83,10 @@ class GraspDetectorNode(Node):
         p("workspace_max", [0.0, 0.0, 0.0])  # min == max: use the volume's bounds
         p("table_height_m", math.nan)  # NaN: no table check
         p("max_approach_elevation_rad", math.nan)  # NaN: any approach; else |angle of approach to horizontal| bound
+        # [] (or unset, as a YAML [] arrives) = off; else [x, y] world metres. Typed dynamically: a declared empty
+        # list would be a byte array and refuse [x, y].
+        p("approach_origin_xy", [], ParameterDescriptor(dynamic_typing=True))
+        p("max_approach_azimuth_rad", 0.0)  # <= 0: off; else the approach heading's bound about origin -> grasp
         p("seed", 1234)
         p("max_grasps", 10)
         p("min_score", 0.5)
@@ -95,6 +101,9 @@ class GraspDetectorNode(Node):
         for name, value in self.get_parameters_by_prefix("").items():
             if reason := _invalid_reason(name, value.value):
                 self.get_logger().error(f"parameter {name}: {reason} (detect_grasps will answer success=false)")
+        valid_origin = not _invalid_reason("approach_origin_xy", self._param("approach_origin_xy"))
+        if valid_origin and (warning := self._approach_azimuth()[2]):
+            self.get_logger().warn(warning)
         self._lock = threading.Lock()
         self._latest: DepthLikelihoodVolume | None = None
         self._classifier: GraspClassifier | None = None
@@ -171,10 +180,21 @@ class GraspDetectorNode(Node):
             "(dlv_builder parameter 'normalisation') or load a model trained on these"
         )
 
+    def _approach_azimuth(self) -> tuple[tuple[float, float] | None, float | None, str]:
+        """(origin, bound, warning): both None unless both parameters are set; a warning when only one is."""
+        origin = _origin_xy(self._param("approach_origin_xy"))
+        bound = self._param("max_approach_azimuth_rad")
+        bound = float(bound) if bound > 0 else None
+        if (origin is None) == (bound is None):
+            return origin, bound, ""
+        unset = "approach_origin_xy is empty" if origin is None else "max_approach_azimuth_rad is <= 0"
+        return None, None, f"the approach azimuth constraint is off: {unset} (set both to use it)"
+
     def _detector_config(self) -> DetectorConfig:
         lo, hi = self._param("workspace_min"), self._param("workspace_max")
         table = self._param("table_height_m")
         elevation = self._param("max_approach_elevation_rad")
+        origin, azimuth, _ = self._approach_azimuth()
         explicit = any(abs(a - b) > 0 for a, b in zip(lo, hi, strict=True))
         return DetectorConfig(
             search=SearchConfig(
@@ -192,6 +212,8 @@ class GraspDetectorNode(Node):
             workspace_max=tuple(hi) if explicit else None,
             table_height_m=None if math.isnan(table) else float(table),
             max_approach_elevation_rad=None if math.isnan(elevation) else float(elevation),
+            approach_origin_xy=origin,
+            max_approach_azimuth_rad=azimuth,
             sampler=self._param("sampler"),
             seed=self._param("seed"),
             chunk=self._param("chunk"),
@@ -226,8 +248,9 @@ class GraspDetectorNode(Node):
         if float(volume.data.max()) <= 0.0:
             return self._fail(response, "the volume is empty (all likelihoods are 0)")
         self.get_logger().info(f"searching grasps in a {volume.shape} volume")
-        if warning := self._normalisation_warning():
-            self.get_logger().warn(warning)
+        for warning in (self._normalisation_warning(), self._approach_azimuth()[2]):
+            if warning:
+                self.get_logger().warn(warning)
         last = [-1]
 
         def progress(k: int, total: int, best: float) -> None:
@@ -302,6 +325,13 @@ def _invalid_reason(name: str, value) -> str:
         return "must be finite (or NaN for no table check)"
     if name == "max_approach_elevation_rad" and not (math.isnan(value) or 0.0 <= value <= math.pi / 2):
         return f"must be in [0, pi/2] (or NaN for any approach), got {value}"
+    if name == "approach_origin_xy":
+        try:
+            _origin_xy(value)
+        except ValueError as err:
+            return str(err)
+    if name == "max_approach_azimuth_rad" and not (math.isfinite(value) and value <= math.pi):
+        return f"must be <= pi (0 or negative = off), got {value}"
     if name == "dlv_normalisation" and value not in ("", *NORMALISATIONS):
         return f"must be '' (not checked) or one of {NORMALISATIONS}, got {value!r}"
     if name == "device":
@@ -310,6 +340,18 @@ def _invalid_reason(name: str, value) -> str:
         except RuntimeError as err:
             return f"not a torch device: {err}"
     return ""
+
+
+def _origin_xy(value) -> tuple[float, float] | None:
+    """The ``approach_origin_xy`` parameter as (x, y), None when empty or unset; ValueError when malformed."""
+    if value is None or (not isinstance(value, str | bytes) and len(value) == 0):
+        return None
+    vals = list(value) if not isinstance(value, str | bytes) else [value]
+    if len(vals) != 2 or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in vals):
+        raise ValueError(f"must be [] (off) or two numbers [x, y] (world metres), got {value!r}")
+    if not all(math.isfinite(v) for v in vals):
+        raise ValueError(f"must be two finite numbers, got {vals}")
+    return float(vals[0]), float(vals[1])
 
 
 def main(args: list[str] | None = None) -> None:
