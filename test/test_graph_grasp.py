@@ -83,3 +83,36 @@ def test_detector_serves_grasps_and_reports_bad_input(graph, tmp_path):
     assert latest.success, latest.message
     assert len(latest.grasps.grasps) <= 2
     assert graph.processes[0].alive()
+
+
+def test_detector_approach_azimuth_parameters_across_processes(graph, tmp_path):
+    """The installed node takes the approach constraint from its params file: every grasp heads away from the
+    origin within the bound (an untrained model's grasps point anywhere otherwise)."""
+    from glassloc_ros.grasp import Workspace
+
+    model = GraspClassifier(TINY).save(tmp_path / "tiny")
+    origin, bound = [0.0, -0.5], 0.6
+    graph.start(
+        "glassloc_ros",
+        "grasp_detector",
+        params={
+            "model_path": str(model),
+            "particles": 30,
+            "iterations": 3,
+            "min_score": 0.0,
+            "max_grasps": 10,
+            "nms_translation_m": 0.0,
+            "table_height_m": 0.0,
+            "approach_origin_xy": origin,
+            "max_approach_azimuth_rad": bound,
+        },
+    )
+    scene = make_scene(np.random.default_rng(1234), cups=1, voxel_size_m=0.005)
+    vol_msg = volume_to_msg(
+        scene.volume.data, T_world_grid=scene.volume.T_world_grid, voxel_size_m=0.005, frame_id="world"
+    )
+    resp = graph.call(DetectGrasps, "/grasp_detector/detect_grasps", DetectGrasps.Request(volume=vol_msg), timeout=120)
+    assert resp.success, resp.message
+    poses = np.stack([pose_to_matrix(g.pose) for g in resp.grasps.grasps])
+    ws = Workspace.around(scene.volume, approach_origin_xy=tuple(origin), max_approach_azimuth_rad=bound)
+    assert len(poses) >= 3 and ws.approach_azimuth_ok(poses).all()
