@@ -56,6 +56,11 @@ from glassloc_ros.testing.graph import GraphError, GraphHarness
 ROOT = Path(__file__).resolve().parents[1]
 # Where config/fetch_bridge.yaml (and the emulator's default) put base_link in the scene frame: x y z yaw.
 BASE_XYZ_YAW = (0.0, -0.72, -0.73, math.pi / 2)
+# The grasp detector keeps grasps whose approach heading is within this of the direction from the base to the
+# grasp (docs/grasp.md "Approach azimuth"). Measured (15:59 UTC) with plan_tray_pick from the 'right' viewpoint on
+# scene_a's cups, side grasps turned about the cup: the near wine cup picks up to 90-100 deg, the far short cup
+# up to 70 deg (75 deg and more: pregrasp out of reach); 1.0 rad (57 deg) leaves a margin below 70 deg.
+APPROACH_AZIMUTH_RAD = 1.0
 # summary.json stage names per action feedback stage (the names the service-by-service demo used).
 STAGE_NAMES = {"moving_to_viewpoint": "move_to_viewpoint", "capturing": "capture", "building_volume": "build_volume",
                "detecting": "detect_grasps", "executing": "execute_grasp"}  # fmt: skip
@@ -73,6 +78,17 @@ def workspace_box(scene_file: Path, margin_m: float, height_m: float) -> tuple[l
         raise ValueError(f"{scene_file}: the scene has no objects to grasp")
     lo, hi = xy.min(axis=0) - margin_m, xy.max(axis=0) + margin_m
     return [float(lo[0]), float(lo[1]), -0.01], [float(hi[0]), float(hi[1]), height_m]
+
+
+def approach_azimuth_deg(T_world_grasp: np.ndarray) -> float | None:
+    """Angle (degrees) between a grasp's approach heading and the base-to-grasp direction on world xy, the
+    quantity the detector's ``max_approach_azimuth_rad`` bounds; None for a near-vertical approach."""
+    heading = T_world_grasp[:2, 0]
+    outward = T_world_grasp[:2, 3] - np.array(BASE_XYZ_YAW[:2])
+    if np.linalg.norm(heading) < 0.1 or np.linalg.norm(outward) < 1e-9:
+        return None
+    c = float(heading @ outward / (np.linalg.norm(heading) * np.linalg.norm(outward)))
+    return round(math.degrees(math.acos(min(1.0, max(-1.0, c)))), 1)
 
 
 def start_emulator(graph: GraphHarness, args: argparse.Namespace) -> int:
@@ -114,7 +130,8 @@ def start_graph(graph: GraphHarness, args: argparse.Namespace, ws_min: list[floa
     graph.start(
         "glassloc_ros", "grasp_detector", params_files=[ROOT / "config/grasp_detector.yaml"],
         params={"particles": args.particles, "iterations": args.iterations, "min_score": 0.0, "max_grasps": 5,
-                "workspace_min": [ws_min[0], ws_min[1], 0.0], "workspace_max": ws_max, "table_height_m": 0.0},
+                "workspace_min": [ws_min[0], ws_min[1], 0.0], "workspace_max": ws_max, "table_height_m": 0.0,
+                "approach_origin_xy": [float(x), float(y)], "max_approach_azimuth_rad": APPROACH_AZIMUTH_RAD},
     )  # fmt: skip
     graph.start(
         "glassloc_ros", "arm_executor", params_files=[ROOT / "config/arm_executor.yaml"],
@@ -204,6 +221,8 @@ def run_demo(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     ws_min, ws_max = workspace_box(args.scene, margin_m=0.07, height_m=0.16)
     summary: dict[str, Any] = {"scene": str(args.scene), "workspace_min": ws_min, "workspace_max": ws_max,
+                               "approach_origin_xy": list(BASE_XYZ_YAW[:2]),
+                               "max_approach_azimuth_deg": round(math.degrees(APPROACH_AZIMUTH_RAD), 1),
                                "stages": [], "outcome": "", "exit_code": None}  # fmt: skip
     t_start = time.monotonic()
     code = 0
@@ -290,7 +309,9 @@ def run_demo(args: argparse.Namespace) -> int:
                     summary["grasp_frame"] = frame
                     summary["grasps"] = [
                         {"score": float(g.score), "width_m": float(g.width_m),
-                         "position": [g.pose.position.x, g.pose.position.y, g.pose.position.z]}
+                         "position": [g.pose.position.x, g.pose.position.y, g.pose.position.z],
+                         "approach": [round(float(v), 4) for v in pose_to_matrix(g.pose)[:3, 0]],
+                         "approach_azimuth_deg": approach_azimuth_deg(pose_to_matrix(g.pose))}
                         for g in ranked
                     ]  # fmt: skip
                     if ranked:
