@@ -198,19 +198,29 @@ def test_samplers_respect_the_approach_azimuth():
 
 
 def test_search_output_respects_the_approach_azimuth():
-    """Particles diffusing out of the constraint score 0 and are never returned, even with min_score 0."""
-    _scene, centre, _, rng = _setup()
+    """Diffusion steps out of the constraint are rejected, and no grasp outside it is returned (min_score 0)."""
+    _scene, centre, free, rng = _setup()
     ws = Workspace.around(
         _scene.volume, table_height_m=0.0, approach_origin_xy=ORIGIN, max_approach_azimuth_rad=np.radians(45)
     )
+    score = lambda T: side_grasp_score(T, centre)  # noqa: E731
+    # Started inside, the cloud stays inside, although diffusion at sigma_r2 = 0.5 would take it out at once.
     init = sample_uniform(60, ws, rng=rng)
     cfg = SearchConfig(particles=60, iterations=15, min_score=0.0, max_grasps=60, nms_translation_m=0.0)
-    res = particle_search(lambda T: side_grasp_score(T, centre), init, ws, config=cfg, rng=rng)
-    assert res.status is SearchStatus.OK and len(res.poses) > 10
-    assert not ws.approach_azimuth_ok(res.final_particles).all()  # some walked out during the search ...
-    assert ws.valid(res.poses, GripperGeometry()).all()  # ... but none is returned
-    # The best grasp is still the analytic optimum's side grasp, approached from the robot's side.
+    stepped = diffuse(init, cfg.sigma_t2, 0.5, np.random.default_rng(5))
+    assert not ws.approach_azimuth_ok(stepped).all()
+    res = particle_search(score, init, ws, config=SearchConfig(**{**cfg.__dict__, "sigma_r2": 0.5}), rng=rng)
+    assert res.status is SearchStatus.OK and ws.approach_azimuth_ok(res.final_particles).all()
+    assert ws.valid(res.poses, GripperGeometry()).all()
+    # Started from unconstrained candidates (some pointing back, scored 0), none of those is returned.
+    init = sample_uniform(60, free, rng=rng)
+    assert not ws.approach_azimuth_ok(init).all()
+    res = particle_search(score, init, ws, config=SearchConfig(**{**cfg.__dict__, "iterations": 0}), rng=rng)
+    assert 0 < len(res.poses) < 60 and ws.valid(res.poses, GripperGeometry()).all()
+    # With the paper's diffusion the best grasp is still the analytic optimum's side grasp, from the robot's side.
+    res = particle_search(score, sample_uniform(60, ws, rng=rng), ws, config=cfg, rng=rng)
     assert res.scores[0] > 0.8 and np.linalg.norm(res.poses[0][:3, 3] - centre) < 0.015
+    assert ws.valid(res.poses, GripperGeometry()).all()
     # No valid particle at all: a status with a reason, not a grasp outside the workspace.
     away = Workspace.around(
         _scene.volume, table_height_m=0.0, approach_origin_xy=(0.0, 5.0), max_approach_azimuth_rad=0.01

@@ -5,10 +5,11 @@ normalised scores (systematic resampling) and diffuses them with zero-mean Gauss
 covariance ``sigma_t2 * I`` (paper: 1e-4 m^2), rotation by a random rotation vector with covariance
 ``sigma_r2 * I`` (paper: 0.03 rad^2) composed on the right (in the grasp frame). Particles that leave the
 workspace (box, table, approach bounds: ``Workspace.valid``) score 0, so resampling drops them, and are never
-returned. After the last diffusion the particles are scored once more (the paper returns C; we need its scores
-to rank it), pooled with the best particles seen during the search, and reduced by non-maximum suppression on
-pose distance. A parallel-jaw grasp turned by pi about its approach axis is the
-same grasp, so the angular distance takes the smaller of the two.
+returned; with the approach-azimuth constraint on, a diffusion step that would leave it is rejected (the
+particle keeps its pose). After the last diffusion the particles are scored once more (the paper returns C; we
+need its scores to rank it), pooled with the best particles seen during the search, and reduced by non-maximum
+suppression on pose distance. A parallel-jaw grasp turned by pi about its approach axis is the same grasp, so
+the angular distance takes the smaller of the two.
 """
 
 from __future__ import annotations
@@ -168,7 +169,13 @@ def particle_search(
             progress(k, config.iterations, float(s.max()))
         if k == config.iterations:
             break
-        C = diffuse(C[systematic_resample(s, rng)], config.sigma_t2, config.sigma_r2, rng)
+        parents = C[systematic_resample(s, rng)]
+        C = diffuse(parents, config.sigma_t2, config.sigma_r2, rng)
+        if workspace.approach_origin_xy is not None:
+            # A move that turns a particle's approach back towards the robot is rejected (it keeps its parent's
+            # pose): the diffusion does not walk out of the azimuth constraint (other bounds: score 0, see above).
+            back = ~workspace.approach_azimuth_ok(C) & workspace.approach_azimuth_ok(parents)
+            C[back] = parents[back]
     final_T, final_s = C, s
     pool_T = np.concatenate([best_T, final_T]) if config.keep_best_seen else final_T
     pool_s = np.concatenate([best_s, final_s]) if config.keep_best_seen else final_s
