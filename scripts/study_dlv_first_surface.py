@@ -3,29 +3,35 @@
 
 A centre ray through glass meets the glass (weak evidence: rims, reflections, refraction edges) and then the
 textured background, whose strong match wins the argmax (``ray_argmax_depth``; 60 % of scene_a's glass pixels
-lie nearer the background). The readout studied here walks each ray from the camera and takes the FIRST local
-maximum of the fused DLV whose value is at least ``r`` times the ray's maximum (r = 1 is the argmax).
+lie nearer the background). The readouts studied here walk each ray from the camera and take the FIRST sample
+that satisfies a rule (``RULES``): the brief's ``peak_of_max`` (the first local maximum with value >= r x the
+ray's maximum; r = 1 is the argmax), and two variants tried after looking at tuning-set profiles (5 mm smoothing
+along the ray, level relative to the ray's range; first local maximum / first crossing).
 
-Protocol (fixed before looking at any evaluation pixel):
+Protocol (fixed before looking at any check pixel):
 * scenes are rendered once with the benchmark's viewpoints (``EYES``/``TARGET``/``WORKSPACE`` of
   ``glassloc_sim.benchmarks.dlv``), the ``glass`` integrator, spp 16, seeds as the benchmark, and cached under
   ``--cache`` (LightField / GroundTruth ``.npz``); the DLV is the benchmark's headline build (two viewpoints,
-  ``normalisation: ray_distribution``, 2 mm voxels, suppression on); rays sampled at 1 mm from 0.25 to 0.75 m;
-* ``r`` is chosen on the TUNING set only: the centre rays of viewpoint 1 of the tuning scene (scene_a); rule:
-  the r with the smallest glass MAE among those whose non-glass MAE is at most 1.1x the argmax's there
-  (a first-surface rule must not break opaque depth);
-* it is then checked, unchanged, on viewpoint 0 of the tuning scene (the benchmark's glass evaluation set) and on
-  both viewpoints of a held-out scene (scene_b); ``--check-width`` can render that one smaller.
+  ``normalisation: ray_distribution``, 2 mm voxels, suppression on) and, alongside, each viewpoint alone; rays are
+  sampled at 1 mm from 0.25 to 0.75 m, as the benchmark's glass depth;
+* r is chosen on the TUNING set only, the centre rays of viewpoint 1 of the tuning scene (scene_a): "guarded" =
+  the smallest glass MAE among the r whose non-glass MAE is at most 1.1x the argmax's (a first-surface rule must
+  not break opaque depth; 1.0 if none), "unguarded" = the smallest glass MAE (what the rule can do on glass);
+* both are checked, unchanged, on viewpoint 0 of the tuning scene (the benchmark's glass evaluation set) and on
+  both viewpoints of a held-out scene (scene_b); ``--check-width`` can render that one smaller;
 * glass metrics on the GT glass mask against the GT first-surface depth (RMSE, MAE, delta_1.05, and
   ``nearer_background`` = fraction whose estimate is nearer the first opaque surface behind the glass than the
   glass, as the benchmark's ``argmax_nearer_background``); non-glass metrics on the other pixels whose GT surface
   point lies inside the workspace box;
-* "clearly better" (also fixed beforehand): on every check set glass MAE and RMSE at least 20 % lower and
-  delta_1.05 higher than the argmax, and non-glass MAE at most 1.1x the argmax's.
+* control: the argmax moved by the readout's median shift on the NON-glass pixels (no glass information), to tell
+  "finds the glass" from "moves every estimate nearer";
+* "clearly better" (fixed beforehand): on every check set glass MAE and RMSE at least 20 % lower and delta_1.05
+  higher than the argmax, and non-glass MAE at most 1.1x the argmax's.
 
-Writes ``OUT/study_dlv_first_surface.json`` and ``.md`` and ``PICTURES/dlv_first_surface_depth.png``. Heavy
-(renders ~6 min per 320^2 viewpoint on 2 cores): run under ``nice -n 10``. Usage:
-``nice -n 10 scripts/study_dlv_first_surface.py [--check-width 160] [--render scene_a:320 ...]``.
+Writes ``OUT/study_dlv_first_surface.json`` and ``.md`` (tables below a marker; text above it is kept) and
+``PICTURES/dlv_first_surface_depth.png``. Renders took 2-3.5 min per 320^2 viewpoint here (2 cores, shared);
+the analysis ~8 min once cached. Run under ``nice -n 10``:
+``nice -n 10 .venv/bin/python scripts/study_dlv_first_surface.py [--check-width 160] [--render scene_a:320 ...]``.
 """
 
 from __future__ import annotations
@@ -53,7 +59,7 @@ from glassloc_sim.benchmarks.dlv import EYES, NORMALISATION, TARGET, WORKSPACE  
 
 SPP = 16
 Z_LO, Z_HI, STEP = 0.25, 0.75, 0.001  # the benchmark's ray sampling for the glass depth
-FRACTIONS = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
+FRACTIONS = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.975, 0.99, 1.0)
 OPAQUE_GUARD = 1.1  # tuning and verdict: non-glass MAE at most this times the argmax's
 CLEARLY = 0.8  # verdict: glass MAE and RMSE at most this times the argmax's
 # Readout rules: (kind, level, Gaussian smoothing sigma in samples). "peak_of_max" is the brief's rule; the other two
@@ -218,7 +224,7 @@ def evaluate_set(volume: np.ndarray, grid: WorkspaceGrid, lf: LightField, gt, ch
         "pixels_glass": int(glass.sum()), "pixels_non_glass": int(opaque_px.sum()),
         "argmax": metrics(argmax, gt, glass, opaque_px), "argmax_est": argmax,
         "argmax_equals_peak_of_max_r1": bool(np.array_equal(argmax, est["peak_of_max", 1.0], equal_nan=True)),
-        "sweeps": sweeps, "diagnostics": diag, "est": est, "glass": glass, "gt_depth": depth,
+        "sweeps": sweeps, "diagnostics": diag, "est": est, "glass": glass, "opaque_px": opaque_px, "gt_depth": depth,
         "gt_opaque": gt.depth_opaque[c, c].astype(np.float64),
     }  # fmt: skip
 
@@ -281,7 +287,13 @@ def main() -> int:
     ap.add_argument("--width", type=int, default=320, help="tuning scene's view size")
     ap.add_argument("--check-width", type=int, default=320, help="held-out scene's view size")
     ap.add_argument("--render", nargs="+", default=[], help="only render (cache) these scene:width items")
+    ap.add_argument("--markdown-only", action="store_true", help="re-render OUT's .md from its .json")
     args = ap.parse_args()
+    if args.markdown_only:
+        out = Path(args.out)
+        doc = json.loads((out / "study_dlv_first_surface.json").read_text())
+        write_markdown(doc, out / "study_dlv_first_surface.md")
+        return 0
     cache = Path(args.cache)
     cache.mkdir(parents=True, exist_ok=True)
     if args.render:
@@ -293,7 +305,7 @@ def main() -> int:
     t_all, c_all = time.perf_counter(), time.process_time()
     cfg = DLVConfig(normalisation=NORMALISATION)
     grid = WorkspaceGrid.from_box(*WORKSPACE, 0.002)
-    results, timings = {}, {}
+    results, timings, cached_gt = {}, {}, {}
     for scene, width in ((args.tune_scene, args.width), (args.check_scene, args.check_width)):
         lfs, gts = zip(*(cached_render(scene, width, i, cache) for i in range(len(EYES))), strict=True)
         w, c = time.perf_counter(), time.process_time()
@@ -301,6 +313,7 @@ def main() -> int:
         timings[f"{scene}_build_wall_cpu_s"] = [round(time.perf_counter() - w, 1), round(time.process_time() - c, 1)]
         for v, (lf, gt) in enumerate(zip(lfs, gts, strict=True)):
             key = f"{scene}_v{v}"
+            cached_gt[key] = gt
             for vol_name in VOLUMES:
                 print(f"[study] {key} ({width}^2), {vol_name}: {len(RULES)} rules x {len(FRACTIONS)} r", flush=True)
                 w, c = time.perf_counter(), time.process_time()
@@ -327,6 +340,12 @@ def main() -> int:
                     res = results[key, vol_name]
                     row = next(x for x in res["sweeps"][rule] if x["fraction"] == r)
                     ok = clearly_better(row, res["argmax"])
+                    # Control: does the readout find glass, or move every estimate nearer? The argmax moved by the
+                    # readout's median shift on this set's NON-glass pixels (no glass information used).
+                    e, a = res["est"][rule, r], res["argmax_est"]
+                    shift = float(np.nanmedian((e - a)[res["opaque_px"]]))
+                    gt_c = cached_gt[key]
+                    control = metrics(a + shift, gt_c, res["glass"], res["opaque_px"])
                     if key != tune_key:
                         verdict.setdefault(f"{vol_name}/{rule}/{mode}", []).append(ok)
                     table.append({
@@ -334,6 +353,7 @@ def main() -> int:
                         "role": "tuning" if key == tune_key else "check", "width": res["width"],
                         "argmax": _round(res["argmax"]), "readout": _round({k: row[k] for k in ("glass", "non_glass")}),
                         "clearly_better": ok,
+                        "control_argmax_plus_non_glass_median_shift": _round({"shift_m": shift, **control}),
                     })  # fmt: skip
     holds = {k: all(v) for k, v in verdict.items()}
     # The brief's rule (first local max >= r x max, no smoothing) on the headline volume is the question asked.
@@ -394,17 +414,28 @@ def main() -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "study_dlv_first_surface.json").write_text(json.dumps(doc, indent=1))
-    (out / "study_dlv_first_surface.md").write_text(markdown(doc))
-    print(markdown(doc))
+    write_markdown(doc, out / "study_dlv_first_surface.md")
     return 0
 
 
+MARK = "<!-- Everything below is generated by scripts/study_dlv_first_surface.py; the text above is kept. -->"
+
+
+def write_markdown(doc: dict, path: Path) -> None:
+    """Write the generated tables below ``MARK``, keeping the hand-written reading above it."""
+    head = ""
+    if path.is_file() and MARK in (text := path.read_text()):
+        head = text.split(MARK)[0]
+    path.write_text(head + MARK + "\n\n" + markdown(doc))
+    print(markdown(doc))
+
+
 def markdown(doc: dict) -> str:
-    """Tables of the JSON (the study's conclusions are written by hand above them in the committed file)."""
+    """Tables of the JSON (the reading of them is hand-written above ``MARK`` in the committed file)."""
     lines = [
         "| volume | rule | r from tuning | set | role | glass RMSE m | glass MAE m | glass δ1.05 | nearer background "
-        "| non-glass MAE m | non-glass δ1.05 | clearly better |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| non-glass MAE m | non-glass δ1.05 | clearly better | control: shift m, glass MAE m, δ1.05 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     seen = set()
     for t in doc["table"]:
@@ -413,14 +444,17 @@ def markdown(doc: dict) -> str:
             g, o = t["argmax"]["glass"], t["argmax"]["non_glass"]
             lines.append(
                 f"| {t['volume']} | argmax | - | {t['set']} | {t['role']} | {g['rmse_m']} | {g['mae_m']} | "
-                f"{g['delta_1_05']} | {g['nearer_background']} | {o['mae_m']} | {o['delta_1_05']} | - |"
+                f"{g['delta_1_05']} | {g['nearer_background']} | {o['mae_m']} | {o['delta_1_05']} | - | - |"
             )
     for t in doc["table"]:
         g, o = t["readout"]["glass"], t["readout"]["non_glass"]
+        cs = t["control_argmax_plus_non_glass_median_shift"]
+        cg = cs["glass"]
         lines.append(
             f"| {t['volume']} | {t['rule']} | {t['fraction']} ({t['choice']}) | {t['set']} | {t['role']} | "
             f"{g['rmse_m']} | {g['mae_m']} | {g['delta_1_05']} | {g['nearer_background']} | {o['mae_m']} | "
-            f"{o['delta_1_05']} | {'yes' if t['clearly_better'] else 'no'} |"
+            f"{o['delta_1_05']} | {'yes' if t['clearly_better'] else 'no'} | {cs['shift_m']}, {cg['mae_m']}, "
+            f"{cg['delta_1_05']} |"
         )
     lines += ["", "Sweep of the brief's rule (`peak_of_max`, two viewpoints): glass MAE / δ1.05 / nearer background;"]
     lines += ["non-glass MAE (metres)", ""]
