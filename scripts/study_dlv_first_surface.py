@@ -249,6 +249,17 @@ def clearly_better(row: dict, ref: dict) -> bool:
     )
 
 
+SWEEP_COLUMNS = ("fraction", "glass_rmse_m", "glass_mae_m", "glass_delta_1_05", "glass_nearer_background",
+                 "non_glass_rmse_m", "non_glass_mae_m", "non_glass_delta_1_05")  # fmt: skip
+
+
+def sweep_row(row: dict) -> list[float]:
+    """One sweep row as a compact list in ``SWEEP_COLUMNS`` order (keeps the JSON small)."""
+    g, o = row["glass"], row["non_glass"]
+    vals = [row["fraction"], g["rmse_m"], g["mae_m"], g["delta_1_05"], g["nearer_background"]]
+    return [round(float(v), 4) for v in (*vals, o["rmse_m"], o["mae_m"], o["delta_1_05"])]
+
+
 def _round(d):
     if isinstance(d, dict):
         return {k: _round(v) for k, v in d.items()}
@@ -274,7 +285,7 @@ def picture(rows: list[tuple[str, dict, np.ndarray | None, str]], path: Path) ->
         label = f"{name}: {lo:.3f} (blue) - {hi:.3f} m (red)"
         cv2.putText(row, label, (6, 316), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
         out.append(row)
-    cv2.imwrite(str(path), np.concatenate(out, 0))
+    cv2.imwrite(str(path), np.concatenate(out, 0), [cv2.IMWRITE_PNG_COMPRESSION, 9])
 
 
 def main() -> int:
@@ -408,7 +419,8 @@ def main() -> int:
         "argmax_equals_ray_argmax_depth": {f"{k}/{n}": r["argmax_equals_peak_of_max_r1"] for (k, n), r in flat},
         "table": table,
         "diagnostics": {f"{k}/{n}": r["diagnostics"] for (k, n), r in flat},
-        "sweeps": {f"{k}/{n}": {ru: [_round(x) for x in sw] for ru, sw in r["sweeps"].items()} for (k, n), r in flat},
+        "sweep_columns": list(SWEEP_COLUMNS),
+        "sweeps": {f"{k}/{n}": {ru: [sweep_row(x) for x in w] for ru, w in r["sweeps"].items()} for (k, n), r in flat},
         "timings": timings,
     }  # fmt: skip
     out = Path(args.out)
@@ -463,9 +475,11 @@ def markdown(doc: dict) -> str:
     for i, frac in enumerate(doc["params"]["fractions"]):
         cells = []
         for k in keys:
-            row = doc["sweeps"][k]["peak_of_max"][i]
-            g, o = row["glass"], row["non_glass"]
-            cells.append(f"{g['mae_m']} / {g['delta_1_05']} / {g['nearer_background']}; {o['mae_m']}")
+            row = dict(zip(doc["sweep_columns"], doc["sweeps"][k]["peak_of_max"][i], strict=True))
+            cells.append(
+                f"{row['glass_mae_m']} / {row['glass_delta_1_05']} / {row['glass_nearer_background']}; "
+                f"{row['non_glass_mae_m']}"
+            )
         lines.append(f"| {frac} | " + " | ".join(cells) + " |")
     lines += ["", "Glass-ray diagnostics (raw samples):", ""]
     for key, d in doc["diagnostics"].items():
