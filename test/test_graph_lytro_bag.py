@@ -64,7 +64,7 @@ def test_recorded_captures_replay_into_the_same_dlv(graph, tmp_path):
         assert topic.msgtype == "glassloc_msgs/msg/LightField" and topic.count == 2
         recorded = [deserialize_message(m.data, LightFieldMsg) for m in reader.messages()]
     # The bag keeps the original .lfp bytes (publish_raw), identical to the files the driver saved.
-    assert [m.capture_id for m in recorded] == ids
+    assert [m.capture_id for m in recorded] == ids, ([m.capture_id for m in recorded], ids, graph.logs())
     assert all(bytes(m.lfp_data) == Path(m.lfp_path).read_bytes() for m in recorded)
 
     # Replay the bag (remapped) into a second builder that never saw the live topic.
@@ -77,10 +77,15 @@ def test_recorded_captures_replay_into_the_same_dlv(graph, tmp_path):
     )  # fmt: skip
     replayed = build_buffered(graph, "/dlv_replay/build_volume", 2)
 
-    assert list(live.volume.capture_ids) == list(replayed.volume.capture_ids) == ids
+    got = (list(live.volume.capture_ids), list(replayed.volume.capture_ids), ids)
+    assert got[0] == got[1] == ids, f"capture ids live / replayed / captured: {got}\n{graph.logs()}"
     v_live, T_live, voxel_live = volume_from_msg(live.volume)
     v_replay, T_replay, voxel_replay = volume_from_msg(replayed.volume)
     assert v_live.shape == v_replay.shape and np.isfinite(v_live).all() and float(v_live.max()) > 0
     # Bitwise: the bag holds the published bytes, and the build is deterministic on the same input.
-    assert np.array_equal(v_live, v_replay)
-    assert np.array_equal(T_live, T_replay) and voxel_live == voxel_replay
+    differ = v_live != v_replay
+    assert not differ.any(), (
+        f"{int(differ.sum())} of {differ.size} voxels differ, max |diff| {float(np.abs(v_live - v_replay).max()):.3g}"
+        f" (live max {float(v_live.max()):.3g}); live: {live.message}; replayed: {replayed.message}\n{graph.logs()}"
+    )
+    assert np.array_equal(T_live, T_replay) and voxel_live == voxel_replay, (T_live, T_replay, voxel_live, voxel_replay)
