@@ -39,13 +39,6 @@ class NodeExecutor(MultiThreadedExecutor):
         self._requeue_wait_s = requeue_wait_s
         self._in_pool: set[Task] = set()  # submitted, not yet picked up by a worker
         self._in_pool_changed = threading.Condition()
-        self.duplicates_skipped = 0  # how often Jazzy offered a task that was already queued (diagnostics)
-
-    @property
-    def queued_tasks(self) -> int:
-        """Tasks waiting in the pool for a worker (at most one entry per task)."""
-        with self._in_pool_changed:
-            return len(self._in_pool)
 
     def _run_from_pool(self, task: Task) -> None:
         with self._in_pool_changed:
@@ -64,7 +57,6 @@ class NodeExecutor(MultiThreadedExecutor):
             return
         with self._in_pool_changed:
             if handler in self._in_pool:
-                self.duplicates_skipped += 1
                 # Block instead of spinning: a worker taking any task up frees the GIL-starved pool.
                 self._in_pool_changed.wait(self._requeue_wait_s)
                 return
