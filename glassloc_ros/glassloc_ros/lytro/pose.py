@@ -63,13 +63,13 @@ class JointStateBuffer:
 
     def add(self, stamp_ns: int, names: Sequence[str], positions: Sequence[float]) -> None:
         """Add one sample; out-of-order or non-finite samples are dropped (they would break interpolation)."""
+        usable = len(names) == len(positions) and bool(np.all(np.isfinite(positions)))
         arrival = time.monotonic()
         with self._lock:
             self._received += 1
             self._last_arrival = arrival
-        if len(names) != len(positions) or not np.all(np.isfinite(positions)):
-            return
-        with self._lock:
+            if not usable:
+                return
             if self._t and stamp_ns <= self._t[-1]:
                 if stamp_ns == self._t[-1]:
                     self._q[-1] = {**self._q[-1], **dict(zip(names, map(float, positions), strict=True))}
@@ -94,7 +94,8 @@ class JointStateBuffer:
             if not self._t:
                 return f"buffer empty ({received} received)"
             ts = list(self._t)
-        arrival = f"{received} received, the last {time.monotonic() - last:.3f} s ago" if last is not None else ""
+        assert last is not None  # a buffered sample was received
+        arrival = f"{received} received, the last {time.monotonic() - last:.3f} s ago"
         k = bisect.bisect_left(ts, stamp_ns)
         parts = [f"{len(ts)} samples from {(ts[0] - stamp_ns) * 1e-9:+.3f} s to {(ts[-1] - stamp_ns) * 1e-9:+.3f} s"]
         if 0 < k < len(ts):
