@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.fft
 import torch
 
-from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv, chebyshev, kernels
+from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv, chebyshev, cost, kernels, shift
 from glassloc_ros.dlv import suppression as suppression_mod
 from glassloc_ros.dlv.cost import ray_difference_volume
 from glassloc_ros.dlv.fusion import ViewProjection, fuse
@@ -149,6 +150,73 @@ def test_ray_difference_kernel_rejects_bad_arrays():
         kernels.accumulate_ray_differences(
             nodes, np.array([1]), np.array([2]), w, np.zeros((3, 6, 6), np.float32), 0.5, S, None
         )
+
+
+def test_ducc0_inverse_transform_matches_scipy():
+    """The CPU inverse real FFT (ducc0, in place into a caller's buffer, input as scratch) is scipy's irfft2."""
+    rng = np.random.default_rng(1234)
+    img = rng.random((2, 3, 36, 40), dtype=np.float32)
+    X = scipy.fft.rfft2(img)
+    want = scipy.fft.irfft2(X, s=(36, 40))
+    np.testing.assert_allclose(shift.irfft2_cpu(X.copy(), (36, 40)), want, atol=1e-6)
+    out = np.full((2, 3, 36, 40), np.nan, np.float32)
+    got = shift.irfft2_cpu(X.copy(), (36, 40), out=out, overwrite_input=True)
+    assert got is out
+    np.testing.assert_allclose(out, img, atol=1e-6)
+    with pytest.raises(ValueError, match="do not match"):
+        shift.irfft2_cpu(X, (36, 42))
+
+
+@needs_numba
+def test_phase_products_match_numpy():
+    rng = np.random.default_rng(1234)
+    X = (rng.standard_normal((4, 3, 10, 6)) + 1j * rng.standard_normal((4, 3, 10, 6))).astype(np.complex64)
+    ey = np.exp(1j * rng.random((5, 10))).astype(np.complex64)
+    ex = np.exp(1j * rng.random((5, 6))).astype(np.complex64)
+    view = np.array([3, 0, 0, 2, 1])
+    out = np.zeros((7, 3, 10, 6), np.complex64)
+    kernels.phase_products(X, view, ey, ex, out)
+    want = X[view] * (ey[:, :, None] * ex[:, None, :])[:, None]
+    np.testing.assert_allclose(out[:5], want, rtol=1e-6, atol=1e-6)
+    assert not out[5:].any()
+    with pytest.raises(ValueError, match="do not fit"):
+        kernels.phase_products(X, np.array([0, 1, 2, 3, 4]), ey, ex, out)
+
+
+@needs_numba
+def test_ray_difference_kernel_reads_the_ring_at_its_origin():
+    """Padded node images read in place at ``origin`` give the sums of the cropped ring images."""
+    rng = np.random.default_rng(1234)
+    K, H, W, n = 5, 20, 24, 3
+    padded = rng.random((2 * n, 3, H + 8, W + 6), dtype=np.float32)
+    ring = np.ascontiguousarray(padded[:, :, 3 : 3 + H + 2, 2 : 2 + W + 2])
+    centre = rng.random((3, H + 2, W + 2), dtype=np.float32)
+    w = rng.standard_normal((2, K, n)).astype(np.float32)
+    start, count = np.array([0, n]), np.array([n, n])
+    S0, Q0, S1, Q1 = (np.zeros((K, H, W), np.float32) for _ in range(4))
+    kernels.accumulate_ray_differences(ring, start, count, w, centre, 0.5, S0, Q0)
+    scratch = kernels.ray_difference_scratch(H, W)
+    kernels.accumulate_ray_differences(padded, start, count, w, centre, 0.5, S1, Q1, origin=(3, 2), scratch=scratch)
+    np.testing.assert_allclose(S1, S0, rtol=1e-6)
+    np.testing.assert_allclose(Q1, Q0, rtol=1e-6)
+    with pytest.raises(ValueError, match="ring"):
+        kernels.accumulate_ray_differences(padded, start, count, w, centre, 0.5, S1, Q1, origin=(7, 2))
+    with pytest.raises(ValueError, match="scratch"):
+        kernels.accumulate_ray_differences(
+            ring, start, count, w, centre, 0.5, S1, Q1, scratch=kernels.ray_difference_scratch(H + 16, W)
+        )
+
+
+@needs_numba
+def test_node_image_groups_do_not_change_the_cost(light_fields, monkeypatch):
+    """One view per group (the reused node buffer overwritten for every view) gives the same sums as one group."""
+    hyp = DepthHypotheses(0.3, 0.7, 20)
+    whole = ray_difference_volume(light_fields[0], hyp)
+    monkeypatch.setattr(cost, "NODE_GROUP_BYTES", 1)
+    split = ray_difference_volume(light_fields[0], hyp)
+    # Batches of the inverse FFTs cross view boundaries differently, which moves the last float32 bit.
+    np.testing.assert_allclose(split.S.numpy(), whole.S.numpy(), atol=1e-6 * float(whole.S.max()), rtol=0)
+    np.testing.assert_allclose(split.Q.numpy(), whole.Q.numpy(), atol=1e-6 * float(whole.Q.max()), rtol=0)
 
 
 @needs_numba

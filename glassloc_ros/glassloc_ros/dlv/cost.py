@@ -23,7 +23,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.fft
 import torch
 
 from glassloc_ros.dlv import chebyshev, kernels, shift
@@ -118,6 +117,9 @@ def _integer_shift(padded: torch.Tensor, sx: torch.Tensor, sy: torch.Tensor, rin
 
 
 SHIFT_METHODS = ("chebyshev", "exact")
+# Node images per group of views on the numba path (bytes): small enough that the one reused buffer's first-touch
+# page faults cost little (600 MB of fresh 4 KiB pages took 0.19 s here), large enough for a few views.
+NODE_GROUP_BYTES = 48 * 2**20
 KERNELS = ("auto", "numba", "torch")
 
 
@@ -266,6 +268,7 @@ class _Context:
     use_numba: bool
     progress: Callable[[str], None] | None
     next_report: float = 0.0
+    scratch: tuple[np.ndarray, np.ndarray] | None = None
 
     def torch_add(self, k0: int, shifted: torch.Tensor) -> None:
         """Add the ray differences of (kc, A, 3, H+2, W+2) shifted ring images to depths k0.. (torch path)."""
@@ -275,10 +278,14 @@ class _Context:
         if self.Q is not None:
             self.Q[k0:k1] += T.square_().sum(dim=1)
 
-    def numba_add(self, k0: int, k1: int, nodes: torch.Tensor, start, count, weights: np.ndarray) -> None:
+    def numba_add(
+        self, k0: int, k1: int, nodes: torch.Tensor | np.ndarray, start, count, weights: np.ndarray, origin=(0, 0)
+    ) -> None:
         """Add the ray differences of interpolated node images to depths k0..k1 (fused numba kernel)."""
+        if self.scratch is None:
+            self.scratch = kernels.ray_difference_scratch(*self.S.shape[1:])
         kernels.accumulate_ray_differences(
-            nodes.numpy(),
+            nodes.numpy() if isinstance(nodes, torch.Tensor) else nodes,
             np.asarray(start, dtype=np.int64),
             np.asarray(count, dtype=np.int64),
             np.ascontiguousarray(weights, dtype=np.float32),
@@ -286,6 +293,8 @@ class _Context:
             self.gradient_weight,
             self.S.numpy()[k0:k1],
             None if self.Q is None else self.Q.numpy()[k0:k1],
+            origin=origin,
+            scratch=self.scratch,
         )
 
     def report(self, fraction: float, text: str) -> None:
@@ -335,7 +344,7 @@ def _chebyshev_volume(
     scale = 1e-9 * (1.0 + np.abs(dx_step).max() + np.abs(dy_step).max())
     if np.abs(basis @ fx_ - dx_step).max() > scale or np.abs(basis @ fy_ - dy_step).max() > scale:
         raise ValueError("chebyshev shifts need Dx, Dy affine in one parameter; use shift_method='exact'")
-    mag = X.abs().cpu().numpy()  # (A, 3, Hp, Wr)
+    mag = np.abs(X.numpy()) if X.device.type == "cpu" else X.abs().cpu().numpy()  # (A, 3, Hp, Wr)
     counts, node_tau, bounds = np.zeros(A, dtype=np.int64), [], np.zeros(A)
     for a in range(A):
         r = (float(dt[a] * fx_[1]), float(ds[a] * fy_[1]))
@@ -351,21 +360,29 @@ def _chebyshev_volume(
     weights = np.zeros((A, K, nmax), dtype=np.float32)
     for a in range(A):
         weights[a, :, : counts[a]] = chebyshev.lagrange_weights(node_tau[a], tau)
-    per_node = 3 * Hr * Wr * 4
+    # numba: full padded node images in one buffer reused by every group (no crop copy; the kernel reads the ring
+    # in place). Small groups keep that buffer, and so its first-touch page faults, small: the kernel streams the
+    # S and Q rows once per view whatever the grouping.
+    per_node = 3 * (size[0] * size[1] if ctx.use_numba else Hr * Wr) * 4
+    group_budget = min(budget, NODE_GROUP_BYTES) if ctx.use_numba else budget
     groups, cur, used = [], [], 0
     for a in range(A):  # groups of views whose node images fit the budget
-        if cur and used + counts[a] * per_node > budget:
+        if cur and used + counts[a] * per_node > group_budget:
             groups.append(cur)
             cur, used = [], 0
         cur.append(a)
         used += int(counts[a]) * per_node
     groups.append(cur)
+    storage = None
+    if ctx.use_numba:
+        storage = np.empty((max(int(counts[g].sum()) for g in groups), 3, *size), dtype=np.float32)
     done = 0
     for members in groups:
-        nodes = _node_images(X, members, counts, node_tau, fx_, fy_, dt, ds, ring, size)
+        nodes = _node_images(X, members, counts, node_tau, fx_, fy_, dt, ds, ring, size, out=storage)
         start = np.concatenate([[0], np.cumsum(counts[members])[:-1]])
         if ctx.use_numba:
-            ctx.numba_add(0, K, nodes, start, counts[members], weights[members])
+            origin = (ring[0].start, ring[1].start)
+            ctx.numba_add(0, K, nodes, start, counts[members], weights[members], origin=origin)
         else:
             kc = _depth_chunk(K, len(members), *size, budget)
             w = torch.as_tensor(weights[members], device=X.device)
@@ -395,34 +412,84 @@ def _node_images(
     ring: tuple[slice, slice],
     size: tuple[int, int],
     batch: int = 16,
-) -> torch.Tensor:
-    """Exact phase-shifted ring images at each member view's nodes: (sum of counts, 3, H+2, W+2) float32."""
+    out: np.ndarray | None = None,
+) -> torch.Tensor | np.ndarray:
+    """Exact phase-shifted images at each member view's nodes, in member order.
+
+    Returns (sum of counts, 3, H+2, W+2) float32 ring crops, or, when ``out`` (a CPU float32 buffer of at least
+    that many (3, Hp, Wp) images) is given, the full padded images written into it (a view of ``out``).
+    """
     Hr, Wr = ring[0].stop - ring[0].start, ring[1].stop - ring[1].start
     dev = X.device
-    out = torch.empty((int(counts[members].sum()), 3, Hr, Wr), dtype=torch.float32, device=dev)
+    total = int(counts[members].sum())
     cpu = dev.type == "cpu"
-    # CPU: the complex products in numpy into one reused buffer (measured 3-4x less CPU than torch's complex
-    # multiply here, and no page faults from a fresh 20 MB array per batch), then scipy's inverse transform.
-    buf = np.empty((batch, *X.shape[1:]), dtype=np.complex64) if cpu else None
+    if out is not None:
+        if not cpu or out.dtype != np.float32 or out.shape[0] < total or out.shape[1:] != (X.shape[1], *size):
+            raise ValueError(f"out must be a CPU float32 buffer of >= {total} x {(X.shape[1], *size)} images")
+        full = out[:total]
+    else:
+        full = None
+        out = torch.empty((total, 3, Hr, Wr), dtype=torch.float32, device=dev)
+    if cpu:
+        _node_images_cpu(X.numpy(), members, counts, node_tau, fx_, fy_, dt, ds, ring, size, batch, full, out)
+        return full if full is not None else out
     i = 0
     for a in members:
         t = node_tau[a]
-        Xa = X[a].numpy() if cpu else X[a]
         for j0 in range(0, len(t), batch):  # one view's spectra times a batch of its node ramps: no gather copy
             tj = t[j0 : j0 + batch]
             b = len(tj)
             sx = torch.as_tensor(dt[a] * (fx_[0] + fx_[1] * tj), device=dev)
             sy = torch.as_tensor(ds[a] * (fy_[0] + fy_[1] * tj), device=dev)
             ey, ex = shift.phase_ramps(sx, sy, *size)
-            if cpu:
-                np.multiply(Xa[None], (ey.numpy() * ex.numpy())[:, None], out=buf[:b])  # (b, 3, Hp, Wr)
-                img = scipy.fft.irfft2(buf[:b], s=size, workers=shift.workers())
-                out[i : i + b] = torch.from_numpy(img[..., ring[0], ring[1]])
-            else:
-                Y = Xa[None] * (ey * ex)[:, None]  # (b, 3, Hp, Wr)
-                out[i : i + b] = shift.irfft2(Y, size)[..., ring[0], ring[1]]
+            Y = X[a][None] * (ey * ex)[:, None]  # (b, 3, Hp, Wr)
+            out[i : i + b] = shift.irfft2(Y, size)[..., ring[0], ring[1]]
             i += b
-    return out
+    return full if full is not None else out
+
+
+def _node_images_cpu(
+    X: np.ndarray,
+    members: list[int],
+    counts: np.ndarray,
+    node_tau: list[np.ndarray],
+    fx_: np.ndarray,
+    fy_: np.ndarray,
+    dt: np.ndarray,
+    ds: np.ndarray,
+    ring: tuple[slice, slice],
+    size: tuple[int, int],
+    batch: int,
+    full: np.ndarray | None,
+    cropped: torch.Tensor | None,
+) -> None:
+    """CPU part of :func:`_node_images`: into ``full`` (padded images) if given, else ring crops into ``cropped``.
+
+    The nodes of all member views go through in batches that cross view boundaries (one ramp computation for the
+    group, no per-view Python overhead, full batches for the threads). Per batch: the spectra times the separable
+    ramps (one numba pass; numpy without numba) into one reused buffer, then ducc0's inverse transform using that
+    buffer as its scratch.
+    """
+    view = np.concatenate([np.full(int(counts[a]), a, dtype=np.int64) for a in members])
+    tau = np.concatenate([node_tau[a] for a in members])
+    sx = torch.as_tensor(dt[view] * (fx_[0] + fx_[1] * tau))
+    sy = torch.as_tensor(ds[view] * (fy_[0] + fy_[1] * tau))
+    ey, ex = shift.phase_ramps(sx, sy, *size)
+    ey, ex = ey.numpy()[..., 0], ex.numpy()[:, 0]  # (M, Hp), (M, Wr)
+    buf = np.empty((batch, *X.shape[1:]), dtype=np.complex64)
+    img = np.empty((batch, X.shape[1], *size), dtype=np.float32) if full is None else None
+    for i in range(0, view.size, batch):
+        b = min(batch, view.size - i)
+        if kernels.available():
+            kernels.phase_products(X, view[i : i + b], ey[i : i + b], ex[i : i + b], buf)
+        else:
+            for m in range(b):
+                np.multiply(X[view[i + m]], ey[i + m, :, None] * ex[i + m, None, :], out=buf[m])
+        if full is not None:
+            shift.irfft2_cpu(buf[:b], size, out=full[i : i + b], overwrite_input=True)
+        else:
+            shift.irfft2_cpu(buf[:b], size, out=img[:b], overwrite_input=True)
+            cropped[i : i + b] = torch.from_numpy(img[:b, :, ring[0], ring[1]])
 
 
 def disparity_range_px(lf: LightField, hypotheses: DepthHypotheses) -> float:

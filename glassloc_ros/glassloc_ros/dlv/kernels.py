@@ -26,19 +26,99 @@ def available() -> bool:
 
 if numba is not None:
 
+    @njit(inline="always", fastmath=True, boundscheck=False)
+    def _interp1(row, cen, nodes, s0, c, y, ox, w, lo, hi):  # pragma: no cover
+        # row = sum_j w[j] node_j - centre over the window [lo, hi), four nodes per pass
+        Wr = row.shape[0]
+        for x in range(Wr):
+            row[x] = -cen[x]
+        j = lo
+        while j + 3 < hi:
+            w0, w1, w2, w3 = w[j], w[j + 1], w[j + 2], w[j + 3]
+            sa = nodes[s0 + j, c, y, ox : ox + Wr]
+            sb = nodes[s0 + j + 1, c, y, ox : ox + Wr]
+            sc = nodes[s0 + j + 2, c, y, ox : ox + Wr]
+            sd = nodes[s0 + j + 3, c, y, ox : ox + Wr]
+            for x in range(Wr):
+                row[x] += (w0 * sa[x] + w1 * sb[x]) + (w2 * sc[x] + w3 * sd[x])
+            j += 4
+        while j < hi:
+            w0 = w[j]
+            sa = nodes[s0 + j, c, y, ox : ox + Wr]
+            for x in range(Wr):
+                row[x] += w0 * sa[x]
+            j += 1
+
+    @njit(inline="always", fastmath=True, boundscheck=False)
+    def _interp4(ra, rb, rc, rd, cen, nodes, s0, c, y, ox, wa, wb, wc, wd, lo, hi):  # pragma: no cover
+        # Four depths' rows from the same node rows (weights are 0 outside each depth's own window): per x, four
+        # node loads feed sixteen FMAs, against one load/store of the row per four FMAs one depth at a time.
+        Wr = ra.shape[0]
+        for x in range(Wr):
+            v = -cen[x]
+            ra[x] = v
+            rb[x] = v
+            rc[x] = v
+            rd[x] = v
+        j = lo
+        while j + 3 < hi:
+            a0, a1, a2, a3 = wa[j], wa[j + 1], wa[j + 2], wa[j + 3]
+            b0, b1, b2, b3 = wb[j], wb[j + 1], wb[j + 2], wb[j + 3]
+            c0, c1, c2, c3 = wc[j], wc[j + 1], wc[j + 2], wc[j + 3]
+            d0, d1, d2, d3 = wd[j], wd[j + 1], wd[j + 2], wd[j + 3]
+            sa = nodes[s0 + j, c, y, ox : ox + Wr]
+            sb = nodes[s0 + j + 1, c, y, ox : ox + Wr]
+            sc = nodes[s0 + j + 2, c, y, ox : ox + Wr]
+            sd = nodes[s0 + j + 3, c, y, ox : ox + Wr]
+            for x in range(Wr):
+                v0, v1, v2, v3 = sa[x], sb[x], sc[x], sd[x]
+                ra[x] += (a0 * v0 + a1 * v1) + (a2 * v2 + a3 * v3)
+                rb[x] += (b0 * v0 + b1 * v1) + (b2 * v2 + b3 * v3)
+                rc[x] += (c0 * v0 + c1 * v1) + (c2 * v2 + c3 * v3)
+                rd[x] += (d0 * v0 + d1 * v1) + (d2 * v2 + d3 * v3)
+            j += 4
+        while j + 1 < hi:
+            a0, a1, b0, b1 = wa[j], wa[j + 1], wb[j], wb[j + 1]
+            c0, c1, d0, d1 = wc[j], wc[j + 1], wd[j], wd[j + 1]
+            sa = nodes[s0 + j, c, y, ox : ox + Wr]
+            sb = nodes[s0 + j + 1, c, y, ox : ox + Wr]
+            for x in range(Wr):
+                v0, v1 = sa[x], sb[x]
+                ra[x] += a0 * v0 + a1 * v1
+                rb[x] += b0 * v0 + b1 * v1
+                rc[x] += c0 * v0 + c1 * v1
+                rd[x] += d0 * v0 + d1 * v1
+            j += 2
+        while j < hi:
+            a0, b0, c0, d0 = wa[j], wb[j], wc[j], wd[j]
+            sa = nodes[s0 + j, c, y, ox : ox + Wr]
+            for x in range(Wr):
+                v0 = sa[x]
+                ra[x] += a0 * v0
+                rb[x] += b0 * v0
+                rc[x] += c0 * v0
+                rd[x] += d0 * v0
+            j += 1
+
+
+if numba is not None:
+
     @njit(parallel=True, fastmath=True, cache=True, boundscheck=False)
-    def _accumulate(nodes, start, jlo, jhi, weights, centre, w_col, w_grad, S, Q, keep_q, rows, kb):  # pragma: no cover
+    def _accumulate(
+        nodes, oy, ox, start, jlo, jhi, weights, centre, w_col, w_grad, S, Q, keep_q, bufs, greys
+    ):  # pragma: no cover
         # Loop order: for one (row block, view), the node rows of one (channel, row) stay in L1 while they are
         # combined for a block of kb depths; the depth block's buffers stay in L2 for the T pass.
         A = start.shape[0]
         K, H, W = S.shape
         Wr = W + 2
-        nblocks = (H + rows - 1) // rows
+        nblocks, kb = bufs.shape[0], bufs.shape[1]
+        rows = bufs.shape[3] - 2
         for b in prange(nblocks):
             r0 = b * rows
             nr = min(H, r0 + rows) - r0
-            buf = np.empty((kb, 3, rows + 2, Wr), dtype=np.float32)
-            grey = np.empty((rows + 2, Wr), dtype=np.float32)
+            buf = bufs[b]  # caller-owned scratch: no allocation (and page faults) per call and block
+            grey = greys[b]
             for a in range(A):
                 s0 = start[a]
                 for k0 in range(0, K, kb):
@@ -46,48 +126,60 @@ if numba is not None:
                     for c in range(3):
                         for i in range(nr + 2):
                             cen = centre[c, r0 + i]
-                            for kk in range(nk):
+                            y = oy + r0 + i
+                            kk = 0
+                            while kk + 3 < nk:  # four depths at once: each node row loaded once for all four
                                 k = k0 + kk
-                                row = buf[kk, c, i]
-                                for x in range(Wr):
-                                    row[x] = -cen[x]
-                                j = jlo[a, k]
-                                hi = jhi[a, k]
-                                while j + 3 < hi:  # four nodes per pass: fewer loads/stores of row
-                                    w0 = weights[a, k, j]
-                                    w1 = weights[a, k, j + 1]
-                                    w2 = weights[a, k, j + 2]
-                                    w3 = weights[a, k, j + 3]
-                                    sa = nodes[s0 + j, c, r0 + i]
-                                    sb = nodes[s0 + j + 1, c, r0 + i]
-                                    sc = nodes[s0 + j + 2, c, r0 + i]
-                                    sd = nodes[s0 + j + 3, c, r0 + i]
-                                    for x in range(Wr):
-                                        row[x] += (w0 * sa[x] + w1 * sb[x]) + (w2 * sc[x] + w3 * sd[x])
-                                    j += 4
-                                while j < hi:
-                                    w0 = weights[a, k, j]
-                                    sa = nodes[s0 + j, c, r0 + i]
-                                    for x in range(Wr):
-                                        row[x] += w0 * sa[x]
-                                    j += 1
+                                lo = min(min(jlo[a, k], jlo[a, k + 1]), min(jlo[a, k + 2], jlo[a, k + 3]))
+                                hi = max(max(jhi[a, k], jhi[a, k + 1]), max(jhi[a, k + 2], jhi[a, k + 3]))
+                                _interp4(
+                                    buf[kk, c, i],
+                                    buf[kk + 1, c, i],
+                                    buf[kk + 2, c, i],
+                                    buf[kk + 3, c, i],
+                                    cen,
+                                    nodes,
+                                    s0,
+                                    c,
+                                    y,
+                                    ox,
+                                    weights[a, k],
+                                    weights[a, k + 1],
+                                    weights[a, k + 2],
+                                    weights[a, k + 3],
+                                    lo,
+                                    hi,
+                                )
+                                kk += 4
+                            while kk < nk:
+                                k = k0 + kk
+                                _interp1(buf[kk, c, i], cen, nodes, s0, c, y, ox, weights[a, k], jlo[a, k], jhi[a, k])
+                                kk += 1
                     for kk in range(nk):
                         k = k0 + kk
                         for i in range(nr + 2):
+                            g = grey[i]
+                            c0, c1, c2 = buf[kk, 0, i], buf[kk, 1, i], buf[kk, 2, i]
                             for x in range(Wr):
-                                grey[i, x] = buf[kk, 0, i, x] + buf[kk, 1, i, x] + buf[kk, 2, i, x]
+                                g[x] = c0[x] + c1[x] + c2[x]
                         for i in range(1, nr + 1):
                             srow = S[k, r0 + i - 1]
-                            qrow = Q[k, r0 + i - 1]
-                            for x in range(1, W + 1):
-                                t = w_col * (
-                                    abs(buf[kk, 0, i, x]) + abs(buf[kk, 1, i, x]) + abs(buf[kk, 2, i, x])
-                                ) + w_grad * (
-                                    abs(grey[i, x + 1] - grey[i, x - 1]) + abs(grey[i + 1, x] - grey[i - 1, x])
-                                )
-                                srow[x - 1] += t
-                                if keep_q:
-                                    qrow[x - 1] += t * t
+                            c0, c1, c2 = buf[kk, 0, i, 1:], buf[kk, 1, i, 1:], buf[kk, 2, i, 1:]
+                            gm, g0, gp = grey[i - 1, 1:], grey[i], grey[i + 1, 1:]
+                            if keep_q:
+                                qrow = Q[k, r0 + i - 1]
+                                for x in range(W):
+                                    t = w_col * (abs(c0[x]) + abs(c1[x]) + abs(c2[x])) + w_grad * (
+                                        abs(g0[x + 2] - g0[x]) + abs(gp[x] - gm[x])
+                                    )
+                                    srow[x] += t
+                                    qrow[x] += t * t
+                            else:
+                                for x in range(W):
+                                    t = w_col * (abs(c0[x]) + abs(c1[x]) + abs(c2[x])) + w_grad * (
+                                        abs(g0[x + 2] - g0[x]) + abs(gp[x] - gm[x])
+                                    )
+                                    srow[x] += t
 
 
 def accumulate_ray_differences(
@@ -102,6 +194,8 @@ def accumulate_ray_differences(
     *,
     rows_per_block: int = 16,
     depths_per_block: int = 16,
+    origin: tuple[int, int] = (0, 0),
+    scratch: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> None:
     """Add ``sum_a T_a`` to ``S`` and ``sum_a T_a^2`` to ``Q`` (in place) for views given by node images.
 
@@ -110,8 +204,9 @@ def accumulate_ray_differences(
 
     Parameters
     ----------
-    nodes : (M, 3, H + 2, W + 2) float32, C-contiguous
-        Node images of all views, cropped to the 1 px ring around the centre image.
+    nodes : (M, 3, Hn, Wn) float32, C-contiguous
+        Node images of all views; the 1 px ring around the centre image is rows ``origin[0] .. origin[0] + H + 1``
+        and columns ``origin[1] .. origin[1] + W + 1`` (so padded images need no crop copy).
     start, count : (A,) int64
         First node and number of nodes of each view.
     weights : (A, K, max count) float32
@@ -124,6 +219,11 @@ def accumulate_ray_differences(
         Accumulators (Q may be None).
     rows_per_block, depths_per_block : int
         Output rows per parallel work item and depths per inner block (sized so the buffers stay in cache).
+    origin : (row, column)
+        Where the ring starts in the node images.
+    scratch : tuple of arrays, optional
+        :func:`ray_difference_scratch` of the same sizes, for callers that call repeatedly (one view group at a
+        time); allocated here when None.
     """
     if numba is None:
         raise RuntimeError("numba is not installed: use the torch path (kernel='torch')")
@@ -133,8 +233,19 @@ def accumulate_ray_differences(
     if Q is not None and (Q.dtype != np.float32 or not Q.flags.c_contiguous or Q.shape != S.shape):
         raise TypeError("Q must be C-contiguous float32 with the shape of S")
     K, H, W = S.shape
-    if nodes.shape[1:] != (3, H + 2, W + 2) or centre_ring.shape != (3, H + 2, W + 2):
-        raise ValueError(f"node/centre images must be (3, {H + 2}, {W + 2}), got {nodes.shape[1:]}")
+    oy, ox = int(origin[0]), int(origin[1])
+    if (
+        nodes.ndim != 4
+        or nodes.shape[1] != 3
+        or min(oy, ox) < 0
+        or nodes.shape[2] < oy + H + 2
+        or nodes.shape[3] < ox + W + 2
+        or centre_ring.shape != (3, H + 2, W + 2)
+    ):
+        raise ValueError(
+            f"node images {nodes.shape[1:]} must hold a (3, {H + 2}, {W + 2}) ring at {origin}, centre "
+            f"{centre_ring.shape}"
+        )
     if weights.shape[:2] != (start.size, K) or count.size != start.size:
         raise ValueError(f"weights must be (A, {K}, n) with A = {start.size}, got {weights.shape}")
     if int((start + count).max(initial=0)) > nodes.shape[0] or int(count.max(initial=0)) > weights.shape[2]:
@@ -146,8 +257,20 @@ def accumulate_ray_differences(
     any_nz = nz.any(axis=2)
     jlo = np.where(any_nz, nz.argmax(axis=2), 0).astype(np.int64)
     jhi = np.where(any_nz, weights.shape[2] - nz[:, :, ::-1].argmax(axis=2), 0).astype(np.int64)
+    if scratch is None:
+        scratch = ray_difference_scratch(H, W, rows_per_block, depths_per_block)
+    bufs, greys = scratch
+    rows = bufs.shape[3] - 2
+    if bufs.shape != (-(-H // rows), bufs.shape[1], 3, rows + 2, W + 2) or greys.shape != (
+        bufs.shape[0],
+        rows + 2,
+        W + 2,
+    ):
+        raise ValueError(f"scratch {bufs.shape}, {greys.shape} does not fit {H}x{W} images")
     _accumulate(
         nodes,
+        oy,
+        ox,
         start.astype(np.int64),
         jlo,
         jhi,
@@ -158,8 +281,17 @@ def accumulate_ray_differences(
         S,
         Q if Q is not None else S,  # not written when keep_q is False
         Q is not None,
-        int(rows_per_block),
-        int(depths_per_block),
+        bufs,
+        greys,
+    )
+
+
+def ray_difference_scratch(H: int, W: int, rows_per_block: int = 16, depths_per_block: int = 16):
+    """Per-block scratch buffers of :func:`accumulate_ray_differences` for (H, W) centre images."""
+    nblocks = -(-H // rows_per_block)
+    return (
+        np.empty((nblocks, depths_per_block, 3, rows_per_block + 2, W + 2), dtype=np.float32),
+        np.empty((nblocks, rows_per_block + 2, W + 2), dtype=np.float32),
     )
 
 
@@ -214,6 +346,43 @@ if numba is not None:
             vi = min(max(int(np.floor(v + 0.5)), 0), H - 1)
             if mask[vi, ui]:
                 out[i] = True
+
+
+if numba is not None:
+
+    @njit(parallel=True, fastmath=True, cache=True, boundscheck=False)
+    def _phase_products(X, view, ey, ex, out):  # pragma: no cover
+        b = ey.shape[0]
+        C, Hp, Wr = X.shape[1], X.shape[2], X.shape[3]
+        for q in prange(b * Hp):
+            j = q // Hp
+            y = q - j * Hp
+            e = ey[j, y]
+            for c in range(C):
+                xr = X[view[j], c, y]
+                orow = out[j, c, y]
+                for x in range(Wr):
+                    orow[x] = xr[x] * (e * ex[j, x])
+
+
+def phase_products(X: np.ndarray, view: np.ndarray, ey: np.ndarray, ex: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``out[j] = X[view[j]] * ey[j][:, None] * ex[j][None, :]``: spectra times b separable phase ramps.
+
+    X (A, C, Hp, Wr), ey (b, Hp), ex (b, Wr) complex64, view (b,) int indices into X; out (>= b, C, Hp, Wr)
+    complex64 (the first b are written). One parallel pass instead of numpy's outer product and broadcast
+    multiply (single-threaded, with a temporary).
+    """
+    if numba is None:
+        raise RuntimeError("numba is not installed")
+    b = ey.shape[0]
+    if view.shape != (b,) or ex.shape[0] != b or ey.shape[1] != X.shape[2] or ex.shape[1] != X.shape[3]:
+        raise ValueError(f"ramps {ey.shape}, {ex.shape}, views {view.shape} do not match spectra {X.shape}")
+    if out.shape[0] < b or out.shape[1:] != X.shape[1:] or view.min(initial=0) < 0 or view.max(initial=0) >= len(X):
+        raise ValueError(f"out {out.shape} or view indices do not fit spectra {X.shape}")
+    _phase_products(
+        X, np.ascontiguousarray(view, dtype=np.int64), np.ascontiguousarray(ey), np.ascontiguousarray(ex), out[:b]
+    )
+    return out[:b]
 
 
 def index_to_camera(T_world_grid: np.ndarray, voxel_size_m: float, T_world_cam: np.ndarray):

@@ -9,14 +9,17 @@ result a faithful sub-pixel shift rather than a circular one:
 * for even sizes the Nyquist row/column is zeroed: its phase under a fractional shift is ambiguous (it would make
   the result complex), and zeroing it keeps the shifted image real and the spectrum Hermitian.
 
-On CPU the FFTs run in ``scipy.fft`` (multi-threaded, faster than torch's pocketfft here); on other torch devices
-(CUDA) in ``torch.fft``. Everything is float32 / complex64.
+On CPU the FFTs run in ``ducc0.fft`` (the successor of scipy's pocketfft by the same author; with its
+``allow_overwriting_input`` and ``out`` options an inverse real 2-D transform of 3 x 336^2 took 0.49 ms against
+scipy's 1.1-1.3 ms here, which copies its input first); on other torch devices (CUDA) in ``torch.fft``. Everything
+is float32 / complex64.
 """
 
 from __future__ import annotations
 
 import os
 
+import ducc0
 import numpy as np
 import scipy.fft
 import torch
@@ -28,22 +31,45 @@ def padded_size(n: int, pad: int) -> int:
 
 
 def workers() -> int:
-    """Threads for scipy.fft: torch's thread setting, at most the CPU count."""
+    """Threads for the CPU FFTs: torch's thread setting, at most the CPU count."""
     return max(1, min(torch.get_num_threads(), os.cpu_count() or 1))
 
 
 def rfft2(x: torch.Tensor) -> torch.Tensor:
-    """Real 2-D FFT over the last two axes (complex64), scipy on CPU, torch elsewhere."""
+    """Real 2-D FFT over the last two axes (complex64), ducc0 on CPU, torch elsewhere."""
     if x.device.type == "cpu":
-        return torch.from_numpy(scipy.fft.rfft2(x.numpy(), workers=workers()))
+        return torch.from_numpy(ducc0.fft.r2c(x.numpy(), axes=(-2, -1), forward=True, nthreads=workers()))
     return torch.fft.rfft2(x)
 
 
 def irfft2(X: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     """Inverse of :func:`rfft2` to real images of ``size`` = (Hp, Wp)."""
     if X.device.type == "cpu":
-        return torch.from_numpy(scipy.fft.irfft2(X.numpy(), s=size, workers=workers()))
+        return torch.from_numpy(irfft2_cpu(X.numpy(), size))
     return torch.fft.irfft2(X, s=size)
+
+
+def irfft2_cpu(
+    X: np.ndarray, size: tuple[int, int], *, out: np.ndarray | None = None, overwrite_input: bool = False
+) -> np.ndarray:
+    """Inverse real 2-D FFT (numpy, 1/N normalised) of (..., Hp, Wp // 2 + 1) complex64 spectra to ``size``.
+
+    ``out`` (float32, (..., Hp, Wp)) is written in place when given (a reused buffer saves the page faults of a
+    fresh array per call); ``overwrite_input`` lets the transform use ``X`` as scratch (about 1.8x faster).
+    """
+    Hp, Wp = size
+    if X.shape[-2] != Hp or X.shape[-1] != Wp // 2 + 1:
+        raise ValueError(f"spectra of shape {X.shape} do not match the output size {size}")
+    return ducc0.fft.c2r(
+        X,
+        axes=(-2, -1),
+        lastsize=Wp,
+        forward=False,
+        inorm=2,
+        out=out,
+        nthreads=workers(),
+        allow_overwriting_input=overwrite_input,
+    )
 
 
 def pad_images(images: torch.Tensor, pad: int) -> tuple[torch.Tensor, int, int]:
