@@ -77,7 +77,8 @@ def test_fast_path_matches_reference_implementation():
         for i, eye in enumerate(([0.02, 0.01, 0.5], [0.25, 0.0, 0.45]))
     ]
     grid = WorkspaceGrid.from_box([-0.05, -0.05, -0.01], [0.05, 0.05, 0.06], 0.025)
-    res = build_dlv(lfs, grid, DLVConfig(num_depths=6, suppress_reflections=False, pad_px=3))
+    # Float tolerance: shifts within 1e-7 (with 6 depths every view is shifted exactly anyway).
+    res = build_dlv(lfs, grid, DLVConfig(num_depths=6, suppress_reflections=False, pad_px=3, shift_tolerance=1e-7))
     ref = reference_dlv(lfs, res.hypotheses, grid.voxel_centres().reshape(-1, 3), pad=3)
     assert np.count_nonzero(ref) > 10
     np.testing.assert_allclose(res.volume.reshape(-1), ref, rtol=1e-4, atol=1e-6)

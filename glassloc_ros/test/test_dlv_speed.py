@@ -97,6 +97,28 @@ def test_chebyshev_shifts_match_exact_shifts(light_fields, kernel):
     assert (cheb.normalised().argmax(0) != exact.normalised().argmax(0)).float().mean() < 1e-3
 
 
+def test_default_tolerance_keeps_its_bound_and_the_ray_maxima(light_fields):
+    """The default bound (1e-4 of the image range: half a 12-bit raw step) holds for S and keeps the ray maxima.
+
+    Each ray difference moves by at most 2 x the shift bound (colour and gradient terms), so S, a sum over 48
+    sub-apertures, by at most 96 x the bound.
+    """
+    hyp = DepthHypotheses(0.3, 0.7, 30)
+    exact = ray_difference_volume(light_fields[0], hyp, shift_method="exact")
+    default = ray_difference_volume(light_fields[0], hyp)
+    tol = DLVConfig().shift_tolerance
+    assert default.shift_error_bound <= tol
+    assert (
+        default.shift_nodes.sum() < ray_difference_volume(light_fields[0], hyp, shift_tolerance=1e-6).shift_nodes.sum()
+    )
+    err = float((default.S - exact.S).abs().max())
+    assert err <= 2 * 48 * default.shift_error_bound
+    # Measured 4.6e-5 (bound 6.6e-5; 1/140 of the guaranteed 96 x): cancellation keeps it far inside.
+    assert err <= 0.05 * 2 * 48 * default.shift_error_bound
+    # 2 of 4096 rays (near-ties) change their maximum (9 at 1e-3, 0 at 1e-5).
+    assert (default.normalised().argmax(0) != exact.normalised().argmax(0)).float().mean() < 1e-3
+
+
 @needs_numba
 def test_exact_shifts_numba_kernel_matches_torch(light_fields):
     hyp = DepthHypotheses(0.4, 0.6, 12)
@@ -281,5 +303,6 @@ def test_torch_fallback_without_numba_matches(light_fields, monkeypatch):
     plain = build_dlv(light_fields, grid, cfg)
     same = fast.seen == plain.seen
     assert same.mean() > 0.999
-    # Shifts differ by <= the 1e-6 bound; fusion coordinates by float32 rounding (~1e-5 px, see the fusion test).
+    # Both paths use the same nodes (same shifts); fusion coordinates differ by float32 rounding (~1e-5 px, see the
+    # fusion test).
     np.testing.assert_allclose(fast.volume[same], plain.volume[same], atol=5e-5 * float(plain.volume.max()), rtol=0)
