@@ -36,6 +36,7 @@ TARGET = [0.0, 0.0, 0.03]
 # The headline numbers use the per-ray distribution (measured better on glass and when fusing, docs/dlv.md);
 # eq. 3 as printed (the core's default) is re-fused from the same ray differences and reported in params.
 NORMALISATION, ALT_NORM = "ray_distribution", "eq3"
+WARM_RUNS = 3  # timed builds after the first (median reported)
 
 
 def _rss_mb() -> float:
@@ -77,10 +78,18 @@ def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
     lfs, gts = [lf for lf, _ in out], [d for _, d in out]
     grid = WorkspaceGrid.from_box(*WORKSPACE, 0.002)
     metrics, params = {}, {}
-    one, metrics["seconds_per_viewpoint"], cpu1 = _timed(lambda: build_dlv(lfs[:1], grid, cfg, progress=progress))
-    two, metrics["seconds_two_viewpoints"], cpu2 = _timed(
-        lambda: build_dlv(lfs, grid, cfg, keep_cost_volumes=True, progress=progress)
-    )
+    # The first build of a process also loads the compiled kernels and touches fresh memory; a running dlv_builder
+    # pays that once. The headline is the median of WARM_RUNS builds after it (this VM's timings vary by +-15 %).
+    _, first_wall, first_cpu = _timed(lambda: build_dlv(lfs[:1], grid, cfg, progress=progress))
+    params["first_build_seconds_per_viewpoint"] = round(first_wall, 3)
+    params["first_build_cpu_seconds_per_viewpoint"] = round(first_cpu, 2)
+    ones = [_timed(lambda: build_dlv(lfs[:1], grid, cfg)) for _ in range(WARM_RUNS)]
+    twos = [_timed(lambda: build_dlv(lfs, grid, cfg, keep_cost_volumes=True)) for _ in range(WARM_RUNS)]
+    one, metrics["seconds_per_viewpoint"], cpu1 = sorted(ones, key=lambda r: r[1])[WARM_RUNS // 2]
+    two, metrics["seconds_two_viewpoints"], cpu2 = sorted(twos, key=lambda r: r[1])[WARM_RUNS // 2]
+    params["warm_runs"] = WARM_RUNS
+    params["seconds_per_viewpoint_runs"] = [round(r[1], 3) for r in ones]
+    params["seconds_two_viewpoints_runs"] = [round(r[1], 3) for r in twos]
     params["cpu_seconds_per_viewpoint"] = round(cpu1, 2)
     params["cpu_seconds_two_viewpoints"] = round(cpu2, 2)
     params["timings_one_viewpoint_2mm"] = {k: round(v, 3) for k, v in one.timings_s.items()}
@@ -329,6 +338,9 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
             "grid_shape": list(grid.shape),
             "device": cfg.device,
             "tau": cfg.tau,
+            "shift_method": cfg.shift_method,
+            "shift_tolerance": cfg.shift_tolerance,
+            "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
             "normalisation": cfg.normalisation,
             "fusion": cfg.fusion,
             "high_likelihood_fraction": cfg.high_likelihood_fraction,
