@@ -54,13 +54,31 @@ if numba is not None:
         # Four depths' rows from the same node rows (weights are 0 outside each depth's own window): per x, four
         # node loads feed sixteen FMAs, against one load/store of the row per four FMAs one depth at a time.
         Wr = ra.shape[0]
-        for x in range(Wr):
-            v = -cen[x]
-            ra[x] = v
-            rb[x] = v
-            rc[x] = v
-            rd[x] = v
         j = lo
+        if j + 3 < hi:  # the first four nodes also write the -centre start (one pass fewer over the rows)
+            a0, a1, a2, a3 = wa[j], wa[j + 1], wa[j + 2], wa[j + 3]
+            b0, b1, b2, b3 = wb[j], wb[j + 1], wb[j + 2], wb[j + 3]
+            c0, c1, c2, c3 = wc[j], wc[j + 1], wc[j + 2], wc[j + 3]
+            d0, d1, d2, d3 = wd[j], wd[j + 1], wd[j + 2], wd[j + 3]
+            sa = nodes[s0 + j, c, y, ox : ox + Wr]
+            sb = nodes[s0 + j + 1, c, y, ox : ox + Wr]
+            sc = nodes[s0 + j + 2, c, y, ox : ox + Wr]
+            sd = nodes[s0 + j + 3, c, y, ox : ox + Wr]
+            for x in range(Wr):
+                v0, v1, v2, v3 = sa[x], sb[x], sc[x], sd[x]
+                v = -cen[x]
+                ra[x] = v + ((a0 * v0 + a1 * v1) + (a2 * v2 + a3 * v3))
+                rb[x] = v + ((b0 * v0 + b1 * v1) + (b2 * v2 + b3 * v3))
+                rc[x] = v + ((c0 * v0 + c1 * v1) + (c2 * v2 + c3 * v3))
+                rd[x] = v + ((d0 * v0 + d1 * v1) + (d2 * v2 + d3 * v3))
+            j += 4
+        else:
+            for x in range(Wr):
+                v = -cen[x]
+                ra[x] = v
+                rb[x] = v
+                rc[x] = v
+                rd[x] = v
         while j + 3 < hi:
             a0, a1, a2, a3 = wa[j], wa[j + 1], wa[j + 2], wa[j + 3]
             b0, b1, b2, b3 = wb[j], wb[j + 1], wb[j + 2], wb[j + 3]

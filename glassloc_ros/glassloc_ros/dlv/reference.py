@@ -10,8 +10,8 @@ conventions (reflect padding, zeroed Nyquist, frustum rule, ray difference) are 
 
 from __future__ import annotations
 
+import ducc0
 import numpy as np
-import scipy.fft
 
 from glassloc_ros.dlv.grid import DepthHypotheses
 from glassloc_ros.lightfield import LightField
@@ -24,8 +24,9 @@ class _View:
         cam = lf.camera
         self.lf, self.hyp, self.w, self.pad = lf, hyp, gradient_weight, pad
         H, W = cam.height, cam.width
-        self.Hp = int(scipy.fft.next_fast_len(H + 2 * pad, real=True))
-        self.Wp = int(scipy.fft.next_fast_len(W + 2 * pad, real=True))
+        # The padded size convention of ``shift.padded_size``: smallest 2-3-5-7-11-smooth length >= n + 2 pad.
+        self.Hp = int(ducc0.fft.good_size(H + 2 * pad))
+        self.Wp = int(ducc0.fft.good_size(W + 2 * pad))
         pads = ((pad, self.Hp - H - pad), (pad, self.Wp - W - pad))
         self.spec = {}
         self.centre = None
