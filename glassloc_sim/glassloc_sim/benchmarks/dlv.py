@@ -37,6 +37,10 @@ TARGET = [0.0, 0.0, 0.03]
 # eq. 3 as printed (the core's default) is re-fused from the same ray differences and reported in params.
 NORMALISATION, ALT_NORM = "ray_distribution", "eq3"
 WARM_RUNS = 3  # timed builds after the first (median reported)
+# The default shift tolerance (1e-4) against a tighter and a looser one: speed and, on glass, accuracy.
+TOLERANCE_SWEEP = (1e-6, 1e-3)
+# A second viewpoint about 39 deg from the first instead of 20 deg (docs/dlv.md: a wider spread helps on glass).
+WIDE_EYE = [-0.15, -0.24, 0.46]
 
 
 def _rss_mb() -> float:
@@ -92,6 +96,15 @@ def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
     params["seconds_two_viewpoints_runs"] = [round(r[1], 3) for r in twos]
     params["cpu_seconds_per_viewpoint"] = round(cpu1, 2)
     params["cpu_seconds_two_viewpoints"] = round(cpu2, 2)
+    by_tol = {}
+    for tol in TOLERANCE_SWEEP:
+        tcfg = DLVConfig(**{**cfg.__dict__, "shift_tolerance": tol})
+        runs = sorted(_timed(lambda c=tcfg: build_dlv(lfs[:1], grid, c))[1] for _ in range(WARM_RUNS))
+        by_tol[f"{tol:g}"] = round(runs[WARM_RUNS // 2], 3)
+    params["seconds_per_viewpoint_by_shift_tolerance"] = {
+        f"{cfg.shift_tolerance:g}": round(metrics["seconds_per_viewpoint"], 3),
+        **by_tol,
+    }
     params["timings_one_viewpoint_2mm"] = {k: round(v, 3) for k, v in one.timings_s.items()}
     params["timings_two_viewpoints_2mm"] = {k: round(v, 3) for k, v in two.timings_s.items()}
     params["load_average_1min"] = os.getloadavg()[0]
@@ -267,6 +280,23 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     def brief(d):
         return {k: round(v, 4) if isinstance(v, float) else v for k, v in d.items() if k != "est"}
 
+    # The same renders under a tighter / looser shift tolerance: how much the default's interpolation moves things.
+    by_tol = {}
+    for tol in TOLERANCE_SWEEP:
+        r = build_dlv(lfs, grid, DLVConfig(**{**cfg.__dict__, "shift_tolerance": tol}))
+        change = float(np.abs(r.volume - res.volume).max() / max(float(res.volume.max()), 1e-30))
+        by_tol[f"{tol:g}"] = {
+            **brief(_glass_scores(r, labels, lfs[0], gts[0], glass_rays)),
+            "max_volume_change": change,
+        }
+        progress(f"shift tolerance {tol:g}: {by_tol[f'{tol:g}']}")
+        del r
+    # A wider viewpoint spread: viewpoint 1 replaced by one about 39 deg from viewpoint 0 (20 deg in the headline).
+    progress(f"rendering the wide-spread glass viewpoint {WIDE_EYE} ({cam.width}x{cam.height}, spp {spp})")
+    lf_wide, _ = render_lightfield(spec, cam, look_at(WIDE_EYE, TARGET), spp=spp, seed=2, capture_id="glass_wide")
+    wide = _glass_scores(build_dlv([lfs[0], lf_wide], grid, cfg), labels, lfs[0], gts[0], glass_rays)
+    progress(f"wide spread: {brief(wide)}")
+
     c = cam.centre
     params = {
         "glass_scene": spec.name,
@@ -289,6 +319,8 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
         "glass_crude_plane_sweep_one_viewpoint": brief(crude),
         f"glass_{ALT_NORM}_two_viewpoints": brief(alt),
         f"glass_{ALT_NORM}_one_viewpoint": brief(alt1),
+        "glass_two_viewpoints_by_shift_tolerance": by_tol,
+        "glass_two_viewpoints_wide_spread": {"second_eye": WIDE_EYE, **brief(wide)},
     }
     # Pictures: centre view, depth, and DLV slices before/after suppression (as the paper's figure 5).
     cv2.imwrite(
