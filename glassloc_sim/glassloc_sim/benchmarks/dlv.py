@@ -87,20 +87,30 @@ def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
     _, first_wall, first_cpu = _timed(lambda: build_dlv(lfs[:1], grid, cfg, progress=progress))
     params["first_build_seconds_per_viewpoint"] = round(first_wall, 3)
     params["first_build_cpu_seconds_per_viewpoint"] = round(first_cpu, 2)
-    ones = [_timed(lambda: build_dlv(lfs[:1], grid, cfg)) for _ in range(WARM_RUNS)]
-    twos = [_timed(lambda: build_dlv(lfs, grid, cfg, keep_cost_volumes=True)) for _ in range(WARM_RUNS)]
-    one, metrics["seconds_per_viewpoint"], cpu1 = sorted(ones, key=lambda r: r[1])[WARM_RUNS // 2]
-    two, metrics["seconds_two_viewpoints"], cpu2 = sorted(twos, key=lambda r: r[1])[WARM_RUNS // 2]
+
+    def warm(fn):
+        """(last result, median wall, its CPU, all walls): only one result is held at a time (peak RSS)."""
+        out, runs = None, []
+        for _ in range(WARM_RUNS):
+            out = None
+            out, wall, cpu = _timed(fn)
+            runs.append((wall, cpu))
+        wall, cpu = sorted(runs)[WARM_RUNS // 2]
+        return out, wall, cpu, [round(w, 3) for w, _ in runs]
+
+    one, metrics["seconds_per_viewpoint"], cpu1, walls1 = warm(lambda: build_dlv(lfs[:1], grid, cfg))
+    two, metrics["seconds_two_viewpoints"], cpu2, walls2 = warm(
+        lambda: build_dlv(lfs, grid, cfg, keep_cost_volumes=True)
+    )
     params["warm_runs"] = WARM_RUNS
-    params["seconds_per_viewpoint_runs"] = [round(r[1], 3) for r in ones]
-    params["seconds_two_viewpoints_runs"] = [round(r[1], 3) for r in twos]
+    params["seconds_per_viewpoint_runs"] = walls1
+    params["seconds_two_viewpoints_runs"] = walls2
     params["cpu_seconds_per_viewpoint"] = round(cpu1, 2)
     params["cpu_seconds_two_viewpoints"] = round(cpu2, 2)
     by_tol = {}
     for tol in TOLERANCE_SWEEP:
         tcfg = DLVConfig(**{**cfg.__dict__, "shift_tolerance": tol})
-        runs = sorted(_timed(lambda c=tcfg: build_dlv(lfs[:1], grid, c))[1] for _ in range(WARM_RUNS))
-        by_tol[f"{tol:g}"] = round(runs[WARM_RUNS // 2], 3)
+        by_tol[f"{tol:g}"] = round(warm(lambda c=tcfg: build_dlv(lfs[:1], grid, c))[1], 3)
     params["seconds_per_viewpoint_by_shift_tolerance"] = {
         f"{cfg.shift_tolerance:g}": round(metrics["seconds_per_viewpoint"], 3),
         **by_tol,
