@@ -306,3 +306,31 @@ def test_torch_fallback_without_numba_matches(light_fields, monkeypatch):
     # Both paths use the same nodes (same shifts); fusion coordinates differ by float32 rounding (~1e-5 px, see the
     # fusion test).
     np.testing.assert_allclose(fast.volume[same], plain.volume[same], atol=5e-5 * float(plain.volume.max()), rtol=0)
+
+
+@needs_numba
+@pytest.mark.parametrize("mode", ["eq3", "ray_distribution"])
+def test_numba_normalisation_matches_torch(light_fields, mode, monkeypatch):
+    from glassloc_ros.dlv.cost import normalise
+
+    S = ray_difference_volume(light_fields[0], DepthHypotheses(0.3, 0.7, 12), keep_squares=False).S
+    S[:, 0, 0] = 0.0  # a ray with zero cost: likelihood 0, not NaN
+    S[:, 0, 1] = 0.25  # a constant ray: likelihood 0
+    fast = normalise(S, mode)
+    monkeypatch.setattr(kernels, "available", lambda: False)
+    plain = normalise(S, mode)
+    np.testing.assert_allclose(fast.numpy(), plain.numpy(), rtol=1e-5, atol=1e-7)
+    assert not fast[:, 0, :2].any()
+
+
+@pytest.mark.parametrize("pad", [1, 3, 8])
+def test_padded_subapertures_match_pad_images(light_fields, pad):
+    """The in-place padding of the CPU path equals the torch reflect padding of the channel-first views."""
+    views = light_fields[0].views
+    g = views.shape[0]
+    keep = [i for i in range(g * g) if i != (g // 2) * g + g // 2]
+    got, top, left = shift.pad_subapertures(views, keep, pad)
+    flat = torch.as_tensor(views).permute(0, 1, 4, 2, 3).reshape(g * g, 3, *views.shape[2:4])[keep]
+    want, top2, left2 = pad_images(flat, pad)
+    assert (top, left) == (top2, left2) == (pad, pad)
+    np.testing.assert_array_equal(got, want.numpy())

@@ -77,6 +77,8 @@ def normalise(S: torch.Tensor, mode: str = "eq3") -> torch.Tensor:
     """
     if mode not in NORMALISATIONS:
         raise ValueError(f"normalisation must be one of {NORMALISATIONS}, got {mode!r}")
+    if S.device.type == "cpu" and S.dtype == torch.float32 and S.ndim == 3 and kernels.available():
+        return torch.from_numpy(kernels.normalise_rays(S.contiguous().numpy(), mode == "ray_distribution"))
     top = S.max(dim=0, keepdim=True).values
     num = top - S
     total = S.sum(dim=0, keepdim=True) if mode == "eq3" else num.sum(dim=0, keepdim=True)
@@ -204,11 +206,14 @@ def ray_difference_volume(
     views = torch.as_tensor(lf.views, device=dev).permute(0, 1, 4, 2, 3)  # (g, g, 3, H, W)
     offsets = cam.view_offsets().reshape(-1, 2)  # (g*g, 2) = (dt, ds)
     keep = [i for i in range(g * g) if i != c * g + c]
-    subs = views.reshape(g * g, 3, H, W)[keep]  # (A, 3, H, W)
     A = len(keep)
     dt_np, ds_np = offsets[keep, 0], offsets[keep, 1]
 
-    padded, top, left = shift.pad_images(subs, pad)
+    if dev.type == "cpu":
+        padded, top, left = shift.pad_subapertures(np.asarray(lf.views, dtype=np.float32), keep, pad)
+        padded = torch.from_numpy(padded)
+    else:
+        padded, top, left = shift.pad_images(views.reshape(g * g, 3, H, W)[keep], pad)  # (A, 3, Hp, Wp)
     Hp, Wp = padded.shape[-2:]
     centre_p, _, _ = shift.pad_images(views[c, c], pad)
     ring = (slice(top - 1, top + H + 1), slice(left - 1, left + W + 1))

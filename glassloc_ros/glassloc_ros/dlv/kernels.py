@@ -403,6 +403,46 @@ def phase_products(X: np.ndarray, view: np.ndarray, ey: np.ndarray, ex: np.ndarr
     return out[:b]
 
 
+if numba is not None:
+
+    @njit(parallel=True, fastmath=False, cache=True, boundscheck=False)
+    def _normalise(S, per_ray, out):  # pragma: no cover
+        K, H, W = S.shape
+        for y in prange(H):
+            top = S[0, y].copy()
+            tot = np.zeros(W, dtype=np.float64)
+            for k in range(K):
+                row = S[k, y]
+                for x in range(W):
+                    v = row[x]
+                    if v > top[x]:
+                        top[x] = v
+                    tot[x] += v
+            for x in range(W):
+                tot[x] = K * np.float64(top[x]) - tot[x] if per_ray else tot[x]
+            for k in range(K):
+                row = S[k, y]
+                orow = out[k, y]
+                for x in range(W):
+                    t = tot[x]
+                    orow[x] = np.float32((top[x] - row[x]) / t) if t > 0 else np.float32(0.0)
+
+
+def normalise_rays(S: np.ndarray, per_ray: bool) -> np.ndarray:
+    """Eq. 3 (or the per-ray distribution) of a (K, H, W) float32 cost along axis 0, in one parallel pass.
+
+    The same values as :func:`glassloc_ros.dlv.cost.normalise` (sums in float64 here), without its five torch
+    passes and temporaries over the volume.
+    """
+    if numba is None:
+        raise RuntimeError("numba is not installed")
+    if S.dtype != np.float32 or S.ndim != 3 or not S.flags.c_contiguous:
+        raise TypeError(f"S must be a C-contiguous (K, H, W) float32 array, got {S.dtype} {S.shape}")
+    out = np.empty_like(S)
+    _normalise(S, bool(per_ray), out)
+    return out
+
+
 def index_to_camera(T_world_grid: np.ndarray, voxel_size_m: float, T_world_cam: np.ndarray):
     """(3, 3) matrix and (3,) offset taking voxel indices to a camera's optical frame (float64)."""
     T_cw = np.linalg.inv(T_world_cam)

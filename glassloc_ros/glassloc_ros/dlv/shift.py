@@ -88,6 +88,29 @@ def pad_images(images: torch.Tensor, pad: int) -> tuple[torch.Tensor, int, int]:
     return out.reshape(*lead, Hp, Wp), top, left
 
 
+def pad_subapertures(views: np.ndarray, keep: list[int], pad: int) -> tuple[np.ndarray, int, int]:
+    """(A, 3, Hp, Wp) float32 reflect-padded sub-apertures ``keep`` of (g, g, H, W, 3) views, built in place.
+
+    The same result as :func:`pad_images` of the channel-first views, with one strided copy into the padded array
+    (the borders are mirrored in place) instead of a transposed copy, a gather and a padded copy.
+    """
+    g, _, H, W, C = views.shape
+    Hp, Wp = padded_size(H, pad), padded_size(W, pad)
+    top, left = pad, pad
+    bottom, right = Hp - H - top, Wp - W - left
+    if max(top, left, bottom, right) >= min(H, W):
+        raise ValueError(f"pad {pad} too large for {H}x{W} images")
+    flat = views.reshape(g * g, H, W, C)
+    out = np.empty((len(keep), C, Hp, Wp), dtype=np.float32)
+    for m, i in enumerate(keep):  # per view: the copy stays in cache
+        out[m, :, top : top + H, left : left + W] = flat[i].transpose(2, 0, 1)
+    rows = np.r_[np.arange(2 * top, top, -1), np.arange(top + H - 2, top + H - 2 - bottom, -1)]
+    out[:, :, np.r_[0:top, top + H : Hp], left : left + W] = out[:, :, rows, left : left + W]
+    cols = np.r_[np.arange(2 * left, left, -1), np.arange(left + W - 2, left + W - 2 - right, -1)]
+    out[:, :, :, np.r_[0:left, left + W : Wp]] = out[:, :, :, cols]
+    return out, top, left
+
+
 def frequencies(Hp: int, Wp: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
     """(Hp,) row and (Wp // 2 + 1,) column frequencies in cycles per sample (float64 for exact phases)."""
     ky = torch.fft.fftfreq(Hp, dtype=torch.float64, device=device)
