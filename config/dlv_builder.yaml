@@ -30,7 +30,7 @@ dlv_builder:
     # shift_tolerance, an explicit bound) | exact (one phase shift per depth and view). kernel: auto (numba on
     # CPU, torch on CUDA) | numba | torch.
     shift_method: chebyshev
-    shift_tolerance: 1.0e-4
+    shift_tolerance: 1.0e-3
     kernel: auto
     # Eq. 1 fusion: sum (the paper) | mean (divide by the viewpoints that see a voxel; an option).
     fusion: sum

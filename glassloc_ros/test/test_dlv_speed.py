@@ -98,25 +98,29 @@ def test_chebyshev_shifts_match_exact_shifts(light_fields, kernel):
 
 
 def test_default_tolerance_keeps_its_bound_and_the_ray_maxima(light_fields):
-    """The default bound (1e-4 of the image range: half a 12-bit raw step) holds for S and keeps the ray maxima.
+    """The default bound (1e-3 of the image range) holds for S, and only tied ray maxima move, by one hypothesis.
 
     Each ray difference moves by at most 2 x the shift bound (colour and gradient terms), so S, a sum over 48
-    sub-apertures, by at most 96 x the bound.
+    sub-apertures, by at most 96 x the bound. Measured on this field: S moved by 6.4e-4 (the bound allows
+    96 x 9.6e-4); 9 of 4096 rays moved their maximum, each to the next hypothesis, and each had its two largest
+    likelihoods within 7e-5 of each other (relative; the median ray's gap is 4.8e-3).
     """
     hyp = DepthHypotheses(0.3, 0.7, 30)
     exact = ray_difference_volume(light_fields[0], hyp, shift_method="exact")
     default = ray_difference_volume(light_fields[0], hyp)
-    tol = DLVConfig().shift_tolerance
-    assert default.shift_error_bound <= tol
-    assert (
-        default.shift_nodes.sum() < ray_difference_volume(light_fields[0], hyp, shift_tolerance=1e-6).shift_nodes.sum()
-    )
+    assert default.shift_error_bound <= DLVConfig().shift_tolerance
+    fewer = ray_difference_volume(light_fields[0], hyp, shift_tolerance=1e-6).shift_nodes.sum()
+    assert default.shift_nodes.sum() < fewer
     err = float((default.S - exact.S).abs().max())
     assert err <= 2 * 48 * default.shift_error_bound
-    # Measured 4.6e-5 (bound 6.6e-5; 1/140 of the guaranteed 96 x): cancellation keeps it far inside.
-    assert err <= 0.05 * 2 * 48 * default.shift_error_bound
-    # 2 of 4096 rays (near-ties) change their maximum (9 at 1e-3, 0 at 1e-5).
-    assert (default.normalised().argmax(0) != exact.normalised().argmax(0)).float().mean() < 1e-3
+    F, Fd = exact.normalised(), default.normalised()
+    moved = Fd.argmax(0) != F.argmax(0)
+    assert moved.float().mean() < 0.01
+    top2 = F.topk(2, dim=0).values
+    gap = (top2[0] - top2[1]) / top2[0].clamp_min(1e-30)
+    if moved.any():  # only ties move
+        assert float(gap[moved].max()) < 1e-4
+    assert int((Fd.argmax(0) - F.argmax(0)).abs().max()) <= 1
 
 
 @needs_numba

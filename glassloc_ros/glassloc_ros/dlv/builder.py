@@ -55,7 +55,7 @@ class DLVConfig:
     fusion: str = "sum"
     normalisation: str = "eq3"
     shift_method: str = "chebyshev"
-    shift_tolerance: float = 1.0e-4
+    shift_tolerance: float = 1.0e-3
     kernel: str = "auto"
 
     def validate(self) -> None:

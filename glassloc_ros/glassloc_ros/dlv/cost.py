@@ -137,7 +137,7 @@ def ray_difference_volume(
     progress: Callable[[str], None] | None = None,
     integer_shifts: bool = False,
     shift_method: str = "chebyshev",
-    shift_tolerance: float = 1e-4,
+    shift_tolerance: float = 1e-3,
     kernel: str = "auto",
 ) -> CostVolume:
     """Summed ray differences of one light field over its centre-view pixels and ``hypotheses``.

@@ -37,8 +37,8 @@ TARGET = [0.0, 0.0, 0.03]
 # eq. 3 as printed (the core's default) is re-fused from the same ray differences and reported in params.
 NORMALISATION, ALT_NORM = "ray_distribution", "eq3"
 WARM_RUNS = 3  # timed builds after the first (median reported)
-# The default shift tolerance (1e-4) against a tighter and a looser one: speed and, on glass, accuracy.
-TOLERANCE_SWEEP = (1e-6, 1e-3)
+# The default shift tolerance (1e-3) against tighter ones: speed and, on glass, accuracy.
+TOLERANCE_SWEEP = (1e-6, 1e-4)
 # A second viewpoint about 39 deg from the first instead of 20 deg (docs/dlv.md: a wider spread helps on glass).
 WIDE_EYE = [-0.15, -0.24, 0.46]
 
