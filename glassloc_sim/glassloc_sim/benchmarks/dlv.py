@@ -174,8 +174,19 @@ def _speedup(progress) -> tuple[float, dict]:
     ref = reference_dlv(lfs, fast.hypotheses, grid.voxel_centres().reshape(-1, 3), pad=3)
     t_ref = time.perf_counter() - t
     err = float(np.abs(ref - fast.volume.reshape(-1)).max())
-    progress(f"reference {t_ref:.2f} s vs fast {t_fast:.4f} s on {grid.shape}, max |diff| {err:.2e}")
-    return t_ref / t_fast, {"reference_grid": list(grid.shape), "reference_max_abs_diff": err}
+    # The default shift tolerance interpolates; with a float-level one the fast path equals the reference.
+    tight = build_dlv(lfs, grid, DLVConfig(**{**cfg.__dict__, "shift_tolerance": 1e-7}))
+    err_tight = float(np.abs(ref - tight.volume.reshape(-1)).max())
+    progress(
+        f"reference {t_ref:.2f} s vs fast {t_fast:.4f} s on {grid.shape}, max |diff| {err:.2e} "
+        f"(shift tolerance 1e-7: {err_tight:.2e}; values up to {float(np.abs(ref).max()):.3g})"
+    )
+    return t_ref / t_fast, {
+        "reference_grid": list(grid.shape),
+        "reference_max_abs_diff": err,
+        "reference_max_abs_diff_shift_tolerance_1e-7": err_tight,
+        "reference_max_value": float(np.abs(ref).max()),
+    }
 
 
 def scene_voxel_labels(grid, gts, spec):
