@@ -435,33 +435,30 @@ def _node_images(
     else:
         full = None
         out = torch.empty((total, 3, Hr, Wr), dtype=torch.float32, device=dev)
+    # Every member's node shifts in member order: view index and the correspondence (pixels) at each node.
+    view = np.concatenate([np.full(int(counts[a]), a, dtype=np.int64) for a in members])
+    tau = np.concatenate([node_tau[a] for a in members])
+    sx, sy = dt[view] * (fx_[0] + fx_[1] * tau), ds[view] * (fy_[0] + fy_[1] * tau)
     if cpu:
-        _node_images_cpu(X.numpy(), members, counts, node_tau, fx_, fy_, dt, ds, ring, size, batch, full, out)
+        _node_images_cpu(X.numpy(), view, sx, sy, ring, size, batch, full, out)
         return full if full is not None else out
-    i = 0
+    i0 = 0
     for a in members:
-        t = node_tau[a]
-        for j0 in range(0, len(t), batch):  # one view's spectra times a batch of its node ramps: no gather copy
-            tj = t[j0 : j0 + batch]
-            b = len(tj)
-            sx = torch.as_tensor(dt[a] * (fx_[0] + fx_[1] * tj), device=dev)
-            sy = torch.as_tensor(ds[a] * (fy_[0] + fy_[1] * tj), device=dev)
-            ey, ex = shift.phase_ramps(sx, sy, *size)
+        i1 = i0 + int(counts[a])
+        for i in range(i0, i1, batch):  # one view's spectra times a batch of its node ramps: no gather copy
+            j = slice(i, min(i + batch, i1))
+            ey, ex = shift.phase_ramps(torch.as_tensor(sx[j], device=dev), torch.as_tensor(sy[j], device=dev), *size)
             Y = X[a][None] * (ey * ex)[:, None]  # (b, 3, Hp, Wr)
-            out[i : i + b] = shift.irfft2(Y, size)[..., ring[0], ring[1]]
-            i += b
-    return full if full is not None else out
+            out[j] = shift.irfft2(Y, size)[..., ring[0], ring[1]]
+        i0 = i1
+    return out  # not CPU: ``out`` was not given (checked above)
 
 
 def _node_images_cpu(
     X: np.ndarray,
-    members: list[int],
-    counts: np.ndarray,
-    node_tau: list[np.ndarray],
-    fx_: np.ndarray,
-    fy_: np.ndarray,
-    dt: np.ndarray,
-    ds: np.ndarray,
+    view: np.ndarray,
+    sx: np.ndarray,
+    sy: np.ndarray,
     ring: tuple[slice, slice],
     size: tuple[int, int],
     batch: int,
@@ -470,16 +467,12 @@ def _node_images_cpu(
 ) -> None:
     """CPU part of :func:`_node_images`: into ``full`` (padded images) if given, else ring crops into ``cropped``.
 
-    The nodes of all member views go through in batches that cross view boundaries (one ramp computation for the
-    group, no per-view Python overhead, full batches for the threads). Per batch: the spectra times the separable
-    ramps (one numba pass; numpy without numba) into one reused buffer, then ducc0's inverse transform using that
-    buffer as its scratch.
+    ``view``, ``sx``, ``sy``: each node's view index into X and its shift (pixels). The nodes go through in
+    batches that cross view boundaries (one ramp computation for the group, no per-view Python overhead, full
+    batches for the threads). Per batch: the spectra times the separable ramps (one numba pass; numpy without
+    numba) into one reused buffer, then ducc0's inverse transform using that buffer as its scratch.
     """
-    view = np.concatenate([np.full(int(counts[a]), a, dtype=np.int64) for a in members])
-    tau = np.concatenate([node_tau[a] for a in members])
-    sx = torch.as_tensor(dt[view] * (fx_[0] + fx_[1] * tau))
-    sy = torch.as_tensor(ds[view] * (fy_[0] + fy_[1] * tau))
-    ey, ex = shift.phase_ramps(sx, sy, *size)
+    ey, ex = shift.phase_ramps(torch.as_tensor(sx), torch.as_tensor(sy), *size)
     ey, ex = ey.numpy()[..., 0], ex.numpy()[:, 0]  # (M, Hp), (M, Wr)
     buf = np.empty((batch, *X.shape[1:]), dtype=np.complex64)
     img = np.empty((batch, X.shape[1], *size), dtype=np.float32) if full is None else None
