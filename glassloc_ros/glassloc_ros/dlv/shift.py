@@ -75,14 +75,20 @@ def irfft2_cpu(
     )
 
 
+def _reflect_margins(H: int, W: int, pad: int) -> tuple[int, int, int, int]:
+    """(top, bottom, left, right) margins that reflect-pad (H, W) images to the FFT-friendly padded size."""
+    top, left = pad, pad
+    bottom, right = padded_size(H, pad) - H - top, padded_size(W, pad) - W - left
+    if max(top, left, bottom, right) >= min(H, W):
+        raise ValueError(f"pad {pad} too large for {H}x{W} images")
+    return top, bottom, left, right
+
+
 def pad_images(images: torch.Tensor, pad: int) -> tuple[torch.Tensor, int, int]:
     """Reflect-pad (..., H, W) images to FFT-friendly (Hp, Wp); returns (padded, top, left) offsets."""
     *lead, H, W = images.shape
-    Hp, Wp = padded_size(H, pad), padded_size(W, pad)
-    top, left = pad, pad
-    bottom, right = Hp - H - top, Wp - W - left
-    if max(top, left, bottom, right) >= min(H, W):
-        raise ValueError(f"pad {pad} too large for {H}x{W} images")
+    top, bottom, left, right = _reflect_margins(H, W, pad)
+    Hp, Wp = H + top + bottom, W + left + right
     flat = images.reshape(-1, 1, H, W)
     out = torch.nn.functional.pad(flat, (left, right, top, bottom), mode="reflect")
     return out.reshape(*lead, Hp, Wp), top, left
@@ -95,11 +101,8 @@ def pad_subapertures(views: np.ndarray, keep: list[int], pad: int) -> tuple[np.n
     (the borders are mirrored in place) instead of a transposed copy, a gather and a padded copy.
     """
     g, _, H, W, C = views.shape
-    Hp, Wp = padded_size(H, pad), padded_size(W, pad)
-    top, left = pad, pad
-    bottom, right = Hp - H - top, Wp - W - left
-    if max(top, left, bottom, right) >= min(H, W):
-        raise ValueError(f"pad {pad} too large for {H}x{W} images")
+    top, bottom, left, right = _reflect_margins(H, W, pad)
+    Hp, Wp = H + top + bottom, W + left + right
     flat = views.reshape(g * g, H, W, C)
     out = np.empty((len(keep), C, Hp, Wp), dtype=np.float32)
     for m, i in enumerate(keep):  # per view: the copy stays in cache
