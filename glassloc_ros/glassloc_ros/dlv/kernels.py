@@ -184,20 +184,14 @@ if numba is not None:
                             srow = S[k, r0 + i - 1]
                             c0, c1, c2 = buf[kk, 0, i, 1:], buf[kk, 1, i, 1:], buf[kk, 2, i, 1:]
                             gm, g0, gp = grey[i - 1, 1:], grey[i], grey[i + 1, 1:]
-                            if keep_q:
-                                qrow = Q[k, r0 + i - 1]
-                                for x in range(W):
-                                    t = w_col * (abs(c0[x]) + abs(c1[x]) + abs(c2[x])) + w_grad * (
-                                        abs(g0[x + 2] - g0[x]) + abs(gp[x] - gm[x])
-                                    )
-                                    srow[x] += t
+                            qrow = Q[k, r0 + i - 1]
+                            for x in range(W):
+                                t = w_col * (abs(c0[x]) + abs(c1[x]) + abs(c2[x])) + w_grad * (
+                                    abs(g0[x + 2] - g0[x]) + abs(gp[x] - gm[x])
+                                )
+                                srow[x] += t
+                                if keep_q:  # loop-invariant: the compiler unswitches it
                                     qrow[x] += t * t
-                            else:
-                                for x in range(W):
-                                    t = w_col * (abs(c0[x]) + abs(c1[x]) + abs(c2[x])) + w_grad * (
-                                        abs(g0[x + 2] - g0[x]) + abs(gp[x] - gm[x])
-                                    )
-                                    srow[x] += t
 
 
 def accumulate_ray_differences(
