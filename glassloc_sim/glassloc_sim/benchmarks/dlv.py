@@ -301,7 +301,7 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     def brief(d):
         return {k: round(v, 4) if isinstance(v, float) else v for k, v in d.items() if k != "est"}
 
-    # The same renders under a tighter / looser shift tolerance: how much the default's interpolation moves things.
+    # The same renders under tighter shift tolerances: how much the default's interpolation moves things.
     by_tol = {}
     for tol in TOLERANCE_SWEEP:
         r = build_dlv(lfs, grid, DLVConfig(**{**cfg.__dict__, "shift_tolerance": tol}))
