@@ -9,7 +9,7 @@ from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv
 from glassloc_ros.dlv.builder import hypotheses_for
 from glassloc_ros.dlv.cost import ray_difference_volume
 from glassloc_ros.dlv.errors import DLVInputError
-from glassloc_ros.dlv.evaluation import depth_errors, roc_auc, voxel_labels
+from glassloc_ros.dlv.evaluation import argmax_landing, depth_errors, roc_auc, voxel_labels
 from glassloc_ros.dlv.grid import DepthHypotheses
 from glassloc_ros.dlv.pictures import height_slice_indices, height_slices, projections, vertical_slice
 from glassloc_ros.dlv.synthetic import LambertianScene, Plane, SolidTexture, look_at, render_lambertian
@@ -59,6 +59,38 @@ def test_voxel_labels_follow_the_issue_definition():
     expect = ok & (d_glass >= 0.02) & ~inside_block & (p[..., 2] >= 0.02) & (d_tray >= 0.02)
     np.testing.assert_array_equal(lab.negative[firm], expect[firm])
     assert lab.negative.sum() > 100 and lab.positive.sum() > 100
+
+
+def test_argmax_landing_classifies_points_near_glass_opaque_both_and_free_space():
+    # A camera 0.5 m above the table looking straight down (optical z = world -z) at a 6 cm glass block whose
+    # top is at z = 0.06 and a tray beside it; each masked pixel gets a depth that puts its ray point at a height.
+    cam = LightFieldCamera(width=9, height=9, cx=4.0, cy=4.0, fx=200.0, fy=200.0)
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T[2, 3] = 0.5
+    glass = cube_mesh([-0.05, -0.05, 0.0], [0.05, 0.05, 0.06])
+    tray = ((0.3, 0.3, 0.0), (0.4, 0.4, 0.03))  # far outside the view: must not count
+    mask = np.zeros((9, 9), bool)
+    mask[2:7, 2:7] = True  # 25 rays, all over the block's top face (|x|, |y| <= 0.005 m at z ~ 0.5)
+    heights = np.full((9, 9), 0.06)  # on the top face: glass
+    heights[2, 2:7] = 0.003  # 3 mm above the table inside the block: near its bottom face and the table (both)
+    heights[3, 2:7] = 0.15  # 9 cm above the block: free space
+    heights[4, 2:4] = -0.0  # exactly on the table under the block: both
+    depth = 0.5 - heights  # the optical axis is vertical, so depth = camera height - point height
+    r = argmax_landing(depth, cam, T, mask, [glass], opaque_boxes=[tray])
+    assert r.rays == 25
+    assert r.both == pytest.approx(7 / 25)  # row 2 (5) + the two table points of row 4
+    assert r.elsewhere == pytest.approx(5 / 25)
+    assert r.glass == pytest.approx(13 / 25)
+    assert r.opaque == 0.0
+    assert r.nearer_opaque == pytest.approx(7 / 25)  # the table points: 0-3 mm from the table, 3 mm+ from the glass
+    # Without the block every point near the table is opaque-only and the others are elsewhere.
+    r0 = argmax_landing(depth, cam, T, mask, [], opaque_boxes=[tray])
+    assert (r0.opaque, r0.glass, r0.both) == (pytest.approx(7 / 25), 0.0, 0.0)
+    assert r0.nearer_opaque == 1.0
+    # NaN estimates (rays that left the grid) are not counted.
+    depth[2:4, :] = np.nan
+    assert argmax_landing(depth, cam, T, mask, [glass]).rays == 15
 
 
 def test_depth_errors():

@@ -6,6 +6,8 @@
   tray), outside every object's convex hull (a cup's cavity is not free space one can label from outside), above
   the table; voxels that no viewpoint sees are neither.
 * :func:`ray_argmax_depth` - the DLV's depth estimate along each centre ray (argmax of samples along the ray).
+* :func:`argmax_landing` - where those argmax points lie in 3D: near a glass surface (any interface, not only the
+  first one the ray meets), near an opaque surface (table, tray), both, or in free space.
 """
 
 from __future__ import annotations
@@ -162,3 +164,70 @@ def depth_errors(est: np.ndarray, gt: np.ndarray, mask: np.ndarray) -> dict[str,
         "delta_1_05": float(np.mean(ratio < 1.05)),
         "pixels": int(ok.sum()),
     }
+
+
+@dataclass
+class ArgmaxLanding:
+    """Fractions of the masked rays whose argmax point lies near glass / near opaque / near both / elsewhere.
+
+    ``nearer_opaque`` is the 3D reading of "the maximum fell on the background": the argmax point is closer to an
+    opaque surface than to any glass surface. Unlike a comparison with the ray's *first* glass surface, it does
+    not count a maximum on a cup's far wall (glass, the ray's second or third interface) as background.
+    """
+
+    glass: float
+    opaque: float
+    both: float
+    elsewhere: float
+    nearer_opaque: float
+    rays: int
+
+    def as_dict(self) -> dict[str, float]:
+        return {
+            "argmax_near_glass": self.glass,
+            "argmax_near_opaque": self.opaque,
+            "argmax_near_both": self.both,
+            "argmax_elsewhere": self.elsewhere,
+            "argmax_nearer_opaque_than_glass": self.nearer_opaque,
+            "rays": self.rays,
+        }
+
+
+def argmax_landing(
+    est_depth: np.ndarray,
+    camera: LightFieldCamera,
+    T_world_cam: np.ndarray,
+    mask: np.ndarray,
+    glass_meshes: Sequence[tuple],
+    *,
+    table_z: float = 0.0,
+    opaque_boxes: Sequence[tuple[np.ndarray, np.ndarray]] = (),
+    near_m: float = 0.01,
+) -> ArgmaxLanding:
+    """Classify the 3D argmax points of the centre rays in ``mask`` (``est_depth`` from :func:`ray_argmax_depth`).
+
+    "Near" = within ``near_m`` (1 cm, the positive voxels' distance) of the glass meshes' surfaces or of the
+    opaque surfaces (the table plane z = ``table_z`` from above, the ``opaque_boxes``).
+    """
+    ok = np.asarray(mask, bool) & np.isfinite(est_depth)
+    rows, cols = np.nonzero(ok)
+    if len(rows) == 0:
+        nan = float("nan")
+        return ArgmaxLanding(nan, nan, nan, nan, nan, 0)
+    dirs = np.stack([(cols - camera.cx) / camera.fx, (rows - camera.cy) / camera.fy, np.ones(len(rows))], -1)
+    p = (est_depth[rows, cols][:, None] * dirs) @ np.asarray(T_world_cam)[:3, :3].T + np.asarray(T_world_cam)[:3, 3]
+    pts = surface_points(glass_meshes)
+    d_glass = cKDTree(pts).query(p)[0] if len(pts) else np.full(len(p), np.inf)
+    d_opaque = np.abs(p[:, 2] - table_z)
+    for lo, hi in opaque_boxes:
+        d_opaque = np.minimum(d_opaque, _box_distance(p, np.asarray(lo, float), np.asarray(hi, float)))
+    g, o = d_glass <= near_m, d_opaque <= near_m
+    n = float(len(p))
+    return ArgmaxLanding(
+        glass=float(np.sum(g & ~o) / n),
+        opaque=float(np.sum(o & ~g) / n),
+        both=float(np.sum(g & o) / n),
+        elsewhere=float(np.sum(~g & ~o) / n),
+        nearer_opaque=float(np.mean(d_opaque < d_glass)),
+        rays=len(p),
+    )

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv, fuse_cost_volumes
-from glassloc_ros.dlv.evaluation import depth_errors, ray_argmax_depth, roc_auc, voxel_labels
+from glassloc_ros.dlv.evaluation import argmax_landing, depth_errors, ray_argmax_depth, roc_auc, voxel_labels
 from glassloc_ros.dlv.fusion import ViewProjection, project_points
 from glassloc_ros.dlv.pictures import height_slices, to_u8, vertical_slice
 from glassloc_ros.dlv.reference import reference_dlv
@@ -41,6 +41,7 @@ WARM_RUNS = 3  # timed builds after the first (median reported)
 TOLERANCE_SWEEP = (1e-6, 1e-4)
 # A second viewpoint about 39 deg from the first instead of 20 deg (docs/dlv.md: a wider spread helps on glass).
 WIDE_EYE = [-0.15, -0.24, 0.46]
+GLASS_DEPTH_RANGE = (0.25, 0.75)  # metres along the centre axis searched for the argmax on glass rays
 
 
 def _rss_mb() -> float:
@@ -189,15 +190,49 @@ def _speedup(progress) -> tuple[float, dict]:
     }
 
 
-def scene_voxel_labels(grid, gts, spec):
-    """The issue's voxel classes for a rendered scene spec: its glass meshes, the table, the tray as a box."""
+def opaque_boxes(spec) -> list:
+    """The scene's opaque solids other than the table, as world axis-aligned boxes (the tray)."""
     tray = spec.tray
     boxes = []
     if tray.enabled:
         c = np.asarray(tray.pose.position, dtype=np.float64)
         half = 0.5 * np.asarray(tray.size[:2], dtype=np.float64)
         boxes.append(((c[0] - half[0], c[1] - half[1], c[2]), (c[0] + half[0], c[1] + half[1], c[2] + tray.size[2])))
-    return voxel_labels(grid, np.ones(grid.shape, np.uint8), gts[0].world_meshes(), opaque_boxes=boxes)
+    return boxes
+
+
+def scene_voxel_labels(grid, gts, spec):
+    """The issue's voxel classes for a rendered scene spec: its glass meshes, the table, the tray as a box."""
+    return voxel_labels(grid, np.ones(grid.shape, np.uint8), gts[0].world_meshes(), opaque_boxes=opaque_boxes(spec))
+
+
+def _landing_table(estimates: dict, lf0, gt0, spec, seed: int = 0) -> dict:
+    """Where the argmax of each glass ray lies in 3D, for each estimate, beside three reference readouts.
+
+    References: the ground-truth first surface (a perfect transparent-surface depth), the ground-truth first opaque
+    surface (a perfect depth of what the pixel shows through the glass) and a uniformly random depth in the search
+    range (chance). The issue's "maximum on the background behind the glass" is ``argmax_near_opaque`` (within
+    1 cm of the table or tray, not of glass) and, looser, ``argmax_nearer_opaque_than_glass``.
+    """
+    c = lf0.camera.centre
+    mask = gt0.glass_mask[c, c]
+    rng = np.random.default_rng(seed)
+    refs = {
+        "ground_truth_first_surface": gt0.depth[c, c].astype(np.float64),
+        "ground_truth_background": gt0.depth_opaque[c, c].astype(np.float64),
+        "random_depth": rng.uniform(GLASS_DEPTH_RANGE[0], GLASS_DEPTH_RANGE[1], mask.shape),
+    }
+    meshes, boxes = gt0.world_meshes(), opaque_boxes(spec)
+    out = {}
+    for name, est in {**estimates, **refs}.items():
+        r = argmax_landing(est, lf0.camera, lf0.T_world_cam, mask, meshes, opaque_boxes=boxes).as_dict()
+        out[name] = {k: round(v, 4) if isinstance(v, float) else v for k, v in r.items()}
+    sep = (gt0.depth_opaque[c, c] - gt0.depth[c, c]).astype(np.float64)[mask]
+    sep = sep[np.isfinite(sep)]
+    out["first_surface_to_background_m_quantiles_10_50_90"] = (
+        [round(float(q), 4) for q in np.quantile(sep, [0.1, 0.5, 0.9])] if len(sep) else []
+    )
+    return out
 
 
 def _glass_ray_voxels(grid, lf, gt, hyp) -> np.ndarray:
@@ -215,7 +250,7 @@ def _glass_scores(res, labels, lf0, gt0, glass_rays) -> dict:
     c = lf0.camera.centre
     seen = res.seen > 0
     pos, neg = labels.positive & seen, labels.negative & seen
-    est = ray_argmax_depth(res.volume, res.grid, lf0.camera, lf0.T_world_cam, 0.25, 0.75)
+    est = ray_argmax_depth(res.volume, res.grid, lf0.camera, lf0.T_world_cam, *GLASS_DEPTH_RANGE)
     gt_depth = gt0.depth[c, c].astype(np.float64)
     err = depth_errors(est, gt_depth, gt0.glass_mask[c, c])
     opaque = gt0.depth_opaque[c, c].astype(np.float64)
@@ -317,6 +352,12 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     lf_wide, _ = render_lightfield(spec, cam, look_at(WIDE_EYE, TARGET), spp=spp, seed=2, capture_id="glass_wide")
     wide = _glass_scores(build_dlv([lfs[0], lf_wide], grid, cfg), labels, lfs[0], gts[0], glass_rays)
     progress(f"wide spread: {brief(wide)}")
+    landing = _landing_table(
+        {"dlv_two_viewpoints": ours["est"], "dlv_one_viewpoint": single["est"],
+         "dlv_two_viewpoints_wide_spread": wide["est"], "crude_plane_sweep_one_viewpoint": crude["est"]},
+        lfs[0], gts[0], spec,
+    )  # fmt: skip
+    progress(f"argmax landing: {landing}")
 
     c = cam.centre
     params = {
@@ -342,6 +383,7 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
         f"glass_{ALT_NORM}_one_viewpoint": brief(alt1),
         "glass_two_viewpoints_by_shift_tolerance": by_tol,
         "glass_two_viewpoints_wide_spread": {"second_eye": WIDE_EYE, **brief(wide)},
+        "glass_argmax_landing": landing,
     }
     # Pictures: centre view, depth, and DLV slices before/after suppression (as the paper's figure 5).
     cv2.imwrite(
