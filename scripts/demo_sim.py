@@ -45,6 +45,8 @@ from glassloc_msgs.action import Pick
 from glassloc_msgs.msg import DepthLikelihoodVolume, GraspArray, LightField
 from glassloc_msgs.srv import BuildVolume, Capture, DetectGrasps, MoveToViewpoint
 from glassloc_ros.dlv.pictures import projections, to_u8
+from glassloc_ros.grasp.classifier import GraspClassifier
+from glassloc_ros.grasp.models import default_model_path
 from glassloc_ros.grasp.pictures import grasps_on_volume, write_png
 from glassloc_ros.grasp.volume import LikelihoodVolume
 from glassloc_ros.nodes.conversions import lightfield_from_msg, pose_to_matrix, volume_from_msg
@@ -124,14 +126,15 @@ def start_graph(graph: GraphHarness, args: argparse.Namespace, ws_min: list[floa
     graph.start(
         "glassloc_ros", "dlv_builder", params_files=[ROOT / "config/dlv_builder.yaml"],
         params={"workspace_min": ws_min, "workspace_max": ws_max, "voxel_size_m": args.voxel,
-                "num_depths": args.depths, "normalisation": "ray_distribution",
+                "num_depths": args.depths, "normalisation": args.normalisation,
                 "slice_heights_m": [0.02, 0.06, 0.10]},
     )  # fmt: skip
     graph.start(
         "glassloc_ros", "grasp_detector", params_files=[ROOT / "config/grasp_detector.yaml"],
         params={"particles": args.particles, "iterations": args.iterations, "min_score": 0.0, "max_grasps": 5,
                 "workspace_min": [ws_min[0], ws_min[1], 0.0], "workspace_max": ws_max, "table_height_m": 0.0,
-                "approach_origin_xy": [float(x), float(y)], "max_approach_azimuth_rad": APPROACH_AZIMUTH_RAD},
+                "approach_origin_xy": [float(x), float(y)], "max_approach_azimuth_rad": APPROACH_AZIMUTH_RAD,
+                "dlv_normalisation": args.normalisation},
     )  # fmt: skip
     graph.start(
         "glassloc_ros", "arm_executor", params_files=[ROOT / "config/arm_executor.yaml"],
@@ -359,6 +362,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--spp", type=int, default=4, help="Mitsuba samples per pixel")
     p.add_argument("--voxel", type=float, default=0.004, help="DLV voxel edge (m)")
     p.add_argument("--depths", type=int, default=32, help="DLV depth hypotheses per viewpoint")
+    p.add_argument(
+        "--normalisation",
+        choices=["eq3", "ray_distribution"],
+        default=None,
+        help="DLV normalisation f(s); default: the one the shipped grasp model was trained on",
+    )
     p.add_argument("--particles", type=int, default=50, help="grasp search particles")
     p.add_argument("--iterations", type=int, default=20, help="grasp search iterations")
     p.add_argument("--attempts", type=int, default=3, help="ranked grasps to try while planning rejects them (goal)")
@@ -366,6 +375,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     args = p.parse_args(argv)
     args.out = args.out.resolve()
     args.scene = args.scene.resolve()
+    if args.normalisation is None:  # the classifier only understands volumes like the ones it was trained on
+        args.normalisation = GraspClassifier.load(default_model_path()).dlv_normalisation
     return args
 
 
