@@ -194,6 +194,31 @@ def test_ducc0_inverse_transform_matches_scipy():
 
 
 @needs_numba
+def test_omega_histograms_match_the_per_view_search():
+    """The one-pass numba histograms give every view the same node count and bound as nodes_for_tolerance."""
+    rng = np.random.default_rng(1234)
+    Hp, Wp = 20, 18  # even width: the last rfft column stands for one frequency
+    X = (rng.standard_normal((5, 3, Hp, Wp // 2 + 1)) + 1j * rng.standard_normal((5, 3, Hp, Wp // 2 + 1))).astype(
+        np.complex64
+    )
+    half = np.array([[1.1, 0.8], [0.0, 0.0], [-0.3, 0.05], [2.5, -1.0], [0.0, 0.4]])
+    hist, xmax = kernels.omega_histograms(
+        X, half, (Hp, Wp), chebyshev.HISTOGRAM_BINS, chebyshev.rfft_multiplicity(Hp, Wp)
+    )
+    for a in range(len(half)):
+        ref_hist, ref_xmax = chebyshev.omega_histogram(np.abs(X[a]), tuple(half[a]), full_size=(Hp, Wp))
+        assert xmax[a] == ref_xmax
+        np.testing.assert_allclose(hist[a], ref_hist, rtol=1e-6, atol=1e-12)
+        for tol in (1e-2, 1e-4):
+            want = chebyshev.nodes_for_tolerance(np.abs(X[a]), tuple(half[a]), tol, full_size=(Hp, Wp), max_nodes=30)
+            got = chebyshev.nodes_from_histogram(hist[a], float(xmax[a]), tol, max_nodes=30)
+            assert got[0] == want[0] and got[1] == pytest.approx(want[1], rel=1e-6, abs=0.0)
+    assert chebyshev.nodes_from_histogram(hist[1], float(xmax[1]), 1e-4, max_nodes=30) == (1, 0.0)  # does not move
+    with pytest.raises(ValueError, match="complex64"):
+        kernels.omega_histograms(X.astype(np.complex128), half, (Hp, Wp), 64, chebyshev.rfft_multiplicity(Hp, Wp))
+
+
+@needs_numba
 def test_phase_products_match_numpy():
     rng = np.random.default_rng(1234)
     X = (rng.standard_normal((4, 3, 10, 6)) + 1j * rng.standard_normal((4, 3, 10, 6))).astype(np.complex64)

@@ -97,15 +97,75 @@ def interpolation_error_bound(
     ky = np.fft.fftfreq(Hp)[:, None]
     kx = np.fft.rfftfreq(Wp)[None, :]
     omega = 2.0 * np.pi * (kx * half_range_px[0] + ky * half_range_px[1])
-    mult = np.full(kx.shape, 2.0)  # rfft columns 1.. stand for two conjugate frequencies
+    e = tail_bound(omega, n) * rfft_multiplicity(Hp, Wp)
+    mag = np.asarray(magnitude, dtype=np.float64).reshape(-1, Hp, kx.size)
+    with np.errstate(invalid="ignore"):
+        per = np.where(mag > 0, mag * e, 0.0).sum(axis=(-2, -1))
+    return float(per.max())
+
+
+HISTOGRAM_BINS = 1024  # bins of |omega| / 2 for the bound (see :func:`omega_histogram`)
+
+
+def rfft_multiplicity(Hp: int, Wp: int) -> np.ndarray:
+    """(Hp, Wp // 2 + 1) count of the frequencies each rfft coefficient stands for, over the 1/N of the inverse."""
+    Wc = Wp // 2 + 1
+    mult = np.full((1, Wc), 2.0)  # rfft columns 1.. stand for two conjugate frequencies
     mult[0, 0] = 1.0
     if Wp % 2 == 0:
         mult[0, -1] = 1.0
-    e = tail_bound(omega, n) * mult
-    mag = np.asarray(magnitude, dtype=np.float64).reshape(-1, Hp, kx.size)
-    with np.errstate(invalid="ignore"):
-        per = np.where(mag > 0, mag * e, 0.0).sum(axis=(-2, -1)) / (Hp * Wp)
-    return float(per.max())
+    return np.broadcast_to(mult, (Hp, Wc)) / (Hp * Wp)
+
+
+def omega_histogram(
+    magnitude: np.ndarray, half_range_px: tuple[float, float], *, full_size: tuple[int, int], bins: int = HISTOGRAM_BINS
+) -> tuple[np.ndarray, float]:
+    """Spectrum magnitude summed into bins of ``|omega| / 2`` (per channel) and the largest ``|omega| / 2``.
+
+    E_n grows with |omega|: summing |X| into bins of |omega| / 2 and taking each bin's upper edge keeps the bound
+    an upper bound (about 2 % above the per-frequency sum for n ~ 20) and makes each evaluation cheap. Returns
+    ``(hist (channels, bins), xmax)``; ``magnitude`` is (..., Hp, Wp // 2 + 1) as in :func:`nodes_for_tolerance`.
+    """
+    Hp, Wp = full_size
+    ky = np.fft.fftfreq(Hp)[:, None]
+    kx = np.fft.rfftfreq(Wp)[None, :]
+    x = np.abs(np.pi * (kx * half_range_px[0] + ky * half_range_px[1])).reshape(-1)  # |omega| / 2
+    mult = rfft_multiplicity(Hp, Wp).reshape(1, -1)
+    mag = np.asarray(magnitude, dtype=np.float64).reshape(-1, Hp * kx.size) * mult
+    xmax = float(x.max())
+    if xmax == 0.0:
+        return np.zeros((mag.shape[0], bins)), 0.0
+    which = np.minimum((x / xmax * bins).astype(np.int64), bins - 1)
+    return np.stack([np.bincount(which, weights=m, minlength=bins) for m in mag]), xmax
+
+
+def nodes_from_histogram(hist: np.ndarray, xmax: float, tolerance: float, *, max_nodes: int) -> tuple[int, float]:
+    """:func:`nodes_for_tolerance` from a view's :func:`omega_histogram` (``xmax`` 0: a view that does not move)."""
+    if not (math.isfinite(tolerance) and tolerance > 0):
+        raise ValueError(f"shift tolerance must be finite and > 0, got {tolerance}")
+    if xmax == 0.0:
+        return 1, 0.0
+    bins = hist.shape[-1]
+    edge = xmax * np.arange(1, bins + 1) / bins
+    logx = np.log(edge)
+
+    def bound_at(n: int) -> float:
+        if xmax >= n + 1:
+            return math.inf
+        lead = np.exp(n * logx - gammaln(n + 1))  # (|omega|/2)^n / n! at the bin edges
+        return float((hist @ (4.0 * lead / (1.0 - edge / (n + 1)))).max())
+
+    lo = max(2, math.floor(xmax))  # below this the bound is infinite
+    if lo > max_nodes or bound_at(max_nodes) > tolerance:
+        return max_nodes + 1, bound_at(max_nodes)
+    hi = max_nodes  # invariant: bound_at(hi) <= tolerance
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if bound_at(mid) <= tolerance:
+            hi = mid
+        else:
+            lo = mid + 1
+    return hi, bound_at(hi)
 
 
 def nodes_for_tolerance(
@@ -127,39 +187,5 @@ def nodes_for_tolerance(
         raise ValueError(f"shift tolerance must be finite and > 0, got {tolerance}")
     if half_range_px[0] == 0.0 and half_range_px[1] == 0.0:
         return 1, 0.0
-    Hp, Wp = full_size
-    ky = np.fft.fftfreq(Hp)[:, None]
-    kx = np.fft.rfftfreq(Wp)[None, :]
-    x = np.abs(np.pi * (kx * half_range_px[0] + ky * half_range_px[1])).reshape(-1)  # |omega| / 2
-    mult = np.full(kx.shape, 2.0)  # rfft columns 1.. stand for two conjugate frequencies
-    mult[0, 0] = 1.0
-    if Wp % 2 == 0:
-        mult[0, -1] = 1.0
-    mult = np.broadcast_to(mult, (Hp, kx.size)).reshape(1, -1) / (Hp * Wp)
-    mag = np.asarray(magnitude, dtype=np.float64).reshape(-1, Hp * kx.size) * mult
-    # E_n grows with |omega|: summing |X| into bins of |omega| / 2 and taking each bin's upper edge keeps the bound
-    # an upper bound (about 2 % above the per-frequency sum for n ~ 20) and makes each evaluation cheap.
-    xmax = float(x.max())
-    bins = 1024
-    which = np.minimum((x / xmax * bins).astype(np.int64), bins - 1)
-    hist = np.stack([np.bincount(which, weights=m, minlength=bins) for m in mag])  # (channels, bins)
-    edge = xmax * np.arange(1, bins + 1) / bins
-    logx = np.log(edge)
-
-    def bound_at(n: int) -> float:
-        if xmax >= n + 1:
-            return math.inf
-        lead = np.exp(n * logx - gammaln(n + 1))  # (|omega|/2)^n / n! at the bin edges
-        return float((hist @ (4.0 * lead / (1.0 - edge / (n + 1)))).max())
-
-    lo = max(2, math.floor(xmax))  # below this the bound is infinite
-    if lo > max_nodes or bound_at(max_nodes) > tolerance:
-        return max_nodes + 1, bound_at(max_nodes)
-    hi = max_nodes  # invariant: bound_at(hi) <= tolerance
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if bound_at(mid) <= tolerance:
-            hi = mid
-        else:
-            lo = mid + 1
-    return hi, bound_at(hi)
+    hist, xmax = omega_histogram(magnitude, half_range_px, full_size=full_size)
+    return nodes_from_histogram(hist, xmax, tolerance, max_nodes=max_nodes)

@@ -349,18 +349,26 @@ def _chebyshev_volume(
     scale = 1e-9 * (1.0 + np.abs(dx_step).max() + np.abs(dy_step).max())
     if np.abs(basis @ fx_ - dx_step).max() > scale or np.abs(basis @ fy_ - dy_step).max() > scale:
         raise ValueError("chebyshev shifts need Dx, Dy affine in one parameter; use shift_method='exact'")
-    mag = np.abs(X.numpy()) if X.device.type == "cpu" else X.abs().cpu().numpy()  # (A, 3, Hp, Wr)
     counts, node_tau, bounds = np.zeros(A, dtype=np.int64), [], np.zeros(A)
+    half_ranges = np.stack([dt * fx_[1], ds * fy_[1]], axis=1)  # (A, 2) pixels
+    if ctx.use_numba:  # every view's |omega| histogram in one parallel pass (no |X| array)
+        hists, xmaxes = kernels.omega_histograms(
+            X.numpy(), half_ranges, size, chebyshev.HISTOGRAM_BINS, chebyshev.rfft_multiplicity(*size)
+        )
+    else:
+        mag = np.abs(X.numpy()) if X.device.type == "cpu" else X.abs().cpu().numpy()  # (A, 3, Hp, Wr)
+        hists, xmaxes = zip(
+            *(chebyshev.omega_histogram(mag[a], tuple(half_ranges[a]), full_size=size) for a in range(A)), strict=True
+        )
+        del mag
     for a in range(A):
-        r = (float(dt[a] * fx_[1]), float(ds[a] * fy_[1]))
-        n, bounds[a] = chebyshev.nodes_for_tolerance(mag[a], r, tolerance, full_size=size, max_nodes=K - 1)
+        n, bounds[a] = chebyshev.nodes_from_histogram(hists[a], float(xmaxes[a]), tolerance, max_nodes=K - 1)
         if n >= K:  # no saving: shift exactly at the hypotheses themselves (one-hot weights)
             n, bounds[a] = K, 0.0
             node_tau.append(tau.copy())
         else:
             node_tau.append(chebyshev.lobatto_nodes(n))
         counts[a] = n
-    del mag
     nmax = int(counts.max())
     weights = np.zeros((A, K, nmax), dtype=np.float32)
     for a in range(A):

@@ -511,3 +511,55 @@ def near_mask(
         np.ascontiguousarray(idx, dtype=np.float64), M, m0, np.asarray(camera, dtype=np.float64), W, H, mask, out
     )
     return out
+
+
+if numba is not None:
+
+    @njit(parallel=True, cache=True, boundscheck=False)
+    def _omega_histograms(X, rx, ry, ky, kx, bins, scale, hist, xmax):  # pragma: no cover
+        # Per view: |omega| / 2 of every coefficient, its bin (once for all channels), then |X| * scale per bin.
+        A, C, Hp, Wc = X.shape
+        for a in prange(A):
+            v = np.empty((Hp, Wc))
+            m = 0.0
+            for i in range(Hp):
+                for j in range(Wc):
+                    t = abs(np.pi * (kx[j] * rx[a] + ky[i] * ry[a]))
+                    v[i, j] = t
+                    if t > m:
+                        m = t
+            xmax[a] = m
+            if m == 0.0:
+                continue
+            which = np.empty((Hp, Wc), dtype=np.int64)
+            for i in range(Hp):
+                for j in range(Wc):
+                    which[i, j] = min(int(v[i, j] / m * bins), bins - 1)
+            for c in range(C):
+                h = hist[a, c]
+                for i in range(Hp):
+                    for j in range(Wc):
+                        z = X[a, c, i, j]
+                        h[which[i, j]] += np.sqrt(np.float64(z.real) ** 2 + np.float64(z.imag) ** 2) * scale[i, j]
+
+
+def omega_histograms(
+    X: np.ndarray, half_ranges: np.ndarray, full_size: tuple[int, int], bins: int, scale: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Every view's :func:`glassloc_ros.dlv.chebyshev.omega_histogram` in one parallel pass over the spectra.
+
+    ``X``: (A, C, Hp, Wp // 2 + 1) complex64 spectra; ``half_ranges``: (A, 2) half-range shifts (pixels);
+    ``scale``: the (Hp, Wp // 2 + 1) rfft multiplicity over N. Returns ``(hist (A, C, bins), xmax (A,))``. The
+    per-view numpy version computes |X| and a bincount per view and channel (45 ms for 48 views at 336^2 here).
+    """
+    Hp, Wp = full_size
+    X = np.ascontiguousarray(X)
+    hr = np.asarray(half_ranges, dtype=np.float64).reshape(-1, 2)
+    if X.ndim != 4 or X.shape[0] != len(hr) or X.shape[2:] != (Hp, Wp // 2 + 1) or X.dtype != np.complex64:
+        raise ValueError(f"X must be (A, C, {Hp}, {Wp // 2 + 1}) complex64 for {len(hr)} views, got {X.shape}")
+    hist = np.zeros((X.shape[0], X.shape[1], bins))
+    xmax = np.zeros(X.shape[0])
+    ky = np.fft.fftfreq(Hp)
+    kx = np.fft.rfftfreq(Wp)
+    _omega_histograms(X, hr[:, 0].copy(), hr[:, 1].copy(), ky, kx, bins, np.ascontiguousarray(scale), hist, xmax)
+    return hist, xmax
