@@ -227,6 +227,13 @@ def _landing_table(estimates: dict, lf0, gt0, spec, seed: int = 0) -> dict:
     for name, est in {**estimates, **refs}.items():
         r = argmax_landing(est, lf0.camera, lf0.T_world_cam, mask, meshes, opaque_boxes=boxes).as_dict()
         out[name] = {k: round(v, 4) if isinstance(v, float) else v for k, v in r.items()}
+    if "dlv_two_viewpoints" in estimates:  # the same readout on the opaque pixels: what 1 cm means at this resolution
+        opaque_px = ~mask & np.isfinite(gt0.depth[c, c])
+        r = argmax_landing(estimates["dlv_two_viewpoints"], lf0.camera, lf0.T_world_cam, opaque_px, meshes,
+                           opaque_boxes=boxes).as_dict()  # fmt: skip
+        out["dlv_two_viewpoints_on_opaque_pixels"] = {
+            k: round(v, 4) if isinstance(v, float) else v for k, v in r.items()
+        }
     sep = (gt0.depth_opaque[c, c] - gt0.depth[c, c]).astype(np.float64)[mask]
     sep = sep[np.isfinite(sep)]
     out["first_surface_to_background_m_quantiles_10_50_90"] = (
