@@ -27,6 +27,9 @@ grasp_detector:
     # gripper points away from the robot (near-vertical approaches pass). Off unless both are set: [] / <= 0.
     approach_origin_xy: []
     max_approach_azimuth_rad: 0.0
+    # With a table: the gripper must also clear it this far back along the approach, where the executor's
+    # straight approach starts (arm executor pre-grasp, 0.10 m); 0.0 = only the grasp pose is checked.
+    approach_clearance_m: 0.10
     dlv_normalisation: eq3         # must equal dlv_builder's normalisation; warns when the model's differs ("" = off)
     seed: 1234
     max_grasps: 10

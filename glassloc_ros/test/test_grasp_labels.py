@@ -90,6 +90,37 @@ def test_approach_elevation_bound():
         assert len(S) == 100 and np.all(np.abs(S[:, 2, 0]) <= np.sin(bound) + 1e-9)
 
 
+def test_approach_clearance_keeps_the_pregrasp_above_the_table():
+    """A grasp approached from below clears the table itself but not 10 cm back along its approach."""
+    g = GripperGeometry()
+    s45 = np.sqrt(0.5)
+    T = np.concatenate(
+        [
+            side_grasp([0, 0, 0.12], [s45, 0, s45], [0, 1, 0]),  # approach rising 45 deg: from below the table
+            side_grasp([0, 0, 0.12], [0, 0, -1], [0, 1, 0]),  # top-down: the pre-grasp is higher still
+            side_grasp([0, 0, 0.05], [1, 0, 0], [0, 1, 0]),  # horizontal: the pre-grasp is as high
+            side_grasp([0, 0, 0.12], [s45, 0, -s45], [0, 1, 0]),  # descending 45 deg
+        ]
+    )
+    box = ((-0.3, -0.3, 0.0), (0.3, 0.3, 0.3))
+    np.testing.assert_array_equal(Workspace(*box, table_height_m=0.0).valid(T, g), [True, True, True, True])
+    ws = Workspace(*box, table_height_m=0.0, approach_clearance_m=0.10)
+    np.testing.assert_array_equal(ws.valid(T, g), [False, True, True, True])
+    # The same pose moved back by hand collides, so the check is the table test of that pose.
+    back = T[:1].copy()
+    back[:, :3, 3] -= 0.10 * back[:, :3, 0]
+    assert table_collision(back, g, table_height_m=0.0, margin_m=ws.table_margin_m).all()
+    # Without a table there is nothing to clear; samplers draw only clear grasps.
+    assert Workspace(*box, approach_clearance_m=0.10).valid(T, g).all()
+    rng = np.random.default_rng(1234)
+    S = sample_uniform(200, ws, rng=rng)
+    S_back = S.copy()
+    S_back[:, :3, 3] -= 0.10 * S[:, :3, 0]
+    assert len(S) == 200 and not table_collision(S_back, g, table_height_m=0.0, margin_m=0.005 - 1e-9).any()
+    with pytest.raises(GraspInputError, match="approach_clearance_m"):
+        Workspace(*box, approach_clearance_m=-0.1)
+
+
 def test_gripper_defaults_match_the_arm_description():
     description = pytest.importorskip("glassloc_ros.arm.description")
     g = GripperGeometry()

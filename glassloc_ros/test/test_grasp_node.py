@@ -34,6 +34,8 @@ BAD = [
     ("approach_origin_xy", "base_link", "two numbers"),
     ("max_approach_azimuth_rad", 4.0, "pi"),
     ("max_approach_azimuth_rad", math.nan, "pi"),
+    ("approach_clearance_m", -0.1, ">= 0"),
+    ("approach_clearance_m", math.inf, ">= 0"),
 ]
 
 
@@ -214,6 +216,7 @@ def test_approach_azimuth_from_the_params_files(tmp_path):
             try:
                 cfg = node._detector_config()
                 assert (cfg.approach_origin_xy, cfg.max_approach_azimuth_rad) == expect
+                assert cfg.approach_clearance_m == pytest.approx(0.10)  # the executor's pre-grasp distance
             finally:
                 node.destroy_node()
         finally:

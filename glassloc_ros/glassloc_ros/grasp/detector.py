@@ -25,7 +25,9 @@ class DetectorConfig:
     """Everything but the model. ``workspace_min/max`` None = the volume's bounds; ``table_height_m`` None = no
     table check; ``max_approach_elevation_rad`` None = any approach direction; ``approach_origin_xy`` (world xy of
     the robot base, metres) with ``max_approach_azimuth_rad``: only grasps pointing away from the robot (both None
-    = off; see ``Workspace``). ``sampler``: uniform (paper), seeded (GPG-like) or mixed (half each)."""
+    = off; see ``Workspace``); ``approach_clearance_m`` (0 = off): the gripper must also clear the table that far
+    back along the approach (the executor's pre-grasp). ``sampler``: uniform (paper), seeded (GPG-like) or mixed
+    (half each)."""
 
     search: SearchConfig = field(default_factory=SearchConfig)
     gripper: GripperGeometry = field(default_factory=GripperGeometry)
@@ -35,6 +37,7 @@ class DetectorConfig:
     max_approach_elevation_rad: float | None = None
     approach_origin_xy: tuple[float, float] | None = None
     max_approach_azimuth_rad: float | None = None
+    approach_clearance_m: float = 0.0
     sampler: str = "mixed"
     seed: int = 1234
     chunk: int = 16
@@ -51,6 +54,7 @@ class DetectorConfig:
             max_approach_elevation_rad=self.max_approach_elevation_rad,
             approach_origin_xy=self.approach_origin_xy,
             max_approach_azimuth_rad=self.max_approach_azimuth_rad,
+            approach_clearance_m=self.approach_clearance_m,
         )
 
     def workspace(self, volume: LikelihoodVolume) -> Workspace:
@@ -59,6 +63,7 @@ class DetectorConfig:
             "max_approach_elevation_rad": self.max_approach_elevation_rad,
             "approach_origin_xy": self.approach_origin_xy,
             "max_approach_azimuth_rad": self.max_approach_azimuth_rad,
+            "approach_clearance_m": self.approach_clearance_m,
         }
         if self.workspace_min is None:
             return Workspace.around(volume, table_height_m=self.table_height_m, **approach)

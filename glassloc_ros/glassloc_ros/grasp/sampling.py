@@ -37,6 +37,12 @@ class Workspace:
     object points back at the robot and puts its pregrasp beyond the object, out of the arm's reach. Approaches
     within ``vertical_tolerance_rad`` of vertical have no meaningful heading and pass, as does a grasp centred
     on the origin itself.
+
+    ``approach_clearance_m`` (0 = off; needs the table) also keeps the gripper clear of the table when it is moved
+    back by that distance along the approach axis: the executor comes in straight from a pre-grasp pose
+    (``GraspPlanConfig.pregrasp_distance_m``, 0.10 m), so a grasp approached from below the table plane, whose
+    grasp pose alone clears the table, can never be reached. The swept boxes are convex in the offset, so the two
+    ends decide.
     """
 
     box_min: tuple[float, float, float]
@@ -47,6 +53,7 @@ class Workspace:
     approach_origin_xy: tuple[float, float] | None = None
     max_approach_azimuth_rad: float | None = None
     vertical_tolerance_rad: float = 0.1
+    approach_clearance_m: float = 0.0
 
     def __post_init__(self) -> None:
         lo = np.asarray(self.box_min, dtype=np.float64)
@@ -73,6 +80,9 @@ class Workspace:
             if not (a is not None and 0.0 < a <= np.pi):
                 raise GraspInputError(f"max_approach_azimuth_rad must be in (0, pi] (or None), got {a}")
             object.__setattr__(self, "approach_origin_xy", (float(o[0]), float(o[1])))
+        c = self.approach_clearance_m
+        if not (np.isfinite(c) and c >= 0.0):
+            raise GraspInputError(f"approach_clearance_m must be finite and >= 0, got {c}")
         v = self.vertical_tolerance_rad
         if not (0.0 <= v <= np.pi / 2):
             raise GraspInputError(f"vertical_tolerance_rad must be in [0, pi/2], got {v}")
@@ -88,6 +98,7 @@ class Workspace:
         max_approach_elevation_rad: float | None = None,
         approach_origin_xy: tuple[float, float] | None = None,
         max_approach_azimuth_rad: float | None = None,
+        approach_clearance_m: float = 0.0,
     ) -> Workspace:
         """The volume's own bounding box."""
         lo, hi = volume.bounds_world()
@@ -98,6 +109,7 @@ class Workspace:
             max_approach_elevation_rad=max_approach_elevation_rad,
             approach_origin_xy=approach_origin_xy,
             max_approach_azimuth_rad=max_approach_azimuth_rad,
+            approach_clearance_m=approach_clearance_m,
         )
 
     def contains(self, p: np.ndarray) -> np.ndarray:
@@ -120,8 +132,8 @@ class Workspace:
         return free | (cos_angle >= np.cos(self.max_approach_azimuth_rad) - 1e-12)
 
     def valid(self, T_world_grasp: np.ndarray, gripper: GripperGeometry) -> np.ndarray:
-        """(N, 4, 4) poses -> (N,) bool: centre in the box, gripper clear of the table, approach within the
-        elevation and azimuth bounds."""
+        """(N, 4, 4) poses -> (N,) bool: centre in the box, gripper clear of the table (also at the approach
+        clearance behind the grasp), approach within the elevation and azimuth bounds."""
         ok = self.contains(T_world_grasp[:, :3, 3])
         if self.max_approach_elevation_rad is not None:
             ok &= np.abs(T_world_grasp[:, 2, 0]) <= np.sin(self.max_approach_elevation_rad) + 1e-12
@@ -131,6 +143,12 @@ class Workspace:
             ok &= ~table_collision(
                 T_world_grasp, gripper, table_height_m=self.table_height_m, margin_m=self.table_margin_m
             )
+            if self.approach_clearance_m > 0.0:
+                T_back = np.array(T_world_grasp, dtype=np.float64, copy=True)
+                T_back[:, :3, 3] -= self.approach_clearance_m * T_back[:, :3, 0]
+                ok &= ~table_collision(
+                    T_back, gripper, table_height_m=self.table_height_m, margin_m=self.table_margin_m
+                )
         return ok
 
 
