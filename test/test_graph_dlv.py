@@ -56,6 +56,7 @@ def test_build_volume_from_request_and_buffer(graph):
     np.testing.assert_allclose(T_world_grid, grid.T_world_grid, atol=1e-12)
     assert voxel == VOXEL and list(response.volume.capture_ids) == ["cap0", "cap1"]
     assert response.volume.reflection_suppressed and response.build_seconds > 0
+    assert response.volume.normalisation == "eq3"  # the node's default, stated in the message for the detector
 
     # Buffered path: publish both light fields on the topic, then build with an empty request.
     pub = graph.node.create_publisher(LightFieldMsg, "/light_field", LIGHT_FIELD_QOS)

@@ -18,3 +18,7 @@ string[] capture_ids
 # Whether reflection suppression (GlassLoc eqs. 4-6) was applied, and its variance threshold tau.
 bool reflection_suppressed
 float64 tau
+# The normalisation f(s) of eq. 3 each viewpoint's cost was mapped with (dlv_builder parameter `normalisation`:
+# "eq3" as printed, or "ray_distribution"); a grasp classifier only understands volumes like those it was trained
+# on. "" = not stated (a producer that predates this field).
+string normalisation

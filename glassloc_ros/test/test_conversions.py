@@ -64,3 +64,6 @@ def test_pose_and_volume_roundtrip():
     np.testing.assert_array_equal(back, vol)
     assert back[1, 2, 3] == msg.data[(1 * 5 + 2) * 6 + 3]
     assert voxel == 0.002 and list(msg.capture_ids) == ["a", "b"]
+    assert msg.normalisation == ""  # not stated unless the producer says so
+    stated = volume_to_msg(vol, T_world_grid=T, voxel_size_m=0.002, frame_id="world", normalisation="eq3")
+    assert stated.normalisation == "eq3"

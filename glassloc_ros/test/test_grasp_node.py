@@ -115,6 +115,39 @@ def test_dlv_normalisation_mismatch_is_warned(ros_context, tmp_path):
             node.destroy_node()
 
 
+def test_volume_built_with_another_normalisation_is_refused(ros_context, tmp_path):
+    """The volume's own normalisation field is checked against the model's; the node keeps serving."""
+    from glassloc_ros.nodes.conversions import volume_to_msg
+
+    model = GraspClassifier(TINY).save(tmp_path / "eq3")  # trained on eq. 3 volumes (the default)
+    node = GraspDetectorNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter("model_path", value=str(model)),
+            Parameter("particles", value=4),
+            Parameter("iterations", value=1),
+            Parameter("min_score", value=0.0),
+        ],
+    )
+    try:
+        data = np.random.default_rng(1234).random((20, 20, 20), dtype=np.float32)
+
+        def detect(normalisation: str) -> DetectGrasps.Response:
+            vol = volume_to_msg(data, T_world_grid=np.eye(4), voxel_size_m=0.005, frame_id="world",
+                                normalisation=normalisation)  # fmt: skip
+            return node._on_detect(DetectGrasps.Request(volume=vol), DetectGrasps.Response())
+
+        refused = detect("ray_distribution")
+        assert not refused.success
+        assert "'ray_distribution'" in refused.message and "'eq3'" in refused.message, refused.message
+        for stated in ("eq3", ""):  # the model's own, or not stated (older producers): searched
+            answer = detect(stated)
+            assert "normalisation" not in answer.message, answer.message
+            assert len(answer.grasps.grasps) > 0, answer.message
+    finally:
+        node.destroy_node()
+
+
 def test_shipped_default_model_loads_when_present(ros_context):
     from glassloc_ros.grasp.models import default_model_path
 

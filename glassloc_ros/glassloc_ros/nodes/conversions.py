@@ -177,8 +177,10 @@ def volume_to_msg(
     capture_ids: list[str] | None = None,
     reflection_suppressed: bool = False,
     tau: float = 0.0,
+    normalisation: str = "",
 ) -> DepthLikelihoodVolume:
-    """(X, Y, Z) float32 likelihood grid -> DepthLikelihoodVolume (C order over x, y, z)."""
+    """(X, Y, Z) float32 likelihood grid -> DepthLikelihoodVolume (C order over x, y, z); ``normalisation`` is
+    the DLV's f(s) (``DLVConfig.normalisation``; "" = not stated)."""
     vol = np.asarray(likelihood, dtype=np.float32)
     if vol.ndim != 3:
         raise ValueError(f"likelihood must be a 3-D (X, Y, Z) array, got shape {vol.shape}")
@@ -192,6 +194,7 @@ def volume_to_msg(
         capture_ids=list(capture_ids or []),
         reflection_suppressed=reflection_suppressed,
         tau=float(tau),
+        normalisation=str(normalisation),
     )
     msg.data = array.array("f", np.ascontiguousarray(vol).tobytes())
     return msg

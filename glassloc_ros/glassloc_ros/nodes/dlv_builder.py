@@ -231,6 +231,7 @@ class DLVBuilder(Node):
             capture_ids=result.capture_ids,
             reflection_suppressed=result.reflection_suppressed,
             tau=result.tau,
+            normalisation=config.normalisation,
         )
         self._volume_pub.publish(msg)
         header = Header(stamp=ns_to_stamp(stamp), frame_id=grid.frame_id)

@@ -9,9 +9,10 @@ invalid volume, when no model is loaded, or when no grasp scores above ``min_sco
 
 ``model_path`` "" = the classifier shipped with the package (``glassloc_ros/grasp/models/``) if there is one,
 "none" = no model. ``cuboid_size_m`` / ``cuboid_points`` / ``image_size`` all 0 = the model's own feature
-parameters; explicit values must match the model's (checked at load). ``dlv_normalisation`` says how the DLVs
-arriving here are built (set it to the dlv_builder's ``normalisation``; the volume message does not carry it);
-when it differs from the normalisation the model was trained on, a warning is logged at load and with every
+parameters; explicit values must match the model's (checked at load). A volume whose ``normalisation`` field
+differs from the normalisation the model was trained on is refused (success=false, the node keeps serving).
+``dlv_normalisation`` says how DLVs arriving here are built when they do not say so themselves (older
+producers, ``normalisation`` ""); when it differs from the model's, a warning is logged at load and with every
 search ("" = not checked). ``approach_origin_xy`` (world x, y of the robot base; [] = off) with
 ``max_approach_azimuth_rad`` (<= 0 = off) keeps only grasps whose approach heads away from the robot (see
 ``glassloc_ros.grasp.Workspace``); when only one of the two is set the constraint is off and every search warns.
@@ -249,8 +250,17 @@ class GraspDetectorNode(Node):
             return self._fail(response, f"invalid volume or parameters: {err}")
         if float(volume.data.max()) <= 0.0:
             return self._fail(response, "the volume is empty (all likelihoods are 0)")
+        if msg.normalisation and msg.normalisation != self._classifier.dlv_normalisation:
+            return self._fail(
+                response,
+                f"the volume was built with normalisation '{msg.normalisation}' but the grasp model was trained on "
+                f"'{self._classifier.dlv_normalisation}' volumes, so its scores would not mean anything: build the DLV "
+                "with the model's normalisation (dlv_builder parameter 'normalisation') or load a model trained on "
+                "these",
+            )
         self.get_logger().info(f"searching grasps in a {volume.shape} volume")
-        for warning in (self._normalisation_warning(), self._approach_azimuth()[2]):
+        stated = self._normalisation_warning() if not msg.normalisation else ""  # the volume's own field wins
+        for warning in (stated, self._approach_azimuth()[2]):
             if warning:
                 self.get_logger().warn(warning)
         last = [-1]
