@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv
+from glassloc_ros.dlv import evaluation as ev
 from glassloc_ros.dlv.builder import hypotheses_for
 from glassloc_ros.dlv.cost import ray_difference_volume
 from glassloc_ros.dlv.errors import DLVInputError
@@ -84,6 +85,10 @@ def test_argmax_landing_classifies_points_near_glass_opaque_both_and_free_space(
     assert r.glass == pytest.approx(13 / 25)
     assert r.opaque == 0.0
     assert r.nearer_opaque == pytest.approx(7 / 25)  # the table points: 0-3 mm from the table, 3 mm+ from the glass
+    classes, nearer = ev.landing_classes(depth, cam, T, mask, [glass], opaque_boxes=[tray])
+    assert (classes[~mask] == ev.LANDING_OFF_MASK).all() and not nearer[~mask].any()
+    assert (classes[2, 2:7] == ev.LANDING_BOTH).all() and (classes[3, 2:7] == ev.LANDING_ELSEWHERE).all()
+    assert (classes[4, 2:4] == ev.LANDING_BOTH).all() and (classes[4:7, 4:7] == ev.LANDING_GLASS).all()
     # Without the block every point near the table is opaque-only and the others are elsewhere.
     r0 = argmax_landing(depth, cam, T, mask, [], opaque_boxes=[tray])
     assert (r0.opaque, r0.glass, r0.both) == (pytest.approx(7 / 25), 0.0, 0.0)

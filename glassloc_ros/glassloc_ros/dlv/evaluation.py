@@ -6,8 +6,9 @@
   tray), outside every object's convex hull (a cup's cavity is not free space one can label from outside), above
   the table; voxels that no viewpoint sees are neither.
 * :func:`ray_argmax_depth` - the DLV's depth estimate along each centre ray (argmax of samples along the ray).
-* :func:`argmax_landing` - where those argmax points lie in 3D: near a glass surface (any interface, not only the
-  first one the ray meets), near an opaque surface (table, tray), both, or in free space.
+* :func:`landing_classes` / :func:`argmax_landing` - where those argmax points lie in 3D, per pixel / as
+  fractions: near a glass surface (any interface, not only the first one the ray meets), near an opaque surface
+  (table, tray), both, or in free space.
 """
 
 from __future__ import annotations
@@ -193,6 +194,47 @@ class ArgmaxLanding:
         }
 
 
+# Classes of :func:`landing_classes` (int8 per centre pixel).
+LANDING_OFF_MASK, LANDING_ELSEWHERE, LANDING_GLASS, LANDING_OPAQUE, LANDING_BOTH = -1, 0, 1, 2, 3
+
+
+def landing_classes(
+    est_depth: np.ndarray,
+    camera: LightFieldCamera,
+    T_world_cam: np.ndarray,
+    mask: np.ndarray,
+    glass_meshes: Sequence[tuple],
+    *,
+    table_z: float = 0.0,
+    opaque_boxes: Sequence[tuple[np.ndarray, np.ndarray]] = (),
+    near_m: float = 0.01,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per centre pixel, where its argmax point lies: (H, W) int8 ``LANDING_*`` class and (H, W) bool "nearer an
+    opaque surface than any glass surface" (False off the mask and for NaN estimates, class ``LANDING_OFF_MASK``).
+
+    "Near" = within ``near_m`` (1 cm, the positive voxels' distance) of the glass meshes' surfaces or of the
+    opaque surfaces (the table plane z = ``table_z``, the ``opaque_boxes``).
+    """
+    ok = np.asarray(mask, bool) & np.isfinite(est_depth)
+    classes = np.full(ok.shape, LANDING_OFF_MASK, dtype=np.int8)
+    nearer = np.zeros(ok.shape, dtype=bool)
+    rows, cols = np.nonzero(ok)
+    if len(rows) == 0:
+        return classes, nearer
+    dirs = np.stack([(cols - camera.cx) / camera.fx, (rows - camera.cy) / camera.fy, np.ones(len(rows))], -1)
+    T = np.asarray(T_world_cam, dtype=np.float64)
+    p = (est_depth[rows, cols][:, None] * dirs) @ T[:3, :3].T + T[:3, 3]
+    pts = surface_points(glass_meshes)
+    d_glass = cKDTree(pts).query(p)[0] if len(pts) else np.full(len(p), np.inf)
+    d_opaque = np.abs(p[:, 2] - table_z)
+    for lo, hi in opaque_boxes:
+        d_opaque = np.minimum(d_opaque, _box_distance(p, np.asarray(lo, float), np.asarray(hi, float)))
+    g, o = d_glass <= near_m, d_opaque <= near_m
+    classes[rows, cols] = np.select([g & o, g, o], [LANDING_BOTH, LANDING_GLASS, LANDING_OPAQUE], LANDING_ELSEWHERE)
+    nearer[rows, cols] = d_opaque < d_glass
+    return classes, nearer
+
+
 def argmax_landing(
     est_depth: np.ndarray,
     camera: LightFieldCamera,
@@ -204,30 +246,22 @@ def argmax_landing(
     opaque_boxes: Sequence[tuple[np.ndarray, np.ndarray]] = (),
     near_m: float = 0.01,
 ) -> ArgmaxLanding:
-    """Classify the 3D argmax points of the centre rays in ``mask`` (``est_depth`` from :func:`ray_argmax_depth`).
-
-    "Near" = within ``near_m`` (1 cm, the positive voxels' distance) of the glass meshes' surfaces or of the
-    opaque surfaces (the table plane z = ``table_z`` from above, the ``opaque_boxes``).
-    """
-    ok = np.asarray(mask, bool) & np.isfinite(est_depth)
-    rows, cols = np.nonzero(ok)
-    if len(rows) == 0:
+    """Fractions of :func:`landing_classes` over the centre rays in ``mask`` with a finite estimate
+    (``est_depth`` from :func:`ray_argmax_depth`)."""
+    classes, nearer = landing_classes(
+        est_depth, camera, T_world_cam, mask, glass_meshes, table_z=table_z, opaque_boxes=opaque_boxes, near_m=near_m
+    )
+    on = classes != LANDING_OFF_MASK
+    n = int(on.sum())
+    if n == 0:
         nan = float("nan")
         return ArgmaxLanding(nan, nan, nan, nan, nan, 0)
-    dirs = np.stack([(cols - camera.cx) / camera.fx, (rows - camera.cy) / camera.fy, np.ones(len(rows))], -1)
-    p = (est_depth[rows, cols][:, None] * dirs) @ np.asarray(T_world_cam)[:3, :3].T + np.asarray(T_world_cam)[:3, 3]
-    pts = surface_points(glass_meshes)
-    d_glass = cKDTree(pts).query(p)[0] if len(pts) else np.full(len(p), np.inf)
-    d_opaque = np.abs(p[:, 2] - table_z)
-    for lo, hi in opaque_boxes:
-        d_opaque = np.minimum(d_opaque, _box_distance(p, np.asarray(lo, float), np.asarray(hi, float)))
-    g, o = d_glass <= near_m, d_opaque <= near_m
-    n = float(len(p))
+    c = classes[on]
     return ArgmaxLanding(
-        glass=float(np.sum(g & ~o) / n),
-        opaque=float(np.sum(o & ~g) / n),
-        both=float(np.sum(g & o) / n),
-        elsewhere=float(np.sum(~g & ~o) / n),
-        nearer_opaque=float(np.mean(d_opaque < d_glass)),
-        rays=len(p),
+        glass=float(np.mean(c == LANDING_GLASS)),
+        opaque=float(np.mean(c == LANDING_OPAQUE)),
+        both=float(np.mean(c == LANDING_BOTH)),
+        elsewhere=float(np.mean(c == LANDING_ELSEWHERE)),
+        nearer_opaque=float(np.mean(nearer[on])),
+        rays=n,
     )

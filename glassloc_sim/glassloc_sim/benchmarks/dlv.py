@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv, fuse_cost_volumes
+from glassloc_ros.dlv import evaluation as ev
 from glassloc_ros.dlv.evaluation import argmax_landing, depth_errors, ray_argmax_depth, roc_auc, voxel_labels
 from glassloc_ros.dlv.fusion import ViewProjection, project_points
 from glassloc_ros.dlv.pictures import height_slices, to_u8, vertical_slice
@@ -206,7 +207,39 @@ def scene_voxel_labels(grid, gts, spec):
     return voxel_labels(grid, np.ones(grid.shape, np.uint8), gts[0].world_meshes(), opaque_boxes=opaque_boxes(spec))
 
 
-def _landing_table(estimates: dict, lf0, gt0, spec, seed: int = 0) -> dict:
+# BGR colours of the argmax landing picture: near glass, near glass and opaque, near opaque, in free space.
+LANDING_COLOURS = {ev.LANDING_GLASS: (60, 200, 60), ev.LANDING_BOTH: (200, 200, 0), ev.LANDING_OPAQUE: (230, 90, 30),
+                   ev.LANDING_ELSEWHERE: (40, 40, 230)}  # fmt: skip
+LANDING_NAMES = {ev.LANDING_GLASS: "near glass", ev.LANDING_BOTH: "near glass and table/tray",
+                 ev.LANDING_OPAQUE: "near table/tray only", ev.LANDING_ELSEWHERE: "free space (>1 cm)"}  # fmt: skip
+
+
+def landing_picture(centre_view: np.ndarray, panels: dict[str, np.ndarray]) -> np.ndarray:
+    """BGR image: per panel (title -> (H, W) ``LANDING_*`` classes) the glass rays coloured by where their argmax
+    lies, over the dimmed grey centre view, with a legend row."""
+    grey = (0.35 * _u8(centre_view.mean(axis=-1), 1.0)).astype(np.uint8)
+    tiles = []
+    for title, classes in panels.items():
+        img = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
+        for cls, colour in LANDING_COLOURS.items():
+            img[classes == cls] = colour
+        head = np.zeros((22, img.shape[1], 3), np.uint8)
+        cv2.putText(head, title, (4, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+        tiles.append(np.pad(np.concatenate([head, img]), ((0, 0), (2, 2), (0, 0))))
+    row = np.concatenate(tiles, axis=1)
+    lines, x = [np.zeros((20, row.shape[1], 3), np.uint8)], 4
+    for cls, name in LANDING_NAMES.items():  # legend entries, wrapped onto new rows when the picture is narrow
+        step = 24 + 7 * len(name)
+        if x > 4 and x + step > row.shape[1]:
+            lines.append(np.zeros_like(lines[0]))
+            x = 4
+        cv2.rectangle(lines[-1], (x, 5), (x + 12, 17), LANDING_COLOURS[cls], -1)
+        cv2.putText(lines[-1], name, (x + 16, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+        x += step
+    return np.concatenate([row, *lines])
+
+
+def _landing_table(estimates: dict, lf0, gt0, spec, seed: int = 0, picture: Path | None = None) -> dict:
     """Where the argmax of each glass ray lies in 3D, for each estimate, beside three reference readouts.
 
     References: the ground-truth first surface (a perfect transparent-surface depth), the ground-truth first opaque
@@ -227,6 +260,15 @@ def _landing_table(estimates: dict, lf0, gt0, spec, seed: int = 0) -> dict:
     for name, est in {**estimates, **refs}.items():
         r = argmax_landing(est, lf0.camera, lf0.T_world_cam, mask, meshes, opaque_boxes=boxes).as_dict()
         out[name] = {k: round(v, 4) if isinstance(v, float) else v for k, v in r.items()}
+    if picture is not None:
+        titles = {"dlv_two_viewpoints": "DLV 2 views", "dlv_two_viewpoints_wide_spread": "DLV wide spread",
+                  "crude_plane_sweep_one_viewpoint": "crude sweep"}  # fmt: skip
+        panels = {
+            title: ev.landing_classes(estimates[k], lf0.camera, lf0.T_world_cam, mask, meshes, opaque_boxes=boxes)[0]
+            for k, title in titles.items()
+            if k in estimates
+        }
+        cv2.imwrite(str(picture), landing_picture(lf0.centre_view, panels))
     if "dlv_two_viewpoints" in estimates:  # the same readout on the opaque pixels: what 1 cm means at this resolution
         opaque_px = ~mask & np.isfinite(gt0.depth[c, c])
         r = argmax_landing(estimates["dlv_two_viewpoints"], lf0.camera, lf0.T_world_cam, opaque_px, meshes,
@@ -362,7 +404,7 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     landing = _landing_table(
         {"dlv_two_viewpoints": ours["est"], "dlv_one_viewpoint": single["est"],
          "dlv_two_viewpoints_wide_spread": wide["est"], "crude_plane_sweep_one_viewpoint": crude["est"]},
-        lfs[0], gts[0], spec,
+        lfs[0], gts[0], spec, picture=out_dir / "dlv_glass_argmax_landing.png",
     )  # fmt: skip
     progress(f"argmax landing: {landing}")
 
