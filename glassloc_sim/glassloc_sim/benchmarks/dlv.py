@@ -276,6 +276,17 @@ def _landing_table(estimates: dict, lf0, gt0, spec, seed: int = 0, picture: Path
         out["dlv_two_viewpoints_on_opaque_pixels"] = {
             k: round(v, 4) if isinstance(v, float) else v for k, v in r.items()
         }
+        est = estimates["dlv_two_viewpoints"]
+
+        def q(x: np.ndarray) -> list[float]:
+            x = x[np.isfinite(x)]
+            return [round(float(v), 4) for v in np.quantile(x, [0.25, 0.5, 0.75])] if len(x) else []
+
+        out["dlv_two_viewpoints_depth_error_m_quantiles_25_50_75"] = {
+            "glass_rays_minus_first_surface": q((est - gt0.depth[c, c])[mask]),
+            "glass_rays_minus_background": q((est - gt0.depth_opaque[c, c])[mask]),
+            "opaque_pixels": q((est - gt0.depth[c, c])[opaque_px]),
+        }
     sep = (gt0.depth_opaque[c, c] - gt0.depth[c, c]).astype(np.float64)[mask]
     sep = sep[np.isfinite(sep)]
     out["first_surface_to_background_m_quantiles_10_50_90"] = (
