@@ -358,10 +358,22 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--scene", type=Path, default=ROOT / "config" / "scenes" / "scene_a.yaml")
     p.add_argument("--viewpoints", nargs="+", default=["left", "right"], help="names from config/viewpoints.yaml")
     p.add_argument("--grid", type=int, default=7, help="emulated camera: views per axis")
-    p.add_argument("--width", type=int, default=64, help="emulated camera: view width (px)")
+    p.add_argument(
+        "--width",
+        type=int,
+        default=96,
+        help="emulated camera: view width (px); 96 = the grasp model's training renders",
+    )
     p.add_argument("--spp", type=int, default=4, help="Mitsuba samples per pixel")
-    p.add_argument("--voxel", type=float, default=0.004, help="DLV voxel edge (m)")
-    p.add_argument("--depths", type=int, default=32, help="DLV depth hypotheses per viewpoint")
+    p.add_argument(
+        "--voxel", type=float, default=0.002, help="DLV voxel edge (m); 2 mm as in the model's training DLVs"
+    )
+    p.add_argument(
+        "--depths",
+        type=int,
+        default=64,
+        help="DLV depth hypotheses per viewpoint (eq. 3 values scale as 1/depths: 64 as in training)",
+    )
     p.add_argument(
         "--normalisation",
         choices=["eq3", "ray_distribution"],
