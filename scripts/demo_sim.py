@@ -304,6 +304,9 @@ def run_demo(args: argparse.Namespace) -> int:
             if got["volume"]:
                 vol, T_world_grid, voxel = volume_from_msg(got["volume"][-1])
                 volume_pngs(out, vol, T_world_grid, voxel)
+                # The volume itself, for offline looks (glassloc_ros.grasp.LikelihoodVolume(data, T_world_grid, ...)).
+                np.savez_compressed(out / "volume.npz", data=vol, T_world_grid=T_world_grid, voxel_size_m=voxel,
+                                    normalisation=got["volume"][-1].normalisation)  # fmt: skip
                 summary["volume_shape"] = list(vol.shape)
                 if got["grasps"]:
                     arr = got["grasps"][-1]
