@@ -10,7 +10,7 @@ from glassloc_ros.dlv import evaluation as ev
 from glassloc_ros.dlv.builder import hypotheses_for
 from glassloc_ros.dlv.cost import ray_difference_volume
 from glassloc_ros.dlv.errors import DLVInputError
-from glassloc_ros.dlv.evaluation import argmax_landing, depth_errors, roc_auc, voxel_labels
+from glassloc_ros.dlv.evaluation import ArgmaxLanding, depth_errors, landing_classes, roc_auc, voxel_labels
 from glassloc_ros.dlv.grid import DepthHypotheses
 from glassloc_ros.dlv.pictures import height_slice_indices, height_slices, projections, vertical_slice
 from glassloc_ros.dlv.synthetic import LambertianScene, Plane, SolidTexture, look_at, render_lambertian
@@ -78,24 +78,25 @@ def test_argmax_landing_classifies_points_near_glass_opaque_both_and_free_space(
     heights[3, 2:7] = 0.15  # 9 cm above the block: free space
     heights[4, 2:4] = -0.0  # exactly on the table under the block: both
     depth = 0.5 - heights  # the optical axis is vertical, so depth = camera height - point height
-    r = argmax_landing(depth, cam, T, mask, [glass], opaque_boxes=[tray])
+    r = ArgmaxLanding.from_classes(*landing_classes(depth, cam, T, mask, [glass], opaque_boxes=[tray]))
     assert r.rays == 25
     assert r.both == pytest.approx(7 / 25)  # row 2 (5) + the two table points of row 4
     assert r.elsewhere == pytest.approx(5 / 25)
     assert r.glass == pytest.approx(13 / 25)
     assert r.opaque == 0.0
     assert r.nearer_opaque == pytest.approx(7 / 25)  # the table points: 0-3 mm from the table, 3 mm+ from the glass
-    classes, nearer = ev.landing_classes(depth, cam, T, mask, [glass], opaque_boxes=[tray])
+    classes, nearer = landing_classes(depth, cam, T, mask, [glass], opaque_boxes=[tray])
     assert (classes[~mask] == ev.LANDING_OFF_MASK).all() and not nearer[~mask].any()
     assert (classes[2, 2:7] == ev.LANDING_BOTH).all() and (classes[3, 2:7] == ev.LANDING_ELSEWHERE).all()
     assert (classes[4, 2:4] == ev.LANDING_BOTH).all() and (classes[4:7, 4:7] == ev.LANDING_GLASS).all()
     # Without the block every point near the table is opaque-only and the others are elsewhere.
-    r0 = argmax_landing(depth, cam, T, mask, [], opaque_boxes=[tray])
+    r0 = ArgmaxLanding.from_classes(*landing_classes(depth, cam, T, mask, [], opaque_boxes=[tray]))
     assert (r0.opaque, r0.glass, r0.both) == (pytest.approx(7 / 25), 0.0, 0.0)
     assert r0.nearer_opaque == 1.0
     # NaN estimates (rays that left the grid) are not counted.
     depth[2:4, :] = np.nan
-    assert argmax_landing(depth, cam, T, mask, [glass]).rays == 15
+    assert ArgmaxLanding.from_classes(*landing_classes(depth, cam, T, mask, [glass])).rays == 15
+    assert ArgmaxLanding.from_classes(*landing_classes(depth, cam, T, ~np.ones_like(mask), [glass])).rays == 0
 
 
 def test_depth_errors():

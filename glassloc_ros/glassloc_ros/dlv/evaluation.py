@@ -6,7 +6,7 @@
   tray), outside every object's convex hull (a cup's cavity is not free space one can label from outside), above
   the table; voxels that no viewpoint sees are neither.
 * :func:`ray_argmax_depth` - the DLV's depth estimate along each centre ray (argmax of samples along the ray).
-* :func:`landing_classes` / :func:`argmax_landing` - where those argmax points lie in 3D, per pixel / as
+* :func:`landing_classes` / :class:`ArgmaxLanding` - where those argmax points lie in 3D, per pixel / as
   fractions: near a glass surface (any interface, not only the first one the ray meets), near an opaque surface
   (table, tray), both, or in free space.
 """
@@ -183,6 +183,25 @@ class ArgmaxLanding:
     nearer_opaque: float
     rays: int
 
+    @classmethod
+    def from_classes(cls, classes: np.ndarray, nearer: np.ndarray) -> ArgmaxLanding:
+        """Fractions over the rays :func:`landing_classes` classified (``ArgmaxLanding.from_classes(*landing_classes(
+        ...))``); NaN fractions and ``rays`` 0 when there are none."""
+        on = classes != LANDING_OFF_MASK
+        n = int(on.sum())
+        if n == 0:
+            nan = float("nan")
+            return cls(nan, nan, nan, nan, nan, 0)
+        c = classes[on]
+        return cls(
+            glass=float(np.mean(c == LANDING_GLASS)),
+            opaque=float(np.mean(c == LANDING_OPAQUE)),
+            both=float(np.mean(c == LANDING_BOTH)),
+            elsewhere=float(np.mean(c == LANDING_ELSEWHERE)),
+            nearer_opaque=float(np.mean(nearer[on])),
+            rays=n,
+        )
+
     def as_dict(self) -> dict[str, float]:
         return {
             "argmax_near_glass": self.glass,
@@ -233,35 +252,3 @@ def landing_classes(
     classes[rows, cols] = np.select([g & o, g, o], [LANDING_BOTH, LANDING_GLASS, LANDING_OPAQUE], LANDING_ELSEWHERE)
     nearer[rows, cols] = d_opaque < d_glass
     return classes, nearer
-
-
-def argmax_landing(
-    est_depth: np.ndarray,
-    camera: LightFieldCamera,
-    T_world_cam: np.ndarray,
-    mask: np.ndarray,
-    glass_meshes: Sequence[tuple],
-    *,
-    table_z: float = 0.0,
-    opaque_boxes: Sequence[tuple[np.ndarray, np.ndarray]] = (),
-    near_m: float = 0.01,
-) -> ArgmaxLanding:
-    """Fractions of :func:`landing_classes` over the centre rays in ``mask`` with a finite estimate
-    (``est_depth`` from :func:`ray_argmax_depth`)."""
-    classes, nearer = landing_classes(
-        est_depth, camera, T_world_cam, mask, glass_meshes, table_z=table_z, opaque_boxes=opaque_boxes, near_m=near_m
-    )
-    on = classes != LANDING_OFF_MASK
-    n = int(on.sum())
-    if n == 0:
-        nan = float("nan")
-        return ArgmaxLanding(nan, nan, nan, nan, nan, 0)
-    c = classes[on]
-    return ArgmaxLanding(
-        glass=float(np.mean(c == LANDING_GLASS)),
-        opaque=float(np.mean(c == LANDING_OPAQUE)),
-        both=float(np.mean(c == LANDING_BOTH)),
-        elsewhere=float(np.mean(c == LANDING_ELSEWHERE)),
-        nearer_opaque=float(np.mean(nearer[on])),
-        rays=n,
-    )

@@ -23,7 +23,7 @@ import torch
 
 from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv, fuse_cost_volumes
 from glassloc_ros.dlv import evaluation as ev
-from glassloc_ros.dlv.evaluation import argmax_landing, depth_errors, ray_argmax_depth, roc_auc, voxel_labels
+from glassloc_ros.dlv.evaluation import ArgmaxLanding, depth_errors, ray_argmax_depth, roc_auc, voxel_labels
 from glassloc_ros.dlv.fusion import ViewProjection, project_points
 from glassloc_ros.dlv.pictures import height_slices, to_u8, vertical_slice
 from glassloc_ros.dlv.reference import reference_dlv
@@ -256,36 +256,36 @@ def _landing_table(estimates: dict, lf0, gt0, spec, seed: int = 0, picture: Path
         "random_depth": rng.uniform(GLASS_DEPTH_RANGE[0], GLASS_DEPTH_RANGE[1], mask.shape),
     }
     meshes, boxes = gt0.world_meshes(), opaque_boxes(spec)
-    out = {}
+
+    def landing(est: np.ndarray, on: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return ev.landing_classes(est, lf0.camera, lf0.T_world_cam, on, meshes, opaque_boxes=boxes)
+
+    def fractions(classes_nearer: tuple[np.ndarray, np.ndarray]) -> dict:
+        r = ArgmaxLanding.from_classes(*classes_nearer).as_dict()
+        return {k: round(v, 4) if isinstance(v, float) else v for k, v in r.items()}
+
+    out, maps = {}, {}
     for name, est in {**estimates, **refs}.items():
-        r = argmax_landing(est, lf0.camera, lf0.T_world_cam, mask, meshes, opaque_boxes=boxes).as_dict()
-        out[name] = {k: round(v, 4) if isinstance(v, float) else v for k, v in r.items()}
+        maps[name] = landing(est, mask)
+        out[name] = fractions(maps[name])
     if picture is not None:
         titles = {"dlv_two_viewpoints": "DLV 2 views", "dlv_two_viewpoints_wide_spread": "DLV wide spread",
                   "crude_plane_sweep_one_viewpoint": "crude sweep"}  # fmt: skip
-        panels = {
-            title: ev.landing_classes(estimates[k], lf0.camera, lf0.T_world_cam, mask, meshes, opaque_boxes=boxes)[0]
-            for k, title in titles.items()
-            if k in estimates
-        }
+        panels = {title: maps[k][0] for k, title in titles.items() if k in maps}
         cv2.imwrite(str(picture), landing_picture(lf0.centre_view, panels))
     if "dlv_two_viewpoints" in estimates:  # the same readout on the opaque pixels: what 1 cm means at this resolution
         opaque_px = ~mask & np.isfinite(gt0.depth[c, c])
-        r = argmax_landing(estimates["dlv_two_viewpoints"], lf0.camera, lf0.T_world_cam, opaque_px, meshes,
-                           opaque_boxes=boxes).as_dict()  # fmt: skip
-        out["dlv_two_viewpoints_on_opaque_pixels"] = {
-            k: round(v, 4) if isinstance(v, float) else v for k, v in r.items()
-        }
+        out["dlv_two_viewpoints_on_opaque_pixels"] = fractions(landing(estimates["dlv_two_viewpoints"], opaque_px))
         est = estimates["dlv_two_viewpoints"]
 
-        def q(x: np.ndarray) -> list[float]:
+        def quartiles(x: np.ndarray) -> list[float]:
             x = x[np.isfinite(x)]
             return [round(float(v), 4) for v in np.quantile(x, [0.25, 0.5, 0.75])] if len(x) else []
 
         out["dlv_two_viewpoints_depth_error_m_quantiles_25_50_75"] = {
-            "glass_rays_minus_first_surface": q((est - gt0.depth[c, c])[mask]),
-            "glass_rays_minus_background": q((est - gt0.depth_opaque[c, c])[mask]),
-            "opaque_pixels": q((est - gt0.depth[c, c])[opaque_px]),
+            "glass_rays_minus_first_surface": quartiles((est - gt0.depth[c, c])[mask]),
+            "glass_rays_minus_background": quartiles((est - gt0.depth_opaque[c, c])[mask]),
+            "opaque_pixels": quartiles((est - gt0.depth[c, c])[opaque_px]),
         }
     sep = (gt0.depth_opaque[c, c] - gt0.depth[c, c]).astype(np.float64)[mask]
     sep = sep[np.isfinite(sep)]
