@@ -147,8 +147,10 @@ def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
         return float(np.mean(np.abs(est - gts[0])[ok] < res_m))
 
     everywhere = np.ones_like(both)
-    metrics["plane_within_resolution_fraction"] = fraction(one.volume, everywhere)
-    metrics["plane_within_resolution_fraction_fused"] = fraction(two.volume, both)
+    # The exact synthetic plane (band-limited texture, no noise); the headline keys come from the simulator's
+    # renders (_plane_simulator), as the issue asks now that the simulator exists.
+    params["plane_exact_renderer_within_resolution_fraction"] = fraction(one.volume, everywhere)
+    params["plane_exact_renderer_within_resolution_fraction_fused"] = fraction(two.volume, both)
     params["plane_fused_region_pixels"] = int(both.sum())
     params["plane_single_fraction_on_fused_region"] = fraction(one.volume, both)
     params["plane_fused_fraction_all_pixels"] = fraction(two.volume, everywhere)
@@ -156,6 +158,77 @@ def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
     params["plane_fused_mean_fraction_all_pixels"] = fraction(mean.volume, everywhere)
     params[f"plane_fused_{ALT_NORM}_fraction_on_fused_region"] = fraction(alt.volume, both)
     return metrics, params, [lfs, two]
+
+
+def _plane_simulator(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
+    """The Lambertian accuracy on the simulator's Mitsuba light fields: scene_a without its glass (the textured wood
+    table, a plane, and the tray, a box, both of known pose), from the benchmark's two viewpoints.
+
+    "Textured pixels": the 5 x 5 standard deviation of viewpoint 0's grey centre view is at least sqrt(2) times the
+    render noise, i.e. the texture's own contrast is at least the noise (sd^2 = texture^2 + noise^2). The noise is
+    measured: the same viewpoint rendered with another seed, std of the difference / sqrt(2).
+    """
+    from glassloc_sim.render import render_lightfield
+    from glassloc_sim.scenes.spec import load_scene
+
+    spec = load_scene(_scene_a_path())
+    spp = 8 if quick else 16
+    lfs, gts = [], []
+    for i, e in enumerate(EYES):
+        progress(f"rendering the glass-free scene from viewpoint {i + 1}/2 ({cam.width}x{cam.height}, spp {spp})")
+        lf, gt = render_lightfield(spec, cam, look_at(e, TARGET), spp=spp, seed=i, capture_id=f"table{i}",
+                                   include_glass=False)  # fmt: skip
+        lfs.append(lf)
+        gts.append(gt)
+    again, _ = render_lightfield(spec, cam, look_at(EYES[0], TARGET), spp=spp, seed=100, include_glass=False,
+                                 ground_truth=False)  # fmt: skip
+    grey = lfs[0].centre_view.mean(axis=-1).astype(np.float32)
+    noise = float(np.std(grey - again.centre_view.mean(axis=-1)) / np.sqrt(2.0))
+    mean = cv2.blur(grey, (5, 5))
+    patch_sd = np.sqrt(np.maximum(cv2.blur(grey * grey, (5, 5)) - mean * mean, 0.0))
+    textured = patch_sd >= np.sqrt(2.0) * noise
+    c = cam.centre
+    depth = gts[0].depth[c, c].astype(np.float64)
+    _, dirs = lfs[0].camera.pixel_rays()
+    p_world = (dirs.reshape(-1, 3) * depth.reshape(-1, 1)) @ lfs[0].T_world_cam[:3, :3].T + lfs[0].T_world_cam[:3, 3]
+    both = (_seen_by(lfs[1], p_world) & np.isfinite(depth.reshape(-1))).reshape(depth.shape)
+    grid = WorkspaceGrid.from_box(*WORKSPACE, 0.002)
+    res_m = cam.depth_resolution(0.5)
+
+    def fraction(volume, region):
+        est = ray_argmax_depth(volume, grid, lfs[0].camera, lfs[0].T_world_cam, 0.3, 0.7)
+        ok = region & np.isfinite(depth) & np.isfinite(est)
+        return round(float(np.mean(np.abs(est - depth)[ok] < res_m)), 4)
+
+    out = {"spp": spp, "render_noise": round(noise, 4), "textured_pixel_fraction": round(float(textured.mean()), 4)}
+    metrics = {}
+    for norm in (cfg.normalisation, ALT_NORM):
+        ncfg = DLVConfig(**{**cfg.__dict__, "normalisation": norm})
+        two = build_dlv(lfs, grid, ncfg, keep_cost_volumes=True)
+        one = fuse_cost_volumes(two.cost_volumes[:1], lfs[:1], grid, ncfg)
+        row = {
+            "single_textured": fraction(one.volume, textured),
+            "fused_textured": fraction(two.volume, textured & both),
+            "single_all_pixels": fraction(one.volume, np.ones_like(both)),
+            "fused_all_pixels": fraction(two.volume, both),
+        }
+        out[norm] = row
+        progress(f"plane and box on the simulator's renders, {norm}: {row}")
+        if norm == cfg.normalisation:
+            metrics["plane_within_resolution_fraction"] = row["single_textured"]
+            metrics["plane_within_resolution_fraction_fused"] = row["fused_textured"]
+        del two, one
+    cv2.imwrite(str(out_dir / "dlv_plane_simulator_textured.png"),
+                np.concatenate([_u8(grey, 1.0), (textured * 255).astype(np.uint8)], axis=1))  # fmt: skip
+    return metrics, {"plane_simulator": out}
+
+
+def _scene_a_path() -> Path:
+    roots = [Path(os.environ.get("GLASSLOC_ROOT", ".")), Path.cwd(), Path(__file__).resolve().parents[3]]
+    found = [r / "config/scenes/scene_a.yaml" for r in roots if (r / "config/scenes/scene_a.yaml").is_file()]
+    if not found:
+        raise FileNotFoundError("config/scenes/scene_a.yaml not found (set GLASSLOC_ROOT or run from the repo root)")
+    return found[0]
 
 
 def _speedup(progress) -> tuple[float, dict]:
@@ -328,11 +401,7 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     from glassloc_sim.render import render_lightfield
     from glassloc_sim.scenes.spec import load_scene
 
-    roots = [Path(os.environ.get("GLASSLOC_ROOT", ".")), Path.cwd(), Path(__file__).resolve().parents[3]]
-    found = [r / "config/scenes/scene_a.yaml" for r in roots if (r / "config/scenes/scene_a.yaml").is_file()]
-    if not found:
-        raise FileNotFoundError("config/scenes/scene_a.yaml not found (set GLASSLOC_ROOT or run from the repo root)")
-    spec = load_scene(found[0])
+    spec = load_scene(_scene_a_path())
     spp = 8 if quick else 16
     lfs, gts = [], []
     for i, e in enumerate(EYES):
@@ -480,6 +549,9 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
     del plane_two
     metrics["speedup_vs_reference"], p = _speedup(progress)
     params.update(p)
+    plane_m, plane_p = _plane_simulator(cam, cfg, quick, out_dir, progress)
+    metrics.update(plane_m)
+    params.update(plane_p)
     glass_m, glass_p = _glass(cam, cfg, quick, out_dir, progress)
     metrics.update(glass_m)
     params.update(glass_p)
