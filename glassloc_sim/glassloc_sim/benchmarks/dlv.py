@@ -2,8 +2,9 @@
 
 Speed: 7x7 views of 320^2, 100 depth hypotheses, a 0.6 x 0.6 x 0.3 m workspace at 2 mm (and 1 mm, chunked, in the
 full run), one and two viewpoints; the fast path against the per-point reference on one small grid.
-Accuracy on Lambertian content (exact synthetic light fields of a textured plane): the DLV maximum along each
-centre ray within the light-field depth resolution. Accuracy on glass (the simulator's Mitsuba renders with
+Accuracy on Lambertian content: the DLV maximum along each centre ray within the light-field depth resolution, on
+the simulator's Mitsuba renders of scene_a without its glass (textured table and tray box; the headline keys) and
+on exact synthetic light fields of a textured plane (params). Accuracy on glass (the simulator's Mitsuba renders with
 ray-cast ground truth): transparent-surface depth on the glass mask (RMSE, MAE, delta_1.05), voxel ROC AUC for
 "within 1 cm of glass" against "free space >= 2 cm from any surface", and false high-likelihood voxels at
 specular highlights before and after reflection suppression. Pictures go to ``out_dir``.
