@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
 from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv
 from glassloc_ros.dlv import evaluation as ev
@@ -97,6 +98,38 @@ def test_argmax_landing_classifies_points_near_glass_opaque_both_and_free_space(
     depth[2:4, :] = np.nan
     assert ArgmaxLanding.from_classes(*landing_classes(depth, cam, T, mask, [glass])).rays == 15
     assert ArgmaxLanding.from_classes(*landing_classes(depth, cam, T, ~np.ones_like(mask), [glass])).rays == 0
+
+
+def test_cost_aggregation_is_a_box_mean_per_depth_slice():
+    from scipy.ndimage import uniform_filter
+
+    from glassloc_ros.dlv.cost import aggregate
+
+    S = torch.rand(6, 17, 23, generator=torch.Generator().manual_seed(1234))
+    assert aggregate(S, 1) is S
+    want = uniform_filter(S.numpy(), size=(1, 5, 5), mode="nearest")
+    np.testing.assert_allclose(aggregate(S, 5).numpy(), want, atol=1e-6)  # OpenCV path (CPU float32)
+    np.testing.assert_allclose(aggregate(S.double(), 5).numpy(), want, atol=1e-6)  # torch path (other tensors)
+    with pytest.raises(ValueError, match="odd"):
+        aggregate(S, 4)
+    with pytest.raises(DLVInputError, match="cost_window_px"):
+        DLVConfig(cost_window_px=0).validate()
+
+
+def test_cost_aggregation_recovers_depth_on_a_noisy_plane():
+    """With render-like noise on the sub-apertures, a 5 x 5 cost window keeps the plane within the resolution."""
+    cam = LightFieldCamera(width=64, height=64, cx=31.5, cy=31.5)
+    sc = LambertianScene(SolidTexture.random(np.random.default_rng(1234)), planes=[Plane((0, 0, 0), (0, 0, 1))])
+    lf, depth = render_lambertian(sc, cam, look_at([0.02, 0.01, 0.5], [0, 0, 0]), capture_id="noisy")
+    noise = np.random.default_rng(1234).normal(0.0, 0.02, lf.views.shape).astype(np.float32)
+    lf.views = np.clip(lf.views + noise, 0.0, 1.0)
+    hyp = DepthHypotheses(0.4, 0.6, 100)
+    cv = ray_difference_volume(lf, hyp, keep_squares=False)
+    within = {}
+    for window in (1, 5):
+        est = hyp.depths[cv.normalised("ray_distribution", window).argmax(dim=0).numpy()]
+        within[window] = float(np.mean(np.abs(est - depth) < cam.depth_resolution(0.5)))
+    assert within[5] >= 0.95 and within[5] > within[1] + 0.05, within
 
 
 def test_depth_errors():

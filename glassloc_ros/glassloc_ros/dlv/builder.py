@@ -34,6 +34,9 @@ class DLVConfig:
     each voxel (an option, not the paper: it removes the step at the edge of a second viewpoint's frustum).
     ``normalisation``: "eq3" is eq. 3 as printed (default); "ray_distribution" makes each ray's likelihoods sum
     to 1 (an option; see :func:`glassloc_ros.dlv.cost.normalise`).
+    ``cost_window_px`` (odd; 1 = none, the paper) averages each depth slice of the per-pixel cost over that square
+    before eq. 3 (cost aggregation as in Jeon et al. 2015, an option; :func:`glassloc_ros.dlv.cost.aggregate`).
+    Reflection suppression keeps using each pixel's own ray differences.
     """
 
     num_depths: int = 100
@@ -54,6 +57,7 @@ class DLVConfig:
     integer_shifts: bool = False
     fusion: str = "sum"
     normalisation: str = "eq3"
+    cost_window_px: int = 1
     shift_method: str = "chebyshev"
     shift_tolerance: float = 1.0e-3
     kernel: str = "auto"
@@ -72,6 +76,8 @@ class DLVConfig:
             raise DLVInputError(f"gradient_weight must be in [0, 1], got {self.gradient_weight}")
         if self.normalisation not in NORMALISATIONS:
             raise DLVInputError(f"normalisation must be one of {NORMALISATIONS}, got {self.normalisation!r}")
+        if self.cost_window_px < 1 or self.cost_window_px % 2 == 0:
+            raise DLVInputError(f"cost_window_px must be an odd number >= 1, got {self.cost_window_px}")
         if self.fusion not in FUSIONS:
             raise DLVInputError(f"fusion must be one of {FUSIONS}, got {self.fusion!r}")
         if self.shift_method not in SHIFT_METHODS:
@@ -279,7 +285,7 @@ def fuse_cost_volumes(
     views = [
         ViewProjection(lf.camera, lf.T_world_cam, cv.hypotheses) for lf, cv in zip(light_fields, costs, strict=True)
     ]
-    normalised = [cv.normalised(config.normalisation) for cv in costs]
+    normalised = [cv.normalised(config.normalisation, config.cost_window_px) for cv in costs]
     volume, seen = fuse(
         normalised, views, grid, voxel_chunk=config.voxel_chunk, progress=say, mode=config.fusion, kernel=config.kernel
     )

@@ -22,6 +22,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import torch
 
@@ -57,12 +58,37 @@ class CostVolume:
     shift_nodes: np.ndarray | None = None
     shift_error_bound: float = 0.0
 
-    def normalised(self, mode: str = "eq3") -> torch.Tensor:
-        """Likelihood along each pixel's ray, (K, H, W) float32 >= 0; see :func:`normalise`."""
-        return normalise(self.S, mode)
+    def normalised(self, mode: str = "eq3", window_px: int = 1) -> torch.Tensor:
+        """Likelihood along each pixel's ray, (K, H, W) float32 >= 0; see :func:`normalise` (of the cost
+        aggregated over ``window_px``, :func:`aggregate`)."""
+        return normalise(aggregate(self.S, window_px), mode)
 
 
 NORMALISATIONS = ("eq3", "ray_distribution")
+
+
+def aggregate(S: torch.Tensor, window_px: int) -> torch.Tensor:
+    """Mean of each depth slice of a (K, H, W) cost over a ``window_px`` x ``window_px`` square (edge pixels
+    replicated); ``window_px`` 1 returns ``S`` itself.
+
+    Cost aggregation (an option, not in GlassLoc): Jeon et al. 2015, whose phase shift the paper uses for F,
+    filter each cost slice before taking a depth; a plain box is the simplest such filter. One pixel's ray
+    difference is noisy on rendered and real light fields, and averaging it with its neighbours' at the same
+    depth hypothesis keeps the depth of a surface while the noise averages out.
+    """
+    if window_px < 1 or window_px % 2 == 0:
+        raise ValueError(f"cost window must be an odd number of pixels >= 1, got {window_px}")
+    if window_px == 1:
+        return S
+    if S.device.type == "cpu" and S.dtype == torch.float32:
+        src = S.contiguous().numpy()
+        out = np.empty_like(src)
+        for k in range(src.shape[0]):  # OpenCV's box filter per slice: a few ms for 100 slices of 320^2
+            cv2.blur(src[k], (window_px, window_px), dst=out[k], borderType=cv2.BORDER_REPLICATE)
+        return torch.from_numpy(out)
+    r = window_px // 2
+    padded = torch.nn.functional.pad(S[None], (r, r, r, r), mode="replicate")
+    return torch.nn.functional.avg_pool2d(padded, window_px, stride=1)[0]
 
 
 def normalise(S: torch.Tensor, mode: str = "eq3") -> torch.Tensor:

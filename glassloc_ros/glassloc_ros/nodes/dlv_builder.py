@@ -78,6 +78,7 @@ class DLVBuilder(Node):
         self.declare_parameter("slice_heights_m", [0.02, 0.06, 0.10, 0.14])
         self.declare_parameter("fusion", defaults.fusion)
         self.declare_parameter("normalisation", defaults.normalisation)
+        self.declare_parameter("cost_window_px", defaults.cost_window_px)
         self.declare_parameter("shift_method", defaults.shift_method)
         self.declare_parameter("shift_tolerance", defaults.shift_tolerance)
         self.declare_parameter("kernel", defaults.kernel)
@@ -118,6 +119,8 @@ class DLVBuilder(Node):
                 return SetParametersResult(successful=False, reason=f"{p.name} must have 3 values")
             if p.name == "normalisation" and p.value not in NORMALISATIONS:
                 return SetParametersResult(successful=False, reason=f"normalisation must be one of {NORMALISATIONS}")
+            if p.name == "cost_window_px" and (p.value < 1 or p.value % 2 == 0):
+                return SetParametersResult(successful=False, reason="cost_window_px must be an odd number >= 1")
             if p.name == "shift_method" and p.value not in SHIFT_METHODS:
                 return SetParametersResult(successful=False, reason=f"shift_method must be one of {SHIFT_METHODS}")
             if p.name == "kernel" and p.value not in KERNELS:
@@ -149,6 +152,7 @@ class DLVBuilder(Node):
             memory_budget_bytes=int(g("memory_budget_mb").value) * 2**20,
             fusion=str(g("fusion").value),
             normalisation=str(g("normalisation").value),
+            cost_window_px=int(g("cost_window_px").value),
             shift_method=str(g("shift_method").value),
             shift_tolerance=float(g("shift_tolerance").value),
             kernel=str(g("kernel").value),
