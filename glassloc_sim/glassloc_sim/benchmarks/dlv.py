@@ -38,6 +38,9 @@ TARGET = [0.0, 0.0, 0.03]
 # The headline numbers use the per-ray distribution (measured better on glass and when fusing, docs/dlv.md);
 # eq. 3 as printed (the core's default) is re-fused from the same ray differences and reported in params.
 NORMALISATION, ALT_NORM = "ray_distribution", "eq3"
+# Cost aggregation of the headline (an option, docs/dlv.md): each depth slice of the cost averaged over 5 x 5 px.
+# Eq. 3 "as printed" and the crude sweep stay without it; the no-window headline is in params.
+COST_WINDOW = 5
 WARM_RUNS = 3  # timed builds after the first (median reported)
 # The default shift tolerance (1e-3) against tighter ones: speed and, on glass, accuracy.
 TOLERANCE_SWEEP = (1e-6, 1e-4)
@@ -203,22 +206,26 @@ def _plane_simulator(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
 
     out = {"spp": spp, "render_noise": round(noise, 4), "textured_pixel_fraction": round(float(textured.mean()), 4)}
     metrics = {}
-    for norm in (cfg.normalisation, ALT_NORM):
-        ncfg = DLVConfig(**{**cfg.__dict__, "normalisation": norm})
-        two = build_dlv(lfs, grid, ncfg, keep_cost_volumes=True)
-        one = fuse_cost_volumes(two.cost_volumes[:1], lfs[:1], grid, ncfg)
+    costs = build_dlv(lfs, grid, cfg, keep_cost_volumes=True).cost_volumes  # one set of ray differences for all
+    variants = [(cfg.normalisation, cfg.cost_window_px), (cfg.normalisation, 1), (ALT_NORM, 1),
+                (ALT_NORM, cfg.cost_window_px)]  # fmt: skip
+    for norm, window in dict.fromkeys(variants):
+        ncfg = DLVConfig(**{**cfg.__dict__, "normalisation": norm, "cost_window_px": window})
+        two = fuse_cost_volumes(costs, lfs, grid, ncfg)
+        one = fuse_cost_volumes(costs[:1], lfs[:1], grid, ncfg)
         row = {
             "single_textured": fraction(one.volume, textured),
             "fused_textured": fraction(two.volume, textured & both),
             "single_all_pixels": fraction(one.volume, np.ones_like(both)),
             "fused_all_pixels": fraction(two.volume, both),
         }
-        out[norm] = row
-        progress(f"plane and box on the simulator's renders, {norm}: {row}")
-        if norm == cfg.normalisation:
+        out[f"{norm}_window_{window}"] = row
+        progress(f"plane and box on the simulator's renders, {norm}, cost window {window}: {row}")
+        if (norm, window) == variants[0]:
             metrics["plane_within_resolution_fraction"] = row["single_textured"]
             metrics["plane_within_resolution_fraction_fused"] = row["fused_textured"]
         del two, one
+    del costs
     cv2.imwrite(str(out_dir / "dlv_plane_simulator_textured.png"),
                 np.concatenate([_u8(grey, 1.0), (textured * 255).astype(np.uint8)], axis=1))  # fmt: skip
     return metrics, {"plane_simulator": out}
@@ -418,11 +425,15 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     glass_rays = _glass_ray_voxels(grid, lfs[0], gts[0], res.hypotheses[0])
     ours = _glass_scores(res, labels, lfs[0], gts[0], glass_rays)
     single = _glass_scores(fuse_cost_volumes(cvs[:1], lfs[:1], grid, cfg), labels, lfs[0], gts[0], glass_rays)
-    alt_cfg = DLVConfig(**{**cfg.__dict__, "normalisation": ALT_NORM})
+    alt_cfg = DLVConfig(**{**cfg.__dict__, "normalisation": ALT_NORM, "cost_window_px": 1})  # eq. 3 as printed
     alt_res = fuse_cost_volumes(cvs, lfs, grid, alt_cfg)
     alt = _glass_scores(alt_res, labels, lfs[0], gts[0], glass_rays)
     alt1 = _glass_scores(fuse_cost_volumes(cvs[:1], lfs[:1], grid, alt_cfg), labels, lfs[0], gts[0], glass_rays)
-    crude_cfg = DLVConfig(**{**cfg.__dict__, "integer_shifts": True, "suppress_reflections": False})
+    no_window_cfg = DLVConfig(**{**cfg.__dict__, "cost_window_px": 1})
+    no_window = _glass_scores(fuse_cost_volumes(cvs, lfs, grid, no_window_cfg), labels, lfs[0], gts[0], glass_rays)
+    crude_cfg = DLVConfig(
+        **{**cfg.__dict__, "integer_shifts": True, "suppress_reflections": False, "cost_window_px": 1}
+    )
     crude = _glass_scores(build_dlv(lfs[:1], grid, crude_cfg, progress=progress), labels, lfs[0], gts[0], glass_rays)
     m = {
         "glass_rmse_m": ours["rmse_m"],
@@ -484,6 +495,7 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     progress(f"wide spread: {brief(wide)}")
     landing = _landing_table(
         {"dlv_two_viewpoints": ours["est"], "dlv_one_viewpoint": single["est"],
+         "dlv_two_viewpoints_cost_window_1": no_window["est"],
          "dlv_two_viewpoints_wide_spread": wide["est"], "crude_plane_sweep_one_viewpoint": crude["est"]},
         lfs[0], gts[0], spec, picture=out_dir / "dlv_glass_argmax_landing.png",
     )  # fmt: skip
@@ -511,6 +523,7 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
         "glass_crude_plane_sweep_one_viewpoint": brief(crude),
         f"glass_{ALT_NORM}_two_viewpoints": brief(alt),
         f"glass_{ALT_NORM}_one_viewpoint": brief(alt1),
+        "glass_two_viewpoints_cost_window_1": brief(no_window),
         "glass_two_viewpoints_by_shift_tolerance": by_tol,
         "glass_two_viewpoints_wide_spread": {"second_eye": WIDE_EYE, **brief(wide)},
         "glass_argmax_landing": landing,
@@ -543,7 +556,7 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cam = LightFieldCamera() if not quick else LightFieldCamera(width=128, height=128, cx=63.5, cy=63.5)
-    cfg = DLVConfig(normalisation=NORMALISATION)
+    cfg = DLVConfig(normalisation=NORMALISATION, cost_window_px=COST_WINDOW)
     metrics, params, (_plane_lfs, plane_two) = _timing(cam, cfg, progress, quick)
     grid = plane_two.grid
     cv2.imwrite(str(out_dir / "dlv_plane_mip_xz.png"), _u8(plane_two.volume.max(axis=1).T[::-1]))
@@ -570,6 +583,7 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
             "shift_tolerance": cfg.shift_tolerance,
             "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
             "normalisation": cfg.normalisation,
+            "cost_window_px": cfg.cost_window_px,
             "fusion": cfg.fusion,
             "high_likelihood_fraction": cfg.high_likelihood_fraction,
             "quick": quick,
