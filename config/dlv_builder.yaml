@@ -27,7 +27,7 @@ dlv_builder:
     # Along-ray likelihood: eq3 (as printed) | ray_distribution (each ray sums to 1; better on glass, docs/dlv.md).
     normalisation: eq3
     # Cost aggregation: mean of each depth slice of the cost over an odd square window (px) before eq. 3; 1 = none
-    # (the paper, and what the shipped grasp model was trained on); 5 meets the plane test on rendered light
+    # (the paper, and what the shipped grasp model was trained on); 3 or 5 meet the plane test on rendered light
     # fields (docs/dlv.md).
     cost_window_px: 1
     # Sub-pixel shifts: chebyshev (exact phase shifts at a few nodes per view, interpolated within

@@ -38,9 +38,9 @@ TARGET = [0.0, 0.0, 0.03]
 # The headline numbers use the per-ray distribution (measured better on glass and when fusing, docs/dlv.md);
 # eq. 3 as printed (the core's default) is re-fused from the same ray differences and reported in params.
 NORMALISATION, ALT_NORM = "ray_distribution", "eq3"
-# Cost aggregation of the headline (an option, docs/dlv.md): each depth slice of the cost averaged over 5 x 5 px.
+# Cost aggregation of the headline (an option, docs/dlv.md): each depth slice of the cost averaged over 3 x 3 px.
 # Eq. 3 "as printed" and the crude sweep stay without it; the no-window headline is in params.
-COST_WINDOW = 5
+COST_WINDOW = 3
 WARM_RUNS = 3  # timed builds after the first (median reported)
 # The default shift tolerance (1e-3) against tighter ones: speed and, on glass, accuracy.
 TOLERANCE_SWEEP = (1e-6, 1e-4)
