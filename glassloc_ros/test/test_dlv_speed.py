@@ -202,9 +202,8 @@ def test_omega_histograms_match_the_per_view_search():
         np.complex64
     )
     half = np.array([[1.1, 0.8], [0.0, 0.0], [-0.3, 0.05], [2.5, -1.0], [0.0, 0.4]])
-    hist, xmax = kernels.omega_histograms(
-        X, half, (Hp, Wp), chebyshev.HISTOGRAM_BINS, chebyshev.rfft_multiplicity(Hp, Wp)
-    )
+    hist, xmax = kernels.omega_histograms(X, half, (Hp, Wp))
+    assert hist.shape == (5, 3, chebyshev.HISTOGRAM_BINS)
     for a in range(len(half)):
         ref_hist, ref_xmax = chebyshev.omega_histogram(np.abs(X[a]), tuple(half[a]), full_size=(Hp, Wp))
         assert xmax[a] == ref_xmax
@@ -215,7 +214,7 @@ def test_omega_histograms_match_the_per_view_search():
             assert got[0] == want[0] and got[1] == pytest.approx(want[1], rel=1e-6, abs=0.0)
     assert chebyshev.nodes_from_histogram(hist[1], float(xmax[1]), 1e-4, max_nodes=30) == (1, 0.0)  # does not move
     with pytest.raises(ValueError, match="complex64"):
-        kernels.omega_histograms(X.astype(np.complex128), half, (Hp, Wp), 64, chebyshev.rfft_multiplicity(Hp, Wp))
+        kernels.omega_histograms(X.astype(np.complex128), half, (Hp, Wp), 64)
 
 
 @needs_numba

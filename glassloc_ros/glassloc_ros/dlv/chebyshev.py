@@ -183,9 +183,5 @@ def nodes_for_tolerance(
     ``n = max_nodes + 1`` (and the bound at ``max_nodes``) when no n <= ``max_nodes`` reaches the tolerance: the
     caller then shifts exactly at every hypothesis.
     """
-    if not (math.isfinite(tolerance) and tolerance > 0):
-        raise ValueError(f"shift tolerance must be finite and > 0, got {tolerance}")
-    if half_range_px[0] == 0.0 and half_range_px[1] == 0.0:
-        return 1, 0.0
-    hist, xmax = omega_histogram(magnitude, half_range_px, full_size=full_size)
+    hist, xmax = omega_histogram(magnitude, half_range_px, full_size=full_size)  # xmax 0: a view that does not move
     return nodes_from_histogram(hist, xmax, tolerance, max_nodes=max_nodes)

@@ -378,9 +378,7 @@ def _chebyshev_volume(
     counts, node_tau, bounds = np.zeros(A, dtype=np.int64), [], np.zeros(A)
     half_ranges = np.stack([dt * fx_[1], ds * fy_[1]], axis=1)  # (A, 2) pixels
     if ctx.use_numba:  # every view's |omega| histogram in one parallel pass (no |X| array)
-        hists, xmaxes = kernels.omega_histograms(
-            X.numpy(), half_ranges, size, chebyshev.HISTOGRAM_BINS, chebyshev.rfft_multiplicity(*size)
-        )
+        hists, xmaxes = kernels.omega_histograms(X.numpy(), half_ranges, size)
     else:
         mag = np.abs(X.numpy()) if X.device.type == "cpu" else X.abs().cpu().numpy()  # (A, 3, Hp, Wr)
         hists, xmaxes = zip(

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from glassloc_ros.dlv import chebyshev
+
 try:  # numba is a pinned dependency, but the torch path must keep working without it
     import numba
     from numba import njit, prange
@@ -544,14 +546,16 @@ if numba is not None:
 
 
 def omega_histograms(
-    X: np.ndarray, half_ranges: np.ndarray, full_size: tuple[int, int], bins: int, scale: np.ndarray
+    X: np.ndarray, half_ranges: np.ndarray, full_size: tuple[int, int], bins: int | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Every view's :func:`glassloc_ros.dlv.chebyshev.omega_histogram` in one parallel pass over the spectra.
 
-    ``X``: (A, C, Hp, Wp // 2 + 1) complex64 spectra; ``half_ranges``: (A, 2) half-range shifts (pixels);
-    ``scale``: the (Hp, Wp // 2 + 1) rfft multiplicity over N. Returns ``(hist (A, C, bins), xmax (A,))``. The
-    per-view numpy version computes |X| and a bincount per view and channel (45 ms for 48 views at 336^2 here).
+    ``X``: (A, C, Hp, Wp // 2 + 1) complex64 spectra; ``half_ranges``: (A, 2) half-range shifts (pixels); ``bins``
+    None = ``chebyshev.HISTOGRAM_BINS``. Returns ``(hist (A, C, bins), xmax (A,))``. The per-view numpy version
+    computes |X| and a bincount per view and channel (45 ms for 48 views at 336^2 here).
     """
+    bins = chebyshev.HISTOGRAM_BINS if bins is None else int(bins)
+    scale = chebyshev.rfft_multiplicity(*full_size)
     Hp, Wp = full_size
     X = np.ascontiguousarray(X)
     hr = np.asarray(half_ranges, dtype=np.float64).reshape(-1, 2)
