@@ -44,6 +44,7 @@ from sensor_msgs.msg import JointState
 from glassloc_msgs.action import Pick
 from glassloc_msgs.msg import DepthLikelihoodVolume, GraspArray, LightField
 from glassloc_msgs.srv import BuildVolume, Capture, DetectGrasps, MoveToViewpoint
+from glassloc_ros.dlv.cost import NORMALISATIONS
 from glassloc_ros.dlv.pictures import projections, to_u8
 from glassloc_ros.grasp.classifier import GraspClassifier
 from glassloc_ros.grasp.models import default_model_path
@@ -379,7 +380,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )
     p.add_argument(
         "--normalisation",
-        choices=["eq3", "ray_distribution"],
+        choices=NORMALISATIONS,
         default=None,
         help="DLV normalisation f(s); default: the one the shipped grasp model was trained on",
     )

@@ -74,6 +74,21 @@ def _seen_by(lf, points_world: np.ndarray) -> np.ndarray:
     return (u >= 0) & (u <= lf.camera.width - 1) & (v >= 0) & (v <= lf.camera.height - 1)
 
 
+def _seen_by_both(lfs, depth: np.ndarray) -> np.ndarray:
+    """(H, W) bool: pixels of ``lfs[0]`` with a finite true ``depth`` whose surface point ``lfs[1]`` also sees."""
+    _, dirs = lfs[0].camera.pixel_rays()
+    p_world = (dirs.reshape(-1, 3) * depth.reshape(-1, 1)) @ lfs[0].T_world_cam[:3, :3].T + lfs[0].T_world_cam[:3, 3]
+    return (_seen_by(lfs[1], p_world) & np.isfinite(depth.reshape(-1))).reshape(depth.shape)
+
+
+def _within_resolution(volume, grid, lf, depth: np.ndarray, region: np.ndarray, res_m: float) -> float:
+    """Fraction of ``region`` (finite true depth and estimate) whose DLV argmax along ``lf``'s centre ray lies
+    within ``res_m`` of ``depth`` (the Lambertian criterion)."""
+    est = ray_argmax_depth(volume, grid, lf.camera, lf.T_world_cam, 0.3, 0.7)
+    ok = region & np.isfinite(depth) & np.isfinite(est)
+    return float(np.mean(np.abs(est - depth)[ok] < res_m))
+
+
 def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
     """Seconds per viewpoint / two viewpoints at 2 mm (and 1 mm), peak RSS, on a textured-plane light field.
 
@@ -139,16 +154,10 @@ def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
     metrics["peak_rss_mb"] = _rss_mb()
     res_m = cam.depth_resolution(0.5)
     metrics["plane_depth_resolution_m"] = res_m
-    # Pixels of viewpoint 0 whose true surface point viewpoint 1 also sees.
-    _, dirs = lfs[0].camera.pixel_rays()
-    p_cam = dirs.reshape(-1, 3) * gts[0].reshape(-1, 1)
-    p_world = p_cam @ lfs[0].T_world_cam[:3, :3].T + lfs[0].T_world_cam[:3, 3]
-    both = (_seen_by(lfs[1], p_world) & np.isfinite(gts[0].reshape(-1))).reshape(gts[0].shape)
+    both = _seen_by_both(lfs, gts[0])  # pixels of viewpoint 0 whose true surface point viewpoint 1 also sees
 
     def fraction(volume, region):
-        est = ray_argmax_depth(volume, grid, lfs[0].camera, lfs[0].T_world_cam, 0.3, 0.7)
-        ok = region & np.isfinite(gts[0]) & np.isfinite(est)
-        return float(np.mean(np.abs(est - gts[0])[ok] < res_m))
+        return _within_resolution(volume, grid, lfs[0], gts[0], region, res_m)
 
     everywhere = np.ones_like(both)
     # The exact synthetic plane (band-limited texture, no noise); the headline keys come from the simulator's
@@ -193,16 +202,12 @@ def _plane_simulator(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     textured = patch_sd >= np.sqrt(2.0) * noise
     c = cam.centre
     depth = gts[0].depth[c, c].astype(np.float64)
-    _, dirs = lfs[0].camera.pixel_rays()
-    p_world = (dirs.reshape(-1, 3) * depth.reshape(-1, 1)) @ lfs[0].T_world_cam[:3, :3].T + lfs[0].T_world_cam[:3, 3]
-    both = (_seen_by(lfs[1], p_world) & np.isfinite(depth.reshape(-1))).reshape(depth.shape)
+    both = _seen_by_both(lfs, depth)
     grid = WorkspaceGrid.from_box(*WORKSPACE, 0.002)
     res_m = cam.depth_resolution(0.5)
 
     def fraction(volume, region):
-        est = ray_argmax_depth(volume, grid, lfs[0].camera, lfs[0].T_world_cam, 0.3, 0.7)
-        ok = region & np.isfinite(depth) & np.isfinite(est)
-        return round(float(np.mean(np.abs(est - depth)[ok] < res_m)), 4)
+        return round(_within_resolution(volume, grid, lfs[0], depth, region, res_m), 4)
 
     out = {"spp": spp, "render_noise": round(noise, 4), "textured_pixel_fraction": round(float(textured.mean()), 4)}
     metrics = {}
