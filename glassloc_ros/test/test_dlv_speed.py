@@ -11,10 +11,21 @@ import pytest
 import scipy.fft
 import torch
 
-from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv, chebyshev, cost, kernels, shift
+from glassloc_ros.dlv import (
+    DLVConfig,
+    DLVInputError,
+    WorkspaceGrid,
+    build_dlv,
+    chebyshev,
+    cost,
+    fuse_cost_volumes,
+    kernels,
+    shift,
+)
 from glassloc_ros.dlv import suppression as suppression_mod
+from glassloc_ros.dlv.builder import hypotheses_for
 from glassloc_ros.dlv.cost import ray_difference_volume
-from glassloc_ros.dlv.fusion import ViewProjection, fuse
+from glassloc_ros.dlv.fusion import ViewProjection, fuse, project_points
 from glassloc_ros.dlv.grid import DepthHypotheses
 from glassloc_ros.dlv.shift import pad_images, spectra, subpixel_shift
 from glassloc_ros.dlv.synthetic import Box, Highlight, LambertianScene, Plane, SolidTexture, look_at, render_lambertian
@@ -362,3 +373,83 @@ def test_padded_subapertures_match_pad_images(light_fields, pad):
     want, top2, left2 = pad_images(flat, pad)
     assert (top, left) == (top2, left2) == (pad, pad)
     np.testing.assert_array_equal(got, want.numpy())
+
+
+def test_ray_difference_kernel_squares_only_in_the_column_spans():
+    """With per-row column spans the kernel gives the same S, the same Q inside the spans and no Q outside."""
+    rng = np.random.default_rng(1234)
+    K, H, W, n = 6, 21, 24, 3
+    nodes = rng.random((2 * n, 3, H + 2, W + 2), dtype=np.float32)
+    centre = rng.random((3, H + 2, W + 2), dtype=np.float32)
+    w = rng.standard_normal((2, K, n)).astype(np.float32)
+    start, count = np.array([0, n]), np.array([n, n])
+    S0, Q0, S1, Q1 = (np.zeros((K, H, W), np.float32) for _ in range(4))
+    kernels.accumulate_ray_differences(nodes, start, count, w, centre, 0.5, S0, Q0)
+    lo, hi = rng.integers(0, W, H), rng.integers(0, W + 1, H)  # some rows empty (hi <= lo)
+    kernels.accumulate_ray_differences(nodes, start, count, w, centre, 0.5, S1, Q1, squares_columns=(lo, hi))
+    inside = (np.arange(W)[None, :] >= lo[:, None]) & (np.arange(W)[None, :] < hi[:, None])
+    assert 0 < inside.sum() < inside.size
+    np.testing.assert_allclose(S1, S0, rtol=1e-6)  # fastmath: the two loop forms may round differently
+    np.testing.assert_allclose(Q1[:, inside], Q0[:, inside], rtol=1e-6)
+    assert not Q1[:, ~inside].any()
+    with pytest.raises(ValueError, match="squares_columns"):
+        kernels.accumulate_ray_differences(nodes, start, count, w, centre, 0.5, S1, Q1, squares_columns=(lo[:3], hi))
+
+
+@pytest.fixture(scope="module")
+def highlight_scene():
+    """Two viewpoints of a textured plane with a mirror image of a light behind it (saturated pixels in both)."""
+    sc = LambertianScene(SolidTexture.random(np.random.default_rng(1234)), planes=[Plane((0, 0, 0), (0, 0, 1))])
+    virtual = [(0.0, 0.0, -0.04), (0.012, 0.0, -0.04)]
+    lfs = [
+        render_lambertian(sc, CAM, look_at(eye, [0, 0, 0]), highlights=(Highlight(virtual[i], sigma_px=2.5),))[0]
+        for i, eye in enumerate(EYES)
+    ]
+    grid = WorkspaceGrid.from_box([-0.04, -0.04, -0.07], [0.04, 0.04, 0.03], 0.002)
+    return lfs, grid
+
+
+def test_squares_masks_hold_every_pixel_suppression_can_read(highlight_scene):
+    """Every voxel saturated in some viewpoint projects, in every viewpoint that sees it, into that viewpoint's
+    mask (the float32 rounding of the suppression code), and the masks are far from the whole image."""
+    lfs, grid = highlight_scene
+    cfg = DLVConfig(num_depths=24)
+    views = [ViewProjection(lf.camera, lf.T_world_cam, hypotheses_for(lf, grid, cfg)) for lf in lfs]
+    centres = [lf.centre_view for lf in lfs]
+    masks = suppression_mod.squares_masks(views, centres)
+    saturated = suppression_mod.saturated_voxel_mask(grid, views, centres)
+    assert saturated.sum() > 100
+    pts = torch.as_tensor(grid.index_to_world(np.argwhere(saturated)), dtype=torch.float32)
+    for view, mask, img in zip(views, masks, centres, strict=True):
+        u, v, _, valid = project_points(view, pts)
+        ui, vi = u.round().long()[valid].numpy(), v.round().long()[valid].numpy()
+        assert valid.any() and mask[vi, ui].all()
+        assert (img.max(axis=-1) >= 0.98)[mask].mean() < 1.0  # more than its own highlight ...
+        assert mask.mean() < 0.5, mask.mean()  # ... and far from everything
+
+
+@needs_numba
+def test_squares_only_where_needed_change_nothing(highlight_scene):
+    """The build's masked squares give the same S (to float rounding), the same suppression and the same volume
+    as squares at every pixel; cost volumes built for single viewpoints are refused when fused with each other's
+    highlights."""
+    lfs, grid = highlight_scene
+    cfg = DLVConfig(num_depths=24, tau=1e-4)
+    masked = build_dlv(lfs, grid, cfg, keep_cost_volumes=True)
+    full = [ray_difference_volume(lf, h) for lf, h in zip(lfs, masked.hypotheses, strict=True)]
+    ref = fuse_cost_volumes(full, lfs, grid, cfg)
+    assert ref.suppression.excluded_rays > 0
+    for cv_m, cv_f in zip(masked.cost_volumes, full, strict=True):
+        assert cv_f.Q_region is None and 0 < cv_m.Q_region.mean() < 0.5
+        np.testing.assert_allclose(cv_m.S.numpy(), cv_f.S.numpy(), rtol=1e-6)
+        np.testing.assert_allclose(cv_m.Q.numpy()[:, cv_m.Q_region], cv_f.Q.numpy()[:, cv_m.Q_region], rtol=1e-6)
+    assert (masked.suppression.candidates, masked.suppression.high_variance) == (
+        ref.suppression.candidates,
+        ref.suppression.high_variance,
+    )
+    for a, b in zip(masked.suppression.excluded, ref.suppression.excluded, strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_allclose(masked.volume, ref.volume, rtol=1e-5, atol=1e-7)
+    alone = [build_dlv([lf], grid, cfg, keep_cost_volumes=True).cost_volumes[0] for lf in lfs]
+    with pytest.raises(DLVInputError, match="keep_squares"):
+        fuse_cost_volumes(alone, lfs, grid, cfg)

@@ -14,7 +14,7 @@ from glassloc_ros.dlv.cost import KERNELS, NORMALISATIONS, SHIFT_METHODS, CostVo
 from glassloc_ros.dlv.errors import DLVInputError, VolumeTooLargeError
 from glassloc_ros.dlv.fusion import FUSIONS, ViewProjection, fuse
 from glassloc_ros.dlv.grid import SPACINGS, DepthHypotheses, WorkspaceGrid
-from glassloc_ros.dlv.suppression import SuppressionResult, suppress_reflections
+from glassloc_ros.dlv.suppression import SuppressionResult, squares_masks, suppress_reflections
 from glassloc_ros.lightfield import LightField
 
 
@@ -232,8 +232,13 @@ def build_dlv(
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     costs = []
-    for i, lf in enumerate(light_fields):
-        hyp = hypotheses_for(lf, grid, config)
+    hyps = [hypotheses_for(lf, grid, config) for lf in light_fields]
+    squares: list[bool | np.ndarray] = [False] * len(light_fields)
+    if config.suppress_reflections:  # T^2 only where eq. 4 can read it: the pixels that highlights reach
+        views = [ViewProjection(lf.camera, lf.T_world_cam, h) for lf, h in zip(light_fields, hyps, strict=True)]
+        centres = [lf.centre_view for lf in light_fields]
+        squares = squares_masks(views, centres, saturation_level=config.saturation_level)
+    for i, (lf, hyp) in enumerate(zip(light_fields, hyps, strict=True)):
         say(f"viewpoint {i + 1}/{len(light_fields)}: depths {hyp.z_min:.3f}-{hyp.z_max:.3f} m x {hyp.count}")
         cv = ray_difference_volume(
             lf,
@@ -241,7 +246,7 @@ def build_dlv(
             gradient_weight=config.gradient_weight,
             pad=config.pad_px,
             device=config.device,
-            keep_squares=config.suppress_reflections,
+            keep_squares=squares[i],
             memory_budget_bytes=config.depth_chunk_bytes,
             progress=say,
             integer_shifts=config.integer_shifts,
@@ -304,6 +309,7 @@ def fuse_cost_volumes(
             tau=config.tau,
             saturation_level=config.saturation_level,
             high_fraction=config.high_likelihood_fraction,
+            squares_regions=[cv.Q_region for cv in costs],
         )
         say(
             f"reflection suppression: {supp.candidates} saturated high-likelihood voxels, "

@@ -42,13 +42,16 @@ class CostVolume:
     S : (K, H, W) float32 tensor
         ``sum_{a != centre} T_{a,d_k}(u, v)``.
     Q : (K, H, W) float32 tensor or None
-        ``sum_{a != centre} T_{a,d_k}(u, v)^2`` (kept for reflection suppression, eq. 4).
+        ``sum_{a != centre} T_{a,d_k}(u, v)^2`` (kept for reflection suppression, eq. 4), at the pixels of
+        ``Q_region`` (0 elsewhere).
     num_subapertures : int
         Number of sub-apertures summed (N(A) - 1).
     shift_nodes : (A,) int or None
         Exact phase shifts computed per sub-aperture (K for the exact method; None for integer shifts).
     shift_error_bound : float
         Bound on |shifted pixel - exact phase shift| of the chebyshev method (0 when exact).
+    Q_region : (H, W) bool array or None
+        Pixels at which ``Q`` holds its sums (a superset of the mask asked for); None: every pixel.
     """
 
     hypotheses: DepthHypotheses
@@ -57,6 +60,7 @@ class CostVolume:
     num_subapertures: int
     shift_nodes: np.ndarray | None = None
     shift_error_bound: float = 0.0
+    Q_region: np.ndarray | None = None
 
     def normalised(self, mode: str = "eq3", window_px: int = 1) -> torch.Tensor:
         """Likelihood along each pixel's ray, (K, H, W) float32 >= 0; see :func:`normalise` (of the cost
@@ -158,7 +162,7 @@ def ray_difference_volume(
     gradient_weight: float = 0.5,
     pad: int = 8,
     device: str | torch.device = "cpu",
-    keep_squares: bool = True,
+    keep_squares: bool | np.ndarray = True,
     memory_budget_bytes: int = 512 * 2**20,
     progress: Callable[[str], None] | None = None,
     integer_shifts: bool = False,
@@ -180,8 +184,11 @@ def ray_difference_volume(
         Reflect padding (pixels) before the FFT; must be >= 1 (the gradient needs a 1 px ring).
     device : str or torch.device
         Torch device for the computation ("cpu", "cuda", ...).
-    keep_squares : bool
-        Also accumulate ``Q = sum_a T^2`` (needed by reflection suppression).
+    keep_squares : bool or (H, W) bool array
+        Also accumulate ``Q = sum_a T^2`` (needed by reflection suppression): True at every pixel, or only where
+        the mask is set (:func:`glassloc_ros.dlv.suppression.squares_masks`: the pixels eq. 4 can read). The
+        numba kernel then skips the other pixels' squares (rows outside the mask's per-row column span); the
+        result says where ``Q`` holds (``CostVolume.Q_region``).
     memory_budget_bytes : int
         Bound on the working memory of one depth chunk (exact) or one group of views' node images (chebyshev).
     progress : callable, optional
@@ -248,9 +255,18 @@ def ray_difference_volume(
 
     K = hypotheses.count
     S = torch.zeros((K, H, W), dtype=torch.float32, device=dev)
-    Q = torch.zeros((K, H, W), dtype=torch.float32, device=dev) if keep_squares else None
+    squares_mask = _squares_mask(keep_squares, H, W)
+    columns, region = None, None
+    if isinstance(squares_mask, np.ndarray) and use_numba:
+        columns, region = _column_spans(squares_mask)
+    if squares_mask is False:
+        Q = None
+    elif columns is not None:  # calloc'd pages: rows the kernel never writes cost nothing
+        Q = torch.from_numpy(np.zeros((K, H, W), dtype=np.float32))
+    else:
+        Q = torch.zeros((K, H, W), dtype=torch.float32, device=dev)
     w_col, w_grad = (1.0 - gradient_weight) / 3.0, gradient_weight / 2.0
-    ctx = _Context(S, Q, centre_ring, gradient_weight, w_col, w_grad, use_numba, progress)
+    ctx = _Context(S, Q, centre_ring, gradient_weight, w_col, w_grad, use_numba, progress, squares_columns=columns)
     if integer_shifts:
         if disparity_range_px(lf, hypotheses) + 0.5 > pad - 1:
             raise ValueError(f"pad {pad} px is smaller than the largest integer shift plus the gradient ring")
@@ -261,7 +277,7 @@ def ray_difference_volume(
             k1 = min(K, k0 + chunk)
             ctx.torch_add(k0, _integer_shift(padded, torch.as_tensor(sx[k0:k1]), torch.as_tensor(sy[k0:k1]), ring))
             ctx.report(k1 / K, f"ray differences: {k1}/{K} depths")
-        return CostVolume(hypotheses, S, Q, A)
+        return CostVolume(hypotheses, S, Q, A, Q_region=region)
     X = shift.spectra(padded)  # (A, 3, Hp, Wr) complex64
     del padded
     if shift_method == "exact":
@@ -280,10 +296,32 @@ def ray_difference_volume(
                 ctx.torch_add(k0, shifted)
             del shifted
             ctx.report(k1 / K, f"ray differences: {k1}/{K} depths")
-        return CostVolume(hypotheses, S, Q, A, shift_nodes=np.full(A, K), shift_error_bound=0.0)
-    return _chebyshev_volume(
+        return CostVolume(hypotheses, S, Q, A, shift_nodes=np.full(A, K), shift_error_bound=0.0, Q_region=region)
+    cv = _chebyshev_volume(
         ctx, X, hypotheses, dt_np, ds_np, dx_step, dy_step, ring, (Hp, Wp), shift_tolerance, memory_budget_bytes
     )
+    cv.Q_region = region
+    return cv
+
+
+def _squares_mask(keep_squares: bool | np.ndarray, H: int, W: int) -> np.ndarray | bool | None:
+    """False: no Q; None: Q at every pixel; else the (H, W) bool mask of pixels that need it."""
+    if isinstance(keep_squares, (bool, np.bool_)):
+        return None if keep_squares else False
+    mask = np.asarray(keep_squares)
+    if mask.shape != (H, W) or mask.dtype != bool:
+        raise ValueError(f"keep_squares must be a bool or an ({H}, {W}) bool mask, got {mask.dtype} {mask.shape}")
+    return mask
+
+
+def _column_spans(mask: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray]:
+    """Per-row [lo, hi) span of a (H, W) mask's columns (empty rows: 0, 0) and the region the spans cover."""
+    W = mask.shape[1]
+    rows = mask.any(axis=1)
+    lo = np.where(rows, mask.argmax(axis=1), 0).astype(np.int64)
+    hi = np.where(rows, W - mask[:, ::-1].argmax(axis=1), 0).astype(np.int64)
+    cols = np.arange(W)[None, :]
+    return (lo, hi), (cols >= lo[:, None]) & (cols < hi[:, None])
 
 
 @dataclass
@@ -299,7 +337,8 @@ class _Context:
     use_numba: bool
     progress: Callable[[str], None] | None
     next_report: float = 0.0
-    scratch: tuple[np.ndarray, np.ndarray] | None = None
+    scratch: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    squares_columns: tuple[np.ndarray, np.ndarray] | None = None  # numba path: Q only in these per-row spans
 
     def torch_add(self, k0: int, shifted: torch.Tensor) -> None:
         """Add the ray differences of (kc, A, 3, H+2, W+2) shifted ring images to depths k0.. (torch path)."""
@@ -326,6 +365,7 @@ class _Context:
             None if self.Q is None else self.Q.numpy()[k0:k1],
             origin=origin,
             scratch=self.scratch,
+            squares_columns=self.squares_columns,
         )
 
     def report(self, fraction: float, text: str) -> None:

@@ -123,9 +123,14 @@ if numba is not None:
 
 if numba is not None:
 
+    @njit(inline="always", fastmath=True, boundscheck=False)
+    def _ray_t(c0, c1, c2, gm, g0, gp, x, w_col, w_grad):  # pragma: no cover
+        # eq. 2 at column x: colour differences (buffers hold shifted - centre) and the grey gradient difference
+        return w_col * (abs(c0[x]) + abs(c1[x]) + abs(c2[x])) + w_grad * (abs(g0[x + 2] - g0[x]) + abs(gp[x] - gm[x]))
+
     @njit(parallel=True, fastmath=True, cache=True, boundscheck=False)
     def _accumulate(
-        nodes, oy, ox, start, jlo, jhi, weights, centre, w_col, w_grad, S, Q, keep_q, bufs, greys
+        nodes, oy, ox, start, jlo, jhi, weights, centre, w_col, w_grad, S, Q, q_lo, q_hi, bufs, greys, trows
     ):  # pragma: no cover
         # Loop order: for one (row block, view), the node rows of one (channel, row) stay in L1 while they are
         # combined for a block of kb depths; the depth block's buffers stay in L2 for the T pass.
@@ -183,17 +188,23 @@ if numba is not None:
                             for x in range(Wr):
                                 g[x] = c0[x] + c1[x] + c2[x]
                         for i in range(1, nr + 1):
-                            srow = S[k, r0 + i - 1]
+                            y = r0 + i - 1
+                            srow = S[k, y]
                             c0, c1, c2 = buf[kk, 0, i, 1:], buf[kk, 1, i, 1:], buf[kk, 2, i, 1:]
                             gm, g0, gp = grey[i - 1, 1:], grey[i], grey[i + 1, 1:]
-                            qrow = Q[k, r0 + i - 1]
-                            for x in range(W):
-                                t = w_col * (abs(c0[x]) + abs(c1[x]) + abs(c2[x])) + w_grad * (
-                                    abs(g0[x + 2] - g0[x]) + abs(gp[x] - gm[x])
-                                )
-                                srow[x] += t
-                                if keep_q:  # loop-invariant: the compiler unswitches it
-                                    qrow[x] += t * t
+                            lo, hi = q_lo[y], q_hi[y]
+                            if hi > lo:  # this row holds pixels whose T^2 eq. 4 may read: keep T for them
+                                trow = trows[b]
+                                for x in range(W):
+                                    t = _ray_t(c0, c1, c2, gm, g0, gp, x, w_col, w_grad)
+                                    srow[x] += t
+                                    trow[x] = t
+                                qrow = Q[k, y]
+                                for x in range(lo, hi):
+                                    qrow[x] += trow[x] * trow[x]
+                            else:
+                                for x in range(W):
+                                    srow[x] += _ray_t(c0, c1, c2, gm, g0, gp, x, w_col, w_grad)
 
 
 def accumulate_ray_differences(
@@ -209,7 +220,8 @@ def accumulate_ray_differences(
     rows_per_block: int = 16,
     depths_per_block: int = 16,
     origin: tuple[int, int] = (0, 0),
-    scratch: tuple[np.ndarray, np.ndarray] | None = None,
+    scratch: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    squares_columns: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> None:
     """Add ``sum_a T_a`` to ``S`` and ``sum_a T_a^2`` to ``Q`` (in place) for views given by node images.
 
@@ -230,7 +242,7 @@ def accumulate_ray_differences(
     gradient_weight : float
         w of eq. 2 (colour weight 1 - w).
     S, Q : (K, H, W) float32, C-contiguous
-        Accumulators (Q may be None).
+        Accumulators (Q may be None: no squares).
     rows_per_block, depths_per_block : int
         Output rows per parallel work item and depths per inner block (sized so the buffers stay in cache).
     origin : (row, column)
@@ -238,6 +250,10 @@ def accumulate_ray_differences(
     scratch : tuple of arrays, optional
         :func:`ray_difference_scratch` of the same sizes, for callers that call repeatedly (one view group at a
         time); allocated here when None.
+    squares_columns : (lo, hi), optional
+        (H,) int arrays: Q is accumulated only at columns ``lo[y] <= x < hi[y]`` of row y (none where lo >= hi),
+        the pixels whose squares reflection suppression can read (:func:`..suppression.squares_masks`); None:
+        every pixel. T^2 is the costly half of the accumulator traffic, and most pixels never need it.
     """
     if numba is None:
         raise RuntimeError("numba is not installed: use the torch path (kernel='torch')")
@@ -273,14 +289,22 @@ def accumulate_ray_differences(
     jhi = np.where(any_nz, weights.shape[2] - nz[:, :, ::-1].argmax(axis=2), 0).astype(np.int64)
     if scratch is None:
         scratch = ray_difference_scratch(H, W, rows_per_block, depths_per_block)
-    bufs, greys = scratch
+    bufs, greys, trows = scratch
     rows = bufs.shape[3] - 2
-    if bufs.shape != (-(-H // rows), bufs.shape[1], 3, rows + 2, W + 2) or greys.shape != (
-        bufs.shape[0],
-        rows + 2,
-        W + 2,
+    if (
+        bufs.shape != (-(-H // rows), bufs.shape[1], 3, rows + 2, W + 2)
+        or greys.shape != (bufs.shape[0], rows + 2, W + 2)
+        or trows.shape != (bufs.shape[0], W)
     ):
-        raise ValueError(f"scratch {bufs.shape}, {greys.shape} does not fit {H}x{W} images")
+        raise ValueError(f"scratch {bufs.shape}, {greys.shape}, {trows.shape} does not fit {H}x{W} images")
+    if Q is None:
+        q_lo = q_hi = np.zeros(H, dtype=np.int64)
+    elif squares_columns is None:
+        q_lo, q_hi = np.zeros(H, dtype=np.int64), np.full(H, W, dtype=np.int64)
+    else:
+        q_lo, q_hi = (np.clip(np.asarray(c, dtype=np.int64), 0, W) for c in squares_columns)
+        if q_lo.shape != (H,) or q_hi.shape != (H,):
+            raise ValueError(f"squares_columns must be two ({H},) arrays, got {q_lo.shape}, {q_hi.shape}")
     _accumulate(
         nodes,
         oy,
@@ -293,10 +317,12 @@ def accumulate_ray_differences(
         w_col,
         w_grad,
         S,
-        Q if Q is not None else S,  # not written when keep_q is False
-        Q is not None,
+        Q if Q is not None else S,  # not written: every row's column interval is empty
+        q_lo,
+        q_hi,
         bufs,
         greys,
+        trows,
     )
 
 
@@ -306,6 +332,7 @@ def ray_difference_scratch(H: int, W: int, rows_per_block: int = 16, depths_per_
     return (
         np.empty((nblocks, depths_per_block, 3, rows_per_block + 2, W + 2), dtype=np.float32),
         np.empty((nblocks, rows_per_block + 2, W + 2), dtype=np.float32),
+        np.empty((nblocks, W), dtype=np.float32),
     )
 
 

@@ -28,6 +28,7 @@ import torch
 from scipy.ndimage import binary_dilation
 
 from glassloc_ros.dlv import kernels
+from glassloc_ros.dlv.errors import DLVInputError
 from glassloc_ros.dlv.fusion import ViewProjection, project_points
 from glassloc_ros.dlv.grid import WorkspaceGrid
 
@@ -58,6 +59,7 @@ def suppress_reflections(
     tau: float,
     saturation_level: float = 0.98,
     high_fraction: float = 0.5,
+    squares_regions: list[np.ndarray | None] | None = None,
 ) -> SuppressionResult:
     """Find the rays eqs. 4-6 exclude. See the module docstring for the interpretation.
 
@@ -70,6 +72,14 @@ def suppress_reflections(
     centre_views : per viewpoint (H, W, 3) float32 centre images (saturation test).
     num_subapertures : N(A) - 1.
     tau : variance threshold of eq. 4 (same units as the sum of squared ray differences).
+    squares_regions : per viewpoint (H, W) bool or None, optional
+        Where each ``Q`` holds its sums (``CostVolume.Q_region``; None: everywhere).
+
+    Raises
+    ------
+    DLVInputError
+        A candidate needs ``Q`` at a pixel outside its viewpoint's region: the cost volumes were built for
+        other viewpoints' highlights (build them together, or with ``keep_squares=True``).
     """
     excluded = [np.zeros((v.camera.height, v.camera.width), dtype=bool) for v in views]
     sat_imgs = [img.max(axis=-1) >= saturation_level for img in centre_views]
@@ -105,12 +115,24 @@ def suppress_reflections(
         sum_q += torch.where(valid, q_val, 0.0)
         n_seen += valid.double() * num_subapertures
         any_sat |= sat
-        per_view.append((ui, vi, ki, sat))
+        per_view.append((ui, vi, ki, sat, valid))
     n = torch.clamp(n_seen, min=1.0)
     var = sum_q - sum_s**2 / n  # eq. 4 with E of eq. 5: sum (T - E)^2 = sum T^2 - n E^2
     is_cand = any_sat & (n_seen > 0)
+    for i, region in enumerate(squares_regions or [None] * len(views)):
+        if region is None:
+            continue
+        ui, vi, _, _, valid = per_view[i]
+        read = (is_cand & valid).cpu().numpy()
+        missing = read & ~region[vi.cpu().numpy(), ui.cpu().numpy()]
+        if missing.any():
+            raise DLVInputError(
+                f"viewpoint {i}'s cost volume holds Q (sum of T^2) only where its build expected highlights, and "
+                f"{int(missing.sum())} candidate voxels need it elsewhere: build the viewpoints' cost volumes "
+                "together (build_dlv) or with keep_squares=True"
+            )
     high = is_cand & (var > tau)
-    for i, (ui, vi, ki, sat) in enumerate(per_view):
+    for i, (ui, vi, ki, sat, _) in enumerate(per_view):
         sel = (high & sat).nonzero().squeeze(1)
         if sel.numel() == 0:
             continue
@@ -123,6 +145,102 @@ def suppress_reflections(
     return SuppressionResult(
         excluded, candidates=int(is_cand.sum()), high_variance=int(high.sum()), variance=var[is_cand].cpu().numpy()
     )
+
+
+def squares_masks(
+    views: list[ViewProjection],
+    centre_views: list[np.ndarray],
+    *,
+    saturation_level: float = 0.98,
+    chunk: int = 256,
+) -> list[np.ndarray]:
+    """Per viewpoint, the (H, W) bool pixels at which :func:`suppress_reflections` can read ``Q`` (eq. 4).
+
+    A candidate voxel is saturated in some viewpoint j (its nearest pixel there is saturated); eq. 4 then reads
+    ``Q_i`` at its nearest pixel in every viewpoint i that sees it. So viewpoint i needs its own saturated
+    pixels and, for every other j, the pixels onto which the voxels behind j's saturated pixels project: each
+    such pixel's frustum (the pixel square, a hair wider, between j's nearest and farthest hypotheses, 2 %
+    wider) is cut into depth slices that each project onto about a pixel of i, and every pixel that rounds into
+    a slice's bounding box, grown by one pixel for float32 rounding, is marked. It is known before any cost
+    volume, so the cost stage accumulates ``T^2`` only there (``ray_difference_volume(keep_squares=mask)``). A
+    slice behind viewpoint i (not met with viewpoints that look at one workspace) marks all of i.
+    """
+    sat = [img.max(axis=-1) >= saturation_level for img in centre_views]
+    masks = [m.copy() for m in sat]
+    for j, (view_j, sat_j) in enumerate(zip(views, sat, strict=True)):
+        if not sat_j.any():
+            continue
+        cam_j, hyp = view_j.camera, view_j.hypotheses
+        depth_range = np.array([0.98 * hyp.z_min, 1.02 * hyp.z_max])
+        vs_all, us_all = np.nonzero(sat_j)
+        for i, view_i in enumerate(views):
+            if i == j:
+                continue
+            T_ij = np.linalg.inv(view_i.T_world_cam) @ view_j.T_world_cam
+            steps = _slices_needed(T_ij, cam_j, view_i.camera, us_all, vs_all, depth_range)
+            depth = np.linspace(*depth_range, steps + 1)
+            for c0 in range(0, us_all.size, chunk):
+                if not _mark_frusta(
+                    masks[i], T_ij, cam_j, view_i.camera, us_all[c0 : c0 + chunk], vs_all[c0 : c0 + chunk], depth
+                ):
+                    masks[i][:] = True
+                    break
+    return masks
+
+
+def _mark_frusta(mask: np.ndarray, T_ij: np.ndarray, cam_j, cam_i, us: np.ndarray, vs: np.ndarray, depth) -> bool:
+    """Mark in view i's ``mask`` the pixels the sliced frusta of view j's pixels (us, vs) round into; False if a
+    slice reaches behind view i (nothing marked)."""
+    half = 0.5 + 1e-2
+    cu = (us[:, None] + half * np.array([-1.0, 1.0, 1.0, -1.0])[None, :] - cam_j.cx) / cam_j.fx  # (n, 4)
+    cv = (vs[:, None] + half * np.array([-1.0, -1.0, 1.0, 1.0])[None, :] - cam_j.cy) / cam_j.fy
+    d = depth[None, None, :]
+    x, y = cu[:, :, None] * d, cv[:, :, None] * d  # (n, 4, m + 1) points in j's optical frame
+    R, t = T_ij[:3, :3], T_ij[:3, 3]
+    X = R[0, 0] * x + R[0, 1] * y + R[0, 2] * d + t[0]
+    Y = R[1, 0] * x + R[1, 1] * y + R[1, 2] * d + t[1]
+    Z = R[2, 0] * x + R[2, 1] * y + R[2, 2] * d + t[2]
+    if (Z <= 1e-6).any():
+        return False
+    u = cam_i.fx * X / Z + cam_i.cx
+    v = cam_i.fy * Y / Z + cam_i.cy
+    u_lo = np.minimum(u[:, :, :-1], u[:, :, 1:]).min(axis=1)  # (n, m): the 8 corners of each slice
+    u_hi = np.maximum(u[:, :, :-1], u[:, :, 1:]).max(axis=1)
+    v_lo = np.minimum(v[:, :, :-1], v[:, :, 1:]).min(axis=1)
+    v_hi = np.maximum(v[:, :, :-1], v[:, :, 1:]).max(axis=1)
+    # Pixel x takes the points with round(u) = x, i.e. u in [x - 0.5, x + 0.5]; one more pixel either side.
+    _mark_boxes(
+        mask, np.ceil(u_lo - 0.5) - 1, np.floor(u_hi + 0.5) + 1, np.ceil(v_lo - 0.5) - 1, np.floor(v_hi + 0.5) + 1
+    )
+    return True
+
+
+def _slices_needed(T_ij: np.ndarray, cam_j, cam_i, us: np.ndarray, vs: np.ndarray, z: np.ndarray) -> int:
+    """Depth slices so that one slice of the longest saturated ray moves by about a pixel in view i."""
+    ray = np.stack([(us - cam_j.cx) / cam_j.fx, (vs - cam_j.cy) / cam_j.fy, np.ones(us.size)], axis=-1)
+    ends = [ray * zz for zz in z]
+    pix = []
+    for e in ends:
+        pc = e @ T_ij[:3, :3].T + T_ij[:3, 3]
+        zc = np.where(pc[:, 2] > 1e-6, pc[:, 2], 1e-6)
+        pix.append(np.stack([cam_i.fx * pc[:, 0] / zc, cam_i.fy * pc[:, 1] / zc], axis=-1))
+    length = float(np.linalg.norm(pix[1] - pix[0], axis=-1).max(initial=0.0))
+    return int(np.clip(np.ceil(length), 1, 4096))
+
+
+def _mark_boxes(mask: np.ndarray, x0, x1, y0, y1) -> None:
+    """Set every pixel of the inclusive integer boxes [x0, x1] x [y0, y1] (clipped to the image) in ``mask``."""
+    H, W = mask.shape
+    x0, x1, y0, y1 = (np.ravel(a) for a in (x0, x1, y0, y1))
+    meets = (x0 <= x1) & (y0 <= y1) & (x1 >= 0) & (x0 <= W - 1) & (y1 >= 0) & (y0 <= H - 1)
+    x0, x1 = (np.clip(a[meets], 0, W - 1).astype(np.int64) for a in (x0, x1))
+    y0, y1 = (np.clip(a[meets], 0, H - 1).astype(np.int64) for a in (y0, y1))
+    diff = np.zeros((H + 1, W + 1), dtype=np.int64)  # 2D difference array: one add per box corner
+    np.add.at(diff, (y0, x0), 1)
+    np.add.at(diff, (y0, x1 + 1), -1)
+    np.add.at(diff, (y1 + 1, x0), -1)
+    np.add.at(diff, (y1 + 1, x1 + 1), 1)
+    mask |= diff.cumsum(axis=0).cumsum(axis=1)[:H, :W] > 0
 
 
 def _near_saturated(
