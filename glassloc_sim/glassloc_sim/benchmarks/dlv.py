@@ -124,6 +124,13 @@ def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
         lambda: build_dlv(lfs, grid, cfg, keep_cost_volumes=True)
     )
     params["warm_runs"] = WARM_RUNS
+    # The timed plane has no saturated pixel, so eq. 4 reads no T^2 and the cost stage keeps none (the glass
+    # scene's highlights do need some: its params give that fraction and the build's seconds).
+    saturated = [int((lf.centre_view.max(-1) >= cfg.saturation_level).sum()) for lf in lfs]
+    params["timing_saturated_centre_pixels"] = saturated
+    params["timing_squares_pixel_fraction"] = [
+        1.0 if cv.Q_region is None else round(float(cv.Q_region.mean()), 4) for cv in two.cost_volumes
+    ]
     params["seconds_per_viewpoint_runs"] = walls1
     params["seconds_two_viewpoints_runs"] = walls2
     params["cpu_seconds_per_viewpoint"] = round(cpu1, 2)
@@ -427,6 +434,9 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     labels = scene_voxel_labels(grid, gts, spec)
     res = build_dlv(lfs, grid, cfg, keep_cost_volumes=True, progress=progress)
     cvs = res.cost_volumes
+    # Pixels whose sums of T^2 the build kept for eq. 4 (suppression.squares_masks; the rest are skipped).
+    squares_fraction = [1.0 if cv.Q_region is None else round(float(cv.Q_region.mean()), 4) for cv in cvs]
+    glass_timings = {k: round(v, 3) for k, v in res.timings_s.items()}
     glass_rays = _glass_ray_voxels(grid, lfs[0], gts[0], res.hypotheses[0])
     ours = _glass_scores(res, labels, lfs[0], gts[0], glass_rays)
     single = _glass_scores(fuse_cost_volumes(cvs[:1], lfs[:1], grid, cfg), labels, lfs[0], gts[0], glass_rays)
@@ -513,6 +523,8 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
         "glass_integrator": lfs[0].extra.get("integrator", "?"),
         "glass_pixels": int(gts[0].glass_mask[c, c].sum()),
         "saturated_centre_pixels": [int((lf.centre_view.max(-1) >= cfg.saturation_level).sum()) for lf in lfs],
+        "squares_pixel_fraction": squares_fraction,
+        "glass_two_viewpoints_build_seconds": glass_timings,
         "voxel_auc_before_suppression": roc_auc(before[pos], before[neg]),
         "positive_voxels": int(pos.sum()),
         "negative_voxels": int(neg.sum()),
