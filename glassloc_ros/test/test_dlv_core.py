@@ -154,6 +154,9 @@ def test_no_suppression_without_saturation():
     res = build_dlv([lf], grid, DLVConfig(num_depths=20, tau=0.0))
     assert res.suppression.excluded_rays == 0
     np.testing.assert_array_equal(res.volume, res.volume_before_suppression)
+    # Nothing excluded: the "before" volume is a read-only view of the result, not a second copy of the grid.
+    assert np.shares_memory(res.volume, res.volume_before_suppression)
+    assert not res.volume_before_suppression.flags.writeable
 
 
 def test_bad_input_raises_typed_errors():

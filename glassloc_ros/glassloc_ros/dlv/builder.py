@@ -106,6 +106,7 @@ class DLVResult:
 
     ``volume`` is (nx, ny, nz) float32 in C order over (x, y, z), as in ``glassloc_msgs/DepthLikelihoodVolume``;
     values are the eq. 1 sum over viewpoints of eq. 3 likelihoods (each in [0, 1)), 0 where no viewpoint sees.
+    ``volume_before_suppression`` is a read-only view of ``volume`` when suppression excluded no ray.
     """
 
     volume: np.ndarray
@@ -322,8 +323,9 @@ def fuse_cost_volumes(
             volume, seen = fuse(
                 normalised, views, grid, voxel_chunk=config.voxel_chunk, mode=config.fusion, kernel=config.kernel
             )
-        else:
-            volume = before.copy()
+        else:  # nothing excluded: a read-only view of the same volume, not a copy (432 MB at the paper's 1 mm)
+            before = volume.view()
+            before.flags.writeable = False
         timings["suppression"] = time.perf_counter() - t2
     return DLVResult(
         volume=volume,
