@@ -152,7 +152,7 @@ def squares_masks(
     centre_views: list[np.ndarray],
     *,
     saturation_level: float = 0.98,
-    chunk: int = 256,
+    chunk: int = 128,
 ) -> list[np.ndarray]:
     """Per viewpoint, the (H, W) bool pixels at which :func:`suppress_reflections` can read ``Q`` (eq. 4).
 
@@ -160,10 +160,11 @@ def squares_masks(
     ``Q_i`` at its nearest pixel in every viewpoint i that sees it. So viewpoint i needs its own saturated
     pixels and, for every other j, the pixels onto which the voxels behind j's saturated pixels project: each
     such pixel's frustum (the pixel square, a hair wider, between j's nearest and farthest hypotheses, 2 %
-    wider) is cut into depth slices that each project onto about a pixel of i, and every pixel that rounds into
-    a slice's bounding box, grown by one pixel for float32 rounding, is marked. It is known before any cost
-    volume, so the cost stage accumulates ``T^2`` only there (``ray_difference_volume(keep_squares=mask)``). A
-    slice behind viewpoint i (not met with viewpoints that look at one workspace) marks all of i.
+    wider) is cut into depth slices that each project onto about a pixel of i (at most 512 slices), and every
+    pixel that rounds into a slice's bounding box, grown by one pixel for float32 rounding, is marked. It is
+    known before any cost volume, so the cost stage accumulates ``T^2`` only there
+    (``ray_difference_volume(keep_squares=mask)``). A slice behind viewpoint i (not met with viewpoints that
+    look at one workspace) marks all of i.
     """
     sat = [img.max(axis=-1) >= saturation_level for img in centre_views]
     masks = [m.copy() for m in sat]
@@ -225,7 +226,7 @@ def _slices_needed(T_ij: np.ndarray, cam_j, cam_i, us: np.ndarray, vs: np.ndarra
         zc = np.where(pc[:, 2] > 1e-6, pc[:, 2], 1e-6)
         pix.append(np.stack([cam_i.fx * pc[:, 0] / zc, cam_i.fy * pc[:, 1] / zc], axis=-1))
     length = float(np.linalg.norm(pix[1] - pix[0], axis=-1).max(initial=0.0))
-    return int(np.clip(np.ceil(length), 1, 4096))
+    return int(np.clip(np.ceil(length), 1, 512))  # longer rays get longer slices (still covered by their boxes)
 
 
 def _mark_boxes(mask: np.ndarray, x0, x1, y0, y1) -> None:

@@ -41,7 +41,7 @@ NORMALISATION, ALT_NORM = "ray_distribution", "eq3"
 # Cost aggregation of the headline (an option, docs/dlv.md): each depth slice of the cost averaged over 3 x 3 px.
 # Eq. 3 "as printed" and the crude sweep stay without it; the no-window headline is in params.
 COST_WINDOW = 3
-WARM_RUNS = 3  # timed builds after the first (median reported)
+WARM_RUNS = 5  # timed builds after the first (median reported; 3 until 2026-12-13 23:50)
 # The default shift tolerance (1e-3) against tighter ones: speed and, on glass, accuracy.
 TOLERANCE_SWEEP = (1e-6, 1e-4)
 # A second viewpoint about 39 deg from the first instead of 20 deg (docs/dlv.md: a wider spread helps on glass).
