@@ -13,7 +13,15 @@ from glassloc_ros.dlv.grid import DepthHypotheses
 from glassloc_ros.dlv.reference import reference_dlv
 from glassloc_ros.dlv.shift import subpixel_shift
 from glassloc_ros.dlv.suppression import saturated_voxel_mask
-from glassloc_ros.dlv.synthetic import Box, Highlight, LambertianScene, Plane, SolidTexture, look_at, render_lambertian
+from glassloc_ros.dlv.synthetic import (
+    Box,
+    LambertianScene,
+    Plane,
+    SolidTexture,
+    look_at,
+    mirrored_light_views,
+    render_lambertian,
+)
 from glassloc_ros.lightfield import LightField, LightFieldCamera
 
 # The default Lytro-like camera (7x7 views, fx 440 px, 0.3 mm baseline, focal plane 0.5 m), cropped to the central
@@ -125,13 +133,7 @@ def test_voxels_outside_every_frustum_are_zero():
 
 
 def test_reflection_suppression_removes_highlight_voxels_keeps_surface():
-    sc = LambertianScene(SolidTexture.random(np.random.default_rng(1234)), planes=[Plane((0, 0, 0), (0, 0, 1))])
-    # Mirror images of a light lie behind the surface and move with the viewpoint.
-    virtual = [(0.0, 0.0, -0.04), (0.012, 0.0, -0.04)]
-    lfs = [
-        render_lambertian(sc, CAM, look_at(eye, [0, 0, 0]), highlights=(Highlight(virtual[i], sigma_px=2.5),))[0]
-        for i, eye in enumerate(EYES)
-    ]
+    lfs = mirrored_light_views(CAM, EYES)  # a light's mirror image behind the surface, moving with the viewpoint
     grid = WorkspaceGrid.from_box([-0.04, -0.04, -0.07], [0.04, 0.04, 0.03], 0.002)
     res = build_dlv(lfs, grid, DLVConfig(tau=1e-4))
     views = [ViewProjection(lf.camera, lf.T_world_cam, h) for lf, h in zip(lfs, res.hypotheses, strict=True)]

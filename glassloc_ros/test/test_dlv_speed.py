@@ -28,7 +28,15 @@ from glassloc_ros.dlv.cost import ray_difference_volume
 from glassloc_ros.dlv.fusion import ViewProjection, fuse, project_points
 from glassloc_ros.dlv.grid import DepthHypotheses
 from glassloc_ros.dlv.shift import pad_images, spectra, subpixel_shift
-from glassloc_ros.dlv.synthetic import Box, Highlight, LambertianScene, Plane, SolidTexture, look_at, render_lambertian
+from glassloc_ros.dlv.synthetic import (
+    Box,
+    LambertianScene,
+    Plane,
+    SolidTexture,
+    look_at,
+    mirrored_light_views,
+    render_lambertian,
+)
 from glassloc_ros.lightfield import LightFieldCamera
 
 CAM = LightFieldCamera(width=64, height=64, cx=31.5, cy=31.5)
@@ -304,12 +312,7 @@ def test_numba_fusion_matches_torch_fusion(light_fields, mode):
 @needs_numba
 def test_suppression_prefilter_changes_nothing(monkeypatch):
     """The numba pre-filter (near a saturated pixel) gives the same exclusions as the plain torch path."""
-    sc = LambertianScene(SolidTexture.random(np.random.default_rng(1234)), planes=[Plane((0, 0, 0), (0, 0, 1))])
-    virtual = [(0.0, 0.0, -0.04), (0.012, 0.0, -0.04)]
-    lfs = [
-        render_lambertian(sc, CAM, look_at(eye, [0, 0, 0]), highlights=(Highlight(virtual[i], sigma_px=2.5),))[0]
-        for i, eye in enumerate(EYES)
-    ]
+    lfs = mirrored_light_views(CAM, EYES)
     grid = WorkspaceGrid.from_box([-0.04, -0.04, -0.07], [0.04, 0.04, 0.03], 0.004)
     cfg = DLVConfig(num_depths=24, tau=1e-4)
     res = build_dlv(lfs, grid, cfg, keep_cost_volumes=True)
@@ -399,12 +402,7 @@ def test_ray_difference_kernel_squares_only_in_the_column_spans():
 @pytest.fixture(scope="module")
 def highlight_scene():
     """Two viewpoints of a textured plane with a mirror image of a light behind it (saturated pixels in both)."""
-    sc = LambertianScene(SolidTexture.random(np.random.default_rng(1234)), planes=[Plane((0, 0, 0), (0, 0, 1))])
-    virtual = [(0.0, 0.0, -0.04), (0.012, 0.0, -0.04)]
-    lfs = [
-        render_lambertian(sc, CAM, look_at(eye, [0, 0, 0]), highlights=(Highlight(virtual[i], sigma_px=2.5),))[0]
-        for i, eye in enumerate(EYES)
-    ]
+    lfs = mirrored_light_views(CAM, EYES)
     grid = WorkspaceGrid.from_box([-0.04, -0.04, -0.07], [0.04, 0.04, 0.03], 0.002)
     return lfs, grid
 

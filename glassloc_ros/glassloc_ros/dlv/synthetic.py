@@ -13,6 +13,7 @@ and clipped at 1, so it is saturated and consistent across sub-apertures at the 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -165,3 +166,18 @@ def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0
     T[:3, :3] = np.stack([x, y, z], axis=1)
     T[:3, 3] = eye
     return T
+
+
+def mirrored_light_views(
+    camera: LightFieldCamera, eyes: Sequence[Sequence[float]], *, seed: int = 1234
+) -> list[LightField]:
+    """Light fields of a textured plane z = 0, seen from ``eyes`` (looking at the origin), with the mirror image
+    of a light 4 cm behind the plane: a saturated spot that moves with the viewpoint (1.2 cm per further eye), as
+    a specular highlight does. The scene of the reflection-suppression tests (eqs. 4-6)."""
+    scene = LambertianScene(SolidTexture.random(np.random.default_rng(seed)), planes=[Plane((0, 0, 0), (0, 0, 1))])
+    return [
+        render_lambertian(
+            scene, camera, look_at(eye, [0, 0, 0]), highlights=(Highlight((0.012 * i, 0.0, -0.04), sigma_px=2.5),)
+        )[0]
+        for i, eye in enumerate(eyes)
+    ]
