@@ -131,6 +131,7 @@ def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
     params["timing_squares_pixel_fraction"] = [
         1.0 if cv.Q_region is None else round(float(cv.Q_region.mean()), 4) for cv in two.cost_volumes
     ]
+    params["timing_shift_nodes_per_viewpoint"] = [int(cv.shift_nodes.sum()) for cv in two.cost_volumes]
     params["seconds_per_viewpoint_runs"] = walls1
     params["seconds_two_viewpoints_runs"] = walls2
     params["cpu_seconds_per_viewpoint"] = round(cpu1, 2)
@@ -437,6 +438,10 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     # Pixels whose sums of T^2 the build kept for eq. 4 (suppression.squares_masks; the rest are skipped).
     squares_fraction = [1.0 if cv.Q_region is None else round(float(cv.Q_region.mean()), 4) for cv in cvs]
     glass_timings = {k: round(v, 3) for k, v in res.timings_s.items()}
+    # One glass viewpoint, timed like the plane's (median of warm builds): render noise makes these light fields
+    # need more Chebyshev nodes than the synthetic plane, so this is the realistic per-viewpoint cost.
+    glass_walls = sorted(_timed(lambda: build_dlv(lfs[:1], grid, cfg))[1] for _ in range(WARM_RUNS))
+    glass_nodes = [int(cv.shift_nodes.sum()) for cv in cvs]
     glass_rays = _glass_ray_voxels(grid, lfs[0], gts[0], res.hypotheses[0])
     ours = _glass_scores(res, labels, lfs[0], gts[0], glass_rays)
     single = _glass_scores(fuse_cost_volumes(cvs[:1], lfs[:1], grid, cfg), labels, lfs[0], gts[0], glass_rays)
@@ -525,6 +530,9 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
         "saturated_centre_pixels": [int((lf.centre_view.max(-1) >= cfg.saturation_level).sum()) for lf in lfs],
         "squares_pixel_fraction": squares_fraction,
         "glass_two_viewpoints_build_seconds": glass_timings,
+        "glass_seconds_per_viewpoint": round(glass_walls[WARM_RUNS // 2], 3),
+        "glass_seconds_per_viewpoint_runs": [round(w, 3) for w in glass_walls],
+        "glass_shift_nodes_per_viewpoint": glass_nodes,
         "voxel_auc_before_suppression": roc_auc(before[pos], before[neg]),
         "positive_voxels": int(pos.sum()),
         "negative_voxels": int(neg.sum()),
