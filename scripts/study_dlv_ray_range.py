@@ -33,7 +33,6 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT / "glassloc_ros"), str(ROOT / "glassloc_sim")]
 
-import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
@@ -54,6 +53,7 @@ from glassloc_sim.benchmarks.dlv import (  # noqa: E402
     _seen_by_both,
     _within_resolution,
     scene_voxel_labels,
+    textured_pixels,
 )
 
 SPP = 16
@@ -132,9 +132,7 @@ def main() -> int:
     plane_lfs, plane_gts = render(False, args.cache)
     glass_lfs, glass_gts = render(True, args.cache)
     c = plane_lfs[0].camera.centre
-    grey = plane_lfs[0].centre_view.mean(axis=-1).astype(np.float32)
-    mean = cv2.blur(grey, (5, 5))
-    textured = np.sqrt(np.maximum(cv2.blur(grey * grey, (5, 5)) - mean * mean, 0.0)) >= np.sqrt(2.0) * RENDER_NOISE
+    textured = textured_pixels(plane_lfs[0].centre_view.mean(axis=-1), RENDER_NOISE)
     depth = plane_gts[0].depth[c, c].astype(np.float64)
     both = _seen_by_both(plane_lfs, depth)
     res_m = plane_lfs[0].camera.depth_resolution(0.5)

@@ -10,7 +10,14 @@ import numpy as np
 import torch
 from scipy.optimize import linprog
 
-from glassloc_ros.dlv.cost import KERNELS, NORMALISATIONS, SHIFT_METHODS, CostVolume, ray_difference_volume
+from glassloc_ros.dlv.cost import (
+    KERNELS,
+    NORMALISATIONS,
+    SHIFT_METHODS,
+    CostVolume,
+    is_cost_window,
+    ray_difference_volume,
+)
 from glassloc_ros.dlv.errors import DLVInputError, VolumeTooLargeError
 from glassloc_ros.dlv.fusion import FUSIONS, ViewProjection, fuse
 from glassloc_ros.dlv.grid import SPACINGS, DepthHypotheses, WorkspaceGrid
@@ -76,7 +83,7 @@ class DLVConfig:
             raise DLVInputError(f"gradient_weight must be in [0, 1], got {self.gradient_weight}")
         if self.normalisation not in NORMALISATIONS:
             raise DLVInputError(f"normalisation must be one of {NORMALISATIONS}, got {self.normalisation!r}")
-        if self.cost_window_px < 1 or self.cost_window_px % 2 == 0:
+        if not is_cost_window(self.cost_window_px):
             raise DLVInputError(f"cost_window_px must be an odd number >= 1, got {self.cost_window_px}")
         if self.fusion not in FUSIONS:
             raise DLVInputError(f"fusion must be one of {FUSIONS}, got {self.fusion!r}")

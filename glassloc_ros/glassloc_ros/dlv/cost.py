@@ -71,6 +71,11 @@ class CostVolume:
 NORMALISATIONS = ("eq3", "ray_distribution")
 
 
+def is_cost_window(window_px: int) -> bool:
+    """True for a valid cost-aggregation window: an odd number of pixels >= 1 (1 = none)."""
+    return window_px >= 1 and window_px % 2 == 1
+
+
 def aggregate(S: torch.Tensor, window_px: int) -> torch.Tensor:
     """Mean of each depth slice of a (K, H, W) cost over a ``window_px`` x ``window_px`` square (edge pixels
     replicated); ``window_px`` 1 returns ``S`` itself.
@@ -80,7 +85,7 @@ def aggregate(S: torch.Tensor, window_px: int) -> torch.Tensor:
     difference is noisy on rendered and real light fields, and averaging it with its neighbours' at the same
     depth hypothesis keeps the depth of a surface while the noise averages out.
     """
-    if window_px < 1 or window_px % 2 == 0:
+    if not is_cost_window(window_px):
         raise ValueError(f"cost window must be an odd number of pixels >= 1, got {window_px}")
     if window_px == 1:
         return S

@@ -31,7 +31,7 @@ from glassloc_msgs.msg import DepthLikelihoodVolume
 from glassloc_msgs.msg import LightField as LightFieldMsg
 from glassloc_msgs.srv import BuildVolume
 from glassloc_ros.dlv import DLVConfig, DLVInputError, WorkspaceGrid, build_dlv
-from glassloc_ros.dlv.cost import KERNELS, NORMALISATIONS, SHIFT_METHODS
+from glassloc_ros.dlv.cost import KERNELS, NORMALISATIONS, SHIFT_METHODS, is_cost_window
 from glassloc_ros.dlv.fusion import FUSIONS
 from glassloc_ros.dlv.grid import SPACINGS
 from glassloc_ros.dlv.pictures import height_slices, projections
@@ -119,7 +119,7 @@ class DLVBuilder(Node):
                 return SetParametersResult(successful=False, reason=f"{p.name} must have 3 values")
             if p.name == "normalisation" and p.value not in NORMALISATIONS:
                 return SetParametersResult(successful=False, reason=f"normalisation must be one of {NORMALISATIONS}")
-            if p.name == "cost_window_px" and (p.value < 1 or p.value % 2 == 0):
+            if p.name == "cost_window_px" and not is_cost_window(p.value):
                 return SetParametersResult(successful=False, reason="cost_window_px must be an odd number >= 1")
             if p.name == "shift_method" and p.value not in SHIFT_METHODS:
                 return SetParametersResult(successful=False, reason=f"shift_method must be one of {SHIFT_METHODS}")

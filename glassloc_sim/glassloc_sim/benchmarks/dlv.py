@@ -64,6 +64,36 @@ def _timed(fn):
     return out, time.perf_counter() - w, time.process_time() - c
 
 
+def _warm(fn):
+    """(last result, median wall, its CPU, all walls in run order) of ``WARM_RUNS`` timed calls of ``fn``; only one
+    result is held at a time (peak RSS)."""
+    out, runs = None, []
+    for _ in range(WARM_RUNS):
+        out = None
+        out, wall, cpu = _timed(fn)
+        runs.append((wall, cpu))
+    wall, cpu = sorted(runs)[WARM_RUNS // 2]
+    return out, wall, cpu, [round(w, 3) for w, _ in runs]
+
+
+def _saturated_pixels(lfs, cfg) -> list[int]:
+    """Saturated centre-view pixels per light field (the highlights reflection suppression looks at)."""
+    return [int((lf.centre_view.max(-1) >= cfg.saturation_level).sum()) for lf in lfs]
+
+
+def _squares_fraction(costs) -> list[float]:
+    """Per cost volume, the fraction of pixels whose sums of T^2 were kept for eq. 4 (``CostVolume.Q_region``)."""
+    return [1.0 if cv.Q_region is None else round(float(cv.Q_region.mean()), 4) for cv in costs]
+
+
+def textured_pixels(grey: np.ndarray, noise: float) -> np.ndarray:
+    """(H, W) bool: the 5 x 5 standard deviation of a grey image is at least sqrt(2) x the render ``noise``, i.e.
+    the texture's own contrast is at least the noise (sd^2 = texture^2 + noise^2)."""
+    grey = grey.astype(np.float32)
+    mean = cv2.blur(grey, (5, 5))
+    return np.sqrt(np.maximum(cv2.blur(grey * grey, (5, 5)) - mean * mean, 0.0)) >= np.sqrt(2.0) * noise
+
+
 def _seen_by(lf, points_world: np.ndarray) -> np.ndarray:
     """(P,) bool: world points that project inside ``lf``'s centre image and lie in front of it."""
     T_cw = np.linalg.inv(lf.T_world_cam)
@@ -109,28 +139,15 @@ def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
     params["first_build_seconds_per_viewpoint"] = round(first_wall, 3)
     params["first_build_cpu_seconds_per_viewpoint"] = round(first_cpu, 2)
 
-    def warm(fn):
-        """(last result, median wall, its CPU, all walls): only one result is held at a time (peak RSS)."""
-        out, runs = None, []
-        for _ in range(WARM_RUNS):
-            out = None
-            out, wall, cpu = _timed(fn)
-            runs.append((wall, cpu))
-        wall, cpu = sorted(runs)[WARM_RUNS // 2]
-        return out, wall, cpu, [round(w, 3) for w, _ in runs]
-
-    one, metrics["seconds_per_viewpoint"], cpu1, walls1 = warm(lambda: build_dlv(lfs[:1], grid, cfg))
-    two, metrics["seconds_two_viewpoints"], cpu2, walls2 = warm(
+    one, metrics["seconds_per_viewpoint"], cpu1, walls1 = _warm(lambda: build_dlv(lfs[:1], grid, cfg))
+    two, metrics["seconds_two_viewpoints"], cpu2, walls2 = _warm(
         lambda: build_dlv(lfs, grid, cfg, keep_cost_volumes=True)
     )
     params["warm_runs"] = WARM_RUNS
     # The timed plane has no saturated pixel, so eq. 4 reads no T^2 and the cost stage keeps none (the glass
     # scene's highlights do need some: its params give that fraction and the build's seconds).
-    saturated = [int((lf.centre_view.max(-1) >= cfg.saturation_level).sum()) for lf in lfs]
-    params["timing_saturated_centre_pixels"] = saturated
-    params["timing_squares_pixel_fraction"] = [
-        1.0 if cv.Q_region is None else round(float(cv.Q_region.mean()), 4) for cv in two.cost_volumes
-    ]
+    params["timing_saturated_centre_pixels"] = _saturated_pixels(lfs, cfg)
+    params["timing_squares_pixel_fraction"] = _squares_fraction(two.cost_volumes)
     params["timing_shift_nodes_per_viewpoint"] = [int(cv.shift_nodes.sum()) for cv in two.cost_volumes]
     params["seconds_per_viewpoint_runs"] = walls1
     params["seconds_two_viewpoints_runs"] = walls2
@@ -139,7 +156,7 @@ def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
     by_tol = {}
     for tol in TOLERANCE_SWEEP:
         tcfg = DLVConfig(**{**cfg.__dict__, "shift_tolerance": tol})
-        by_tol[f"{tol:g}"] = round(warm(lambda c=tcfg: build_dlv(lfs[:1], grid, c))[1], 3)
+        by_tol[f"{tol:g}"] = round(_warm(lambda c=tcfg: build_dlv(lfs[:1], grid, c))[1], 3)
     params["seconds_per_viewpoint_by_shift_tolerance"] = {
         f"{cfg.shift_tolerance:g}": round(metrics["seconds_per_viewpoint"], 3),
         **by_tol,
@@ -205,9 +222,7 @@ def _plane_simulator(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
                                  ground_truth=False)  # fmt: skip
     grey = lfs[0].centre_view.mean(axis=-1).astype(np.float32)
     noise = float(np.std(grey - again.centre_view.mean(axis=-1)) / np.sqrt(2.0))
-    mean = cv2.blur(grey, (5, 5))
-    patch_sd = np.sqrt(np.maximum(cv2.blur(grey * grey, (5, 5)) - mean * mean, 0.0))
-    textured = patch_sd >= np.sqrt(2.0) * noise
+    textured = textured_pixels(grey, noise)
     c = cam.centre
     depth = gts[0].depth[c, c].astype(np.float64)
     both = _seen_by_both(lfs, depth)
@@ -435,12 +450,11 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     labels = scene_voxel_labels(grid, gts, spec)
     res = build_dlv(lfs, grid, cfg, keep_cost_volumes=True, progress=progress)
     cvs = res.cost_volumes
-    # Pixels whose sums of T^2 the build kept for eq. 4 (suppression.squares_masks; the rest are skipped).
-    squares_fraction = [1.0 if cv.Q_region is None else round(float(cv.Q_region.mean()), 4) for cv in cvs]
+    squares_fraction = _squares_fraction(cvs)  # the pixels whose sums of T^2 the build kept for eq. 4
     glass_timings = {k: round(v, 3) for k, v in res.timings_s.items()}
     # One glass viewpoint, timed like the plane's (median of warm builds): render noise makes these light fields
     # need more Chebyshev nodes than the synthetic plane, so this is the realistic per-viewpoint cost.
-    glass_walls = sorted(_timed(lambda: build_dlv(lfs[:1], grid, cfg))[1] for _ in range(WARM_RUNS))
+    _, glass_wall, _, glass_walls = _warm(lambda: build_dlv(lfs[:1], grid, cfg))
     glass_nodes = [int(cv.shift_nodes.sum()) for cv in cvs]
     glass_rays = _glass_ray_voxels(grid, lfs[0], gts[0], res.hypotheses[0])
     ours = _glass_scores(res, labels, lfs[0], gts[0], glass_rays)
@@ -527,11 +541,11 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
         "glass_spp": spp,
         "glass_integrator": lfs[0].extra.get("integrator", "?"),
         "glass_pixels": int(gts[0].glass_mask[c, c].sum()),
-        "saturated_centre_pixels": [int((lf.centre_view.max(-1) >= cfg.saturation_level).sum()) for lf in lfs],
+        "saturated_centre_pixels": _saturated_pixels(lfs, cfg),
         "squares_pixel_fraction": squares_fraction,
         "glass_two_viewpoints_build_seconds": glass_timings,
-        "glass_seconds_per_viewpoint": round(glass_walls[WARM_RUNS // 2], 3),
-        "glass_seconds_per_viewpoint_runs": [round(w, 3) for w in glass_walls],
+        "glass_seconds_per_viewpoint": round(glass_wall, 3),
+        "glass_seconds_per_viewpoint_runs": glass_walls,
         "glass_shift_nodes_per_viewpoint": glass_nodes,
         "voxel_auc_before_suppression": roc_auc(before[pos], before[neg]),
         "positive_voxels": int(pos.sum()),
