@@ -30,6 +30,10 @@ dlv_builder:
     # (the paper, and what the shipped grasp model was trained on); 3 or 5 meet the plane test on rendered light
     # fields (docs/dlv.md).
     cost_window_px: 1
+    # Which hypotheses eq. 3 normalises each pixel's ray over: viewpoint (all of the viewpoint's, the paper and what
+    # the shipped grasp model was trained on) | workspace (only those where the ray is inside the workspace box,
+    # all that fusion reads; the cost kernel skips the rest, about a quarter: faster, docs/dlv.md).
+    ray_range: viewpoint
     # Sub-pixel shifts: chebyshev (exact phase shifts at a few nodes per view, interpolated within
     # shift_tolerance, an explicit bound) | exact (one phase shift per depth and view). kernel: auto (numba on
     # CPU, torch on CUDA) | numba | torch.

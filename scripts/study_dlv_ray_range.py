@@ -3,16 +3,14 @@
 
 Each viewpoint's depth hypotheses span the nearest to the farthest workspace point it sees, but a single pixel's
 ray is inside the workspace box for only about three quarters of them, and fusion (eq. 1) never reads the rest.
-Skipping them would save about a quarter of the cost kernel (docs/dlv.md, "The next lever"), but eq. 3 and the
-per-ray distribution normalise over all of a ray's hypotheses, so the values would change. This measures that
-other reading's accuracy before anyone builds its speed:
+``DLVConfig.ray_range = "workspace"`` skips them in the cost kernel and normalises each ray over its own range
+(``glassloc_ros.dlv.ray_range``, ``cost.normalise``). This measures that reading's accuracy against the default:
 
 * the benchmark's scenes, viewpoints, grid and headline configuration (``glassloc_sim.benchmarks.dlv``): the
   glass-free scene_a (plane and box) and scene_a with its glass, two viewpoints at 320^2, spp 16, seeds as the
   benchmark;
-* the same ray differences (one build per scene) fused twice: normalised over the viewpoint's hypotheses (now),
-  and over the ray's hypotheses inside the box grown by one voxel, plus one hypothesis either side (the
-  trilinear reads at the box edge); hypotheses outside get likelihood 0;
+* each scene built with ``ray_range`` "viewpoint" and "workspace", and the workspace build also fused without the
+  K / n factor of the normalisation (``workspace_unscaled``: each ray's in-workspace part sums to 1 on its own);
 * for ``ray_distribution`` with the headline cost window and for ``eq3`` as printed: the plane's
   within-resolution fractions (textured pixels, the benchmark's definition with its measured render noise) and
   the glass scores of the benchmark (``_glass_scores``).
@@ -38,7 +36,7 @@ import torch  # noqa: E402
 
 import glassloc_ros  # noqa: E402, F401  (OMP policy before torch's threads start)
 from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv, fuse_cost_volumes  # noqa: E402
-from glassloc_ros.dlv.cost import CostVolume, aggregate  # noqa: E402
+from glassloc_ros.dlv.cost import CostVolume  # noqa: E402
 from glassloc_ros.dlv.synthetic import look_at  # noqa: E402
 from glassloc_ros.lightfield import LightFieldCamera  # noqa: E402
 from glassloc_sim.benchmarks.dlv import (  # noqa: E402
@@ -60,43 +58,26 @@ SPP = 16
 RENDER_NOISE = 0.0152  # the benchmark's measured noise of these renders (params plane_simulator.render_noise)
 
 
-class WorkspaceRangeCost(CostVolume):
-    """A cost volume whose along-ray likelihood uses only the hypotheses in ``inside`` (K, H, W) bool."""
-
-    inside: torch.Tensor
+class Unscaled(CostVolume):
+    """The workspace reading without the K / n factor of ``cost.normalise`` (each ray's hypotheses inside the
+    workspace sum to 1 on their own): the first version of this study, kept as a row to show what the factor does."""
 
     def normalised(self, mode: str = "eq3", window_px: int = 1) -> torch.Tensor:
-        S = aggregate(self.S, window_px)
-        m = self.inside
-        top = torch.where(m, S, torch.full_like(S, -torch.inf)).max(dim=0, keepdim=True).values
-        num = torch.where(m, top - S, torch.zeros_like(S))
-        total = num.sum(0, keepdim=True) if mode == "ray_distribution" else torch.where(m, S, 0.0).sum(0, keepdim=True)
-        safe = torch.where(total > 0, total, torch.ones_like(total))
-        return torch.where(total > 0, num / safe, torch.zeros_like(S))
+        lo, hi = self.ray_range
+        n = torch.from_numpy(np.clip(hi - lo, 1, None).astype(np.float32))
+        return super().normalised(mode, window_px) * (self.hypotheses.count / n)
 
 
-def in_workspace(lf, hyp, grow_m: float) -> torch.Tensor:
-    """(K, H, W) bool: hypothesis k of pixel (v, u) lies in the workspace box grown by ``grow_m``, or next to one."""
-    cam = lf.camera
-    u, v = np.meshgrid(np.arange(cam.width), np.arange(cam.height))
-    rays = (
-        np.stack([(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, np.ones(u.shape)], axis=-1) @ lf.T_world_cam[:3, :3].T
-    )
-    pts = lf.T_world_cam[:3, 3] + rays[:, :, None, :] * hyp.depths[None, None, :, None]  # (H, W, K, 3)
-    lo, hi = np.asarray(WORKSPACE[0]) - grow_m, np.asarray(WORKSPACE[1]) + grow_m
-    inside = np.all((pts >= lo) & (pts <= hi), axis=-1)
-    inside[..., 1:] |= inside[..., :-1].copy()
-    inside[..., :-1] |= inside[..., 1:].copy()
-    return torch.from_numpy(np.ascontiguousarray(inside.transpose(2, 0, 1)))
+def unscaled(costs: list[CostVolume]) -> list[CostVolume]:
+    return [Unscaled(**{k: getattr(cv, k) for k in cv.__dataclass_fields__}) for cv in costs]
 
 
-def workspace_range(costs, lfs, grow_m: float) -> list[CostVolume]:
-    out = []
-    for cv, lf in zip(costs, lfs, strict=True):
-        ranged = WorkspaceRangeCost(**{k: getattr(cv, k) for k in cv.__dataclass_fields__})
-        ranged.inside = in_workspace(lf, cv.hypotheses, grow_m)
-        out.append(ranged)
-    return out
+def used_fraction(costs: list[CostVolume]) -> float:
+    """Mean share of the hypotheses inside each pixel's ray range (1 for the viewpoint reading)."""
+    if costs[0].ray_range is None:
+        return 1.0
+    return float(np.mean([np.clip(cv.ray_range[1] - cv.ray_range[0], 0, None).mean() / cv.hypotheses.count
+                          for cv in costs]))  # fmt: skip
 
 
 def render(include_glass: bool, cache: Path | None):
@@ -126,9 +107,8 @@ def main() -> int:
     args = ap.parse_args()
     t0 = time.perf_counter()
     grid = WorkspaceGrid.from_box(*WORKSPACE, 0.002)
-    grow = grid.voxel_size_m
     doc = {"study": "dlv_ray_range", "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "spp": SPP,
-           "grid_shape": list(grid.shape), "grow_m": grow, "rows": []}  # fmt: skip
+           "grid_shape": list(grid.shape), "rows": []}  # fmt: skip
     plane_lfs, plane_gts = render(False, args.cache)
     glass_lfs, glass_gts = render(True, args.cache)
     c = plane_lfs[0].camera.centre
@@ -141,14 +121,14 @@ def main() -> int:
     labels = scene_voxel_labels(grid, glass_gts, load_scene(_scene_a_path()))
     for norm, window in ((NORMALISATION, COST_WINDOW), ("eq3", 1)):
         cfg = DLVConfig(normalisation=norm, cost_window_px=window)
-        plane_costs = build_dlv(plane_lfs, grid, cfg, keep_cost_volumes=True).cost_volumes
-        glass_res = build_dlv(glass_lfs, grid, cfg, keep_cost_volumes=True)
+        readings = {}
+        for ray_range in ("viewpoint", "workspace"):
+            rcfg = DLVConfig(**{**cfg.__dict__, "ray_range": ray_range})
+            plane_costs = build_dlv(plane_lfs, grid, rcfg, keep_cost_volumes=True).cost_volumes
+            glass_res = build_dlv(glass_lfs, grid, rcfg, keep_cost_volumes=True)
+            readings[ray_range] = (plane_costs, glass_res.cost_volumes)
+        readings["workspace_unscaled"] = tuple(unscaled(c) for c in readings["workspace"])
         glass_rays = _glass_ray_voxels(grid, glass_lfs[0], glass_gts[0], glass_res.hypotheses[0])
-        readings = {
-            "viewpoint": (plane_costs, glass_res.cost_volumes),
-            "workspace": (workspace_range(plane_costs, plane_lfs, grow), workspace_range(glass_res.cost_volumes,
-                                                                                         glass_lfs, grow)),
-        }  # fmt: skip
         for reading, (pc, gc) in readings.items():
             one = fuse_cost_volumes(pc[:1], plane_lfs[:1], grid, cfg)
             two = fuse_cost_volumes(pc, plane_lfs, grid, cfg)
@@ -158,8 +138,7 @@ def main() -> int:
                 "normalisation": norm,
                 "cost_window_px": window,
                 "ray_range": reading,
-                "hypotheses_used": round(float(np.mean([float(cv.inside.float().mean()) for cv in pc])), 4)
-                if reading == "workspace" else 1.0,
+                "hypotheses_used": round(used_fraction(pc), 4),
                 "plane_single_textured": round(_within_resolution(one.volume, grid, plane_lfs[0], depth, textured,
                                                                   res_m), 4),
                 "plane_fused_textured": round(_within_resolution(two.volume, grid, plane_lfs[0], depth,
@@ -168,7 +147,7 @@ def main() -> int:
             }  # fmt: skip
             doc["rows"].append(row)
             print(row, flush=True)
-        del plane_costs, glass_res
+        del readings, plane_costs, glass_res
     doc["seconds"] = round(time.perf_counter() - t0, 1)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "study_dlv_ray_range.json").write_text(json.dumps(doc, indent=1))

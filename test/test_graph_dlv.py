@@ -134,6 +134,19 @@ def test_bad_input_answers_false_and_keeps_serving(graph):
         "/dlv_builder/set_parameters",
         SetParameters.Request(parameters=[Parameter(name="voxel_size_m", value=value)]),
     )
+
+    def set_ray_range(name: str) -> bool:
+        value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=name)
+        request = SetParameters.Request(parameters=[Parameter(name="ray_range", value=value)])
+        return graph.call(SetParameters, "/dlv_builder/set_parameters", request).results[0].successful
+
+    assert not set_ray_range("box")  # refused by the parameter callback
+    assert set_ray_range("workspace")
     good = graph.call(BuildVolume, srv, BuildVolume.Request(light_fields=msgs), 120)
     assert good.success, good.message
+    volume, _, _ = volume_from_msg(good.volume)
+    grid = WorkspaceGrid.from_box(BOX_MIN, BOX_MAX, VOXEL)
+    cfg = DLVConfig(num_depths=16, tau=1e-4, ray_range="workspace")
+    expected = build_dlv([lightfield_from_msg(m) for m in msgs], grid, cfg).volume
+    np.testing.assert_allclose(volume, expected, rtol=1e-5, atol=1e-7)
     assert graph.processes[0].alive()

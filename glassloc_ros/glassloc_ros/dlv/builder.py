@@ -21,6 +21,7 @@ from glassloc_ros.dlv.cost import (
 from glassloc_ros.dlv.errors import DLVInputError, VolumeTooLargeError
 from glassloc_ros.dlv.fusion import FUSIONS, ViewProjection, fuse
 from glassloc_ros.dlv.grid import SPACINGS, DepthHypotheses, WorkspaceGrid
+from glassloc_ros.dlv.ray_range import RAY_RANGES, workspace_ray_ranges
 from glassloc_ros.dlv.suppression import SuppressionResult, squares_masks, suppress_reflections
 from glassloc_ros.lightfield import LightField
 
@@ -44,6 +45,11 @@ class DLVConfig:
     ``cost_window_px`` (odd; 1 = none, the paper) averages each depth slice of the per-pixel cost over that square
     before eq. 3 (cost aggregation as in Jeon et al. 2015, an option; :func:`glassloc_ros.dlv.cost.aggregate`).
     Reflection suppression keeps using each pixel's own ray differences.
+    ``ray_range``: "viewpoint" (default) normalises every pixel's ray over all the viewpoint's hypotheses;
+    "workspace" (an option) only over the hypotheses where the ray is inside the workspace, which are all that
+    fusion reads, and the cost kernel skips the others (:mod:`glassloc_ros.dlv.ray_range`; about a quarter of
+    the hypotheses on the benchmark's viewpoints). It is a property of the cost volumes: re-fusing them
+    (:func:`fuse_cost_volumes`) keeps it, with cost windows up to ``max(cost_window_px, 9)`` px.
     """
 
     num_depths: int = 100
@@ -68,6 +74,7 @@ class DLVConfig:
     shift_method: str = "chebyshev"
     shift_tolerance: float = 1.0e-3
     kernel: str = "auto"
+    ray_range: str = "viewpoint"
 
     def validate(self) -> None:
         """Raise :class:`DLVInputError` on an unusable configuration."""
@@ -85,6 +92,8 @@ class DLVConfig:
             raise DLVInputError(f"normalisation must be one of {NORMALISATIONS}, got {self.normalisation!r}")
         if not is_cost_window(self.cost_window_px):
             raise DLVInputError(f"cost_window_px must be an odd number >= 1, got {self.cost_window_px}")
+        if self.ray_range not in RAY_RANGES:
+            raise DLVInputError(f"ray_range must be one of {RAY_RANGES}, got {self.ray_range!r}")
         if self.fusion not in FUSIONS:
             raise DLVInputError(f"fusion must be one of {FUSIONS}, got {self.fusion!r}")
         if self.shift_method not in SHIFT_METHODS:
@@ -127,6 +136,20 @@ class DLVResult:
     suppression: SuppressionResult | None = None
     timings_s: dict[str, float] = field(default_factory=dict)
     cost_volumes: list[CostVolume] = field(default_factory=list)
+
+
+# Cost-window radius (px) that workspace-ranged cost volumes support at least (re-fusing with windows up to 9 px).
+RANGE_MARGIN_PX = 4
+
+
+def _same_grid(a: WorkspaceGrid | None, b: WorkspaceGrid) -> bool:
+    return (
+        a is not None
+        and a.shape == b.shape
+        and a.voxel_size_m == b.voxel_size_m
+        and a.frame_id == b.frame_id
+        and np.array_equal(a.T_world_grid, b.T_world_grid)
+    )
 
 
 def estimate_memory_bytes(light_fields: Sequence[LightField], grid: WorkspaceGrid, config: DLVConfig) -> int:
@@ -248,6 +271,9 @@ def build_dlv(
         squares = squares_masks(views, centres, saturation_level=config.saturation_level)
     for i, (lf, hyp) in enumerate(zip(light_fields, hyps, strict=True)):
         say(f"viewpoint {i + 1}/{len(light_fields)}: depths {hyp.z_min:.3f}-{hyp.z_max:.3f} m x {hyp.count}")
+        ranges = None
+        if config.ray_range == "workspace":
+            ranges = workspace_ray_ranges(lf.camera, lf.T_world_cam, hyp, grid)
         cv = ray_difference_volume(
             lf,
             hyp,
@@ -261,7 +287,11 @@ def build_dlv(
             shift_method=config.shift_method,
             shift_tolerance=config.shift_tolerance,
             kernel=config.kernel,
+            ray_range=ranges,
+            range_margin_px=max(RANGE_MARGIN_PX, config.cost_window_px // 2),
         )
+        if ranges is not None:
+            cv.ray_range_grid = grid
         costs.append(cv)
     timings["cost_volumes"] = time.perf_counter() - t0
     result = fuse_cost_volumes(costs, light_fields, grid, config, progress=say)
@@ -292,6 +322,18 @@ def fuse_cost_volumes(
         raise DLVInputError("need one cost volume per light field, at least one")
     if config.suppress_reflections and any(cv.Q is None for cv in costs):
         raise DLVInputError("reflection suppression needs cost volumes with Q (keep_squares=True)")
+    for i, cv in enumerate(costs):
+        if cv.ray_range is not None and not _same_grid(cv.ray_range_grid, grid):
+            raise DLVInputError(
+                f"cost volume {i} holds ray differences only inside the workspace it was built for (ray_range "
+                "'workspace'); fuse it over that grid, or build it with ray_range 'viewpoint'"
+            )
+    margins = [cv.range_margin_px for cv in costs if cv.ray_range is not None]
+    if margins and config.cost_window_px // 2 > min(margins):
+        raise DLVInputError(
+            f"cost_window_px {config.cost_window_px} is wider than the cost volumes' workspace ray ranges allow "
+            f"(radius {min(margins)} px): build them with this window"
+        )
     say = progress or (lambda _msg: None)
     timings: dict[str, float] = {}
     t1 = time.perf_counter()
@@ -318,6 +360,7 @@ def fuse_cost_volumes(
             saturation_level=config.saturation_level,
             high_fraction=config.high_likelihood_fraction,
             squares_regions=[cv.Q_region for cv in costs],
+            ray_ranges=[cv.ray_range for cv in costs],
         )
         say(
             f"reflection suppression: {supp.candidates} saturated high-likelihood voxels, "

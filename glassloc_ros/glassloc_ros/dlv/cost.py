@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from glassloc_ros.dlv import chebyshev, kernels, shift
+from glassloc_ros.dlv import ray_range as ray_ranges
 from glassloc_ros.dlv.grid import DepthHypotheses
 from glassloc_ros.lightfield import LightField
 
@@ -52,6 +53,14 @@ class CostVolume:
         Bound on |shifted pixel - exact phase shift| of the chebyshev method (0 when exact).
     Q_region : (H, W) bool array or None
         Pixels at which ``Q`` holds its sums (a superset of the mask asked for); None: every pixel.
+    ray_range : (lo, hi) of (H, W) int arrays, or None
+        Each pixel's hypotheses ``[lo, hi)`` inside the workspace (:mod:`glassloc_ros.dlv.ray_range`): eq. 3
+        normalises each ray over these only. ``S`` and ``Q`` hold their sums at least there and for every pixel
+        within ``range_margin_px`` rows and columns at those depths; None: every hypothesis of every pixel.
+    range_margin_px : int
+        The largest cost-window radius :meth:`normalised` may use with ``ray_range``.
+    ray_range_grid : WorkspaceGrid or None
+        The grid the ranges were computed for (fusion refuses another).
     """
 
     hypotheses: DepthHypotheses
@@ -61,11 +70,19 @@ class CostVolume:
     shift_nodes: np.ndarray | None = None
     shift_error_bound: float = 0.0
     Q_region: np.ndarray | None = None
+    ray_range: tuple[np.ndarray, np.ndarray] | None = None
+    range_margin_px: int = 0
+    ray_range_grid: object | None = None
 
     def normalised(self, mode: str = "eq3", window_px: int = 1) -> torch.Tensor:
         """Likelihood along each pixel's ray, (K, H, W) float32 >= 0; see :func:`normalise` (of the cost
-        aggregated over ``window_px``, :func:`aggregate`)."""
-        return normalise(aggregate(self.S, window_px), mode)
+        aggregated over ``window_px``, :func:`aggregate`), over each ray's ``ray_range`` when set."""
+        if self.ray_range is not None and window_px // 2 > self.range_margin_px:
+            raise ValueError(
+                f"cost window {window_px} px needs neighbours' costs {window_px // 2} px away, but this cost volume "
+                f"(ray range 'workspace') holds them only {self.range_margin_px} px away: build it with that window"
+            )
+        return normalise(aggregate(self.S, window_px), mode, self.ray_range)
 
 
 NORMALISATIONS = ("eq3", "ray_distribution")
@@ -100,7 +117,9 @@ def aggregate(S: torch.Tensor, window_px: int) -> torch.Tensor:
     return torch.nn.functional.avg_pool2d(padded, window_px, stride=1)[0]
 
 
-def normalise(S: torch.Tensor, mode: str = "eq3") -> torch.Tensor:
+def normalise(
+    S: torch.Tensor, mode: str = "eq3", ray_range: tuple[np.ndarray, np.ndarray] | None = None
+) -> torch.Tensor:
     """Per-ray likelihood of a (K, H, W) cost along axis 0; 0 where the ray's cost is constant or 0.
 
     ``"eq3"``: GlassLoc eq. 3 as printed, ``(max_k S_k - S) / sum_k S_k``. Its per-ray total,
@@ -109,11 +128,33 @@ def normalise(S: torch.Tensor, mode: str = "eq3") -> torch.Tensor:
     ``"ray_distribution"`` (an option, not the printed equation): the same numerator divided by its own sum over
     the ray, ``(max_k S_k - S) / sum_k (max_k S_k - S_k)``, so every ray is a distribution over its depths with
     total 1 and rays are compared by where along them the likelihood lies, not by their contrast.
+    ``ray_range`` (two (H, W) int arrays ``[lo, hi)``, the ``"workspace"`` ray range): the max and the sums run
+    over each pixel's own n hypotheses only, and the likelihood is 0 at the others. The sum is then scaled by
+    K / n: it estimates the sum over all K hypotheses of the ray from its part inside the workspace, so a ray
+    that grazes the workspace (a few hypotheses) does not pile its whole distribution onto them. Without that
+    factor the box's edges held the volume's maximum (measured on the reflection-suppression scene: 2-3x the
+    surface's likelihood), and "high likelihood" (eq. 4's candidates) meant "near the workspace's edge".
     """
     if mode not in NORMALISATIONS:
         raise ValueError(f"normalisation must be one of {NORMALISATIONS}, got {mode!r}")
     if S.device.type == "cpu" and S.dtype == torch.float32 and S.ndim == 3 and kernels.available():
-        return torch.from_numpy(kernels.normalise_rays(S.contiguous().numpy(), mode == "ray_distribution"))
+        per_ray = mode == "ray_distribution"
+        return torch.from_numpy(kernels.normalise_rays(S.contiguous().numpy(), per_ray, ray_range))
+    if ray_range is not None:
+        k = torch.arange(S.shape[0], device=S.device)[:, None, None]
+        lo, hi = (torch.as_tensor(r, device=S.device)[None] for r in ray_range)
+        inside = (k >= lo) & (k < hi)
+        top = torch.where(inside, S, torch.full_like(S, -torch.inf)).max(dim=0, keepdim=True).values
+        num = torch.where(inside, top - S, torch.zeros_like(S))
+        total = (
+            torch.where(inside, S, torch.zeros_like(S)).sum(dim=0, keepdim=True)
+            if mode == "eq3"
+            else num.sum(dim=0, keepdim=True)
+        )
+        n = inside.sum(dim=0, keepdim=True)
+        total = torch.where(n > 0, total * S.shape[0] / n.clamp(min=1), torch.zeros_like(total))
+        safe = torch.where(total > 0, total, torch.ones_like(total))
+        return torch.where(total > 0, num / safe, torch.zeros_like(S))
     top = S.max(dim=0, keepdim=True).values
     num = top - S
     total = S.sum(dim=0, keepdim=True) if mode == "eq3" else num.sum(dim=0, keepdim=True)
@@ -174,6 +215,8 @@ def ray_difference_volume(
     shift_method: str = "chebyshev",
     shift_tolerance: float = 1e-3,
     kernel: str = "auto",
+    ray_range: tuple[np.ndarray, np.ndarray] | None = None,
+    range_margin_px: int = 4,
 ) -> CostVolume:
     """Summed ray differences of one light field over its centre-view pixels and ``hypotheses``.
 
@@ -211,6 +254,14 @@ def ray_difference_volume(
     kernel : {"auto", "numba", "torch"}
         Ray-difference arithmetic: the fused numba kernel (CPU only), or torch (any device). "auto": numba on CPU
         when it imports, torch otherwise.
+    ray_range : (lo, hi) of (H, W) int arrays, optional
+        Each pixel's hypotheses ``[lo, hi)`` that fusion can read (:func:`..ray_range.workspace_ray_ranges`).
+        The numba kernel then computes, per block of rows, only the union of the ranges of the rows within
+        ``range_margin_px`` of the block (the other entries of S and Q stay 0), and the result normalises each
+        ray over its own range. The torch kernel computes every depth (same values where the range holds).
+    range_margin_px : int
+        Rows (and columns) of neighbours whose ranges the computed depths include: the largest cost-window
+        radius the cost volume then supports (:meth:`CostVolume.normalised`).
 
     Returns
     -------
@@ -232,6 +283,8 @@ def ray_difference_volume(
         raise ValueError(f"shift_tolerance must be finite and > 0, got {shift_tolerance}")
     if kernel not in KERNELS:
         raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
+    if range_margin_px < 0:
+        raise ValueError(f"range_margin_px must be >= 0, got {range_margin_px}")
     dev = torch.device(device)
     if kernel == "numba" and (dev.type != "cpu" or not kernels.available()):
         raise ValueError(
@@ -271,7 +324,19 @@ def ray_difference_volume(
     else:
         Q = torch.zeros((K, H, W), dtype=torch.float32, device=dev)
     w_col, w_grad = (1.0 - gradient_weight) / 3.0, gradient_weight / 2.0
-    ctx = _Context(S, Q, centre_ring, gradient_weight, w_col, w_grad, use_numba, progress, squares_columns=columns)
+    depth_rows = None
+    if ray_range is not None:
+        lo, hi = (np.asarray(r) for r in ray_range)
+        if lo.shape != (H, W) or hi.shape != (H, W) or not (np.issubdtype(lo.dtype, np.integer) and
+                                                             np.issubdtype(hi.dtype, np.integer)):  # fmt: skip
+            raise ValueError(f"ray_range must be two ({H}, {W}) integer arrays, got {lo.shape}, {hi.shape}")
+        ray_range = (np.clip(lo, 0, K).astype(np.int64), np.clip(hi, 0, K).astype(np.int64))
+        depth_rows = ray_ranges.row_ranges(*ray_range, range_margin_px, K)
+    ctx = _Context(
+        S, Q, centre_ring, gradient_weight, w_col, w_grad, use_numba, progress, squares_columns=columns,
+        depth_rows=depth_rows,
+    )  # fmt: skip
+    ranged = {"ray_range": ray_range, "range_margin_px": range_margin_px if ray_range is not None else 0}
     if integer_shifts:
         if disparity_range_px(lf, hypotheses) + 0.5 > pad - 1:
             raise ValueError(f"pad {pad} px is smaller than the largest integer shift plus the gradient ring")
@@ -282,7 +347,7 @@ def ray_difference_volume(
             k1 = min(K, k0 + chunk)
             ctx.torch_add(k0, _integer_shift(padded, torch.as_tensor(sx[k0:k1]), torch.as_tensor(sy[k0:k1]), ring))
             ctx.report(k1 / K, f"ray differences: {k1}/{K} depths")
-        return CostVolume(hypotheses, S, Q, A, Q_region=region)
+        return CostVolume(hypotheses, S, Q, A, Q_region=region, **ranged)
     X = shift.spectra(padded)  # (A, 3, Hp, Wr) complex64
     del padded
     if shift_method == "exact":
@@ -301,11 +366,14 @@ def ray_difference_volume(
                 ctx.torch_add(k0, shifted)
             del shifted
             ctx.report(k1 / K, f"ray differences: {k1}/{K} depths")
-        return CostVolume(hypotheses, S, Q, A, shift_nodes=np.full(A, K), shift_error_bound=0.0, Q_region=region)
+        return CostVolume(
+            hypotheses, S, Q, A, shift_nodes=np.full(A, K), shift_error_bound=0.0, Q_region=region, **ranged
+        )
     cv = _chebyshev_volume(
         ctx, X, hypotheses, dt_np, ds_np, dx_step, dy_step, ring, (Hp, Wp), shift_tolerance, memory_budget_bytes
     )
     cv.Q_region = region
+    cv.ray_range, cv.range_margin_px = ranged["ray_range"], ranged["range_margin_px"]
     return cv
 
 
@@ -344,6 +412,7 @@ class _Context:
     next_report: float = 0.0
     scratch: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
     squares_columns: tuple[np.ndarray, np.ndarray] | None = None  # numba path: Q only in these per-row spans
+    depth_rows: tuple[np.ndarray, np.ndarray] | None = None  # numba path: per-row depths [lo, hi) to compute
 
     def torch_add(self, k0: int, shifted: torch.Tensor) -> None:
         """Add the ray differences of (kc, A, 3, H+2, W+2) shifted ring images to depths k0.. (torch path)."""
@@ -359,6 +428,9 @@ class _Context:
         """Add the ray differences of interpolated node images to depths k0..k1 (fused numba kernel)."""
         if self.scratch is None:
             self.scratch = kernels.ray_difference_scratch(*self.S.shape[1:])
+        rows = None
+        if self.depth_rows is not None:  # this call's depths are k0..k1: its own indices
+            rows = tuple(np.clip(r - k0, 0, k1 - k0) for r in self.depth_rows)
         kernels.accumulate_ray_differences(
             nodes.numpy() if isinstance(nodes, torch.Tensor) else nodes,
             np.asarray(start, dtype=np.int64),
@@ -371,6 +443,7 @@ class _Context:
             origin=origin,
             scratch=self.scratch,
             squares_columns=self.squares_columns,
+            depth_rows=rows,
         )
 
     def report(self, fraction: float, text: str) -> None:

@@ -130,24 +130,47 @@ if numba is not None:
 
     @njit(parallel=True, fastmath=True, cache=True, boundscheck=False)
     def _accumulate(
-        nodes, oy, ox, start, jlo, jhi, weights, centre, w_col, w_grad, S, Q, q_lo, q_hi, bufs, greys, trows
+        nodes,
+        oy,
+        ox,
+        start,
+        jlo,
+        jhi,
+        weights,
+        centre,
+        w_col,
+        w_grad,
+        S,
+        Q,
+        q_lo,
+        q_hi,
+        k_lo,
+        k_hi,
+        order,
+        bufs,
+        greys,
+        trows,
     ):  # pragma: no cover
         # Loop order: for one (row block, view), the node rows of one (channel, row) stay in L1 while they are
-        # combined for a block of kb depths; the depth block's buffers stay in L2 for the T pass.
+        # combined for a block of kb depths; the depth block's buffers stay in L2 for the T pass. Row block b
+        # computes only the depths k_lo[b] <= k < k_hi[b] (its rays' range inside the workspace, or all); blocks
+        # run in ``order``, which spreads unequal blocks evenly over the threads' static chunks.
         A = start.shape[0]
-        K, H, W = S.shape
+        H, W = S.shape[1], S.shape[2]
         Wr = W + 2
         nblocks, kb = bufs.shape[0], bufs.shape[1]
         rows = bufs.shape[3] - 2
-        for b in prange(nblocks):
+        for ib in prange(nblocks):
+            b = order[ib]
             r0 = b * rows
             nr = min(H, r0 + rows) - r0
             buf = bufs[b]  # caller-owned scratch: no allocation (and page faults) per call and block
             grey = greys[b]
+            kb_lo, kb_hi = k_lo[b], k_hi[b]
             for a in range(A):
                 s0 = start[a]
-                for k0 in range(0, K, kb):
-                    nk = min(K, k0 + kb) - k0
+                for k0 in range(kb_lo, kb_hi, kb):
+                    nk = min(kb_hi, k0 + kb) - k0
                     for c in range(3):
                         for i in range(nr + 2):
                             cen = centre[c, r0 + i]
@@ -222,6 +245,7 @@ def accumulate_ray_differences(
     origin: tuple[int, int] = (0, 0),
     scratch: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     squares_columns: tuple[np.ndarray, np.ndarray] | None = None,
+    depth_rows: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> None:
     """Add ``sum_a T_a`` to ``S`` and ``sum_a T_a^2`` to ``Q`` (in place) for views given by node images.
 
@@ -254,6 +278,10 @@ def accumulate_ray_differences(
         (H,) int arrays: Q is accumulated only at columns ``lo[y] <= x < hi[y]`` of row y (none where lo >= hi),
         the pixels whose squares reflection suppression can read (:func:`..suppression.squares_masks`); None:
         every pixel. T^2 is the costly half of the accumulator traffic, and most pixels never need it.
+    depth_rows : (lo, hi), optional
+        (H,) int arrays: row y needs only the depths ``lo[y] <= k < hi[y]`` (indices into S's first axis;
+        :func:`..ray_range.row_ranges`). Each block of ``rows_per_block`` rows computes the union of its rows'
+        ranges and leaves S and Q untouched at the other depths; None: every depth.
     """
     if numba is None:
         raise RuntimeError("numba is not installed: use the torch path (kernel='torch')")
@@ -305,6 +333,19 @@ def accumulate_ray_differences(
         q_lo, q_hi = (np.clip(np.asarray(c, dtype=np.int64), 0, W) for c in squares_columns)
         if q_lo.shape != (H,) or q_hi.shape != (H,):
             raise ValueError(f"squares_columns must be two ({H},) arrays, got {q_lo.shape}, {q_hi.shape}")
+    nblocks = bufs.shape[0]
+    if depth_rows is None:
+        k_lo, k_hi = np.zeros(nblocks, dtype=np.int64), np.full(nblocks, K, dtype=np.int64)
+    else:
+        r_lo, r_hi = (np.clip(np.asarray(d, dtype=np.int64), 0, K) for d in depth_rows)
+        if r_lo.shape != (H,) or r_hi.shape != (H,):
+            raise ValueError(f"depth_rows must be two ({H},) arrays, got {r_lo.shape}, {r_hi.shape}")
+        r_lo = np.where(r_hi > r_lo, r_lo, K)  # empty rows take no part in their block's union
+        pad = nblocks * rows - H
+        k_lo = np.pad(r_lo, (0, pad), constant_values=K).reshape(nblocks, rows).min(axis=1)
+        k_hi = np.pad(r_hi, (0, pad)).reshape(nblocks, rows).max(axis=1)
+        k_lo = np.minimum(k_lo, k_hi)
+    order = balanced_order(k_hi - k_lo, numba.get_num_threads())
     _accumulate(
         nodes,
         oy,
@@ -320,10 +361,33 @@ def accumulate_ray_differences(
         Q if Q is not None else S,  # not written: every row's column interval is empty
         q_lo,
         q_hi,
+        k_lo.astype(np.int64),
+        k_hi.astype(np.int64),
+        order,
         bufs,
         greys,
         trows,
     )
+
+
+def balanced_order(work: np.ndarray, threads: int) -> np.ndarray:
+    """An order of work items whose consecutive chunks (one per thread, as a static parallel loop splits them)
+    hold about equal work: the items, largest first, each to the least-loaded chunk that has room.
+
+    Workspace ray ranges make the cost kernel's row blocks unequal (the image's top rows see more of the box
+    than its bottom rows); split in index order, one thread got 16 % of the depths fewer than the other.
+    """
+    n = work.size
+    threads = max(1, min(int(threads), n))
+    sizes = [n // threads + (1 if t < n % threads else 0) for t in range(threads)]
+    piles: list[list[int]] = [[] for _ in range(threads)]
+    load = np.zeros(threads)
+    for item in np.argsort(-np.asarray(work), kind="stable"):
+        open_piles = [t for t in range(threads) if len(piles[t]) < sizes[t]]
+        t = min(open_piles, key=lambda p: load[p])
+        piles[t].append(int(item))
+        load[t] += work[item]
+    return np.array([i for pile in piles for i in pile], dtype=np.int64)
 
 
 def ray_difference_scratch(H: int, W: int, rows_per_block: int = 16, depths_per_block: int = 16):
@@ -450,19 +514,61 @@ if numba is not None:
                     t = tot[x]
                     orow[x] = np.float32((top[x] - row[x]) / t) if t > 0 else np.float32(0.0)
 
+    @njit(parallel=True, fastmath=False, cache=True, boundscheck=False)
+    def _normalise_ranged(S, per_ray, lo, hi, out):  # pragma: no cover
+        K, H, W = S.shape
+        for y in prange(H):
+            top = np.full(W, -np.inf, dtype=np.float32)
+            tot = np.zeros(W, dtype=np.float64)
+            r_lo, r_hi = K, 0
+            for x in range(W):
+                if hi[y, x] > lo[y, x]:
+                    r_lo = min(r_lo, lo[y, x])
+                    r_hi = max(r_hi, hi[y, x])
+            for k in range(r_lo, r_hi):
+                row = S[k, y]
+                for x in range(W):
+                    if lo[y, x] <= k < hi[y, x]:
+                        v = row[x]
+                        if v > top[x]:
+                            top[x] = v
+                        tot[x] += v
+            for x in range(W):  # the ray's sum over all K hypotheses estimated from its n in range: x K / n
+                n = hi[y, x] - lo[y, x]
+                if n <= 0:
+                    tot[x] = 0.0
+                elif per_ray:
+                    tot[x] = (n * np.float64(top[x]) - tot[x]) * K / n
+                else:
+                    tot[x] = tot[x] * K / n
+            for k in range(K):
+                row = S[k, y]
+                orow = out[k, y]
+                for x in range(W):
+                    t = tot[x]
+                    inside = lo[y, x] <= k < hi[y, x]
+                    orow[x] = np.float32((top[x] - row[x]) / t) if inside and t > 0 else np.float32(0.0)
 
-def normalise_rays(S: np.ndarray, per_ray: bool) -> np.ndarray:
+
+def normalise_rays(S: np.ndarray, per_ray: bool, ray_range: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Eq. 3 (or the per-ray distribution) of a (K, H, W) float32 cost along axis 0, in one parallel pass.
 
     The same values as :func:`glassloc_ros.dlv.cost.normalise` (sums in float64 here), without its five torch
-    passes and temporaries over the volume.
+    passes and temporaries over the volume. ``ray_range`` (two (H, W) int arrays, ``[lo, hi)`` per pixel):
+    each ray over its own hypotheses only, 0 elsewhere (``cost.normalise``).
     """
     if numba is None:
         raise RuntimeError("numba is not installed")
     if S.dtype != np.float32 or S.ndim != 3 or not S.flags.c_contiguous:
         raise TypeError(f"S must be a C-contiguous (K, H, W) float32 array, got {S.dtype} {S.shape}")
     out = np.empty_like(S)
-    _normalise(S, bool(per_ray), out)
+    if ray_range is None:
+        _normalise(S, bool(per_ray), out)
+        return out
+    lo, hi = (np.ascontiguousarray(r, dtype=np.int64) for r in ray_range)
+    if lo.shape != S.shape[1:] or hi.shape != S.shape[1:]:
+        raise ValueError(f"ray_range must be two {S.shape[1:]} arrays, got {lo.shape}, {hi.shape}")
+    _normalise_ranged(S, bool(per_ray), lo, hi, out)
     return out
 
 

@@ -20,9 +20,9 @@ from glassloc_ros.lightfield import LightField
 class _View:
     """Spectra of one light field's padded sub-apertures and a cache of eq. 3 columns."""
 
-    def __init__(self, lf: LightField, hyp: DepthHypotheses, gradient_weight: float, pad: int) -> None:
+    def __init__(self, lf: LightField, hyp: DepthHypotheses, gradient_weight: float, pad: int, ranges=None) -> None:
         cam = lf.camera
-        self.lf, self.hyp, self.w, self.pad = lf, hyp, gradient_weight, pad
+        self.lf, self.hyp, self.w, self.pad, self.ranges = lf, hyp, gradient_weight, pad, ranges
         H, W = cam.height, cam.width
         # The padded size convention of ``shift.padded_size``: smallest 2-3-5-7-11-smooth length >= n + 2 pad.
         self.Hp = int(ducc0.fft.good_size(H + 2 * pad))
@@ -87,12 +87,18 @@ class _View:
         return total
 
     def eq3_column(self, v: int, u: int) -> np.ndarray:
-        """Eq. 3 likelihoods of pixel (v, u) at every hypothesis (cached)."""
+        """Eq. 3 likelihoods of pixel (v, u) at every hypothesis (cached); over the pixel's own range only when
+        ranges were given (0 outside it)."""
         key = (v, u)
         if key not in self.columns:
-            s = np.array([self.ray_difference(v, u, k) for k in range(self.hyp.count)])
-            total = s.sum()
-            self.columns[key] = (s.max() - s) / total if total > 0 else np.zeros_like(s)
+            lo, hi = (0, self.hyp.count) if self.ranges is None else (self.ranges[0][v, u], self.ranges[1][v, u])
+            col = np.zeros(self.hyp.count)
+            if hi > lo:
+                s = np.array([self.ray_difference(v, u, k) for k in range(lo, hi)])
+                total = s.sum()
+                total *= self.hyp.count / (hi - lo)  # the ray's sum over all K, estimated from its n in range
+                col[lo:hi] = (s.max() - s) / total if total > 0 else 0.0
+            self.columns[key] = col
         return self.columns[key]
 
     def likelihood(self, p_world: np.ndarray) -> float:
@@ -132,8 +138,14 @@ def reference_dlv(
     *,
     gradient_weight: float = 0.5,
     pad: int = 8,
+    ray_ranges: list | None = None,
 ) -> np.ndarray:
-    """Eq. 1 at each of (M, 3) world points: sum over viewpoints of the eq. 3 likelihood. Returns (M,) float64."""
-    views = [_View(lf, h, gradient_weight, pad) for lf, h in zip(light_fields, hypotheses, strict=True)]
+    """Eq. 1 at each of (M, 3) world points: sum over viewpoints of the eq. 3 likelihood. Returns (M,) float64.
+
+    ``ray_ranges``: per viewpoint the (lo, hi) hypothesis range of each pixel (the "workspace" ray range),
+    over which eq. 3 then normalises.
+    """
+    ranges = ray_ranges or [None] * len(light_fields)
+    views = [_View(lf, h, gradient_weight, pad, r) for lf, h, r in zip(light_fields, hypotheses, ranges, strict=True)]
     pts = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
     return np.array([sum(view.likelihood(p) for view in views) for p in pts])

@@ -60,6 +60,7 @@ def suppress_reflections(
     saturation_level: float = 0.98,
     high_fraction: float = 0.5,
     squares_regions: list[np.ndarray | None] | None = None,
+    ray_ranges: list[tuple[np.ndarray, np.ndarray] | None] | None = None,
 ) -> SuppressionResult:
     """Find the rays eqs. 4-6 exclude. See the module docstring for the interpretation.
 
@@ -74,6 +75,9 @@ def suppress_reflections(
     tau : variance threshold of eq. 4 (same units as the sum of squared ray differences).
     squares_regions : per viewpoint (H, W) bool or None, optional
         Where each ``Q`` holds its sums (``CostVolume.Q_region``; None: everywhere).
+    ray_ranges : per viewpoint (lo, hi) of (H, W) int arrays or None, optional
+        Each pixel's hypotheses ``[lo, hi)`` (``CostVolume.ray_range``, the "workspace" ray range): eq. 6
+        compares a ray's cost only over these (S is not computed at the others).
 
     Raises
     ------
@@ -132,11 +136,17 @@ def suppress_reflections(
                 "together (build_dlv) or with keep_squares=True"
             )
     high = is_cand & (var > tau)
+    ranges = ray_ranges or [None] * len(views)
     for i, (ui, vi, ki, sat, _) in enumerate(per_view):
         sel = (high & sat).nonzero().squeeze(1)
         if sel.numel() == 0:
             continue
         cols = S[i][:, vi[sel], ui[sel]]  # (K, m) costs along each flagged ray
+        if ranges[i] is not None:  # only the ray's own hypotheses (the others hold no cost)
+            at_v, at_u = vi[sel].cpu().numpy(), ui[sel].cpu().numpy()
+            lo, hi = (torch.as_tensor(r[at_v, at_u], device=device) for r in ranges[i])
+            k = torch.arange(cols.shape[0], device=device)[:, None]
+            cols = torch.where((k >= lo[None]) & (k < hi[None]), cols, torch.full_like(cols, torch.inf))
         run_min = torch.cummin(cols, dim=0).values
         at = ki[sel]
         mine = cols.gather(0, at[None]).squeeze(0)

@@ -35,6 +35,7 @@ from glassloc_ros.dlv.cost import KERNELS, NORMALISATIONS, SHIFT_METHODS, is_cos
 from glassloc_ros.dlv.fusion import FUSIONS
 from glassloc_ros.dlv.grid import SPACINGS
 from glassloc_ros.dlv.pictures import height_slices, projections
+from glassloc_ros.dlv.ray_range import RAY_RANGES
 from glassloc_ros.lightfield import LightField
 from glassloc_ros.lightfield.lightfield import LightFieldFormatError
 from glassloc_ros.nodes import run_node
@@ -82,6 +83,7 @@ class DLVBuilder(Node):
         self.declare_parameter("shift_method", defaults.shift_method)
         self.declare_parameter("shift_tolerance", defaults.shift_tolerance)
         self.declare_parameter("kernel", defaults.kernel)
+        self.declare_parameter("ray_range", defaults.ray_range)
         self.add_on_set_parameters_callback(self._validate_parameters)
 
         self._lock = threading.Lock()
@@ -125,6 +127,8 @@ class DLVBuilder(Node):
                 return SetParametersResult(successful=False, reason=f"shift_method must be one of {SHIFT_METHODS}")
             if p.name == "kernel" and p.value not in KERNELS:
                 return SetParametersResult(successful=False, reason=f"kernel must be one of {KERNELS}")
+            if p.name == "ray_range" and p.value not in RAY_RANGES:
+                return SetParametersResult(successful=False, reason=f"ray_range must be one of {RAY_RANGES}")
             if p.name == "fusion" and p.value not in FUSIONS:
                 return SetParametersResult(successful=False, reason=f"fusion must be one of {FUSIONS}")
             if p.name == "slice_heights_m" and len(p.value) != len(self._slice_pubs):
@@ -156,6 +160,7 @@ class DLVBuilder(Node):
             shift_method=str(g("shift_method").value),
             shift_tolerance=float(g("shift_tolerance").value),
             kernel=str(g("kernel").value),
+            ray_range=str(g("ray_range").value),
         )
 
     def _grid(self) -> WorkspaceGrid:

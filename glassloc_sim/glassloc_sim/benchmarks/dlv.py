@@ -41,6 +41,10 @@ NORMALISATION, ALT_NORM = "ray_distribution", "eq3"
 # Cost aggregation of the headline (an option, docs/dlv.md): each depth slice of the cost averaged over 3 x 3 px.
 # Eq. 3 "as printed" and the crude sweep stay without it; the no-window headline is in params.
 COST_WINDOW = 3
+# Each ray normalised over its hypotheses inside the workspace, which the cost kernel then alone computes (an
+# option, docs/dlv.md; since 2026-12-14). The viewpoint's whole range (the core's default) is timed and scored
+# beside it in params (``*_ray_range_viewpoint``); eq. 3 "as printed" and the crude sweep use that whole range.
+RAY_RANGE = "workspace"
 WARM_RUNS = 5  # timed builds after the first (median reported; 3 until 2026-12-13 23:50)
 # The default shift tolerance (1e-3) against tighter ones: speed and, on glass, accuracy.
 TOLERANCE_SWEEP = (1e-6, 1e-4)
@@ -84,6 +88,15 @@ def _saturated_pixels(lfs, cfg) -> list[int]:
 def _squares_fraction(costs) -> list[float]:
     """Per cost volume, the fraction of pixels whose sums of T^2 were kept for eq. 4 (``CostVolume.Q_region``)."""
     return [1.0 if cv.Q_region is None else round(float(cv.Q_region.mean()), 4) for cv in costs]
+
+
+def _hypotheses_used(costs) -> list[float]:
+    """Per cost volume, the mean share of its hypotheses inside each pixel's ray range (1: the whole range)."""
+    return [
+        1.0 if cv.ray_range is None else round(float(np.clip(cv.ray_range[1] - cv.ray_range[0], 0, None).mean())
+                                                / cv.hypotheses.count, 4)
+        for cv in costs
+    ]  # fmt: skip
 
 
 def textured_pixels(grey: np.ndarray, noise: float) -> np.ndarray:
@@ -149,6 +162,12 @@ def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
     params["timing_saturated_centre_pixels"] = _saturated_pixels(lfs, cfg)
     params["timing_squares_pixel_fraction"] = _squares_fraction(two.cost_volumes)
     params["timing_shift_nodes_per_viewpoint"] = [int(cv.shift_nodes.sum()) for cv in two.cost_volumes]
+    vcfg = DLVConfig(**{**cfg.__dict__, "ray_range": "viewpoint"})
+    _, wall_v, cpu_v, walls_v = _warm(lambda: build_dlv(lfs[:1], grid, vcfg))
+    params["seconds_per_viewpoint_ray_range_viewpoint"] = round(wall_v, 3)
+    params["seconds_per_viewpoint_ray_range_viewpoint_runs"] = walls_v
+    params["cpu_seconds_per_viewpoint_ray_range_viewpoint"] = round(cpu_v, 2)
+    params["timing_hypotheses_used"] = _hypotheses_used(two.cost_volumes)
     params["seconds_per_viewpoint_runs"] = walls1
     params["seconds_two_viewpoints_runs"] = walls2
     params["cpu_seconds_per_viewpoint"] = round(cpu1, 2)
@@ -234,22 +253,26 @@ def _plane_simulator(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
 
     out = {"spp": spp, "render_noise": round(noise, 4), "textured_pixel_fraction": round(float(textured.mean()), 4)}
     metrics = {}
-    costs = build_dlv(lfs, grid, cfg, keep_cost_volumes=True).cost_volumes  # one set of ray differences for all
-    variants = [(cfg.normalisation, cfg.cost_window_px), (cfg.normalisation, 1), (ALT_NORM, 1),
-                (ALT_NORM, cfg.cost_window_px)]  # fmt: skip
-    for norm, window in dict.fromkeys(variants):
+    # One set of ray differences per ray range, re-fused under the variants; eq. 3 (ALT_NORM) over the whole range.
+    costs = {r: build_dlv(lfs, grid, DLVConfig(**{**cfg.__dict__, "ray_range": r}), keep_cost_volumes=True).cost_volumes
+             for r in dict.fromkeys((cfg.ray_range, "viewpoint"))}  # fmt: skip
+    variants = [(cfg.normalisation, cfg.cost_window_px, cfg.ray_range), (cfg.normalisation, 1, cfg.ray_range),
+                (cfg.normalisation, cfg.cost_window_px, "viewpoint"), (cfg.normalisation, 1, "viewpoint"),
+                (ALT_NORM, 1, "viewpoint"), (ALT_NORM, cfg.cost_window_px, "viewpoint")]  # fmt: skip
+    for norm, window, ray_range in dict.fromkeys(variants):
         ncfg = DLVConfig(**{**cfg.__dict__, "normalisation": norm, "cost_window_px": window})
-        two = fuse_cost_volumes(costs, lfs, grid, ncfg)
-        one = fuse_cost_volumes(costs[:1], lfs[:1], grid, ncfg)
+        two = fuse_cost_volumes(costs[ray_range], lfs, grid, ncfg)
+        one = fuse_cost_volumes(costs[ray_range][:1], lfs[:1], grid, ncfg)
         row = {
             "single_textured": fraction(one.volume, textured),
             "fused_textured": fraction(two.volume, textured & both),
             "single_all_pixels": fraction(one.volume, np.ones_like(both)),
             "fused_all_pixels": fraction(two.volume, both),
         }
-        out[f"{norm}_window_{window}"] = row
-        progress(f"plane and box on the simulator's renders, {norm}, cost window {window}: {row}")
-        if (norm, window) == variants[0]:
+        key = f"{norm}_window_{window}" + ("" if ray_range == cfg.ray_range else f"_ray_range_{ray_range}")
+        out[key] = row
+        progress(f"plane and box on the simulator's renders, {norm}, cost window {window}, {ray_range}: {row}")
+        if (norm, window, ray_range) == variants[0]:
             metrics["plane_within_resolution_fraction"] = row["single_textured"]
             metrics["plane_within_resolution_fraction_fused"] = row["fused_textured"]
         del two, one
@@ -459,14 +482,21 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     glass_rays = _glass_ray_voxels(grid, lfs[0], gts[0], res.hypotheses[0])
     ours = _glass_scores(res, labels, lfs[0], gts[0], glass_rays)
     single = _glass_scores(fuse_cost_volumes(cvs[:1], lfs[:1], grid, cfg), labels, lfs[0], gts[0], glass_rays)
-    alt_cfg = DLVConfig(**{**cfg.__dict__, "normalisation": ALT_NORM, "cost_window_px": 1})  # eq. 3 as printed
-    alt_res = fuse_cost_volumes(cvs, lfs, grid, alt_cfg)
+    # The viewpoint's whole ray range (the core's default): the headline's options on it, and eq. 3 as printed.
+    vcfg = DLVConfig(**{**cfg.__dict__, "ray_range": "viewpoint"})
+    res_v = build_dlv(lfs, grid, vcfg, keep_cost_volumes=True) if cfg.ray_range != "viewpoint" else res
+    whole_range = _glass_scores(res_v, labels, lfs[0], gts[0], glass_rays)
+    cvs_v = res_v.cost_volumes
+    del res_v
+    alt_cfg = DLVConfig(**{**vcfg.__dict__, "normalisation": ALT_NORM, "cost_window_px": 1})  # eq. 3 as printed
+    alt_res = fuse_cost_volumes(cvs_v, lfs, grid, alt_cfg)
     alt = _glass_scores(alt_res, labels, lfs[0], gts[0], glass_rays)
-    alt1 = _glass_scores(fuse_cost_volumes(cvs[:1], lfs[:1], grid, alt_cfg), labels, lfs[0], gts[0], glass_rays)
+    alt1 = _glass_scores(fuse_cost_volumes(cvs_v[:1], lfs[:1], grid, alt_cfg), labels, lfs[0], gts[0], glass_rays)
+    del cvs_v
     no_window_cfg = DLVConfig(**{**cfg.__dict__, "cost_window_px": 1})
     no_window = _glass_scores(fuse_cost_volumes(cvs, lfs, grid, no_window_cfg), labels, lfs[0], gts[0], glass_rays)
     crude_cfg = DLVConfig(
-        **{**cfg.__dict__, "integer_shifts": True, "suppress_reflections": False, "cost_window_px": 1}
+        **{**vcfg.__dict__, "integer_shifts": True, "suppress_reflections": False, "cost_window_px": 1}
     )
     crude = _glass_scores(build_dlv(lfs[:1], grid, crude_cfg, progress=progress), labels, lfs[0], gts[0], glass_rays)
     m = {
@@ -530,6 +560,7 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     landing = _landing_table(
         {"dlv_two_viewpoints": ours["est"], "dlv_one_viewpoint": single["est"],
          "dlv_two_viewpoints_cost_window_1": no_window["est"],
+         "dlv_two_viewpoints_ray_range_viewpoint": whole_range["est"],
          "dlv_two_viewpoints_wide_spread": wide["est"], "crude_plane_sweep_one_viewpoint": crude["est"]},
         lfs[0], gts[0], spec, picture=out_dir / "dlv_glass_argmax_landing.png",
     )  # fmt: skip
@@ -558,6 +589,7 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
         else [],
         "tau_sweep": tau_sweep,
         "glass_two_viewpoints": brief(ours),
+        "glass_two_viewpoints_ray_range_viewpoint": brief(whole_range),
         "glass_one_viewpoint": brief(single),
         "glass_crude_plane_sweep_one_viewpoint": brief(crude),
         f"glass_{ALT_NORM}_two_viewpoints": brief(alt),
@@ -595,7 +627,7 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cam = LightFieldCamera() if not quick else LightFieldCamera(width=128, height=128, cx=63.5, cy=63.5)
-    cfg = DLVConfig(normalisation=NORMALISATION, cost_window_px=COST_WINDOW)
+    cfg = DLVConfig(normalisation=NORMALISATION, cost_window_px=COST_WINDOW, ray_range=RAY_RANGE)
     metrics, params, (_plane_lfs, plane_two) = _timing(cam, cfg, progress, quick)
     grid = plane_two.grid
     cv2.imwrite(str(out_dir / "dlv_plane_mip_xz.png"), _u8(plane_two.volume.max(axis=1).T[::-1]))
@@ -623,6 +655,7 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
             "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
             "normalisation": cfg.normalisation,
             "cost_window_px": cfg.cost_window_px,
+            "ray_range": cfg.ray_range,
             "fusion": cfg.fusion,
             "high_likelihood_fraction": cfg.high_likelihood_fraction,
             "quick": quick,
