@@ -90,6 +90,28 @@ def _squares_fraction(costs) -> list[float]:
     return [1.0 if cv.Q_region is None else round(float(cv.Q_region.mean()), 4) for cv in costs]
 
 
+def _highlights(res, neg, at_hl, cfg, grid) -> dict:
+    """False high-likelihood voxels at highlights before / after suppression (the headline keys' rule: at least
+    ``high_likelihood_fraction`` x the volume's max, the threshold suppression's candidates use), where that max
+    lies, and the same counts at ``high_likelihood_fraction`` x the 99.99th percentile of the seen voxels (a
+    reference one voxel cannot move)."""
+    before = res.volume_before_suppression
+    peak = np.unravel_index(int(before.argmax()), before.shape)
+    robust = float(np.quantile(before[res.seen > 0], 0.9999))
+    out = {
+        "max": round(float(before.max()), 5),
+        "max_at_world_m": [round(float(x), 3) for x in grid.index_to_world(np.array(peak, dtype=np.float64))],
+        "candidates": res.suppression.candidates if res.suppression else 0,
+        "excluded_rays": res.suppression.excluded_rays if res.suppression else 0,
+        "quantile_9999": round(robust, 5),
+    }
+    for name, ref in (("max", float(before.max())), ("quantile_9999", robust)):
+        high = cfg.high_likelihood_fraction * ref
+        out[f"false_voxels_before_at_half_{name}"] = int(np.sum((before >= high) & neg & at_hl))
+        out[f"false_voxels_after_at_half_{name}"] = int(np.sum((res.volume >= high) & neg & at_hl))
+    return out
+
+
 def _hypotheses_used(costs) -> list[float]:
     """Per cost volume, the mean share of its hypotheses inside each pixel's ray range (1: the whole range)."""
     return [
@@ -484,9 +506,15 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     single = _glass_scores(fuse_cost_volumes(cvs[:1], lfs[:1], grid, cfg), labels, lfs[0], gts[0], glass_rays)
     # The viewpoint's whole ray range (the core's default): the headline's options on it, and eq. 3 as printed.
     vcfg = DLVConfig(**{**cfg.__dict__, "ray_range": "viewpoint"})
+    seen = res.seen > 0
+    pos, neg = labels.positive & seen, labels.negative & seen
+    views = [ViewProjection(lf.camera, lf.T_world_cam, h) for lf, h in zip(lfs, res.hypotheses, strict=True)]
+    at_hl = saturated_voxel_mask(grid, views, [lf.centre_view for lf in lfs], saturation_level=cfg.saturation_level)
     res_v = build_dlv(lfs, grid, vcfg, keep_cost_volumes=True) if cfg.ray_range != "viewpoint" else res
     whole_range = _glass_scores(res_v, labels, lfs[0], gts[0], glass_rays)
+    highlights = {r: _highlights(x, neg, at_hl, cfg, grid) for r, x in ((cfg.ray_range, res), ("viewpoint", res_v))}
     cvs_v = res_v.cost_volumes
+    res_v.cost_volumes = []
     del res_v
     alt_cfg = DLVConfig(**{**vcfg.__dict__, "normalisation": ALT_NORM, "cost_window_px": 1})  # eq. 3 as printed
     alt_res = fuse_cost_volumes(cvs_v, lfs, grid, alt_cfg)
@@ -505,11 +533,7 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
         "glass_delta_1_05": ours["delta_1_05"],
         "voxel_auc": ours["voxel_auc"],
     }
-    seen = res.seen > 0
-    pos, neg = labels.positive & seen, labels.negative & seen
     before = res.volume_before_suppression
-    views = [ViewProjection(lf.camera, lf.T_world_cam, h) for lf, h in zip(lfs, res.hypotheses, strict=True)]
-    at_hl = saturated_voxel_mask(grid, views, [lf.centre_view for lf in lfs], saturation_level=cfg.saturation_level)
     high = cfg.high_likelihood_fraction * float(before.max())
     m["highlight_false_voxels_before"] = int(np.sum((before >= high) & neg & at_hl))
     m["highlight_false_voxels_after"] = int(np.sum((res.volume >= high) & neg & at_hl))
@@ -590,6 +614,7 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
         "tau_sweep": tau_sweep,
         "glass_two_viewpoints": brief(ours),
         "glass_two_viewpoints_ray_range_viewpoint": brief(whole_range),
+        "highlights_by_ray_range": highlights,
         "glass_one_viewpoint": brief(single),
         "glass_crude_plane_sweep_one_viewpoint": brief(crude),
         f"glass_{ALT_NORM}_two_viewpoints": brief(alt),
