@@ -72,8 +72,10 @@ def test_normalisation_eq3():
     assert torch.all(F[:, 0, 1] == 0)
 
 
-def test_fast_path_matches_reference_implementation():
-    """Eqs. 1-3 done per point, per view, per depth with direct DFT sums agree with the fast path."""
+@pytest.mark.parametrize("ray_range", ["viewpoint", "workspace"])
+def test_fast_path_matches_reference_implementation(ray_range):
+    """Eqs. 1-3 done per point, per view, per depth with direct DFT sums agree with the fast path; with the
+    workspace ray range, the reference normalises each ray over the fast path's ranges."""
     cam = LightFieldCamera(width=12, height=12, cx=5.5, cy=5.5, fx=40.0, fy=40.0, grid=3, baseline_m=3e-3)
     sc = LambertianScene(
         SolidTexture.random(np.random.default_rng(1234), wavelength_m=(0.04, 0.1)),
@@ -85,9 +87,13 @@ def test_fast_path_matches_reference_implementation():
         for i, eye in enumerate(([0.02, 0.01, 0.5], [0.25, 0.0, 0.45]))
     ]
     grid = WorkspaceGrid.from_box([-0.05, -0.05, -0.01], [0.05, 0.05, 0.06], 0.025)
-    # Float tolerance: shifts within 1e-7 (with 6 depths every view is shifted exactly anyway).
-    res = build_dlv(lfs, grid, DLVConfig(num_depths=6, suppress_reflections=False, pad_px=3, shift_tolerance=1e-7))
-    ref = reference_dlv(lfs, res.hypotheses, grid.voxel_centres().reshape(-1, 3), pad=3)
+    # Float tolerance: shifts within 1e-7 (with so few depths every view is shifted exactly anyway).
+    cfg = DLVConfig(num_depths=10, suppress_reflections=False, pad_px=3, shift_tolerance=1e-7, ray_range=ray_range)
+    res = build_dlv(lfs, grid, cfg, keep_cost_volumes=True)
+    ranges = [cv.ray_range for cv in res.cost_volumes] if ray_range == "workspace" else None
+    if ranges is not None:  # the ranges do leave hypotheses out
+        assert np.mean([np.clip(hi - lo, 0, None).mean() for lo, hi in ranges]) < 0.9 * cfg.num_depths
+    ref = reference_dlv(lfs, res.hypotheses, grid.voxel_centres().reshape(-1, 3), pad=3, ray_ranges=ranges)
     assert np.count_nonzero(ref) > 10
     np.testing.assert_allclose(res.volume.reshape(-1), ref, rtol=1e-4, atol=1e-6)
 
@@ -132,10 +138,11 @@ def test_voxels_outside_every_frustum_are_zero():
     assert np.all(res.volume >= 0)
 
 
-def test_reflection_suppression_removes_highlight_voxels_keeps_surface():
+@pytest.mark.parametrize("ray_range", ["viewpoint", "workspace"])
+def test_reflection_suppression_removes_highlight_voxels_keeps_surface(ray_range):
     lfs = mirrored_light_views(CAM, EYES)  # a light's mirror image behind the surface, moving with the viewpoint
     grid = WorkspaceGrid.from_box([-0.04, -0.04, -0.07], [0.04, 0.04, 0.03], 0.002)
-    res = build_dlv(lfs, grid, DLVConfig(tau=1e-4))
+    res = build_dlv(lfs, grid, DLVConfig(tau=1e-4, ray_range=ray_range))
     views = [ViewProjection(lf.camera, lf.T_world_cam, h) for lf, h in zip(lfs, res.hypotheses, strict=True)]
     at_highlight = saturated_voxel_mask(grid, views, [lf.centre_view for lf in lfs])
     dist = np.abs(grid.voxel_centres()[..., 2])

@@ -12,16 +12,8 @@ from glassloc_ros.dlv.builder import hypotheses_for
 from glassloc_ros.dlv.cost import aggregate, normalise
 from glassloc_ros.dlv.fusion import ViewProjection, fuse, project_points
 from glassloc_ros.dlv.ray_range import in_range_mask, row_ranges, workspace_ray_ranges
-from glassloc_ros.dlv.reference import reference_dlv
-from glassloc_ros.dlv.suppression import saturated_voxel_mask
 from glassloc_ros.dlv.synthetic import (
-    Box,
-    LambertianScene,
-    Plane,
-    SolidTexture,
-    look_at,
-    mirrored_light_views,
-    render_lambertian,
+    plane_and_box_views,
 )
 from glassloc_ros.lightfield import LightFieldCamera
 
@@ -33,11 +25,7 @@ needs_numba = pytest.mark.skipif(not kernels.available(), reason="numba not inst
 
 @pytest.fixture(scope="module")
 def light_fields():
-    tex = SolidTexture.random(np.random.default_rng(1234))
-    sc = LambertianScene(
-        tex, planes=[Plane((0, 0, 0), (0, 0, 1))], boxes=[Box((-0.02, -0.02, 0.0), (0.02, 0.02, 0.04))]
-    )
-    return [render_lambertian(sc, CAM, look_at(e, [0, 0, 0]), capture_id=f"v{i}")[0] for i, e in enumerate(EYES)]
+    return plane_and_box_views(CAM, EYES)
 
 
 def _trilinear_reads(view: ViewProjection, pts: np.ndarray, dtype) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -164,46 +152,6 @@ def test_workspace_build_is_the_full_cost_normalised_over_each_rays_range(light_
     want, _ = fuse(expected, views, GRID, kernel="torch")
     assert np.abs(ranged.volume - full.volume).max() > 0.05 * full.volume.max()  # another reading, not a no-op
     np.testing.assert_allclose(ranged.volume, want, rtol=1e-4, atol=1e-6 * want.max())
-
-
-def test_workspace_range_matches_the_reference_implementation():
-    """Eqs. 1-3 per point with each ray normalised over its range (the reference, direct DFT sums) agree."""
-    cam = LightFieldCamera(width=12, height=12, cx=5.5, cy=5.5, fx=40.0, fy=40.0, grid=3, baseline_m=3e-3)
-    sc = LambertianScene(
-        SolidTexture.random(np.random.default_rng(1234), wavelength_m=(0.04, 0.1)),
-        planes=[Plane((0, 0, 0), (0, 0, 1))],
-        boxes=[Box((-0.03, -0.03, 0.0), (0.03, 0.03, 0.05))],
-    )
-    lfs = [
-        render_lambertian(sc, cam, look_at(eye, [0, 0, 0.02]), capture_id=f"v{i}")[0]
-        for i, eye in enumerate(([0.02, 0.01, 0.5], [0.25, 0.0, 0.45]))
-    ]
-    grid = WorkspaceGrid.from_box([-0.05, -0.05, -0.01], [0.05, 0.05, 0.06], 0.025)
-    cfg = DLVConfig(num_depths=10, suppress_reflections=False, pad_px=3, shift_tolerance=1e-7, ray_range="workspace")
-    res = build_dlv(lfs, grid, cfg, keep_cost_volumes=True)
-    ranges = [cv.ray_range for cv in res.cost_volumes]
-    assert np.mean([np.clip(hi - lo, 0, None).mean() for lo, hi in ranges]) < 0.9 * cfg.num_depths
-    ref = reference_dlv(lfs, res.hypotheses, grid.voxel_centres().reshape(-1, 3), pad=3, ray_ranges=ranges)
-    assert np.count_nonzero(ref) > 10
-    np.testing.assert_allclose(res.volume.reshape(-1), ref, rtol=1e-4, atol=1e-6)
-
-
-def test_suppression_with_workspace_ranges_removes_highlight_voxels():
-    """Eqs. 4-6 on ranged cost volumes: the mirrored light's voxels go, the surface stays (as for the full range)."""
-    lfs = mirrored_light_views(CAM, EYES)
-    grid = WorkspaceGrid.from_box([-0.04, -0.04, -0.07], [0.04, 0.04, 0.03], 0.002)
-    res = build_dlv(lfs, grid, DLVConfig(tau=1e-4, ray_range="workspace"))
-    views = [ViewProjection(lf.camera, lf.T_world_cam, h) for lf, h in zip(lfs, res.hypotheses, strict=True)]
-    at_highlight = saturated_voxel_mask(grid, views, [lf.centre_view for lf in lfs])
-    dist = np.abs(grid.voxel_centres()[..., 2])
-    high = 0.5 * res.volume_before_suppression.max()
-    false_before = np.sum((res.volume_before_suppression >= high) & (dist >= 0.01) & at_highlight)
-    false_after = np.sum((res.volume >= high) & (dist >= 0.01) & at_highlight)
-    true_before = np.sum((res.volume_before_suppression >= high) & (dist < 0.004))
-    true_after = np.sum((res.volume >= high) & (dist < 0.004))
-    assert res.suppression.excluded_rays > 0
-    assert false_after < 0.5 * false_before, (false_before, false_after)
-    assert true_after >= 0.97 * true_before, (true_before, true_after)
 
 
 def test_workspace_range_refuses_what_it_cannot_answer(light_fields):

@@ -29,13 +29,8 @@ from glassloc_ros.dlv.fusion import ViewProjection, fuse, project_points
 from glassloc_ros.dlv.grid import DepthHypotheses
 from glassloc_ros.dlv.shift import pad_images, spectra, subpixel_shift
 from glassloc_ros.dlv.synthetic import (
-    Box,
-    LambertianScene,
-    Plane,
-    SolidTexture,
-    look_at,
     mirrored_light_views,
-    render_lambertian,
+    plane_and_box_views,
 )
 from glassloc_ros.lightfield import LightFieldCamera
 
@@ -46,11 +41,7 @@ needs_numba = pytest.mark.skipif(not kernels.available(), reason="numba not inst
 
 @pytest.fixture(scope="module")
 def light_fields():
-    tex = SolidTexture.random(np.random.default_rng(1234))
-    sc = LambertianScene(
-        tex, planes=[Plane((0, 0, 0), (0, 0, 1))], boxes=[Box((-0.02, -0.02, 0.0), (0.02, 0.02, 0.04))]
-    )
-    return [render_lambertian(sc, CAM, look_at(e, [0, 0, 0]), capture_id=f"v{i}")[0] for i, e in enumerate(EYES)]
+    return plane_and_box_views(CAM, EYES)
 
 
 def test_lagrange_weights_reproduce_polynomials_and_nodes():

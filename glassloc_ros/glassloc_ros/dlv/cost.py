@@ -28,7 +28,7 @@ import torch
 
 from glassloc_ros.dlv import chebyshev, kernels, shift
 from glassloc_ros.dlv import ray_range as ray_ranges
-from glassloc_ros.dlv.grid import DepthHypotheses
+from glassloc_ros.dlv.grid import DepthHypotheses, WorkspaceGrid
 from glassloc_ros.lightfield import LightField
 
 
@@ -72,7 +72,7 @@ class CostVolume:
     Q_region: np.ndarray | None = None
     ray_range: tuple[np.ndarray, np.ndarray] | None = None
     range_margin_px: int = 0
-    ray_range_grid: object | None = None
+    ray_range_grid: WorkspaceGrid | None = None
 
     def normalised(self, mode: str = "eq3", window_px: int = 1) -> torch.Tensor:
         """Likelihood along each pixel's ray, (K, H, W) float32 >= 0; see :func:`normalise` (of the cost

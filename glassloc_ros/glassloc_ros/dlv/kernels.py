@@ -330,16 +330,12 @@ def accumulate_ray_differences(
     elif squares_columns is None:
         q_lo, q_hi = np.zeros(H, dtype=np.int64), np.full(H, W, dtype=np.int64)
     else:
-        q_lo, q_hi = (np.clip(np.asarray(c, dtype=np.int64), 0, W) for c in squares_columns)
-        if q_lo.shape != (H,) or q_hi.shape != (H,):
-            raise ValueError(f"squares_columns must be two ({H},) arrays, got {q_lo.shape}, {q_hi.shape}")
+        q_lo, q_hi = _per_row_intervals(squares_columns, H, W, "squares_columns")
     nblocks = bufs.shape[0]
     if depth_rows is None:
         k_lo, k_hi = np.zeros(nblocks, dtype=np.int64), np.full(nblocks, K, dtype=np.int64)
     else:
-        r_lo, r_hi = (np.clip(np.asarray(d, dtype=np.int64), 0, K) for d in depth_rows)
-        if r_lo.shape != (H,) or r_hi.shape != (H,):
-            raise ValueError(f"depth_rows must be two ({H},) arrays, got {r_lo.shape}, {r_hi.shape}")
+        r_lo, r_hi = _per_row_intervals(depth_rows, H, K, "depth_rows")
         r_lo = np.where(r_hi > r_lo, r_lo, K)  # empty rows take no part in their block's union
         pad = nblocks * rows - H
         k_lo = np.pad(r_lo, (0, pad), constant_values=K).reshape(nblocks, rows).min(axis=1)
@@ -368,6 +364,14 @@ def accumulate_ray_differences(
         greys,
         trows,
     )
+
+
+def _per_row_intervals(pair, H: int, upper: int, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """Two (H,) int64 arrays ``[lo, hi)`` clipped to [0, upper]; ValueError naming ``name`` on other shapes."""
+    lo, hi = (np.clip(np.asarray(x, dtype=np.int64), 0, upper) for x in pair)
+    if lo.shape != (H,) or hi.shape != (H,):
+        raise ValueError(f"{name} must be two ({H},) arrays, got {lo.shape}, {hi.shape}")
+    return lo, hi
 
 
 def balanced_order(work: np.ndarray, threads: int) -> np.ndarray:

@@ -168,6 +168,19 @@ def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0
     return T
 
 
+def plane_and_box_views(
+    camera: LightFieldCamera, eyes: Sequence[Sequence[float]], *, seed: int = 1234
+) -> list[LightField]:
+    """Light fields of a textured plane z = 0 with a 4 x 4 x 4 cm textured box on it at the origin, seen from
+    ``eyes`` (looking at the origin; capture ids ``v0``, ``v1``, ...). The shared scene of the fast-path tests."""
+    scene = LambertianScene(
+        SolidTexture.random(np.random.default_rng(seed)),
+        planes=[Plane((0, 0, 0), (0, 0, 1))],
+        boxes=[Box((-0.02, -0.02, 0.0), (0.02, 0.02, 0.04))],
+    )
+    return [render_lambertian(scene, camera, look_at(e, [0, 0, 0]), capture_id=f"v{i}")[0] for i, e in enumerate(eyes)]
+
+
 def mirrored_light_views(
     camera: LightFieldCamera, eyes: Sequence[Sequence[float]], *, seed: int = 1234
 ) -> list[LightField]:
