@@ -20,6 +20,9 @@ dlv_builder:
     tau: 1.0e-4
     saturation_level: 0.98
     high_likelihood_fraction: 0.5
+    # "High likelihood" is high_likelihood_fraction x this quantile of the seen voxels' likelihood; 1.0 = the
+    # volume's max (the default). The max is one voxel, often an artifact; 0.9999 is robust (docs/dlv.md).
+    high_likelihood_quantile: 1.0
     # torch device (cpu | cuda | cuda:0 ...) and the memory the build may use (MiB).
     device: cpu
     memory_budget_mb: 4096

@@ -12,7 +12,7 @@ from glassloc_ros.dlv.fusion import ViewProjection, sample_along_rays
 from glassloc_ros.dlv.grid import DepthHypotheses
 from glassloc_ros.dlv.reference import reference_dlv
 from glassloc_ros.dlv.shift import subpixel_shift
-from glassloc_ros.dlv.suppression import saturated_voxel_mask
+from glassloc_ros.dlv.suppression import high_likelihood_threshold, saturated_voxel_mask
 from glassloc_ros.dlv.synthetic import (
     Box,
     LambertianScene,
@@ -154,6 +154,24 @@ def test_reflection_suppression_removes_highlight_voxels_keeps_surface(ray_range
     assert res.suppression.excluded_rays > 0
     assert false_after < 0.5 * false_before, (false_before, false_after)
     assert true_after >= 0.97 * true_before, (true_before, true_after)
+
+
+def test_high_likelihood_reference_is_the_max_or_a_quantile_of_the_seen_voxels():
+    volume = np.arange(12, dtype=np.float32).reshape(2, 2, 3)
+    seen = np.ones(volume.shape, np.uint8)
+    seen[1, 1, 2] = 0  # the max (11) is not seen
+    assert high_likelihood_threshold(volume, seen, 0.5) == 5.5  # quantile 1: the max, seen or not (as before)
+    assert high_likelihood_threshold(volume, seen, 0.5, 0.5) == 2.5  # median of the 11 seen values 0..10
+    assert high_likelihood_threshold(volume, None, 1.0, 0.999) == 10.0
+    with pytest.raises(DLVInputError, match="high_likelihood_quantile"):
+        DLVConfig(high_likelihood_quantile=0.0).validate()
+    # On the highlight scene a quantile reference admits more candidates, and suppression still works.
+    lfs = mirrored_light_views(CAM, EYES)
+    grid = WorkspaceGrid.from_box([-0.04, -0.04, -0.07], [0.04, 0.04, 0.03], 0.002)
+    by_max = build_dlv(lfs, grid, DLVConfig(tau=1e-4))
+    by_quantile = build_dlv(lfs, grid, DLVConfig(tau=1e-4, high_likelihood_quantile=0.999))
+    assert by_quantile.suppression.candidates > by_max.suppression.candidates
+    assert by_quantile.suppression.excluded_rays >= by_max.suppression.excluded_rays > 0
 
 
 def test_no_suppression_without_saturation():

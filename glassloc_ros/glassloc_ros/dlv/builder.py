@@ -63,6 +63,7 @@ class DLVConfig:
     tau: float = 1.0e-4
     saturation_level: float = 0.98
     high_likelihood_fraction: float = 0.5
+    high_likelihood_quantile: float = 1.0
     device: str = "cpu"
     memory_budget_bytes: int = 4 * 2**30
     depth_chunk_bytes: int = 512 * 2**20
@@ -108,6 +109,8 @@ class DLVConfig:
             raise DLVInputError(f"tau must be finite and >= 0, got {self.tau}")
         if not 0.0 < self.high_likelihood_fraction <= 1.0:
             raise DLVInputError("high_likelihood_fraction must be in (0, 1]")
+        if not 0.0 < self.high_likelihood_quantile <= 1.0:
+            raise DLVInputError("high_likelihood_quantile must be in (0, 1] (1: the volume's max)")
         try:
             dev = torch.device(self.device)
         except RuntimeError as err:
@@ -359,6 +362,8 @@ def fuse_cost_volumes(
             tau=config.tau,
             saturation_level=config.saturation_level,
             high_fraction=config.high_likelihood_fraction,
+            high_quantile=config.high_likelihood_quantile,
+            seen=seen,
             squares_regions=[cv.Q_region for cv in costs],
             ray_ranges=[cv.ray_range for cv in costs],
         )

@@ -3,8 +3,9 @@
 Interpretation of the paper's text (it is terse; these are the choices made here):
 
 * Candidates: voxels whose fused likelihood L(p) (eq. 1) is at least ``high_fraction * max L`` ("high
-  likelihood") and whose nearest centre-view pixel is saturated (max channel >= ``saturation_level``) in at least
-  one viewpoint that sees them ("saturated colour").
+  likelihood"; with ``high_quantile`` < 1 the reference is that quantile of L over the seen voxels instead of
+  the max, :func:`high_likelihood_threshold`) and whose nearest centre-view pixel is saturated (max channel
+  >= ``saturation_level``) in at least one viewpoint that sees them ("saturated colour").
 * Eq. 4/5: per-sub-aperture ray differences are taken at the grid node nearest to p's projection in each
   viewpoint (pixel and depth hypothesis), so that the volumes ``S = sum_a T`` and ``Q = sum_a T^2`` give the
   variance exactly: ``var = sum_i Q_i - n E^2`` with ``E = sum_i S_i / n`` and ``n = N_seen * (N(A) - 1)``. The
@@ -59,6 +60,8 @@ def suppress_reflections(
     tau: float,
     saturation_level: float = 0.98,
     high_fraction: float = 0.5,
+    high_quantile: float = 1.0,
+    seen: np.ndarray | None = None,
     squares_regions: list[np.ndarray | None] | None = None,
     ray_ranges: list[tuple[np.ndarray, np.ndarray] | None] | None = None,
 ) -> SuppressionResult:
@@ -73,6 +76,10 @@ def suppress_reflections(
     centre_views : per viewpoint (H, W, 3) float32 centre images (saturation test).
     num_subapertures : N(A) - 1.
     tau : variance threshold of eq. 4 (same units as the sum of squared ray differences).
+    high_fraction, high_quantile : "high likelihood" is ``high_fraction`` x the ``high_quantile`` of L over the
+        seen voxels (1: the max); :func:`high_likelihood_threshold`.
+    seen : (nx, ny, nz) array, optional
+        Viewpoints seeing each voxel (``> 0``: seen), for the quantile; None: every voxel.
     squares_regions : per viewpoint (H, W) bool or None, optional
         Where each ``Q`` holds its sums (``CostVolume.Q_region``; None: everywhere).
     ray_ranges : per viewpoint (lo, hi) of (H, W) int arrays or None, optional
@@ -89,10 +96,10 @@ def suppress_reflections(
     sat_imgs = [img.max(axis=-1) >= saturation_level for img in centre_views]
     if not any(m.any() for m in sat_imgs):  # no saturated pixel: no candidate can exist (checked first: cheap)
         return SuppressionResult(excluded, variance=np.zeros(0))
-    peak = float(volume.max()) if volume.size else 0.0
-    if peak <= 0:
+    threshold = high_likelihood_threshold(volume, seen, high_fraction, high_quantile)
+    if not threshold > 0:
         return SuppressionResult(excluded)
-    cand = np.argwhere(volume >= high_fraction * peak)  # (M, 3) voxel indices
+    cand = np.argwhere(volume >= threshold)  # (M, 3) voxel indices
     if cand.size == 0:
         return SuppressionResult(excluded)
     device = S[0].device
@@ -155,6 +162,29 @@ def suppress_reflections(
     return SuppressionResult(
         excluded, candidates=int(is_cand.sum()), high_variance=int(high.sum()), variance=var[is_cand].cpu().numpy()
     )
+
+
+def high_likelihood_threshold(
+    volume: np.ndarray, seen: np.ndarray | None, fraction: float, quantile: float = 1.0
+) -> float:
+    """The "high likelihood" of eq. 4's candidates: ``fraction`` x the ``quantile`` of L over the seen voxels
+    (``seen`` > 0; every voxel when None); quantile 1 is the max, the interpretation until 2026-12-14 and the
+    default.
+
+    Why a quantile: the max is one voxel, and on the benchmark's glass scene it is an artifact in free space at
+    the workspace's top face (docs/dlv.md, "Highlights and the volume's maximum"), so the threshold, and with it
+    which highlights suppression looks at, hung on that voxel. The 99.99th percentile is the boundary of the top
+    1,350 voxels there.
+    """
+    if volume.size == 0:
+        return 0.0
+    if quantile >= 1.0:
+        return fraction * float(volume.max())
+    values = volume[seen > 0] if seen is not None else volume.reshape(-1)
+    if values.size == 0:
+        return 0.0
+    k = min(values.size - 1, int(np.floor(quantile * (values.size - 1))))
+    return fraction * float(np.partition(values, k)[k])
 
 
 def squares_masks(

@@ -71,6 +71,7 @@ class DLVBuilder(Node):
         self.declare_parameter("tau", defaults.tau)
         self.declare_parameter("saturation_level", defaults.saturation_level)
         self.declare_parameter("high_likelihood_fraction", defaults.high_likelihood_fraction)
+        self.declare_parameter("high_likelihood_quantile", defaults.high_likelihood_quantile)
         self.declare_parameter("device", defaults.device)
         self.declare_parameter("memory_budget_mb", defaults.memory_budget_bytes // 2**20)
         self.declare_parameter("max_buffered", 8)
@@ -152,6 +153,7 @@ class DLVBuilder(Node):
             tau=float(g("tau").value),
             saturation_level=float(g("saturation_level").value),
             high_likelihood_fraction=float(g("high_likelihood_fraction").value),
+            high_likelihood_quantile=float(g("high_likelihood_quantile").value),
             device=str(g("device").value),
             memory_budget_bytes=int(g("memory_budget_mb").value) * 2**20,
             fusion=str(g("fusion").value),

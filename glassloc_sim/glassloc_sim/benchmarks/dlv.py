@@ -28,7 +28,7 @@ from glassloc_ros.dlv.evaluation import ArgmaxLanding, depth_errors, ray_argmax_
 from glassloc_ros.dlv.fusion import ViewProjection, project_points
 from glassloc_ros.dlv.pictures import height_slices, to_u8, vertical_slice
 from glassloc_ros.dlv.reference import reference_dlv
-from glassloc_ros.dlv.suppression import saturated_voxel_mask
+from glassloc_ros.dlv.suppression import high_likelihood_threshold, saturated_voxel_mask
 from glassloc_ros.dlv.synthetic import Box, LambertianScene, Plane, SolidTexture, look_at, render_lambertian
 from glassloc_ros.lightfield import LightFieldCamera
 
@@ -45,6 +45,10 @@ COST_WINDOW = 3
 # option, docs/dlv.md; since 2026-12-14). The viewpoint's whole range (the core's default) is timed and scored
 # beside it in params (``*_ray_range_viewpoint``); eq. 3 "as printed" and the crude sweep use that whole range.
 RAY_RANGE = "workspace"
+# "High likelihood" (suppression's candidates and the highlight keys): half the 99.99th percentile of the seen
+# voxels instead of half the max, which is one voxel, an artifact at the workspace's top face (docs/dlv.md;
+# since 2026-12-14 02:30). Both references are reported in params (``highlights``).
+HIGH_LIKELIHOOD_QUANTILE = 0.9999
 WARM_RUNS = 5  # timed builds after the first (median reported; 3 until 2026-12-13 23:50)
 # The default shift tolerance (1e-3) against tighter ones: speed and, on glass, accuracy.
 TOLERANCE_SWEEP = (1e-6, 1e-4)
@@ -91,25 +95,22 @@ def _squares_fraction(costs) -> list[float]:
 
 
 def _highlights(res, neg, at_hl, cfg, grid) -> dict:
-    """False high-likelihood voxels at highlights before / after suppression (the headline keys' rule: at least
-    ``high_likelihood_fraction`` x the volume's max, the threshold suppression's candidates use), where that max
-    lies, and the same counts at ``high_likelihood_fraction`` x the 99.99th percentile of the seen voxels (a
-    reference one voxel cannot move)."""
+    """False high-likelihood voxels at highlights before / after suppression at the "high likelihood" threshold
+    of ``cfg`` (the one its suppression's candidates use), and where the volume's max lies."""
     before = res.volume_before_suppression
+    q = cfg.high_likelihood_quantile
+    high = high_likelihood_threshold(before, res.seen, cfg.high_likelihood_fraction, q)
     peak = np.unravel_index(int(before.argmax()), before.shape)
-    robust = float(np.quantile(before[res.seen > 0], 0.9999))
-    out = {
+    return {
+        "reference": "max" if q >= 1 else f"quantile {q:g} of the seen voxels",
+        "threshold": round(high, 5),
         "max": round(float(before.max()), 5),
         "max_at_world_m": [round(float(x), 3) for x in grid.index_to_world(np.array(peak, dtype=np.float64))],
         "candidates": res.suppression.candidates if res.suppression else 0,
         "excluded_rays": res.suppression.excluded_rays if res.suppression else 0,
-        "quantile_9999": round(robust, 5),
+        "false_voxels_before": int(np.sum((before >= high) & neg & at_hl)),
+        "false_voxels_after": int(np.sum((res.volume >= high) & neg & at_hl)),
     }
-    for name, ref in (("max", float(before.max())), ("quantile_9999", robust)):
-        high = cfg.high_likelihood_fraction * ref
-        out[f"false_voxels_before_at_half_{name}"] = int(np.sum((before >= high) & neg & at_hl))
-        out[f"false_voxels_after_at_half_{name}"] = int(np.sum((res.volume >= high) & neg & at_hl))
-    return out
 
 
 def _hypotheses_used(costs) -> list[float]:
@@ -512,7 +513,14 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     at_hl = saturated_voxel_mask(grid, views, [lf.centre_view for lf in lfs], saturation_level=cfg.saturation_level)
     res_v = build_dlv(lfs, grid, vcfg, keep_cost_volumes=True) if cfg.ray_range != "viewpoint" else res
     whole_range = _glass_scores(res_v, labels, lfs[0], gts[0], glass_rays)
-    highlights = {r: _highlights(x, neg, at_hl, cfg, grid) for r, x in ((cfg.ray_range, res), ("viewpoint", res_v))}
+    # Highlights under both ray ranges and both "high likelihood" references (the same ray differences re-fused).
+    highlights = {}
+    for ray_range, built, costs in ((cfg.ray_range, res, cvs), ("viewpoint", res_v, res_v.cost_volumes)):
+        for q in dict.fromkeys((cfg.high_likelihood_quantile, 1.0)):
+            qcfg = DLVConfig(**{**cfg.__dict__, "ray_range": ray_range, "high_likelihood_quantile": q})
+            r = built if q == cfg.high_likelihood_quantile else fuse_cost_volumes(costs, lfs, grid, qcfg)
+            highlights[f"{ray_range}_{'max' if q >= 1 else 'quantile'}"] = _highlights(r, neg, at_hl, qcfg, grid)
+            del r
     cvs_v = res_v.cost_volumes
     res_v.cost_volumes = []
     del res_v
@@ -534,10 +542,12 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
         "voxel_auc": ours["voxel_auc"],
     }
     before = res.volume_before_suppression
-    high = cfg.high_likelihood_fraction * float(before.max())
+    high = high_likelihood_threshold(before, res.seen, cfg.high_likelihood_fraction, cfg.high_likelihood_quantile)
     m["highlight_false_voxels_before"] = int(np.sum((before >= high) & neg & at_hl))
     m["highlight_false_voxels_after"] = int(np.sum((res.volume >= high) & neg & at_hl))
-    high_alt = cfg.high_likelihood_fraction * float(alt_res.volume_before_suppression.max())
+    high_alt = high_likelihood_threshold(
+        alt_res.volume_before_suppression, alt_res.seen, cfg.high_likelihood_fraction, cfg.high_likelihood_quantile
+    )
     alt_seen = alt_res.seen > 0
     alt["highlight_false_voxels_before"] = int(np.sum((alt_res.volume_before_suppression >= high_alt) & neg & at_hl))
     alt["highlight_false_voxels_after"] = int(np.sum((alt_res.volume >= high_alt) & neg & at_hl))
@@ -614,7 +624,7 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
         "tau_sweep": tau_sweep,
         "glass_two_viewpoints": brief(ours),
         "glass_two_viewpoints_ray_range_viewpoint": brief(whole_range),
-        "highlights_by_ray_range": highlights,
+        "highlights": highlights,
         "glass_one_viewpoint": brief(single),
         "glass_crude_plane_sweep_one_viewpoint": brief(crude),
         f"glass_{ALT_NORM}_two_viewpoints": brief(alt),
@@ -652,7 +662,8 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cam = LightFieldCamera() if not quick else LightFieldCamera(width=128, height=128, cx=63.5, cy=63.5)
-    cfg = DLVConfig(normalisation=NORMALISATION, cost_window_px=COST_WINDOW, ray_range=RAY_RANGE)
+    cfg = DLVConfig(normalisation=NORMALISATION, cost_window_px=COST_WINDOW, ray_range=RAY_RANGE,
+                    high_likelihood_quantile=HIGH_LIKELIHOOD_QUANTILE)  # fmt: skip
     metrics, params, (_plane_lfs, plane_two) = _timing(cam, cfg, progress, quick)
     grid = plane_two.grid
     cv2.imwrite(str(out_dir / "dlv_plane_mip_xz.png"), _u8(plane_two.volume.max(axis=1).T[::-1]))
@@ -683,6 +694,7 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
             "ray_range": cfg.ray_range,
             "fusion": cfg.fusion,
             "high_likelihood_fraction": cfg.high_likelihood_fraction,
+            "high_likelihood_quantile": cfg.high_likelihood_quantile,
             "quick": quick,
         }
     )
