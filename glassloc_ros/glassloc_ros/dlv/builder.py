@@ -329,7 +329,7 @@ def fuse_cost_volumes(
         if cv.ray_range is not None and not _same_grid(cv.ray_range_grid, grid):
             raise DLVInputError(
                 f"cost volume {i} holds ray differences only inside the workspace it was built for (ray_range "
-                "'workspace'); fuse it over that grid, or build it with ray_range 'viewpoint'"
+                "'workspace'; its ray_range_grid): fuse it over that grid, or build it with ray_range 'viewpoint'"
             )
     margins = [cv.range_margin_px for cv in costs if cv.ray_range is not None]
     if margins and config.cost_window_px // 2 > min(margins):
