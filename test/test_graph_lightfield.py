@@ -1,11 +1,19 @@
 """Graph test: the installed lightfield_player serves a LightField across processes over Fast DDS."""
 
+import os
+import re
+import signal
+import subprocess
+import time
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from glassloc_msgs.msg import LightField as LightFieldMsg
 from glassloc_msgs.srv import Capture
 from glassloc_ros.geometry import look_at
+from glassloc_ros.launcher import find_executable, loopback_env
 from glassloc_ros.lightfield import LightField, LightFieldCamera
 from glassloc_ros.nodes.conversions import lightfield_from_msg
 from glassloc_ros.nodes.lightfield_player import LIGHT_FIELD_QOS
@@ -73,3 +81,43 @@ def test_launcher_starts_nodes_from_a_launch_file(graph, tmp_path):
     graph.start("glassloc_ros", "glassloc_launch", extra_args=[str(launch), "--log-dir", str(tmp_path / "logs")])
     response = graph.call(Capture, "/lightfield_player/capture", Capture.Request(), timeout=60)
     assert response.success and response.light_field.capture_id == "cap0"
+
+
+def test_launcher_stops_its_nodes_on_sigterm_even_with_sigint_ignored(graph, tmp_path):
+    """A launcher started with SIGINT ignored (the background of a non-interactive shell) and stopped with SIGTERM
+    still stops its nodes: none outlives it on the domain."""
+    write_lightfields(tmp_path, count=1)
+    (tmp_path / "player.yaml").write_text(f"lightfield_player:\n  ros__parameters:\n    directory: '{tmp_path}'\n")
+    launch = tmp_path / "graph.yaml"
+    launch.write_text(
+        "nodes:\n  - package: glassloc_ros\n    executable: lightfield_player\n    params_files: [player.yaml]\n"
+    )
+    log = (tmp_path / "launch.log").open("wb")
+    launcher = subprocess.Popen(
+        [str(find_executable("glassloc_ros", "glassloc_launch")), str(launch), "--log-dir", str(tmp_path / "logs")],
+        stdout=log, stderr=subprocess.STDOUT, env=loopback_env(graph.domain_id), start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+    )  # fmt: skip
+    try:
+        graph.wait_for_service("/lightfield_player/capture", Capture, timeout=60)
+        started = re.search(r"started lightfield_player \(pid (\d+)\)", (tmp_path / "launch.log").read_text())
+        assert started, (tmp_path / "launch.log").read_text()
+        node_pid = int(started.group(1))
+        os.killpg(launcher.pid, signal.SIGTERM)
+        assert launcher.wait(timeout=30) == 0
+        deadline = time.monotonic() + 10
+        while _alive(node_pid) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not _alive(node_pid), "the launched node outlived its launcher"
+    finally:
+        if launcher.poll() is None:
+            os.killpg(launcher.pid, signal.SIGKILL)
+        log.close()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"

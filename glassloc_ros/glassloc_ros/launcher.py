@@ -143,6 +143,7 @@ def launch_main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     domain_id = int(os.environ.get("ROS_DOMAIN_ID", "0"))
     procs = []
+    _stop_on_signals()
     try:
         for entry in load_launch_file(args.launch_file):
             proc = NodeProcess(
@@ -170,5 +171,23 @@ def launch_main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         return 0
     finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):  # stopping now: a second signal must not cut it short
+            signal.signal(sig, signal.SIG_IGN)
         for p in reversed(procs):
             p.stop()
+
+
+def _interrupt(signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def _stop_on_signals() -> None:
+    """SIGINT and SIGTERM both stop the launched nodes.
+
+    Why both, and why set SIGINT explicitly: a process started in the background of a non-interactive shell
+    (``cmd &`` in a CI script) inherits SIGINT ignored, and Python then installs no KeyboardInterrupt handler. The
+    launcher's SIGINT did nothing, the test harness escalated to SIGTERM, which killed the launcher without its
+    cleanup, and its nodes (each in its own session) lived on, publishing on a domain id a later test reused.
+    """
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
