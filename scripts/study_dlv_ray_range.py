@@ -72,14 +72,6 @@ def unscaled(costs: list[CostVolume]) -> list[CostVolume]:
     return [Unscaled(**{k: getattr(cv, k) for k in cv.__dataclass_fields__}) for cv in costs]
 
 
-def used_fraction(costs: list[CostVolume]) -> float:
-    """Mean share of the hypotheses inside each pixel's ray range (1 for the viewpoint reading)."""
-    if costs[0].ray_range is None:
-        return 1.0
-    return float(np.mean([np.clip(cv.ray_range[1] - cv.ray_range[0], 0, None).mean() / cv.hypotheses.count
-                          for cv in costs]))  # fmt: skip
-
-
 def render(include_glass: bool, cache: Path | None):
     from glassloc_sim.render import render_lightfield
     from glassloc_sim.scenes.spec import load_scene
@@ -138,7 +130,7 @@ def main() -> int:
                 "normalisation": norm,
                 "cost_window_px": window,
                 "ray_range": reading,
-                "hypotheses_used": round(used_fraction(pc), 4),
+                "hypotheses_used": round(float(np.mean([cv.hypotheses_used for cv in pc])), 4),
                 "plane_single_textured": round(_within_resolution(one.volume, grid, plane_lfs[0], depth, textured,
                                                                   res_m), 4),
                 "plane_fused_textured": round(_within_resolution(two.volume, grid, plane_lfs[0], depth,

@@ -21,7 +21,7 @@ from glassloc_ros.dlv.cost import (
 from glassloc_ros.dlv.errors import DLVInputError, VolumeTooLargeError
 from glassloc_ros.dlv.fusion import FUSIONS, ViewProjection, fuse
 from glassloc_ros.dlv.grid import SPACINGS, DepthHypotheses, WorkspaceGrid
-from glassloc_ros.dlv.ray_range import RAY_RANGES, workspace_ray_ranges
+from glassloc_ros.dlv.ray_range import RANGE_MARGIN_PX, RAY_RANGES, workspace_ray_ranges
 from glassloc_ros.dlv.suppression import SuppressionResult, squares_masks, suppress_reflections
 from glassloc_ros.lightfield import LightField
 
@@ -139,10 +139,6 @@ class DLVResult:
     suppression: SuppressionResult | None = None
     timings_s: dict[str, float] = field(default_factory=dict)
     cost_volumes: list[CostVolume] = field(default_factory=list)
-
-
-# Cost-window radius (px) that workspace-ranged cost volumes support at least (re-fusing with windows up to 9 px).
-RANGE_MARGIN_PX = 4
 
 
 def _same_grid(a: WorkspaceGrid | None, b: WorkspaceGrid) -> bool:
@@ -331,11 +327,11 @@ def fuse_cost_volumes(
                 f"cost volume {i} holds ray differences only inside the workspace it was built for (ray_range "
                 "'workspace'; its ray_range_grid): fuse it over that grid, or build it with ray_range 'viewpoint'"
             )
-    margins = [cv.range_margin_px for cv in costs if cv.ray_range is not None]
-    if margins and config.cost_window_px // 2 > min(margins):
+    narrow = [cv for cv in costs if not cv.supports_window(config.cost_window_px)]
+    if narrow:
         raise DLVInputError(
             f"cost_window_px {config.cost_window_px} is wider than the cost volumes' workspace ray ranges allow "
-            f"(radius {min(margins)} px): build them with this window"
+            f"(radius {min(cv.range_margin_px for cv in narrow)} px): build them with this window"
         )
     say = progress or (lambda _msg: None)
     timings: dict[str, float] = {}

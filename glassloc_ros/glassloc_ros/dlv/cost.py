@@ -74,10 +74,22 @@ class CostVolume:
     range_margin_px: int = 0
     ray_range_grid: WorkspaceGrid | None = None
 
+    def supports_window(self, window_px: int) -> bool:
+        """Whether the costs a ``window_px`` cost window reads are all held (always, without a ``ray_range``)."""
+        return self.ray_range is None or window_px // 2 <= self.range_margin_px
+
+    @property
+    def hypotheses_used(self) -> float:
+        """Mean share of the hypotheses inside each pixel's ``ray_range`` (1 without one)."""
+        if self.ray_range is None:
+            return 1.0
+        lo, hi = self.ray_range
+        return float(np.clip(hi - lo, 0, None).mean()) / self.hypotheses.count
+
     def normalised(self, mode: str = "eq3", window_px: int = 1) -> torch.Tensor:
         """Likelihood along each pixel's ray, (K, H, W) float32 >= 0; see :func:`normalise` (of the cost
         aggregated over ``window_px``, :func:`aggregate`), over each ray's ``ray_range`` when set."""
-        if self.ray_range is not None and window_px // 2 > self.range_margin_px:
+        if not self.supports_window(window_px):
             raise ValueError(
                 f"cost window {window_px} px needs neighbours' costs {window_px // 2} px away, but this cost volume "
                 f"(ray range 'workspace') holds them only {self.range_margin_px} px away: build it with that window"
@@ -140,24 +152,16 @@ def normalise(
     if S.device.type == "cpu" and S.dtype == torch.float32 and S.ndim == 3 and kernels.available():
         per_ray = mode == "ray_distribution"
         return torch.from_numpy(kernels.normalise_rays(S.contiguous().numpy(), per_ray, ray_range))
-    if ray_range is not None:
-        k = torch.arange(S.shape[0], device=S.device)[:, None, None]
-        lo, hi = (torch.as_tensor(r, device=S.device)[None] for r in ray_range)
-        inside = (k >= lo) & (k < hi)
+    if ray_range is None:
+        top = S.max(dim=0, keepdim=True).values
+        num = top - S
+        total = S.sum(dim=0, keepdim=True) if mode == "eq3" else num.sum(dim=0, keepdim=True)
+    else:  # max and sums over each ray's own n hypotheses, the sum scaled by K / n
+        inside = torch.as_tensor(ray_ranges.in_range_mask(ray_range, S.shape[0]), device=S.device)
         top = torch.where(inside, S, torch.full_like(S, -torch.inf)).max(dim=0, keepdim=True).values
         num = torch.where(inside, top - S, torch.zeros_like(S))
-        total = (
-            torch.where(inside, S, torch.zeros_like(S)).sum(dim=0, keepdim=True)
-            if mode == "eq3"
-            else num.sum(dim=0, keepdim=True)
-        )
-        n = inside.sum(dim=0, keepdim=True)
-        total = torch.where(n > 0, total * S.shape[0] / n.clamp(min=1), torch.zeros_like(total))
-        safe = torch.where(total > 0, total, torch.ones_like(total))
-        return torch.where(total > 0, num / safe, torch.zeros_like(S))
-    top = S.max(dim=0, keepdim=True).values
-    num = top - S
-    total = S.sum(dim=0, keepdim=True) if mode == "eq3" else num.sum(dim=0, keepdim=True)
+        total = torch.where(inside, S, torch.zeros_like(S)) if mode == "eq3" else num
+        total = total.sum(dim=0, keepdim=True) * S.shape[0] / inside.sum(dim=0, keepdim=True).clamp(min=1)
     safe = torch.where(total > 0, total, torch.ones_like(total))
     return torch.where(total > 0, num / safe, torch.zeros_like(S))
 
@@ -216,7 +220,7 @@ def ray_difference_volume(
     shift_tolerance: float = 1e-3,
     kernel: str = "auto",
     ray_range: tuple[np.ndarray, np.ndarray] | None = None,
-    range_margin_px: int = 4,
+    range_margin_px: int = ray_ranges.RANGE_MARGIN_PX,
 ) -> CostVolume:
     """Summed ray differences of one light field over its centre-view pixels and ``hypotheses``.
 

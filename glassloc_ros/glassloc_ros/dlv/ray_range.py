@@ -22,6 +22,8 @@ from glassloc_ros.dlv.grid import DepthHypotheses, WorkspaceGrid
 from glassloc_ros.lightfield import LightFieldCamera
 
 RAY_RANGES = ("viewpoint", "workspace")
+# Cost-window radius (px) that workspace-ranged cost volumes support at least (re-fusing with windows up to 9 px).
+RANGE_MARGIN_PX = 4
 
 
 def workspace_ray_ranges(

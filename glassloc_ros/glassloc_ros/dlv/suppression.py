@@ -180,11 +180,12 @@ def high_likelihood_threshold(
         return 0.0
     if quantile >= 1.0:
         return fraction * float(volume.max())
-    values = volume[seen > 0] if seen is not None else volume.reshape(-1)
+    values = volume[seen > 0] if seen is not None else volume.ravel().copy()  # a copy: partitioned in place
     if values.size == 0:
         return 0.0
     k = min(values.size - 1, int(np.floor(quantile * (values.size - 1))))
-    return fraction * float(np.partition(values, k)[k])
+    values.partition(k)
+    return fraction * float(values[k])
 
 
 def squares_masks(

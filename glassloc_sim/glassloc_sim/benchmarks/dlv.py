@@ -115,11 +115,7 @@ def _highlights(res, neg, at_hl, cfg, grid) -> dict:
 
 def _hypotheses_used(costs) -> list[float]:
     """Per cost volume, the mean share of its hypotheses inside each pixel's ray range (1: the whole range)."""
-    return [
-        1.0 if cv.ray_range is None else round(float(np.clip(cv.ray_range[1] - cv.ray_range[0], 0, None).mean())
-                                                / cv.hypotheses.count, 4)
-        for cv in costs
-    ]  # fmt: skip
+    return [round(cv.hypotheses_used, 4) for cv in costs]
 
 
 def textured_pixels(grey: np.ndarray, noise: float) -> np.ndarray:
