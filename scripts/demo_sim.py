@@ -128,6 +128,7 @@ def start_graph(graph: GraphHarness, args: argparse.Namespace, ws_min: list[floa
         "glassloc_ros", "dlv_builder", params_files=[ROOT / "config/dlv_builder.yaml"],
         params={"workspace_min": ws_min, "workspace_max": ws_max, "voxel_size_m": args.voxel,
                 "num_depths": args.depths, "normalisation": args.normalisation,
+                **GraspClassifier.load(default_model_path()).dlv_options,  # volumes like the model's training set
                 "slice_heights_m": [0.02, 0.06, 0.10]},
     )  # fmt: skip
     graph.start(
@@ -307,7 +308,8 @@ def run_demo(args: argparse.Namespace) -> int:
                 volume_pngs(out, vol, T_world_grid, voxel)
                 # The volume itself, for offline looks (glassloc_ros.grasp.LikelihoodVolume(data, T_world_grid, ...)).
                 np.savez_compressed(out / "volume.npz", data=vol, T_world_grid=T_world_grid, voxel_size_m=voxel,
-                                    normalisation=got["volume"][-1].normalisation)  # fmt: skip
+                                    normalisation=got["volume"][-1].normalisation,
+                                    ray_range=got["volume"][-1].ray_range)  # fmt: skip
                 summary["volume_shape"] = list(vol.shape)
                 if got["grasps"]:
                     arr = got["grasps"][-1]

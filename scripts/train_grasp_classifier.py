@@ -23,8 +23,9 @@ import torch
 
 from glassloc_ros.fileio import atomic_write
 from glassloc_ros.grasp import CheckpointError, FeatureConfig, GraspClassifier, TrainConfig
+from glassloc_ros.grasp.classifier import DLV_OPTION_DEFAULTS
 from glassloc_ros.grasp.features import half_turn_features
-from glassloc_sim.grasp_data.dataset import GraspDataError, load_shards
+from glassloc_sim.grasp_data.dataset import GraspDataError, dlv_build_options, load_shards
 
 
 def binary_metrics(scores: np.ndarray, labels: np.ndarray, threshold: float = 0.5) -> dict:
@@ -85,7 +86,8 @@ def markdown(report: dict) -> str:
     return (
         f"# Grasp classifier training report\n\n{report['date']}, {report['machine']}\n\n"
         f"Data: `{report['data']}` ({report['train_scenes']} training scenes, {report['held_out_scenes']} held-out "
-        f"scenes). Features {report['features']}, DLV normalisation '{report['dlv_normalisation']}'. "
+        f"scenes). Features {report['features']}, DLV normalisation '{report['dlv_normalisation']}', "
+        f"other DLV options {report.get('dlv_options', DLV_OPTION_DEFAULTS)}. "
         f"{report['epochs']} epochs in {report['seconds']:.0f} s.\n\n"
         + "\n".join(rows)
         + f"\n\nHeld-out accuracy {report['held_out']['accuracy']:.3f} {verdict} the majority baseline "
@@ -120,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         manifest = json.loads((Path(a.data) / "manifest.json").read_text())
         features = FeatureConfig.from_dict(manifest["config"]["features"])
         # data sets from grasp_data.rebuild record their DLV options; the original generator used eq. 3
-        normalisation = manifest["config"].get("dlv", {}).get("normalisation", "eq3")
+        normalisation, dlv_options = dlv_build_options(manifest)
     except (GraspDataError, OSError, KeyError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -138,14 +140,14 @@ def main(argv: list[str] | None = None) -> int:
     X_fit, y_fit = X, y
     if not a.no_half_turn:
         X_fit, y_fit = np.concatenate([X, half_turn_features(X)]), np.concatenate([y, y])
-    clf = GraspClassifier(features, device=a.device, dlv_normalisation=normalisation)
+    clf = GraspClassifier(features, device=a.device, dlv_normalisation=normalisation, dlv_options=dlv_options)
     if a.init:
         try:
             clf = GraspClassifier.load(a.init, device=a.device)
         except CheckpointError as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
-        if clf.feature_config != features or clf.dlv_normalisation != normalisation:
+        if clf.feature_config != features or (clf.dlv_normalisation, clf.dlv_options) != (normalisation, dlv_options):
             print(f"error: {a.init} was trained on other features or DLVs than {a.data}", file=sys.stderr)
             return 2
     cfg = TrainConfig(
@@ -170,6 +172,7 @@ def main(argv: list[str] | None = None) -> int:
         "held_out_scene_seeds": [int(s) for s in held],
         "features": features.to_dict(),
         "dlv_normalisation": normalisation,
+        "dlv_options": dlv_options,
         "train_config": cfg.__dict__,
         "init": a.init,
         "half_turn_augmentation": not a.no_half_turn,

@@ -57,6 +57,8 @@ def test_build_volume_from_request_and_buffer(graph):
     assert voxel == VOXEL and list(response.volume.capture_ids) == ["cap0", "cap1"]
     assert response.volume.reflection_suppressed and response.build_seconds > 0
     assert response.volume.normalisation == "eq3"  # the node's default, stated in the message for the detector
+    stated = response.volume
+    assert (stated.ray_range, stated.cost_window_px, stated.fusion) == ("viewpoint", 1, "sum")  # and the others
 
     # Buffered path: publish both light fields on the topic, then build with an empty request.
     pub = graph.node.create_publisher(LightFieldMsg, "/light_field", LIGHT_FIELD_QOS)
@@ -149,4 +151,5 @@ def test_bad_input_answers_false_and_keeps_serving(graph):
     cfg = DLVConfig(num_depths=16, tau=1e-4, ray_range="workspace")
     expected = build_dlv([lightfield_from_msg(m) for m in msgs], grid, cfg).volume
     np.testing.assert_allclose(volume, expected, rtol=1e-5, atol=1e-7)
+    assert good.volume.ray_range == "workspace"  # what the volume was built with, for the grasp detector
     assert graph.processes[0].alive()

@@ -22,3 +22,12 @@ float64 tau
 # "eq3" as printed, or "ray_distribution"); a grasp classifier only understands volumes like those it was trained
 # on. "" = not stated (a producer that predates this field).
 string normalisation
+# The other build options that shape the likelihoods (dlv_builder parameters of the same names). A grasp detector
+# warns when one differs from the volumes its model was trained on. "" / 0 = not stated.
+# ray_range: "viewpoint" (each ray normalised over all of its viewpoint's depth hypotheses) or "workspace" (only
+# over those inside the workspace box).
+string ray_range
+# cost_window_px: the odd square (pixels) each depth slice of the cost was averaged over before eq. 3; 1 = none.
+uint32 cost_window_px
+# fusion: "sum" (eq. 1 as written) or "mean" (the sum divided by the number of viewpoints that see the voxel).
+string fusion

@@ -67,3 +67,7 @@ def test_pose_and_volume_roundtrip():
     assert msg.normalisation == ""  # not stated unless the producer says so
     stated = volume_to_msg(vol, T_world_grid=T, voxel_size_m=0.002, frame_id="world", normalisation="eq3")
     assert stated.normalisation == "eq3"
+    assert (msg.ray_range, msg.cost_window_px, msg.fusion) == ("", 0, "")  # not stated either
+    built = volume_to_msg(vol, T_world_grid=T, voxel_size_m=0.002, frame_id="world", ray_range="workspace",
+                          cost_window_px=3, fusion="mean")  # fmt: skip
+    assert (built.ray_range, built.cost_window_px, built.fusion) == ("workspace", 3, "mean")

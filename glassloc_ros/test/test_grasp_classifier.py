@@ -20,7 +20,7 @@ from glassloc_ros.grasp import (
     TrainConfig,
     Workspace,
 )
-from glassloc_ros.grasp.classifier import num_parameters
+from glassloc_ros.grasp.classifier import DLV_OPTION_DEFAULTS, num_parameters
 from glassloc_ros.grasp.sampling import sample_seeded, sample_uniform
 from glassloc_ros.grasp.synthetic import make_scene, make_training_set, side_grasp_score
 
@@ -82,6 +82,34 @@ def test_checkpoint_records_the_dlv_normalisation(tmp_path):
         GraspClassifier.load(path)
     with pytest.raises(GraspInputError, match="dlv_normalisation"):
         GraspClassifier(TINY, dlv_normalisation="eq.3")
+
+
+def test_checkpoint_records_the_dlv_options(tmp_path):
+    clf = GraspClassifier(TINY, dlv_options={"ray_range": "workspace"})
+    assert clf.dlv_options == {"ray_range": "workspace", "cost_window_px": 1, "fusion": "sum"}  # the rest: defaults
+    path = clf.save(tmp_path / "ws")
+    meta = json.loads(path.with_suffix(".json").read_text())
+    assert meta["dlv_options"] == clf.dlv_options
+    assert GraspClassifier.load(path).dlv_options == clf.dlv_options
+    del meta["dlv_options"]  # checkpoints from before the field: trained on DLVConfig's defaults
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    assert GraspClassifier.load(path).dlv_options == DLV_OPTION_DEFAULTS
+    assert clf.dlv_option_mismatches({"ray_range": "workspace", "cost_window_px": 0, "fusion": ""}) == []
+    assert clf.dlv_option_mismatches({"ray_range": "viewpoint", "cost_window_px": 5, "fusion": "sum"}) == [
+        "ray_range 'viewpoint' (the model's: 'workspace')",
+        "cost_window_px 5 (the model's: 1)",
+    ]
+    for bad, match in (
+        ({"ray_range": "box"}, "ray_range must be one of"),
+        ({"cost_window_px": 2}, "cost_window_px must be an odd integer"),
+        ({"fusion": "max"}, "fusion must be one of"),
+        ({"window": 3}, "unknown DLV options"),
+        (["ray_range"], "must be a mapping"),
+    ):
+        meta["dlv_options"] = bad
+        path.with_suffix(".json").write_text(json.dumps(meta))
+        with pytest.raises(CheckpointError, match=match):
+            GraspClassifier.load(path)
 
 
 def test_lenet_driven_search_converges_to_the_high_score_region():

@@ -65,9 +65,13 @@ def test_rebuild_reproduces_the_renders_and_keeps_labels(tiny_dataset, tmp_path)
     with np.load(src / "volume_00000.npz") as a, np.load(tmp_path / "eq3" / "volume_00000.npz") as b:
         np.testing.assert_allclose(b["data"], a["data"], rtol=1e-5, atol=1e-7)  # same renders, same DLV
     assert same["config"]["dlv"]["normalisation"] == "eq3"
-    manifest = rebuild_dataset(src, tmp_path / "rd", DLVConfig(num_depths=12, normalisation="ray_distribution"))
+    rd = DLVConfig(num_depths=12, normalisation="ray_distribution", ray_range="workspace")
+    manifest = rebuild_dataset(src, tmp_path / "rd", rd)
     assert json.loads((tmp_path / "rd" / "manifest.json").read_text()) == manifest
-    assert manifest["config"]["dlv"]["normalisation"] == "ray_distribution"
+    assert manifest["config"]["dlv"] == {
+        "normalisation": "ray_distribution", "num_depths": 12, "ray_range": "workspace", "cost_window_px": 1,
+        "fusion": "sum",
+    }  # fmt: skip
     with np.load(tmp_path / "rd" / "volume_00000.npz") as v:
         volume = LikelihoodVolume(v["data"], v["T_world_grid"], float(v["voxel_size_m"]))
     for name in ("shard_00000.npz", "shard_mined_traj_00000.npz"):
@@ -79,3 +83,20 @@ def test_rebuild_reproduces_the_renders_and_keeps_labels(tiny_dataset, tmp_path)
             np.testing.assert_allclose(b["features"], direct, rtol=1e-5, atol=1e-6)
     with pytest.raises(grasp_data.GraspDataError, match="another folder"):
         rebuild_dataset(src, src, DLVConfig(num_depths=12))
+
+
+def test_a_data_sets_dlv_options_come_from_its_manifest(tiny_dataset, tmp_path):
+    """What a classifier trained on the data set records (scripts/train_grasp_classifier.py)."""
+    from glassloc_ros.dlv import DLVConfig
+    from glassloc_sim.grasp_data.rebuild import rebuild_dataset
+
+    original = json.loads((tiny_dataset / "manifest.json").read_text())
+    assert "dlv" not in original["config"]  # generate_dataset builds with DLVConfig's defaults
+    assert grasp_data.dlv_build_options(original) == ("eq3", {"ray_range": "viewpoint", "cost_window_px": 1,
+                                                              "fusion": "sum"})  # fmt: skip
+    manifest = rebuild_dataset(tiny_dataset, tmp_path / "w3", DLVConfig(num_depths=12, cost_window_px=3))
+    assert grasp_data.dlv_build_options(manifest) == ("eq3", {"ray_range": "viewpoint", "cost_window_px": 3,
+                                                              "fusion": "sum"})  # fmt: skip
+    manifest["config"]["dlv"]["fusion"] = "max"
+    with pytest.raises(grasp_data.GraspDataError, match="fusion must be one of"):
+        grasp_data.dlv_build_options(manifest)

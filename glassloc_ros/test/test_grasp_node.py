@@ -148,6 +148,38 @@ def test_volume_built_with_another_normalisation_is_refused(ros_context, tmp_pat
         node.destroy_node()
 
 
+def test_volume_built_with_other_options_is_searched_with_a_warning(ros_context, tmp_path):
+    """ray_range / cost window / fusion other than the training volumes': searched, the answer says so."""
+    from glassloc_ros.nodes.conversions import volume_to_msg
+
+    model = GraspClassifier(TINY, dlv_options={"cost_window_px": 3}).save(tmp_path / "w3")
+    node = GraspDetectorNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter("model_path", value=str(model)),
+            Parameter("particles", value=4),
+            Parameter("iterations", value=1),
+            Parameter("min_score", value=0.0),
+        ],
+    )
+    try:
+        data = np.random.default_rng(1234).random((20, 20, 20), dtype=np.float32)
+
+        def detect(**options: object) -> DetectGrasps.Response:
+            vol = volume_to_msg(data, T_world_grid=np.eye(4), voxel_size_m=0.005, frame_id="world", **options)
+            return node._on_detect(DetectGrasps.Request(volume=vol), DetectGrasps.Response())
+
+        for same in ({}, {"ray_range": "viewpoint", "cost_window_px": 3, "fusion": "sum"}):
+            answer = detect(**same)
+            assert len(answer.grasps.grasps) > 0 and "warning" not in answer.message, (same, answer.message)
+        answer = detect(ray_range="workspace", cost_window_px=1, fusion="sum")
+        assert len(answer.grasps.grasps) > 0, answer.message
+        assert "ray_range 'workspace' (the model's: 'viewpoint')" in answer.message, answer.message
+        assert "cost_window_px 1 (the model's: 3)" in answer.message and "fusion" not in answer.message
+    finally:
+        node.destroy_node()
+
+
 def test_shipped_default_model_loads_when_present(ros_context):
     from glassloc_ros.grasp.models import default_model_path
 

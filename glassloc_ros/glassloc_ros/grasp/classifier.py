@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import os
 import pickle
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,10 +20,36 @@ import numpy as np
 import torch
 from torch import nn
 
-from glassloc_ros.dlv.cost import NORMALISATIONS
+from glassloc_ros.dlv.builder import DLVConfig
+from glassloc_ros.dlv.cost import NORMALISATIONS, is_cost_window
+from glassloc_ros.dlv.fusion import FUSIONS
+from glassloc_ros.dlv.ray_range import RAY_RANGES
 from glassloc_ros.fileio import atomic_write
 from glassloc_ros.grasp.errors import CheckpointError, GraspInputError
 from glassloc_ros.grasp.features import NUM_CHANNELS, FeatureConfig
+
+#: The DLV build options besides the normalisation that change what a volume's values look like, with the values
+#: a checkpoint that does not record them was trained on (``DLVConfig``'s defaults: every data set before them).
+DLV_OPTION_DEFAULTS: dict[str, str | int] = {
+    name: getattr(DLVConfig(), name) for name in ("ray_range", "cost_window_px", "fusion")
+}
+
+
+def check_dlv_options(options: Mapping[str, object]) -> dict[str, str | int]:
+    """``options`` completed with :data:`DLV_OPTION_DEFAULTS`; GraspInputError on an unknown name or value."""
+    if not isinstance(options, Mapping):
+        raise GraspInputError(f"DLV options must be a mapping of name to value, got {options!r}")
+    if unknown := sorted(set(options) - set(DLV_OPTION_DEFAULTS)):
+        raise GraspInputError(f"unknown DLV options {unknown}; known: {sorted(DLV_OPTION_DEFAULTS)}")
+    full = {**DLV_OPTION_DEFAULTS, **options}
+    if full["ray_range"] not in RAY_RANGES:
+        raise GraspInputError(f"dlv ray_range must be one of {RAY_RANGES}, got {full['ray_range']!r}")
+    if full["fusion"] not in FUSIONS:
+        raise GraspInputError(f"dlv fusion must be one of {FUSIONS}, got {full['fusion']!r}")
+    if not (isinstance(full["cost_window_px"], int) and is_cost_window(full["cost_window_px"])):
+        raise GraspInputError(f"dlv cost_window_px must be an odd integer >= 1, got {full['cost_window_px']!r}")
+    return full
+
 
 CHECKPOINT_FORMAT = 1
 
@@ -82,7 +108,9 @@ class GraspClassifier:
 
     ``dlv_normalisation`` is the ``DLVConfig.normalisation`` of the volumes it was trained on (saved in the
     ``.json``; checkpoints without it were trained on "eq3"): features of volumes built otherwise have another
-    scale and contrast, so the detector warns on a mismatch.
+    scale and contrast, so the detector refuses them. ``dlv_options`` are the training volumes' other
+    :data:`DLV_OPTION_DEFAULTS` options (saved too; missing ones = the defaults): they change the values less,
+    so a volume built otherwise gets a warning (:meth:`dlv_option_mismatches`).
     """
 
     def __init__(
@@ -91,12 +119,14 @@ class GraspClassifier:
         *,
         device: str | torch.device = "cpu",
         dlv_normalisation: str = "eq3",
+        dlv_options: Mapping[str, object] | None = None,
     ) -> None:
         if dlv_normalisation not in NORMALISATIONS:
             raise GraspInputError(f"dlv_normalisation must be one of {NORMALISATIONS}, got {dlv_normalisation!r}")
         self.feature_config = feature_config or FeatureConfig()
         self.device = torch.device(device)
         self.dlv_normalisation = dlv_normalisation
+        self.dlv_options = check_dlv_options(dlv_options or {})
         self.model = LeNet(self.feature_config.image_size).to(self.device)
         self.info: dict = {}
 
@@ -204,6 +234,18 @@ class GraspClassifier:
         )
         return total / max(len(x), 1)
 
+    def dlv_option_mismatches(self, stated: Mapping[str, object]) -> list[str]:
+        """How a volume's stated build options differ from the training volumes', one phrase each.
+
+        Options stated as "" or 0 (a producer that does not say) and names this classifier does not record are
+        skipped, so only a known difference is reported.
+        """
+        return [
+            f"{name} {value!r} (the model's: {self.dlv_options[name]!r})"
+            for name, value in stated.items()
+            if name in self.dlv_options and value not in ("", 0, None) and value != self.dlv_options[name]
+        ]
+
     # ------------------------------------------------------------------------------------------ checkpoints
     def save(self, path: str | os.PathLike) -> Path:
         """Write ``<stem>.pt`` and ``<stem>.json`` atomically; returns the .pt path."""
@@ -215,6 +257,7 @@ class GraspClassifier:
             "hidden": self.model.hidden,
             "features": self.feature_config.to_dict(),
             "dlv_normalisation": self.dlv_normalisation,
+            "dlv_options": self.dlv_options,
             "info": self.info,
         }
         for target, write in (
@@ -241,6 +284,7 @@ class GraspClassifier:
                 FeatureConfig.from_dict(meta.get("features", {})),
                 device=device,
                 dlv_normalisation=meta.get("dlv_normalisation", "eq3"),
+                dlv_options=meta.get("dlv_options", {}),
             )
         except GraspInputError as err:
             raise CheckpointError(f"{meta_path}: {err}") from err

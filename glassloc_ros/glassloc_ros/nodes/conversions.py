@@ -178,9 +178,13 @@ def volume_to_msg(
     reflection_suppressed: bool = False,
     tau: float = 0.0,
     normalisation: str = "",
+    ray_range: str = "",
+    cost_window_px: int = 0,
+    fusion: str = "",
 ) -> DepthLikelihoodVolume:
-    """(X, Y, Z) float32 likelihood grid -> DepthLikelihoodVolume (C order over x, y, z); ``normalisation`` is
-    the DLV's f(s) (``DLVConfig.normalisation``; "" = not stated)."""
+    """(X, Y, Z) float32 likelihood grid -> DepthLikelihoodVolume (C order over x, y, z); ``normalisation``,
+    ``ray_range``, ``cost_window_px`` and ``fusion`` are the ``DLVConfig`` options it was built with ("" / 0 =
+    not stated)."""
     vol = np.asarray(likelihood, dtype=np.float32)
     if vol.ndim != 3:
         raise ValueError(f"likelihood must be a 3-D (X, Y, Z) array, got shape {vol.shape}")
@@ -195,6 +199,9 @@ def volume_to_msg(
         reflection_suppressed=reflection_suppressed,
         tau=float(tau),
         normalisation=str(normalisation),
+        ray_range=str(ray_range),
+        cost_window_px=int(cost_window_px),
+        fusion=str(fusion),
     )
     msg.data = array.array("f", np.ascontiguousarray(vol).tobytes())
     return msg

@@ -243,6 +243,9 @@ class DLVBuilder(Node):
             reflection_suppressed=result.reflection_suppressed,
             tau=result.tau,
             normalisation=config.normalisation,
+            ray_range=config.ray_range,
+            cost_window_px=config.cost_window_px,
+            fusion=config.fusion,
         )
         self._volume_pub.publish(msg)
         header = Header(stamp=ns_to_stamp(stamp), frame_id=grid.frame_id)

@@ -13,9 +13,11 @@ parameters; explicit values must match the model's (checked at load). A volume w
 differs from the normalisation the model was trained on is refused (success=false, the node keeps serving).
 ``dlv_normalisation`` says how DLVs arriving here are built when they do not say so themselves (older
 producers, ``normalisation`` ""); when it differs from the model's, a warning is logged at load and with every
-search ("" = not checked). ``approach_origin_xy`` (world x, y of the robot base; [] = off) with
-``max_approach_azimuth_rad`` (<= 0 = off) keeps only grasps whose approach heads away from the robot (see
-``glassloc_ros.grasp.Workspace``); when only one of the two is set the constraint is off and every search warns.
+search ("" = not checked). A volume whose ``ray_range``, ``cost_window_px`` or ``fusion`` differs from the
+model's training volumes is searched, with a warning in the log and the response message.
+``approach_origin_xy`` (world x, y of the robot base; [] = off) with ``max_approach_azimuth_rad`` (<= 0 = off)
+keeps only grasps whose approach heads away from the robot (see ``glassloc_ros.grasp.Workspace``); when only one
+of the two is set the constraint is off and every search warns.
 """
 
 from __future__ import annotations
@@ -260,7 +262,16 @@ class GraspDetectorNode(Node):
             )
         self.get_logger().info(f"searching grasps in a {volume.shape} volume")
         stated = self._normalisation_warning() if not msg.normalisation else ""  # the volume's own field wins
-        for warning in (stated, self._approach_azimuth()[2]):
+        options = self._classifier.dlv_option_mismatches(
+            {"ray_range": msg.ray_range, "cost_window_px": msg.cost_window_px, "fusion": msg.fusion}
+        )
+        built_otherwise = (
+            "the volume was built with " + ", ".join(options) + ": scores may be less reliable than on volumes "
+            "like the model's training set (set the dlv_builder parameters of those names to the model's)"
+            if options
+            else ""
+        )
+        for warning in (stated, built_otherwise, self._approach_azimuth()[2]):
             if warning:
                 self.get_logger().warn(warning)
         last = [-1]
@@ -287,6 +298,8 @@ class GraspDetectorNode(Node):
         response.grasps = out
         response.success = det.status is DetectionStatus.OK
         response.message = f"{det.status.value}: {det.reason} ({det.seconds:.1f} s)"
+        if built_otherwise:
+            response.message += f"; warning: {built_otherwise}"
         (self.get_logger().info if response.success else self.get_logger().warn)(response.message)
         return response
 

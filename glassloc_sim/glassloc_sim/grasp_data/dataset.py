@@ -34,7 +34,8 @@ import numpy as np
 
 from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv
 from glassloc_ros.fileio import atomic_write
-from glassloc_ros.grasp import FeatureConfig, FeatureExtractor, LikelihoodVolume, Workspace
+from glassloc_ros.grasp import FeatureConfig, FeatureExtractor, GraspInputError, LikelihoodVolume, Workspace
+from glassloc_ros.grasp.classifier import DLV_OPTION_DEFAULTS, check_dlv_options
 from glassloc_ros.grasp.features import FAST_FEATURES
 from glassloc_ros.grasp.labels import GraspLabel, LabelConfig, label_grasps, sample_mesh_surface
 from glassloc_ros.grasp.pictures import feature_grid, grasps_on_volume, write_png
@@ -267,6 +268,24 @@ def generate_dataset(
         say(f"scene {done}/{config.scenes} written ({len(s.labels)} samples); about {eta:.0f} s left")
     atomic_write(manifest_path, json.dumps(manifest, indent=2).encode())
     return manifest
+
+
+#: The ``DLVConfig`` options recorded under the manifest's config "dlv" by :mod:`.rebuild`.
+DLV_MANIFEST_OPTIONS = ("normalisation", "num_depths", "ray_range", "cost_window_px", "fusion")
+
+
+def dlv_build_options(manifest: dict) -> tuple[str, dict[str, str | int]]:
+    """(normalisation, the other :data:`DLV_OPTION_DEFAULTS`) of the DLVs a data set's features come from.
+
+    A classifier trained on the data set records them, so the detector can tell volumes built otherwise. A
+    manifest without a "dlv" record (``generate_dataset``'s) was built with ``DLVConfig``'s defaults.
+    """
+    dlv = manifest.get("config", {}).get("dlv", {})
+    try:
+        options = check_dlv_options({k: v for k, v in dlv.items() if k in DLV_OPTION_DEFAULTS})
+    except GraspInputError as err:
+        raise GraspDataError(f"manifest: {err}") from err
+    return str(dlv.get("normalisation", DLVConfig().normalisation)), options
 
 
 def load_shards(paths: list[str | Path] | str | Path) -> dict[str, np.ndarray]:

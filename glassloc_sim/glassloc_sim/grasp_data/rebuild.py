@@ -25,7 +25,7 @@ from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv
 from glassloc_ros.fileio import atomic_write
 from glassloc_ros.grasp import FeatureConfig, FeatureExtractor, LikelihoodVolume
 from glassloc_ros.lightfield import LightFieldCamera
-from glassloc_sim.grasp_data.dataset import GraspDataError, _save_npz
+from glassloc_sim.grasp_data.dataset import DLV_MANIFEST_OPTIONS, GraspDataError, _save_npz
 
 
 def scene_shards(data_dir: Path, k: int) -> list[Path]:
@@ -102,7 +102,8 @@ def rebuild_dataset(
     if data_dir.resolve() == out.resolve():
         raise GraspDataError("write the rebuilt data set to another folder")
     manifest = json.loads((data_dir / "manifest.json").read_text())
-    manifest["config"]["dlv"] = {"normalisation": dlv_config.normalisation, "num_depths": dlv_config.num_depths}
+    # what a classifier trained on it records (dataset.dlv_build_options, scripts/train_grasp_classifier.py)
+    manifest["config"]["dlv"] = {name: getattr(dlv_config, name) for name in DLV_MANIFEST_OPTIONS}
     manifest["rebuilt_from"] = str(data_dir)
     say = progress or (lambda _m: None)
     out.mkdir(parents=True, exist_ok=True)
@@ -126,11 +127,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--data", required=True, help="existing data set (manifest.json + shards)")
     p.add_argument("--out", required=True, help="new folder")
     p.add_argument("--normalisation", default="ray_distribution", help="DLVConfig.normalisation")
+    p.add_argument("--ray-range", default="viewpoint", help="DLVConfig.ray_range")
+    p.add_argument("--cost-window-px", type=int, default=1, help="DLVConfig.cost_window_px")
+    p.add_argument("--fusion", default="sum", help="DLVConfig.fusion")
     p.add_argument("--device", default="cpu")
     a = p.parse_args(argv)
     try:
         num_depths = int(json.loads((Path(a.data) / "manifest.json").read_text())["config"]["num_depths"])
-        cfg = DLVConfig(num_depths=num_depths, normalisation=a.normalisation, device=a.device)
+        cfg = DLVConfig(
+            num_depths=num_depths,
+            normalisation=a.normalisation,
+            ray_range=a.ray_range,
+            cost_window_px=a.cost_window_px,
+            fusion=a.fusion,
+            device=a.device,
+        )
+        cfg.validate()
         rebuild_dataset(a.data, a.out, cfg, device=a.device, progress=lambda m: print(m, flush=True))
     except (GraspDataError, ValueError, OSError, KeyError) as err:
         print(f"error: {err}", file=sys.stderr)
