@@ -115,12 +115,9 @@ def test_dlv_normalisation_mismatch_is_warned(ros_context, tmp_path):
             node.destroy_node()
 
 
-def test_volume_built_with_another_normalisation_is_refused(ros_context, tmp_path):
-    """The volume's own normalisation field is checked against the model's; the node keeps serving."""
-    from glassloc_ros.nodes.conversions import volume_to_msg
-
-    model = GraspClassifier(TINY).save(tmp_path / "eq3")  # trained on eq. 3 volumes (the default)
-    node = GraspDetectorNode(
+def _quick_search_node(ros_context, model) -> GraspDetectorNode:
+    """A detector on ``model`` with a 4-particle, 1-iteration search that returns whatever it finds."""
+    return GraspDetectorNode(
         context=ros_context,
         parameter_overrides=[
             Parameter("model_path", value=str(model)),
@@ -129,19 +126,26 @@ def test_volume_built_with_another_normalisation_is_refused(ros_context, tmp_pat
             Parameter("min_score", value=0.0),
         ],
     )
+
+
+def _detect_random_volume(node: GraspDetectorNode, **stated: object) -> DetectGrasps.Response:
+    """The service's answer for a seeded random volume whose message states ``stated`` (normalisation, ...)."""
+    from glassloc_ros.nodes.conversions import volume_to_msg
+
+    data = np.random.default_rng(1234).random((20, 20, 20), dtype=np.float32)
+    vol = volume_to_msg(data, T_world_grid=np.eye(4), voxel_size_m=0.005, frame_id="world", **stated)
+    return node._on_detect(DetectGrasps.Request(volume=vol), DetectGrasps.Response())
+
+
+def test_volume_built_with_another_normalisation_is_refused(ros_context, tmp_path):
+    """The volume's own normalisation field is checked against the model's; the node keeps serving."""
+    node = _quick_search_node(ros_context, GraspClassifier(TINY).save(tmp_path / "eq3"))  # eq. 3: the default
     try:
-        data = np.random.default_rng(1234).random((20, 20, 20), dtype=np.float32)
-
-        def detect(normalisation: str) -> DetectGrasps.Response:
-            vol = volume_to_msg(data, T_world_grid=np.eye(4), voxel_size_m=0.005, frame_id="world",
-                                normalisation=normalisation)  # fmt: skip
-            return node._on_detect(DetectGrasps.Request(volume=vol), DetectGrasps.Response())
-
-        refused = detect("ray_distribution")
+        refused = _detect_random_volume(node, normalisation="ray_distribution")
         assert not refused.success
         assert "'ray_distribution'" in refused.message and "'eq3'" in refused.message, refused.message
         for stated in ("eq3", ""):  # the model's own, or not stated (older producers): searched
-            answer = detect(stated)
+            answer = _detect_random_volume(node, normalisation=stated)
             assert "normalisation" not in answer.message, answer.message
             assert len(answer.grasps.grasps) > 0, answer.message
     finally:
@@ -150,29 +154,13 @@ def test_volume_built_with_another_normalisation_is_refused(ros_context, tmp_pat
 
 def test_volume_built_with_other_options_is_searched_with_a_warning(ros_context, tmp_path):
     """ray_range / cost window / fusion other than the training volumes': searched, the answer says so."""
-    from glassloc_ros.nodes.conversions import volume_to_msg
-
     model = GraspClassifier(TINY, dlv_options={"cost_window_px": 3}).save(tmp_path / "w3")
-    node = GraspDetectorNode(
-        context=ros_context,
-        parameter_overrides=[
-            Parameter("model_path", value=str(model)),
-            Parameter("particles", value=4),
-            Parameter("iterations", value=1),
-            Parameter("min_score", value=0.0),
-        ],
-    )
+    node = _quick_search_node(ros_context, model)
     try:
-        data = np.random.default_rng(1234).random((20, 20, 20), dtype=np.float32)
-
-        def detect(**options: object) -> DetectGrasps.Response:
-            vol = volume_to_msg(data, T_world_grid=np.eye(4), voxel_size_m=0.005, frame_id="world", **options)
-            return node._on_detect(DetectGrasps.Request(volume=vol), DetectGrasps.Response())
-
         for same in ({}, {"ray_range": "viewpoint", "cost_window_px": 3, "fusion": "sum"}):
-            answer = detect(**same)
+            answer = _detect_random_volume(node, **same)
             assert len(answer.grasps.grasps) > 0 and "warning" not in answer.message, (same, answer.message)
-        answer = detect(ray_range="workspace", cost_window_px=1, fusion="sum")
+        answer = _detect_random_volume(node, ray_range="workspace", cost_window_px=1, fusion="sum")
         assert len(answer.grasps.grasps) > 0, answer.message
         assert "ray_range 'workspace' (the model's: 'viewpoint')" in answer.message, answer.message
         assert "cost_window_px 1 (the model's: 3)" in answer.message and "fusion" not in answer.message
