@@ -1,4 +1,5 @@
-"""rosbag2 store (rosbags, mcap, metadata v9): round trip, QoS, unknown types, truncated files. No ROS graph."""
+"""rosbag2 store (rosbags, mcap, metadata v9): round trip, QoS, unknown or changed types, truncated files. No ROS
+graph."""
 
 import os
 from pathlib import Path
@@ -53,6 +54,28 @@ def test_unknown_message_type_is_a_clear_error(tmp_path):
     writer.close()
     with pytest.raises(BagError, match="unknown message type 'nowhere_msgs/msg/Thing'"):
         BagReader(tmp_path / "bag")
+
+
+def test_bag_recorded_with_an_older_message_definition_is_refused(tmp_path):
+    """A field added to a glassloc_msgs type since the recording: the recorded hash is not the installed one."""
+    name = "glassloc_msgs/msg/DepthLikelihoodVolume"
+    installed = (ROOT / "install/glassloc_msgs/share/glassloc_msgs/msg/DepthLikelihoodVolume.msg").read_text()
+    older = installed.split("\nstring ray_range")[0].rsplit("\n# The other build options", 1)[0] + "\n"
+    assert "normalisation" in older and "ray_range" not in older
+    old_share = tmp_path / "old" / "share" / "glassloc_msgs" / "msg"
+    old_share.mkdir(parents=True)
+    (old_share / "DepthLikelihoodVolume.msg").write_text(older)
+    old_store = make_typestore([name], search_prefixes=[tmp_path / "old"])
+    writer = Writer(tmp_path / "bag", version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    writer.add_connection("/v", name, typestore=old_store)
+    writer.close()
+    with pytest.raises(BagError, match=r"recorded with another definition of glassloc_msgs/msg/DepthLikelihoodVolume"):
+        BagReader(tmp_path / "bag")
+    with BagWriter(tmp_path / "now") as now:  # recorded with the installed definition: accepted
+        now.add_topic("/v", name)
+    with BagReader(tmp_path / "now") as reader:
+        assert [t.msgtype for t in reader.topics()] == [name]
 
 
 def test_truncated_bag_is_a_clear_error(tmp_path):

@@ -114,6 +114,31 @@ def make_typestore(msgtypes: Sequence[str] = (), search_prefixes: Sequence[Path]
     return store
 
 
+def check_recorded_definitions(connections: Sequence, bag: Path) -> None:
+    """BagError unless every topic's type is known and, for the types defined by packages on AMENT_PREFIX_PATH
+    (ours), was recorded with the definition installed now.
+
+    A bag stores each type's RIHS01 hash (the type description hash Jazzy's middleware matches publishers and
+    subscribers by). Bytes recorded under an older definition (a field added since, say) would reach
+    subscribers as garbage, so such a bag is refused with both hashes. Jazzy's standard types are not compared:
+    they do not change within the distribution.
+    """
+    store = make_typestore([c.msgtype for c in connections])
+    standard = get_typestore(Stores.ROS2_JAZZY).fielddefs
+    for c in connections:
+        recorded = str(c.digest or "")
+        if c.msgtype in standard or not recorded.startswith("RIHS01_"):
+            continue  # rosbag2 bags before Iron carry no type hash: nothing to compare
+        installed = store.hash_rihs01(c.msgtype)
+        if recorded != installed:
+            raise BagError(
+                f"bag '{bag}': topic {c.topic} was recorded with another definition of {c.msgtype} than the one "
+                f"installed (type hash {recorded}, installed {installed}): the message changed since the recording, "
+                "so its bytes cannot be replayed as the installed type (replay it with the version of glassloc_msgs "
+                "that recorded it)"
+            )
+
+
 class BagWriter:
     """Write serialized messages of several topics into a new rosbag2 directory (mcap, metadata v9)."""
 
@@ -168,7 +193,7 @@ class BagReader:
         except (ReaderError, OSError, ValueError, KeyError) as err:
             raise BagError(f"cannot open bag '{self.path}': {err}") from err
         if require_known_types:
-            make_typestore([c.msgtype for c in self._reader.connections])
+            check_recorded_definitions(self._reader.connections, self.path)
 
     def topics(self) -> list[TopicSummary]:
         out = []
