@@ -133,7 +133,8 @@ def start_graph(graph: GraphHarness, args: argparse.Namespace, ws_min: list[floa
     )  # fmt: skip
     graph.start(
         "glassloc_ros", "grasp_detector", params_files=[ROOT / "config/grasp_detector.yaml"],
-        params={"particles": args.particles, "iterations": args.iterations, "min_score": 0.0, "max_grasps": 5,
+        params={"particles": args.particles, "iterations": args.iterations, "min_score": 0.0,
+                "max_grasps": args.max_grasps,
                 "workspace_min": [ws_min[0], ws_min[1], 0.0], "workspace_max": ws_max, "table_height_m": 0.0,
                 "approach_origin_xy": [float(x), float(y)], "max_approach_azimuth_rad": APPROACH_AZIMUTH_RAD,
                 "dlv_normalisation": args.normalisation},
@@ -282,7 +283,7 @@ def run_demo(args: argparse.Namespace) -> int:
             summary["pick"] = {
                 "status": int(wrapped.status), "success": bool(res.success), "error_code": int(res.error_code),
                 "error": error_name(res.error_code), "message": res.message, "attempts": int(res.attempts),
-                "feedback": stages.lines,
+                "max_attempts": int(goal.max_attempts), "feedback": stages.lines,
             }  # fmt: skip
             log(f"pick result: {error_name(res.error_code)} after {res.attempts} attempt(s): {res.message}")
 
@@ -388,7 +389,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )
     p.add_argument("--particles", type=int, default=50, help="grasp search particles")
     p.add_argument("--iterations", type=int, default=20, help="grasp search iterations")
-    p.add_argument("--attempts", type=int, default=3, help="ranked grasps to try while planning rejects them (goal)")
+    # Every grasp the detector returns is tried until one plans: a refusal costs about a second of planning, and
+    # 10 grasps picked in 4 of 6 runs against 5 in 2 of 5 and 3 in 0 of 6 (2026-12-14, docs/grasp.md).
+    p.add_argument("--attempts", type=int, default=10, help="ranked grasps to try while planning rejects them (goal)")
+    p.add_argument("--max-grasps", type=int, default=10, help="grasps the detector returns (after NMS)")
     p.add_argument("--rtf", type=float, default=2.0, help="simulator real-time factor")
     args = p.parse_args(argv)
     args.out = args.out.resolve()

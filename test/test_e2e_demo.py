@@ -29,12 +29,13 @@ def test_demo_runs_every_stage(tmp_path: Path, request: pytest.FixtureRequest) -
         "move_to_viewpoint:left", "capture:left", "move_to_viewpoint:right", "capture:right",
         "build_volume", "detect_grasps", "execute_grasp",
     ]  # fmt: skip
-    assert all(n.startswith("execute_grasp:") for n in names[7:]) and len(names) <= 9, names  # retries
+    pick = summary["pick"]  # the action's result and feedback
+    assert all(n.startswith("execute_grasp:") for n in names[7:]), names  # retries
+    assert len(names) - 6 <= pick["max_attempts"], (names, pick["max_attempts"])
     assert all(s["answered"] for s in summary["stages"]), summary
     assert all(s["success"] for s in summary["stages"][:6]), summary  # only the grasp itself may fail
     assert summary["outcome"].startswith(("grasp executed", "execute_grasp failed")), summary["outcome"]
     assert summary["exit_code"] == 0
-    pick = summary["pick"]  # the action's result and feedback
     assert pick["error"] in ("NONE", "EXECUTION_FAILED") and pick["attempts"] == len(names) - 6, pick
     progress = [f["progress"] for f in pick["feedback"]]
     assert progress == sorted(progress) and progress[0] >= 0.0 and progress[-1] <= 1.0
