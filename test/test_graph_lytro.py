@@ -14,6 +14,7 @@ from sensor_msgs.msg import JointState
 from glassloc_msgs.msg import LightField as LightFieldMsg
 from glassloc_msgs.srv import Capture
 from glassloc_ros.arm import ARM_JOINTS, camera_pose
+from glassloc_ros.lytro.offline import load_capture
 from glassloc_ros.nodes.conversions import lightfield_from_msg, ns_to_stamp
 from glassloc_ros.nodes.lytro_driver import LIGHT_FIELD_QOS
 
@@ -82,6 +83,11 @@ def test_driver_captures_stamps_and_survives_camera_loss(graph, tmp_path):
     # The pose is the FK of the arm at the trigger time (the arm moves slowly: within 1 mm).
     expected = camera_pose(names, q_at(lf.stamp_ns * 1e-9))
     assert np.linalg.norm(lf.T_world_cam[:3, 3] - expected[:3, 3]) < 1e-3
+    # Beside the .lfp, the sidecar keeps what the message adds (pose, stamp): the folder decodes offline.
+    again = load_capture(Path(resp.lfp_path).with_suffix(".json"))
+    np.testing.assert_allclose(again.T_world_cam, lf.T_world_cam, atol=1e-12)  # the message holds a quaternion
+    assert again.stamp_ns == lf.stamp_ns and again.capture_id == lf.capture_id
+    np.testing.assert_allclose(again.views, lf.views, atol=1 / 255)  # the message carries rgb8
     published = graph.wait_for_messages("/light_field", LightFieldMsg, count=1, qos=LIGHT_FIELD_QOS)
     assert published[0].capture_id == resp.light_field.capture_id
 

@@ -112,3 +112,48 @@ def test_lost_picture_and_unreachable_camera(tmp_path):
 def test_emulator_refuses_non_loopback():
     with pytest.raises(ValueError, match="loopback"):
         LytroEmulator(_source, GEOM, host="0.0.0.0")
+
+
+def test_captures_on_disk_decode_offline_into_the_published_light_fields(tmp_path):
+    """The sidecar keeps the pose and stamp: the saved folder alone gives back each posed light field."""
+    from glassloc_ros.arm import ARM_JOINTS, camera_pose
+    from glassloc_ros.lightfield import LightField
+    from glassloc_ros.lytro import PoseStamper
+    from glassloc_ros.lytro.offline import CaptureFileError, convert_captures, load_capture, read_sidecar
+
+    q = [0.3085, -0.3106, -0.5091, 2.1142, 1.5202, -1.4959, 2.16, 1.6646]
+    stamper = PoseStamper(camera_pose, list(ARM_JOINTS))
+    with LytroEmulator(_source, GEOM) as emu:
+        cap = _capturer(emu, tmp_path / "captures")
+        cap.stamper, cap.pose_wait_s = stamper, 0.0
+        cap.clock = lambda: 1_500_000_000
+        unposed = cap.capture(label="before the arm reported")  # no joint states yet: kept, but without a pose
+        assert unposed.status is CaptureStatus.POSE_UNAVAILABLE
+        for k in range(30):  # 10 Hz, the arm holding still
+            stamper.buffer.add(1_000_000_000 + 100_000_000 * k, list(ARM_JOINTS), q)
+        cap.clock = lambda: 2_500_000_000
+        posed = cap.capture(label="left")
+    assert posed.success, posed.reason
+    meta = read_sidecar(Path(posed.lfp_path).with_suffix(".json"))
+    assert meta["trigger_stamp_ns"] == 2_500_000_000 and meta["pose_source"] == "joint_states"
+    assert meta["label"] == "left" and meta["joint_positions"] == pytest.approx(dict(zip(ARM_JOINTS, q, strict=True)))
+    np.testing.assert_allclose(meta["T_world_cam"], posed.light_field.T_world_cam, atol=0)
+    missing = Path(unposed.lfp_path).with_suffix(".json")
+    assert read_sidecar(missing)["T_world_cam"] is None and "no joint states" in read_sidecar(missing)["pose_error"]
+    with pytest.raises(CaptureFileError, match="no camera pose"):
+        load_capture(missing)
+
+    again = load_capture(Path(posed.lfp_path).with_suffix(".json"))
+    lf = posed.light_field
+    np.testing.assert_array_equal(again.views, lf.views)
+    np.testing.assert_array_equal(again.T_world_cam, lf.T_world_cam)
+    assert (again.stamp_ns, again.capture_id, again.frame_id, again.extra["label"]) == (
+        lf.stamp_ns, lf.capture_id, lf.frame_id, "left",
+    )  # fmt: skip
+    written, skipped = convert_captures(tmp_path / "captures", tmp_path / "npz")
+    assert [p.name for p in written] == [Path(posed.lfp_path).with_suffix(".npz").name]
+    assert len(skipped) == 1 and "no camera pose" in skipped[0]
+    replayed = LightField.load(written[0])  # what lightfield_player serves
+    np.testing.assert_allclose(replayed.views, lf.views, atol=1e-6)
+    np.testing.assert_array_equal(replayed.T_world_cam, lf.T_world_cam)
+    assert replayed.stamp_ns == lf.stamp_ns and replayed.capture_id == lf.capture_id

@@ -3,13 +3,17 @@
 Order matters: the trigger time is taken just before the shutter command; every downloaded .lfp is written
 to disk atomically (temporary file + rename) before it is parsed, so nothing captured is lost and no reader
 ever sees a half-written file; a file whose sha1 does not verify is kept as ``<id>.rejected-<n>.lfp`` and the
-picture is downloaded again (``integrity_retries`` times). Every failure is a :class:`CaptureResult` with a
-status and a reason; the caller (the node) reports it and keeps serving.
+picture is downloaded again (``integrity_retries`` times). Once the pose is known (or known to be missing), a
+sidecar ``<id>.json`` beside the .lfp records the trigger time, the frames and ``T_world_cam`` (or why there is
+none), so a capture on disk can be decoded into a posed light field offline (:mod:`glassloc_ros.lytro.offline`).
+Every failure is a :class:`CaptureResult` with a status and a reason; the caller (the node) reports it and keeps
+serving.
 """
 
 from __future__ import annotations
 
 import enum
+import json
 import logging
 import os
 import re
@@ -63,6 +67,9 @@ class CaptureResult:
 
 
 _SAFE = re.compile(r"[^A-Za-z0-9_.-]")
+
+#: ``format`` of the capture sidecars (``<id>.json`` beside ``<id>.lfp``).
+CAPTURE_SIDECAR_FORMAT = "glassloc-lytro-capture/1"
 
 
 class LytroCapturer:
@@ -149,10 +156,16 @@ class LytroCapturer:
         lf = result.light_field
         assert lf is not None
         pose = self._pose(trigger_ns)
-        if isinstance(pose, CaptureResult):
+        failed = isinstance(pose, CaptureResult)
+        self._write_sidecar(
+            Path(result.lfp_path), pid, label, trigger_ns,
+            pose_error=pose.reason if failed else "",
+            T_world_cam=None if failed else pose[0], joint_positions=None if failed else pose[1],
+        )  # fmt: skip
+        if failed:
             pose.lfp_path, pose.lfp_bytes, pose.timings = result.lfp_path, result.lfp_bytes, timings
             return pose
-        lf.T_world_cam = pose
+        lf.T_world_cam = pose[0]
         lf.stamp_ns = trigger_ns
         lf.frame_id = self.frame_id
         lf.world_frame_id = self.world_frame_id
@@ -197,12 +210,41 @@ class LytroCapturer:
             CaptureStatus.CORRUPT_FILE, f"{self.integrity_retries + 1} downloads failed the sha1 check: {reason}"
         )
 
-    def _pose(self, trigger_ns: int) -> np.ndarray | CaptureResult:
+    def _pose(self, trigger_ns: int) -> tuple[np.ndarray, dict[str, float] | None] | CaptureResult:
+        """(T_world_cam, the interpolated joint positions or None for a fixed pose), or why there is none."""
         if self.stamper is None:
-            return self.fixed_T_world_cam
+            return self.fixed_T_world_cam, None
         self.stamper.buffer.wait_for_after(trigger_ns, self.pose_wait_s)
         res = self.stamper.pose_at(trigger_ns)
         if not res.success:
             return CaptureResult(CaptureStatus.POSE_UNAVAILABLE, res.reason)
         assert res.T_world_cam is not None
-        return res.T_world_cam
+        return res.T_world_cam, res.positions
+
+    def _write_sidecar(
+        self,
+        lfp: Path,
+        capture_id: str,
+        label: str,
+        trigger_ns: int,
+        *,
+        T_world_cam: np.ndarray | None,
+        joint_positions: dict[str, float] | None,
+        pose_error: str,
+    ) -> Path:
+        """``<id>.json`` beside the .lfp: what the light field message carries beyond the file's own bytes."""
+        sidecar = {
+            "format": CAPTURE_SIDECAR_FORMAT,
+            "capture_id": capture_id,
+            "label": label,
+            "lfp": lfp.name,
+            "calibration": "calibration.lfp",
+            "trigger_stamp_ns": int(trigger_ns),
+            "frame_id": self.frame_id,
+            "world_frame_id": self.world_frame_id,
+            "pose_source": "fixed" if self.stamper is None else "joint_states",
+            "T_world_cam": None if T_world_cam is None else np.asarray(T_world_cam, dtype=float).tolist(),
+            "joint_positions": None if joint_positions is None else {k: float(v) for k, v in joint_positions.items()},
+            "pose_error": pose_error,
+        }
+        return atomic_write(lfp.with_suffix(".json"), json.dumps(sidecar, indent=2).encode())
