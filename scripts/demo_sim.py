@@ -128,7 +128,7 @@ def start_graph(graph: GraphHarness, args: argparse.Namespace, ws_min: list[floa
         "glassloc_ros", "dlv_builder", params_files=[ROOT / "config/dlv_builder.yaml"],
         params={"workspace_min": ws_min, "workspace_max": ws_max, "voxel_size_m": args.voxel,
                 "num_depths": args.depths, "normalisation": args.normalisation,
-                **GraspClassifier.load(default_model_path()).dlv_options,  # volumes like the model's training set
+                **args.dlv_options,  # volumes like the model's training set (parse_args)
                 "slice_heights_m": [0.02, 0.06, 0.10]},
     )  # fmt: skip
     graph.start(
@@ -397,8 +397,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     args = p.parse_args(argv)
     args.out = args.out.resolve()
     args.scene = args.scene.resolve()
-    if args.normalisation is None:  # the classifier only understands volumes like the ones it was trained on
-        args.normalisation = GraspClassifier.load(default_model_path()).dlv_normalisation
+    # The classifier only understands volumes like the ones it was trained on: build them the same way.
+    model = GraspClassifier.load(default_model_path())
+    if args.normalisation is None:
+        args.normalisation = model.dlv_normalisation
+    args.dlv_options = model.dlv_options
     return args
 
 

@@ -92,7 +92,7 @@ class DLVConfig:
         if self.normalisation not in NORMALISATIONS:
             raise DLVInputError(f"normalisation must be one of {NORMALISATIONS}, got {self.normalisation!r}")
         if not is_cost_window(self.cost_window_px):
-            raise DLVInputError(f"cost_window_px must be an odd number >= 1, got {self.cost_window_px}")
+            raise DLVInputError(f"cost_window_px must be an odd integer >= 1, got {self.cost_window_px}")
         if self.ray_range not in RAY_RANGES:
             raise DLVInputError(f"ray_range must be one of {RAY_RANGES}, got {self.ray_range!r}")
         if self.fusion not in FUSIONS:

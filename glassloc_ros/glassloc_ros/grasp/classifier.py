@@ -21,9 +21,8 @@ import torch
 from torch import nn
 
 from glassloc_ros.dlv.builder import DLVConfig
-from glassloc_ros.dlv.cost import NORMALISATIONS, is_cost_window
-from glassloc_ros.dlv.fusion import FUSIONS
-from glassloc_ros.dlv.ray_range import RAY_RANGES
+from glassloc_ros.dlv.cost import NORMALISATIONS
+from glassloc_ros.dlv.errors import DLVInputError
 from glassloc_ros.fileio import atomic_write
 from glassloc_ros.grasp.errors import CheckpointError, GraspInputError
 from glassloc_ros.grasp.features import NUM_CHANNELS, FeatureConfig
@@ -42,12 +41,12 @@ def check_dlv_options(options: Mapping[str, object]) -> dict[str, str | int]:
     if unknown := sorted(set(options) - set(DLV_OPTION_DEFAULTS)):
         raise GraspInputError(f"unknown DLV options {unknown}; known: {sorted(DLV_OPTION_DEFAULTS)}")
     full = {**DLV_OPTION_DEFAULTS, **options}
-    if full["ray_range"] not in RAY_RANGES:
-        raise GraspInputError(f"dlv ray_range must be one of {RAY_RANGES}, got {full['ray_range']!r}")
-    if full["fusion"] not in FUSIONS:
-        raise GraspInputError(f"dlv fusion must be one of {FUSIONS}, got {full['fusion']!r}")
-    if not (isinstance(full["cost_window_px"], int) and is_cost_window(full["cost_window_px"])):
+    if not isinstance(full["cost_window_px"], int):  # a .json may hold 3.0 or "3"; DLVConfig compares ints
         raise GraspInputError(f"dlv cost_window_px must be an odd integer >= 1, got {full['cost_window_px']!r}")
+    try:
+        DLVConfig(**full).validate()  # the builder's own checks of these options
+    except DLVInputError as err:
+        raise GraspInputError(f"dlv {err}") from err
     return full
 
 

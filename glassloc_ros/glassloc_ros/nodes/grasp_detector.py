@@ -51,6 +51,7 @@ from glassloc_ros.grasp import (
     LikelihoodVolume,
     SearchConfig,
 )
+from glassloc_ros.grasp.classifier import DLV_OPTION_DEFAULTS
 from glassloc_ros.grasp.detector import SAMPLERS
 from glassloc_ros.grasp.gripper import box_corners
 from glassloc_ros.grasp.models import default_model_path
@@ -262,9 +263,7 @@ class GraspDetectorNode(Node):
             )
         self.get_logger().info(f"searching grasps in a {volume.shape} volume")
         stated = self._normalisation_warning() if not msg.normalisation else ""  # the volume's own field wins
-        options = self._classifier.dlv_option_mismatches(
-            {"ray_range": msg.ray_range, "cost_window_px": msg.cost_window_px, "fusion": msg.fusion}
-        )
+        options = self._classifier.dlv_option_mismatches({name: getattr(msg, name) for name in DLV_OPTION_DEFAULTS})
         built_otherwise = (
             "the volume was built with " + ", ".join(options) + ": scores may be less reliable than on volumes "
             "like the model's training set (set the dlv_builder parameters of those names to the model's)"
