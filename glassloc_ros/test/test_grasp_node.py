@@ -274,3 +274,18 @@ def test_approach_azimuth_from_the_params_files(tmp_path):
                 node.destroy_node()
         finally:
             rclpy.try_shutdown(context=context)
+
+
+def test_no_grasp_then_grasp_answers_keep_the_node_alive(ros_context, tmp_path):
+    """A no-grasp answer followed by a grasp answer (and back) is logged at two severities from two call sites:
+    rclpy raises when one call site changes severity, which killed the node at its next detection."""
+    node = _quick_search_node(ros_context, GraspClassifier(TINY).save(tmp_path / "eq3"))
+    try:
+        answers = []
+        for min_score in (1.0, 0.0, 1.0, 0.0):  # 1.0: no score of the untrained model reaches it; 0: any grasp
+            assert node.set_parameters([Parameter("min_score", value=min_score)])[0].successful
+            answers.append(_detect_random_volume(node))
+        assert [a.success for a in answers] == [False, True, False, True], [a.message for a in answers]
+        assert all(a.message for a in answers)
+    finally:
+        node.destroy_node()

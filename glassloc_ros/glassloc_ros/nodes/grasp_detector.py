@@ -299,7 +299,12 @@ class GraspDetectorNode(Node):
         response.message = f"{det.status.value}: {det.reason} ({det.seconds:.1f} s)"
         if built_otherwise:
             response.message += f"; warning: {built_otherwise}"
-        (self.get_logger().info if response.success else self.get_logger().warn)(response.message)
+        # One call site per severity: rclpy refuses a call site whose severity changes between calls
+        # ("Logger severity cannot be changed between calls") and the exception would end the node.
+        if response.success:
+            self.get_logger().info(response.message)
+        else:
+            self.get_logger().warn(response.message)
         return response
 
     def _markers(self, header: Header, poses: np.ndarray, scores: np.ndarray, gripper: GripperGeometry) -> MarkerArray:
