@@ -11,6 +11,6 @@ fetch_bridge:
     clock_rate_hz: 100.0
     use_sim_time: false         # true: stamp joint states / object poses with sim time (set it on every node)
     world_frame: world
-    base_xyz_yaw: [0.0, -0.72, -0.73, 1.5707963267948966]  # base_link in the scene frame (table top z = 0)
+    # base_xyz_yaw: the base pose of config/world.yaml unless set here
     # Start above the table at the 'left' capture viewpoint (torso + 7 arm joints).
     initial_positions: [0.3085, -0.3106, -0.5091, 2.1142, 1.5202, -1.4959, 2.16, 1.6646]

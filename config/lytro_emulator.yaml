@@ -10,8 +10,9 @@ lytro_emulator:
     scene: ""              # scene spec to render at every trigger ("" = the synthetic plane below)
     ros: false             # with scene: camera pose from /joint_states + FK (glassloc_ros.arm.camera_pose)
     joint_states_topic: "/joint_states"
+    objects_topic: "sim/object_poses"  # with ros: render objects where the bridge has them now ("" = spec poses)
     pose_time: "trigger"   # trigger: interpolate to the trigger time; latest: newest sample (bridge on sim time)
-    base_xyz_yaw: [0.0, -0.72, -0.73, 1.5707963267948966]   # base_link in the world, as fetch_bridge.yaml
+    # base_xyz_yaw: the base pose of config/world.yaml unless set here
     spp: 8
     seed: 0                # picture n renders with seed + n
     render: "kept"         # kept | extended (all 9x9 sub-apertures with margins)

@@ -1,16 +1,20 @@
 #!/usr/bin/env python3
 """The simulated GlassLoc pick demo: the whole node graph as separate processes, driven like a task planner.
 
-Starts ``fetch_bridge`` (pybullet Fetch + a scene), ``lytro_emulator --scene --ros`` (Mitsuba light fields at the
-arm's camera pose), ``lytro_driver``, ``dlv_builder``, ``grasp_detector`` (shipped model) and ``arm_executor`` on a
-private loopback-only DDS domain (``glassloc_ros.testing.graph.GraphHarness``, which runs every node through
-``glassloc_ros.launcher.NodeProcess``), then sends ONE goal to the executor's ``pick`` action
-(``/arm_executor/pick``, glassloc_msgs/Pick) and prints its feedback: for each named viewpoint move + capture;
-build the volume; detect grasps; execute the best one, the next ranked one while the executor refuses them in
-planning (the executor converts the detector's world-frame grasps to base_link with the bridge's ``base_link``
-marker, ``base_pose_source: object_poses``). The pictures come from the graph's latched topics (``light_field``,
-``depth_likelihood_volume``, ``grasps``). Writes pictures, node logs and ``summary.json`` (each stage's success,
-message and seconds, from the feedback; the action's result) into the output folder.
+Starts the simulated graph of ``config/launch/sim_graph.yaml`` (``glassloc_sim.protocol.graph.SimGraph``):
+``fetch_bridge`` (pybullet Fetch + a scene), ``lytro_emulator`` (Mitsuba light fields at the arm's camera pose),
+``lytro_driver``, ``dlv_builder``, ``grasp_detector`` (shipped model) and ``arm_executor``, each a process on a
+private loopback-only DDS domain, with the settings of the grasp-success protocol's ``dlv`` mode: nothing of the
+simulator's ground truth reaches perception or planning (the fixed table-top workspace of config/world.yaml, the
+executor planning against the table, the tray and the grasped object's stand-in, the base pose from
+config/world.yaml). Then it sends ONE goal to the executor's ``pick`` action (``/arm_executor/pick``,
+glassloc_msgs/Pick) and prints its feedback: for each named viewpoint move + capture; build the volume; detect
+grasps; execute the best one, the next ranked one while the executor refuses them in planning. The pictures come
+from the graph's latched topics (``light_field``, ``depth_likelihood_volume``, ``grasps``). Writes pictures, node
+logs and ``summary.json`` (each stage's success, message and seconds, from the feedback; the action's result,
+with its perception seconds) into the output folder. Whether the object reached the tray is the simulator's to
+say: ``summary.json`` ``on_tray`` lists the objects there at the end (ground truth, read after the pick, for
+the reader only).
 
 Exit code: 0 when every stage ran and answered (even if the grasp itself failed); 1 when a stage could not run
 because an earlier one failed; 2 when a node died or the action did not answer in time; 130 on Ctrl-C (the pick
@@ -25,7 +29,6 @@ import argparse
 import contextlib
 import json
 import math
-import re
 import signal
 import sys
 import time
@@ -35,15 +38,13 @@ from typing import Any
 
 import cv2
 import numpy as np
-import yaml
 from action_msgs.msg import GoalStatus
 from rclpy.action import ActionClient
 from rclpy.qos import QoSProfile
-from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
 
 from glassloc_msgs.action import Pick
 from glassloc_msgs.msg import DepthLikelihoodVolume, GraspArray, LightField
-from glassloc_msgs.srv import BuildVolume, Capture, DetectGrasps, MoveToViewpoint
 from glassloc_ros.dlv.cost import NORMALISATIONS
 from glassloc_ros.dlv.pictures import projections, to_u8
 from glassloc_ros.grasp.classifier import GraspClassifier
@@ -55,15 +56,10 @@ from glassloc_ros.nodes.dlv_builder import VOLUME_QOS
 from glassloc_ros.nodes.grasp_detector import LATCHED_QOS
 from glassloc_ros.nodes.lytro_driver import LIGHT_FIELD_QOS
 from glassloc_ros.testing.graph import GraphError, GraphHarness
+from glassloc_ros.world import load_world
+from glassloc_sim.protocol.graph import SimGraph
 
 ROOT = Path(__file__).resolve().parents[1]
-# Where config/fetch_bridge.yaml (and the emulator's default) put base_link in the scene frame: x y z yaw.
-BASE_XYZ_YAW = (0.0, -0.72, -0.73, math.pi / 2)
-# The grasp detector keeps grasps whose approach heading is within this of the direction from the base to the
-# grasp (docs/grasp.md "Approach azimuth"). Measured (15:59 UTC) with plan_tray_pick from the 'right' viewpoint on
-# scene_a's cups, side grasps turned about the cup: the near wine cup picks up to 90-100 deg, the far short cup
-# up to 70 deg (75 deg and more: pregrasp out of reach); 1.0 rad (57 deg) leaves a margin below 70 deg.
-APPROACH_AZIMUTH_RAD = 1.0
 # summary.json stage names per action feedback stage (the names the service-by-service demo used).
 STAGE_NAMES = {"moving_to_viewpoint": "move_to_viewpoint", "capturing": "capture", "building_volume": "build_volume",
                "detecting": "detect_grasps", "executing": "execute_grasp"}  # fmt: skip
@@ -73,87 +69,40 @@ def log(text: str) -> None:
     print(f"[demo {time.strftime('%H:%M:%S')}] {text}", flush=True)
 
 
-def workspace_box(scene_file: Path, margin_m: float, height_m: float) -> tuple[list[float], list[float]]:
-    """Axis-aligned world box (metres, scene frame: table top z = 0) around the scene's object positions."""
-    spec = yaml.safe_load(scene_file.read_text())
-    xy = np.array([o["pose"]["position"][:2] for o in spec.get("objects", [])], dtype=float)
-    if xy.size == 0:
-        raise ValueError(f"{scene_file}: the scene has no objects to grasp")
-    lo, hi = xy.min(axis=0) - margin_m, xy.max(axis=0) + margin_m
-    return [float(lo[0]), float(lo[1]), -0.01], [float(hi[0]), float(hi[1]), height_m]
-
-
-def approach_azimuth_deg(T_world_grasp: np.ndarray) -> float | None:
+def approach_azimuth_deg(T_world_grasp: np.ndarray, base_xy: np.ndarray) -> float | None:
     """Angle (degrees) between a grasp's approach heading and the base-to-grasp direction on world xy, the
     quantity the detector's ``max_approach_azimuth_rad`` bounds; None for a near-vertical approach."""
     heading = T_world_grasp[:2, 0]
-    outward = T_world_grasp[:2, 3] - np.array(BASE_XYZ_YAW[:2])
+    outward = T_world_grasp[:2, 3] - base_xy
     if np.linalg.norm(heading) < 0.1 or np.linalg.norm(outward) < 1e-9:
         return None
     c = float(heading @ outward / (np.linalg.norm(heading) * np.linalg.norm(outward)))
     return round(math.degrees(math.acos(min(1.0, max(-1.0, c)))), 1)
 
 
-def start_emulator(graph: GraphHarness, args: argparse.Namespace) -> int:
-    """Start the Lytro emulator on a free loopback port and return the port it reports."""
-    emu = graph.start(
-        "glassloc_sim", "lytro_emulator",
-        extra_args=["--port", "0", "--scene", str(args.scene), "--ros", "--grid", str(args.grid),
-                    "--width", str(args.width), "--spp", str(args.spp), "--seed", "0"],
-    )  # fmt: skip
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        m = re.search(r"LYTRO_EMULATOR_PORT=(\d+)", emu.log_text())
-        if m:
-            return int(m.group(1))
-        if not emu.alive():
-            break
-        time.sleep(0.1)
-    raise GraphError(f"lytro_emulator did not report its port\n{graph.logs()}")
+def default_viewpoints() -> list[str]:
+    """The executor's ``default_viewpoints`` (config/arm_executor.yaml): what a goal naming none captures from."""
+    import yaml
+
+    doc = yaml.safe_load((ROOT / "config" / "arm_executor.yaml").read_text())
+    return list(doc["arm_executor"]["ros__parameters"]["default_viewpoints"])
 
 
-def start_graph(graph: GraphHarness, args: argparse.Namespace, ws_min: list[float], ws_max: list[float]) -> None:
-    x, y, z, yaw = BASE_XYZ_YAW
-    graph.start("glassloc_sim", "fetch_bridge", params_files=[ROOT / "config/fetch_bridge.yaml"],
-                params={"scene_file": str(args.scene), "real_time_factor": args.rtf})  # fmt: skip
-    port = start_emulator(graph, args)
-    log(f"lytro_emulator serves on 127.0.0.1:{port}")
-    graph.start(
-        "glassloc_ros", "lytro_driver", params_files=[ROOT / "config/lytro_driver.yaml"],
-        params={"host": "127.0.0.1", "port": port, "save_dir": str(args.out / "captures"),
-                "pose_source": "joint_states",
-                "T_world_base": [x, y, z, 0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]},
-    )  # fmt: skip
-    graph.start(
-        "glassloc_ros", "dlv_builder", params_files=[ROOT / "config/dlv_builder.yaml"],
-        params={"workspace_min": ws_min, "workspace_max": ws_max, "voxel_size_m": args.voxel,
-                "num_depths": args.depths, "normalisation": args.normalisation,
-                **args.dlv_options,  # volumes like the model's training set (parse_args)
-                "slice_heights_m": [0.02, 0.06, 0.10]},
-    )  # fmt: skip
-    graph.start(
-        "glassloc_ros", "grasp_detector", params_files=[ROOT / "config/grasp_detector.yaml"],
-        params={"particles": args.particles, "iterations": args.iterations, "min_score": 0.0,
-                "max_grasps": args.max_grasps,
-                "workspace_min": [ws_min[0], ws_min[1], 0.0], "workspace_max": ws_max, "table_height_m": 0.0,
-                "approach_origin_xy": [float(x), float(y)], "max_approach_azimuth_rad": APPROACH_AZIMUTH_RAD,
-                "dlv_normalisation": args.normalisation},
-    )  # fmt: skip
-    graph.start(
-        "glassloc_ros", "arm_executor", params_files=[ROOT / "config/arm_executor.yaml"],
-        params={"object_poses_topic": "sim/object_poses", "velocity_scale": 1.0, "base_pose_source": "object_poses",
-                "capture_timeout_s": 300.0, "build_timeout_s": 600.0, "detect_timeout_s": 600.0},
-    )  # fmt: skip
-    for name, srv in (
-        ("/arm_executor/move_to_viewpoint", MoveToViewpoint),
-        ("/lytro_driver/capture", Capture),
-        ("/dlv_builder/build_volume", BuildVolume),
-        ("/grasp_detector/detect_grasps", DetectGrasps),
-    ):
-        graph.wait_for_service(name, srv, timeout=120)
-    # The emulator and the driver both need the bridge's joint states before a capture can be stamped.
-    graph.spin_until(lambda: graph.node.count_subscribers("/joint_states") >= 3, 60, "joint-state subscribers")
-    graph.wait_for_messages("/joint_states", JointState, count=1, timeout=30)
+def graph_changes(args: argparse.Namespace) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]:
+    """The demo's command-line changes to the launch file: node parameters and emulator options (only those
+    given; the DLV options always follow the shipped model)."""
+
+    def given(**kw: Any) -> dict[str, Any]:
+        return {k: v for k, v in kw.items() if v is not None}
+
+    params: dict[str, dict[str, Any]] = {
+        "fetch_bridge": given(real_time_factor=args.rtf),
+        "dlv_builder": {**given(voxel_size_m=args.voxel, num_depths=args.depths),
+                        "normalisation": args.normalisation, **args.dlv_options},
+        "grasp_detector": {**given(particles=args.particles, iterations=args.iterations, max_grasps=args.max_grasps),
+                           "dlv_normalisation": args.normalisation},
+    }  # fmt: skip
+    return params, given(grid=args.grid, width=args.width, spp=args.spp)
 
 
 class PickRecords:
@@ -225,11 +174,11 @@ def volume_pngs(out: Path, volume: np.ndarray, T_world_grid: np.ndarray, voxel: 
 def run_demo(args: argparse.Namespace) -> int:
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    ws_min, ws_max = workspace_box(args.scene, margin_m=0.07, height_m=0.16)
-    summary: dict[str, Any] = {"scene": str(args.scene), "workspace_min": ws_min, "workspace_max": ws_max,
-                               "approach_origin_xy": list(BASE_XYZ_YAW[:2]),
-                               "max_approach_azimuth_deg": round(math.degrees(APPROACH_AZIMUTH_RAD), 1),
-                               "stages": [], "outcome": "", "exit_code": None}  # fmt: skip
+    world = load_world()
+    base_xy = np.array(world.base_xyz_yaw[:2])
+    summary: dict[str, Any] = {"scene": str(args.scene), "workspace_min": list(world.workspace_min),
+                               "workspace_max": list(world.workspace_max), "stages": [], "outcome": "",
+                               "exit_code": None}  # fmt: skip
     t_start = time.monotonic()
     code = 0
     stages: PickRecords | None = None
@@ -244,9 +193,18 @@ def run_demo(args: argparse.Namespace) -> int:
             stages = PickRecords()
             log(f"starting the graph on ROS_DOMAIN_ID={graph.domain_id} (logs in {out / 'logs'})")
             t0 = time.monotonic()
-            start_graph(graph, args, ws_min, ws_max)
+            params, emulator = graph_changes(args)
+            sim = SimGraph(graph, scene=args.scene, capture_dir=out / "captures", params=params, emulator=emulator)
+            sim.start()
+            log(f"lytro_emulator serves on 127.0.0.1:{sim.port}")
             summary["startup_seconds"] = round(time.monotonic() - t0, 1)
-            log(f"graph up in {summary['startup_seconds']} s; workspace {ws_min} .. {ws_max}")
+            summary["approach_origin_xy"] = sim.param("grasp_detector", "approach_origin_xy")
+            summary["max_approach_azimuth_rad"] = sim.param("grasp_detector", "max_approach_azimuth_rad")
+            log(f"graph up in {summary['startup_seconds']} s; workspace {list(world.workspace_min)} .. "
+                f"{list(world.workspace_max)}")  # fmt: skip
+            objects: list[Any] = []
+            n_obj = graph.node
+            n_obj.create_subscription(MarkerArray, "sim/object_poses", objects.append, 5)
 
             # The pictures' sources: the graph's latched topics (the action's result carries only the grasp).
             got: dict[str, list[Any]] = {"lf": [], "volume": [], "grasps": []}
@@ -258,6 +216,7 @@ def run_demo(args: argparse.Namespace) -> int:
             graph.spin_until(client.server_is_ready, 60, "the /arm_executor/pick action server")
 
             goal = Pick.Goal(viewpoint_names=list(args.viewpoints), max_attempts=max(1, args.attempts))
+            viewpoints = list(args.viewpoints) or default_viewpoints()
             log(f"pick goal: viewpoints {goal.viewpoint_names}, up to {goal.max_attempts} grasp(s)")
             sent = client.send_goal_async(goal, feedback_callback=stages.on_feedback)
             graph.spin_until(sent.done, 30, "the pick goal to be accepted")
@@ -283,13 +242,32 @@ def run_demo(args: argparse.Namespace) -> int:
             summary["pick"] = {
                 "status": int(wrapped.status), "success": bool(res.success), "error_code": int(res.error_code),
                 "error": error_name(res.error_code), "message": res.message, "attempts": int(res.attempts),
-                "max_attempts": int(goal.max_attempts), "feedback": stages.lines,
+                "max_attempts": int(goal.max_attempts), "refused": int(res.refused), "executed": bool(res.executed),
+                "perception_s": round(res.perception_s, 2), "capture_s": round(res.capture_s, 2),
+                "camera_s": round(res.camera_s, 2), "volume_s": round(res.volume_s, 2),
+                "detect_s": round(res.detect_s, 2), "feedback": stages.lines,
             }  # fmt: skip
             log(f"pick result: {error_name(res.error_code)} after {res.attempts} attempt(s): {res.message}")
+            log(
+                f"perception {res.perception_s:.1f} s (download + decode {res.capture_s:.1f} s, DLV "
+                f"{res.volume_s:.1f} s, detection {res.detect_s:.1f} s; camera / rendering {res.camera_s:.1f} s apart)"
+            )
+            # The simulator's word on the outcome (ground truth, read after the pick; it never reached the pick).
+            with contextlib.suppress(GraphError):
+                n0 = len(objects)
+                graph.spin_until(lambda: len(objects) > n0 + 10, 15, "the simulator's object poses")
+            if objects:
+                from glassloc_sim.protocol.table import table_state
+                from glassloc_sim.scenes.spec import load_scene
+
+                poses = {m.ns: pose_to_matrix(m.pose) for m in objects[-1].markers if m.id == 0 and m.ns != "base_link"}
+                state = table_state(poses, load_scene(args.scene))
+                summary["on_tray"] = sorted(k for k, v in state.items() if v.on_tray)
+                log(f"on the tray (simulator): {summary['on_tray'] or 'nothing'}")
 
             # Stages the pick did not reach (it stops at the first failing one).
             done = {r["stage"] for r in stages.records}
-            planned = [f"{s}:{vp}" for vp in args.viewpoints for s in ("move_to_viewpoint", "capture")]
+            planned = [f"{s}:{vp}" for vp in viewpoints for s in ("move_to_viewpoint", "capture")]
             for name in [*planned, "build_volume", "detect_grasps", "execute_grasp"]:
                 if name not in done:
                     stages.skip(name, f"{error_name(res.error_code)}: {res.message}")
@@ -321,7 +299,7 @@ def run_demo(args: argparse.Namespace) -> int:
                         {"score": float(g.score), "width_m": float(g.width_m),
                          "position": [g.pose.position.x, g.pose.position.y, g.pose.position.z],
                          "approach": [round(float(v), 4) for v in pose_to_matrix(g.pose)[:3, 0]],
-                         "approach_azimuth_deg": approach_azimuth_deg(pose_to_matrix(g.pose))}
+                         "approach_azimuth_deg": approach_azimuth_deg(pose_to_matrix(g.pose), base_xy)}
                         for g in ranked
                     ]  # fmt: skip
                     if ranked:
@@ -333,6 +311,8 @@ def run_demo(args: argparse.Namespace) -> int:
             k = max(1, int(res.attempts))
             if res.error_code == Pick.Result.NONE:
                 summary["outcome"] = f"grasp executed (grasp #{k}): {res.message}"
+            if res.error_code == Pick.Result.NONE and not summary.get("on_tray"):
+                summary["outcome"] += " (but the simulator has nothing on the tray)"
             elif res.error_code == Pick.Result.EXECUTION_FAILED:
                 summary["outcome"] = f"execute_grasp failed (grasp #{k}): {res.message}"
             else:
@@ -360,40 +340,29 @@ def run_demo(args: argparse.Namespace) -> int:
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    launch = "config/launch/sim_graph.yaml"
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, default=ROOT / "out" / "demo", help="output folder (pictures, logs, summary)")
     p.add_argument("--scene", type=Path, default=ROOT / "config" / "scenes" / "scene_a.yaml")
-    p.add_argument("--viewpoints", nargs="+", default=["left", "right"], help="names from config/viewpoints.yaml")
-    p.add_argument("--grid", type=int, default=7, help="emulated camera: views per axis")
-    p.add_argument(
-        "--width",
-        type=int,
-        default=96,
-        help="emulated camera: view width (px); 96 = the grasp model's training renders",
-    )
-    p.add_argument("--spp", type=int, default=4, help="Mitsuba samples per pixel")
-    p.add_argument(
-        "--voxel", type=float, default=0.002, help="DLV voxel edge (m); 2 mm as in the model's training DLVs"
-    )
-    p.add_argument(
-        "--depths",
-        type=int,
-        default=64,
-        help="DLV depth hypotheses per viewpoint (eq. 3 values scale as 1/depths: 64 as in training)",
-    )
+    p.add_argument("--viewpoints", nargs="+", default=[], help="names from config/viewpoints.yaml (default: the "
+                   "executor's default_viewpoints)")  # fmt: skip
+    # Left unset, every graph setting is the launch file's (the protocol's dlv mode).
+    p.add_argument("--grid", type=int, default=None, help=f"emulated camera: views per axis ({launch})")
+    p.add_argument("--width", type=int, default=None, help=f"emulated camera: view width in px ({launch})")
+    p.add_argument("--spp", type=int, default=None, help=f"Mitsuba samples per pixel ({launch})")
+    p.add_argument("--voxel", type=float, default=None, help=f"DLV voxel edge in m ({launch})")
+    p.add_argument("--depths", type=int, default=None, help=f"DLV depth hypotheses per viewpoint ({launch})")
     p.add_argument(
         "--normalisation",
         choices=NORMALISATIONS,
         default=None,
         help="DLV normalisation f(s); default: the one the shipped grasp model was trained on",
     )
-    p.add_argument("--particles", type=int, default=50, help="grasp search particles")
-    p.add_argument("--iterations", type=int, default=20, help="grasp search iterations")
-    # Every grasp the detector returns is tried until one plans: a refusal costs about a second of planning, and
-    # 10 grasps picked in 4 of 6 runs against 5 in 2 of 5 and 3 in 0 of 6 (2026-12-14, docs/grasp.md).
+    p.add_argument("--particles", type=int, default=None, help=f"grasp search particles ({launch})")
+    p.add_argument("--iterations", type=int, default=None, help=f"grasp search iterations ({launch})")
     p.add_argument("--attempts", type=int, default=10, help="ranked grasps to try while planning rejects them (goal)")
-    p.add_argument("--max-grasps", type=int, default=10, help="grasps the detector returns (after NMS)")
-    p.add_argument("--rtf", type=float, default=2.0, help="simulator real-time factor")
+    p.add_argument("--max-grasps", type=int, default=None, help=f"grasps the detector returns, after NMS ({launch})")
+    p.add_argument("--rtf", type=float, default=None, help=f"simulator real-time factor ({launch})")
     args = p.parse_args(argv)
     args.out = args.out.resolve()
     args.scene = args.scene.resolve()

@@ -153,7 +153,7 @@ def test_failure_after_the_arm_moved_stops_retrying():
     res, _ = run(cell, max_attempts=3)
     assert res.error is PickError.EXECUTION_FAILED and res.attempts == 2
     assert [a for op, a in cell.calls if op == "execute"] == [7, 3]  # grasp 5 never tried
-    assert res.grasp is None
+    assert res.grasp == 3 and res.executed and res.refused == 1  # a trial: the arm moved with grasp 3
 
 
 def test_fewer_grasps_than_attempts():
@@ -249,3 +249,34 @@ def test_error_codes_mirror_the_action_interface():
 
     for e in PickError:
         assert getattr(Pick.Result, e.name) == e.value
+
+
+class TimedCell(FakeCell):
+    """Captures report the driver's stage seconds; the build and the detection take measurable time."""
+
+    def capture(self, label: str, cancel: threading.Event) -> Outcome:
+        out = super().capture(label, cancel)
+        out.timings = {"camera_s": 2.0, "download_s": 0.25, "decode_s": 0.5}
+        return out
+
+    def build_volume(self, captures, cancel):
+        import time
+
+        time.sleep(0.05)
+        return super().build_volume(captures, cancel)
+
+
+def test_perception_times_add_up_and_reach_the_feedback():
+    res, lines = run(TimedCell(refuse={7}), max_attempts=3)
+    t = res.times
+    assert t.capture_s == pytest.approx(2 * 0.75) and t.camera_s == pytest.approx(2 * 2.0)  # camera time kept apart
+    assert t.volume_s >= 0.05 and t.detect_s >= 0.0
+    assert t.perception_s == pytest.approx(t.capture_s + t.volume_s + t.detect_s)
+    assert res.executed and res.refused == 1 and res.grasp == 3
+    seen = [f.perception_s for f in lines]
+    assert seen == sorted(seen) and seen[-1] == pytest.approx(t.perception_s)  # never decreases, ends at the total
+
+
+def test_refusals_only_are_no_trial():
+    res, _ = run(FakeCell(refuse={7, 3, 5}), max_attempts=3)
+    assert res.error is PickError.EXECUTION_FAILED and not res.executed and res.refused == 3 and res.grasp is None

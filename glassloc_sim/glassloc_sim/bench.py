@@ -2,6 +2,9 @@
 
 Every benchmark lives in ``glassloc_sim/benchmarks/<name>.py`` with
 ``run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> {"params": {...}, "metrics": {...}}``.
+``run`` may add ``"markdown"``: text appended to the table. A benchmark with options of its own also
+defines ``add_arguments(parser)``; ``run`` then gets the parsed ``options`` (an argparse.Namespace) as a
+keyword too.
 The JSON written is ``{"benchmark": NAME, "machine": {...}, "params": {...}, "metrics": {KEY: number}}``;
 pictures go next to it in ``<FILE>_files/``.
 """
@@ -77,6 +80,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("name", choices=available(), help="which benchmark")
     parser.add_argument("--quick", action="store_true", help="CI-sized run (minutes, not hours)")
     parser.add_argument("--out", required=True, type=Path, help="JSON file to write")
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("name", nargs="?")
+    first, _ = pre.parse_known_args(argv)
+    own_options = False
+    if first.name in available():  # its own options join the parser (and --help) before parsing
+        module = importlib.import_module(f"glassloc_sim.benchmarks.{first.name}")
+        own_options = hasattr(module, "add_arguments")
+        if own_options:
+            module.add_arguments(parser.add_argument_group(f"{first.name} options"))
     args = parser.parse_args(argv)
     module = importlib.import_module(f"glassloc_sim.benchmarks.{args.name}")
     out_dir = args.out.with_name(args.out.stem + "_files")
@@ -86,7 +98,8 @@ def main(argv: list[str] | None = None) -> int:
     def progress(message: str) -> None:
         print(f"[{time.monotonic() - start:7.1f} s] {args.name}: {message}", file=sys.stderr, flush=True)
 
-    result = module.run(quick=args.quick, out_dir=out_dir, progress=progress)
+    kwargs = {"options": args} if own_options else {}
+    result = module.run(quick=args.quick, out_dir=out_dir, progress=progress, **kwargs)
     metrics = result["metrics"]
     bad = {k: v for k, v in metrics.items() if not isinstance(v, int | float) or isinstance(v, bool)}
     if bad:
@@ -100,6 +113,8 @@ def main(argv: list[str] | None = None) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(record, indent=2, sort_keys=False) + "\n")
     table = markdown_table(record)
+    if result.get("markdown"):  # a benchmark's own tables (e.g. shaped like a paper's) follow the metrics
+        table += "\n\n" + result["markdown"].strip()
     args.out.with_suffix(".md").write_text(table + "\n")
     print(table)
     progress(f"done; wrote {args.out} and {args.out.with_suffix('.md')}")

@@ -45,11 +45,18 @@ class PoseResult:
 
 
 class JointStateBuffer:
-    """A thread-safe, bounded, time-ordered buffer of joint states (as received from ``/joint_states``)."""
+    """A thread-safe, bounded, time-ordered buffer of joint states (as received from ``/joint_states``).
 
-    def __init__(self, maxlen: int = 2000) -> None:
+    It keeps the last ``keep_s`` seconds of stamps (and at most ``maxlen`` samples): a camera may take long
+    between its trigger and the download (a slow exposure, the emulator rendering on a loaded CPU), and the pose
+    at the trigger is interpolated only after that; a count-bound buffer at 50 Hz lost the trigger's samples
+    within 40 s.
+    """
+
+    def __init__(self, maxlen: int = 200_000, *, keep_s: float = 600.0) -> None:
         self._t: deque[int] = deque(maxlen=maxlen)
         self._q: deque[dict[str, float]] = deque(maxlen=maxlen)
+        self._keep_ns = int(keep_s * 1e9)
         self._lock = threading.Lock()
         self._new = threading.Condition(self._lock)
         # Arrival bookkeeping (monotonic clock), so a failure tells "no callbacks" from "old stamps".
@@ -78,6 +85,9 @@ class JointStateBuffer:
             # Messages may carry a subset of joints (e.g. gripper separately): carry the others forward.
             self._t.append(int(stamp_ns))
             self._q.append({**prev, **dict(zip(names, map(float, positions), strict=True))})
+            while self._t[0] < stamp_ns - self._keep_ns:
+                self._t.popleft()
+                self._q.popleft()
             self._new.notify_all()
 
     def __len__(self) -> int:

@@ -360,11 +360,22 @@ class ArmExecutor(Node):
         return True
 
     def _pose_in_base(self, ps: PoseStamped, what: str) -> np.ndarray:
-        if ps.header.frame_id not in ("", self.base_frame):
-            raise ArmInputError(f"{what} must be in {self.base_frame}, got frame '{ps.header.frame_id}' (no tf here)")
-        T = pose_to_matrix(ps.pose)
+        """``ps`` as a base_link pose; ``ps`` may be in base_link ("" too) or in ``world_frame`` (converted with
+        the base pose, :meth:`world_in_base`)."""
+        return self._matrix_in_base(ps.header.frame_id, pose_to_matrix(ps.pose), what)
+
+    def _matrix_in_base(self, frame: str, T: np.ndarray, what: str) -> np.ndarray:
+        if frame not in ("", self.base_frame, self.world_frame):
+            raise ArmInputError(
+                f"{what} must be in {self.base_frame} or {self.world_frame}, got frame '{frame}' (no tf here)"
+            )
         if not np.all(np.isfinite(T)):
             raise ArmInputError(f"{what} contains NaN")
+        if frame == self.world_frame:
+            try:
+                T = self.world_in_base() @ T
+            except (TimeoutError, ClockStalledError) as err:
+                raise ArmInputError(f"{what} is in {self.world_frame}, but the base pose is unknown: {err}") from err
         return T
 
     # --------------------------------------------------------------------------------------------- services
@@ -479,11 +490,7 @@ class ArmExecutor(Node):
     def _on_grasp(self, req: ExecuteGrasp.Request, res: ExecuteGrasp.Response) -> ExecuteGrasp.Response:
         E = ExecuteGrasp.Response  # error-code constants
         try:
-            if req.grasp_frame.frame_id not in ("", self.base_frame):
-                raise ArmInputError(f"grasp must be in {self.base_frame}, got '{req.grasp_frame.frame_id}'")
-            T_grasp = pose_to_matrix(req.grasp.pose)
-            if not np.all(np.isfinite(T_grasp)):
-                raise ArmInputError("grasp pose contains NaN")
+            T_grasp = self._matrix_in_base(req.grasp_frame.frame_id, pose_to_matrix(req.grasp.pose), "grasp pose")
             if not (np.isfinite(req.grasp.width_m) and 0 < req.grasp.width_m <= 0.1):
                 raise ArmInputError(f"grasp width must be in (0, 0.1] m, got {req.grasp.width_m}")
             T_place = self._pose_in_base(req.place_pose, "place_pose") if req.place_pose.header.frame_id else None
@@ -585,13 +592,20 @@ class ArmExecutor(Node):
                 return result
 
             def feedback(f) -> None:
-                goal_handle.publish_feedback(Pick.Feedback(stage=f.stage.value, progress=f.progress, detail=f.detail))
+                goal_handle.publish_feedback(
+                    Pick.Feedback(
+                        stage=f.stage.value, progress=f.progress, detail=f.detail, perception_s=f.perception_s
+                    )
+                )
                 self.get_logger().info(f"pick [{f.progress:4.0%}] {f.stage.value}: {f.detail}")
 
             self.get_logger().info(f"pick: viewpoints {names}, up to {attempts} grasp(s)")
             out = run_pick(_PickOps(self, T_place), names, max_attempts=attempts, cancel=cancel, feedback=feedback)
             result.success, result.error_code, result.message = out.success, int(out.error), out.message
-            result.attempts = out.attempts
+            result.attempts, result.refused, result.executed = out.attempts, out.refused, out.executed
+            t = out.times
+            result.capture_s, result.camera_s, result.volume_s = t.capture_s, t.camera_s, t.volume_s
+            result.detect_s, result.perception_s = t.detect_s, t.perception_s
             if out.grasp is not None:
                 result.executed_grasp = out.grasp
             if out.error is PickError.CANCELED and self._cancel_request_seen(goal_handle):
@@ -706,7 +720,9 @@ class _PickOps:
         res, why = n.call_service(n.capture_client, Capture.Request(label=label), n.stage_timeouts["capture"], cancel)
         if res is None:
             return Outcome(False, why)
-        return Outcome(bool(res.success), res.message, value=res.light_field if res.success else None)
+        timings = {"camera_s": res.camera_s, "download_s": res.download_s, "decode_s": res.decode_s}
+        value = res.light_field if res.success else None
+        return Outcome(bool(res.success), res.message, value=value, timings=timings if res.success else {})
 
     def build_volume(self, captures: Sequence[Any], cancel: threading.Event) -> Outcome:
         # This goal's light fields go in the request: the builder's topic buffer (which may hold older captures,

@@ -130,6 +130,10 @@ class LytroDriver(Node):
         with self._lock:
             result = self.capturer.capture(label=request.label)
         response.lfp_path = result.lfp_path
+        t = result.timings or {}
+        response.camera_s = float(t.get("trigger_s", 0.0))
+        response.download_s = float(t.get("download_s", 0.0))
+        response.decode_s = float(t.get("decode_total_s", t.get("decode_s", 0.0)))
         if not result.success:
             response.success = False
             response.message = f"{result.status.value}: {result.reason}"

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import enum
 import threading
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -63,13 +64,16 @@ class Outcome:
     """What a stage operation returns.
 
     ``value``: the capture (a light field), the volume, or the list of ranked grasps (best first);
-    ``rejected``: for ``execute`` only, True when the grasp was refused while planning and the arm did not move.
+    ``rejected``: for ``execute`` only, True when the grasp was refused while planning and the arm did not move;
+    ``timings``: for ``capture`` only, optional stage seconds the camera driver reported (``camera_s``,
+    ``download_s``, ``decode_s``; see :class:`PerceptionTimes`).
     """
 
     success: bool
     message: str = ""
     value: Any = None
     rejected: bool = False
+    timings: dict[str, float] = field(default_factory=dict)
 
 
 class StageOps(Protocol):
@@ -92,23 +96,59 @@ class Feedback:
 
     ``detail`` reads ``"<item>: started"`` when a stage begins and ``"<item>: ok: <message>"`` or
     ``"<item>: failed: <message>"`` when it ends; ``item`` is the viewpoint name, ``volume``, ``grasps`` or
-    ``grasp <k>/<n>``.
+    ``grasp <k>/<n>``. ``perception_s``: the perception's seconds so far (:class:`PerceptionTimes`).
     """
 
     stage: Stage
     progress: float
     detail: str
+    perception_s: float = 0.0
+
+
+@dataclass
+class PerceptionTimes:
+    """Wall seconds of a pick's perception.
+
+    ``capture_s``: every capture's download and decode (the driver's own figures when the capture reports them,
+    else the capture stage's wall time less ``camera_s``); ``camera_s``: the cameras' time from trigger to
+    picture (exposure and processing; the emulator's rendering in simulation), kept apart because it is not
+    computation of ours; ``volume_s``, ``detect_s``: the build and detection stages' wall times.
+    """
+
+    capture_s: float = 0.0
+    camera_s: float = 0.0
+    volume_s: float = 0.0
+    detect_s: float = 0.0
+
+    @property
+    def perception_s(self) -> float:
+        return self.capture_s + self.volume_s + self.detect_s
+
+    def add_capture(self, wall_s: float, timings: dict[str, float]) -> None:
+        camera = max(0.0, float(timings.get("camera_s", 0.0)))
+        self.camera_s += camera
+        if "download_s" in timings or "decode_s" in timings:
+            self.capture_s += max(0.0, float(timings.get("download_s", 0.0))) + max(
+                0.0, float(timings.get("decode_s", 0.0))
+            )
+        else:
+            self.capture_s += max(0.0, wall_s - camera)
 
 
 @dataclass
 class PickResult:
-    """The pick's outcome: ``error`` (NONE = placed), a message, the executed grasp (None unless success) and
-    how many grasps were tried."""
+    """The pick's outcome: ``error`` (NONE = placed), a message, the executed grasp (None unless the arm moved
+    to execute one: a success, or a failure after the arm moved), how
+    many grasps were tried, how many of them were refused while planning, whether the arm moved to execute one
+    (``executed``) and the perception's seconds (``times``)."""
 
     error: PickError
     message: str
     grasp: Any = None
     attempts: int = 0
+    refused: int = 0
+    executed: bool = False
+    times: PerceptionTimes = field(default_factory=PerceptionTimes)
     captures: list[Any] = field(default_factory=list)
     volume: Any = None
     grasps: list[Any] = field(default_factory=list)
@@ -146,16 +186,17 @@ def validate_goal(
 class _Progress:
     """Feedback with a progress value that can only grow."""
 
-    def __init__(self, steps: int, callback: Callable[[Feedback], None] | None) -> None:
+    def __init__(self, steps: int, callback: Callable[[Feedback], None] | None, times: PerceptionTimes) -> None:
         self.steps = steps
         self.done = 0.0
         self.callback = callback
+        self.times = times
 
     def emit(self, stage: Stage, detail: str, *, step: float | None = None) -> None:
         if step is not None:
             self.done = max(self.done, min(float(step), self.steps))
         if self.callback is not None:
-            self.callback(Feedback(stage, self.done / self.steps, detail))
+            self.callback(Feedback(stage, self.done / self.steps, detail, self.times.perception_s))
 
 
 def run_pick(
@@ -187,21 +228,31 @@ def run_pick(
     if isinstance(max_attempts, bool) or not isinstance(max_attempts, int) or max_attempts < 1:
         raise PickGoalError(f"max_attempts must be an integer >= 1, got {max_attempts!r}", PickError.EXECUTION_FAILED)
     cancel = cancel if cancel is not None else threading.Event()
-    progress = _Progress(2 * len(names) + 3, feedback)
     result = PickResult(PickError.NONE, "")
+    progress = _Progress(2 * len(names) + 3, feedback, result.times)
 
     def canceled(where: str) -> PickResult:
         result.error, result.message = PickError.CANCELED, f"canceled {where}"
         return result
+
+    times = result.times
 
     def stage(kind: Stage, item: str, call: Callable[[], Outcome], step: int) -> Outcome | None:
         """Run one stage with its feedback; None when the pick was canceled before or during it."""
         if cancel.is_set():
             return None
         progress.emit(kind, f"{item}: started")
+        t0 = time.monotonic()
         out = call()
         if not isinstance(out, Outcome):
             raise TypeError(f"{kind.value} returned {type(out).__name__}, expected Outcome")
+        wall = time.monotonic() - t0
+        if kind is Stage.CAPTURING:
+            times.add_capture(wall, out.timings)
+        elif kind is Stage.BUILDING_VOLUME:
+            times.volume_s += wall
+        elif kind is Stage.DETECTING:
+            times.detect_s += wall
         if cancel.is_set():
             progress.emit(kind, f"{item}: failed: canceled ({out.message})" if out.message else f"{item}: canceled")
             return None
@@ -255,14 +306,17 @@ def run_pick(
         if out is None:
             return canceled(f"while executing grasp {k + 1}")
         if out.success:
+            result.executed = True
             progress.emit(Stage.EXECUTING, f"{item}: done", step=progress.steps)
             result.grasp, result.message = grasp, f"grasp {k + 1} of {len(tries)} executed: {out.message}"
             return result
         if not out.rejected:  # the arm moved (or may have): trying another grasp blindly is not safe
+            result.executed, result.grasp = True, grasp
             result.error = PickError.EXECUTION_FAILED
             result.message = f"executing grasp {k + 1} failed after the arm moved: {out.message}"
             return result
         refusals.append(f"#{k + 1}: {out.message}")
+        result.refused += 1
     result.error = PickError.EXECUTION_FAILED
     result.message = f"the executor refused all {len(tries)} grasp(s) before moving ({'; '.join(refusals)})"
     return result

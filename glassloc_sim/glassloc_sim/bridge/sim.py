@@ -17,6 +17,7 @@ import numpy as np
 import pybullet as p
 
 from glassloc_ros.arm.description import ARM_JOINTS, FINGER_JOINTS, FINGER_MAX_M, JOINTS, HandEye, fetch_urdf
+from glassloc_ros.world import load_world
 from glassloc_sim.glassware import Table, Tray, make_object
 
 
@@ -37,10 +38,9 @@ def _matrix_pose(T: np.ndarray) -> tuple[list[float], list[float]]:
     return list(map(float, T[:3, 3])), list(map(float, Rotation.from_matrix(T[:3, :3]).as_quat()))
 
 
-#: base_link in the scene frame: table top is z = 0, so the floor is at -0.73; yaw +90 deg faces +y.
-DEFAULT_T_WORLD_BASE = np.array(
-    [[0.0, -1.0, 0.0, 0.0], [1.0, 0.0, 0.0, -0.72], [0.0, 0.0, 1.0, -0.73], [0.0, 0.0, 0.0, 1.0]]
-)
+#: base_link in the scene frame (config/world.yaml): table top is z = 0, so the floor is at -0.73; yaw +90 deg
+#: faces +y.
+DEFAULT_T_WORLD_BASE = load_world().T_world_base
 
 
 @dataclass

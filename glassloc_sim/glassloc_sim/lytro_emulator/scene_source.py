@@ -19,11 +19,13 @@ import numpy as np
 from glassloc_ros.lightfield import LightField, LightFieldCamera
 from glassloc_ros.lytro.lenslet import extended_camera
 from glassloc_ros.lytro.pose import JointStateBuffer, PoseStamper
+from glassloc_ros.world import load_world
 
 _log = logging.getLogger("lytro_emulator")
 
-#: base_link in the world (scene) frame, as config/fetch_bridge.yaml places it: x, y, z (m), yaw (rad).
-BRIDGE_BASE_XYZ_YAW = (0.0, -0.72, -0.73, math.pi / 2)
+#: base_link in the world (scene) frame, where the Fetch bridge places it: x, y, z (m), yaw (rad)
+#: (config/world.yaml).
+BRIDGE_BASE_XYZ_YAW = load_world().base_xyz_yaw
 
 
 class SourceError(ValueError):
@@ -106,6 +108,55 @@ class JointStatePose:
         return res.T_world_cam
 
 
+class LiveObjects:
+    """The simulated world's current object poses, so that every render shows the table as it is now.
+
+    Fed with ``{key: T_world_obj}`` from the Fetch bridge's ``sim/object_poses`` (object keys such as
+    ``wine_cup_1``: glassware name and scene id). This is the simulator rendering its own state, as a real camera
+    sees the real table: nothing of it reaches perception except through the rendered pixels. Objects that fell
+    below the table top by more than ``below_table_m`` are left out (they are on the floor, out of view).
+    """
+
+    def __init__(self, *, below_table_m: float = 0.10) -> None:
+        import threading
+
+        self._lock = threading.Lock()
+        self._poses: dict[str, np.ndarray] | None = None
+        self.below_table_m = float(below_table_m)
+        self.updates = 0
+
+    def update(self, poses: dict[str, np.ndarray]) -> None:
+        with self._lock:
+            self._poses = {str(k): np.asarray(T, np.float64).copy() for k, T in poses.items()}
+            self.updates += 1
+
+    def poses(self) -> dict[str, np.ndarray] | None:
+        with self._lock:
+            return None if self._poses is None else dict(self._poses)
+
+    def apply(self, spec):
+        """``spec`` with its objects replaced by the live ones (the spec itself when nothing was received)."""
+        import dataclasses
+
+        from glassloc_sim.bridge.pick import object_name
+        from glassloc_sim.scenes.spec import ObjectSpec, Pose
+
+        poses = self.poses()
+        if poses is None:
+            return spec
+        objects = []
+        for key, T in sorted(poses.items()):
+            if T[2, 3] < -self.below_table_m:
+                continue
+            tail = key.rsplit("_", 1)[-1]
+            objects.append(ObjectSpec(object_name(key), Pose.from_matrix(T), int(tail) if tail.isdigit() else 0))
+        ids = [o.id for o in objects]
+        if len(set(ids)) != len(ids) or 0 in ids:  # keys without unique ids: number them in key order
+            for k, o in enumerate(objects):
+                o.id = k + 1
+        return dataclasses.replace(spec, objects=objects)
+
+
 class SceneSource:
     """``source(stamp_ns) -> LightField``: the scene rendered at ``pose(stamp_ns)``, for :class:`LytroEmulator`.
 
@@ -124,6 +175,9 @@ class SceneSource:
         Render only the kept views (what the simulator renders; the lenslet model extrapolates the outer ring
         and margins) or all 9x9 decoded sub-apertures with margins (:func:`extended_camera`: exact forward
         model, 1.7x the rendering).
+    live : LiveObjects, optional
+        The simulated world's current object poses; when given (and fed), every render places the objects
+        there instead of at the spec's poses.
     render_kwargs : dict
         Passed on to :func:`glassloc_sim.render.render_lightfield` (e.g. ``integrator``, ``exposure``).
     """
@@ -138,6 +192,7 @@ class SceneSource:
         seed: int = 0,
         render: str = "kept",
         progress: Callable[[str], None] | None = None,
+        live: LiveObjects | None = None,
         **render_kwargs,
     ) -> None:
         if render not in ("kept", "extended"):
@@ -146,6 +201,7 @@ class SceneSource:
         self.spp, self.seed = int(spp), int(seed)
         self.render_camera = extended_camera(camera) if render == "extended" else camera
         self.progress = progress
+        self.live = live
         self.render_kwargs = render_kwargs
         self.renders = 0
         #: (stamp_ns, T_world_cam) of every rendered trigger, for tests and logs.
@@ -156,10 +212,12 @@ class SceneSource:
 
         T = self.pose(stamp_ns)
         seed = self.seed + self.renders
-        _log.info("rendering %s at the trigger pose (spp %d, seed %d)", self.spec.name, self.spp, seed)
+        spec = self.live.apply(self.spec) if self.live is not None else self.spec
+        _log.info("rendering %s (%d objects) at the trigger pose (spp %d, seed %d)", spec.name, len(spec.objects),
+                  self.spp, seed)  # fmt: skip
         try:
             lf, _ = render_lightfield(
-                self.spec, self.render_camera, T, spp=self.spp, seed=seed, ground_truth=False, stamp_ns=stamp_ns,
+                spec, self.render_camera, T, spp=self.spp, seed=seed, ground_truth=False, stamp_ns=stamp_ns,
                 progress=self.progress, **self.render_kwargs,
             )  # fmt: skip
         except RenderError as err:

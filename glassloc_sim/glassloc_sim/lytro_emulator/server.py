@@ -299,6 +299,11 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--ros", action="store_true", help="with --scene: camera pose from /joint_states + FK")
     ap.add_argument("--joint-states-topic", default="/joint_states")
     ap.add_argument(
+        "--objects-topic",
+        default="sim/object_poses",
+        help="with --ros: render the objects where the Fetch bridge says they are now ('' = at the spec's poses)",
+    )
+    ap.add_argument(
         "--pose-time",
         choices=("trigger", "latest"),
         default="trigger",
@@ -390,15 +395,19 @@ def build(args: argparse.Namespace) -> tuple[LytroEmulator, Callable[[], None]]:
         cam = LightField.load(args.lightfield).camera
         source = file_source(args.lightfield)
     elif args.scene:
-        from glassloc_sim.lytro_emulator.scene_source import JointStatePose, SceneSource, base_pose
+        from glassloc_sim.lytro_emulator.scene_source import JointStatePose, LiveObjects, SceneSource, base_pose
         from glassloc_sim.scenes import load_scene
 
         spec = load_scene(args.scene)
+        live = None
         if args.ros:
             pose = JointStatePose(base_pose(args.base_xyz_yaw), time_mode=args.pose_time)
             from glassloc_sim.lytro_emulator.ros_joint_states import JointStateListener
 
-            close = JointStateListener(pose, topic=args.joint_states_topic).close
+            live = LiveObjects() if args.objects_topic else None
+            close = JointStateListener(
+                pose, topic=args.joint_states_topic, live=live, objects_topic=args.objects_topic
+            ).close
         elif args.fixed_pose is not None:
             from scipy.spatial.transform import Rotation
 
@@ -408,7 +417,7 @@ def build(args: argparse.Namespace) -> tuple[LytroEmulator, Callable[[], None]]:
             pose = lambda _stamp: T  # noqa: E731
         else:
             raise SourceError("--scene needs a camera pose: --ros (joint states) or --fixed-pose")
-        source = SceneSource(spec, cam, pose, spp=args.spp, seed=args.seed, render=args.render)
+        source = SceneSource(spec, cam, pose, spp=args.spp, seed=args.seed, render=args.render, live=live)
     else:
         source = synthetic_source(cam, depth_m=args.depth)
     faults = FaultPlan(args.drop_after_bytes, args.drop_times, args.corrupt_chunk, args.corrupt_times, args.delay)

@@ -29,8 +29,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from glassloc_ros.arm.description import FINGER_JOINTS
 from glassloc_ros.nodes import run_node
+from glassloc_ros.world import load_world
 from glassloc_sim.bridge.pick import object_name, object_obstacle
-from glassloc_sim.bridge.sim import DEFAULT_T_WORLD_BASE, FetchSim, SimInputError
+from glassloc_sim.bridge.sim import FetchSim, SimInputError
 
 
 def _pose(T: np.ndarray) -> Pose:
@@ -53,7 +54,7 @@ class FetchBridge(Node):
         self.declare_parameter("publish_clock", True)
         self.declare_parameter("clock_rate_hz", 100.0)
         self.declare_parameter("world_frame", "world")
-        self.declare_parameter("base_xyz_yaw", [float(DEFAULT_T_WORLD_BASE[0, 3]), -0.72, -0.73, np.pi / 2])
+        self.declare_parameter("base_xyz_yaw", list(load_world().base_xyz_yaw))  # config/world.yaml
         # Above the table (the 'left' capture viewpoint): the zero configuration sweeps the table top.
         self.declare_parameter("initial_positions", [0.3085, -0.3106, -0.5091, 2.1142, 1.5202, -1.4959, 2.16, 1.6646])
         p = lambda n: self.get_parameter(n).value  # noqa: E731

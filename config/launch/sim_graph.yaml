@@ -1,0 +1,73 @@
+# The simulated GlassLoc graph, with the settings of the pick demo and the grasp-success protocol (dlv mode):
+#
+#   . scripts/activate && glassloc_launch config/launch/sim_graph.yaml     # from the workspace root
+#
+# Nothing from the simulator's ground truth reaches perception or planning: the DLV and the grasp search use the
+# fixed table-top workspace of config/world.yaml, the executor plans against the table, the tray and the grasped
+# object's stand-in, and it places base_link in the world with T_world_base (config/world.yaml's base pose).
+# Only the simulator itself (fetch_bridge publishing sim/object_poses, the emulator rendering what it shows)
+# knows where the objects are. Numbers repeated from config/world.yaml and from the shipped grasp model's
+# training settings are checked against those by the tests (test/test_sim_graph_config.py).
+# Relative params_files are resolved against this file's folder; scene paths against the working directory.
+nodes:
+  - package: glassloc_sim
+    executable: fetch_bridge
+    params_files: [../fetch_bridge.yaml]
+    params:
+      scene_file: config/scenes/scene_a.yaml
+      real_time_factor: 2.0
+  - package: glassloc_sim
+    executable: lytro_emulator
+    # The Lytro protocol on 127.0.0.1:5678, rendering the bridge's scene at the arm's camera pose (96 px views,
+    # 7x7, 4 samples per pixel: the grasp model's training renders).
+    args: [--scene, config/scenes/scene_a.yaml, --ros, --port, "5678", --grid, "7", --width, "96", --spp, "4",
+           --seed, "0"]
+  - package: glassloc_ros
+    executable: lytro_driver
+    params_files: [../lytro_driver.yaml]
+    params:
+      host: 127.0.0.1
+      port: 5678
+      save_dir: captures
+      pose_source: joint_states
+      io_timeout_s: 120.0          # the emulator renders while the camera "exposes": allow for a loaded CPU
+      T_world_base: [0.0, -0.72, -0.73, 0.0, 0.0, 0.7071067811865475, 0.7071067811865476]
+  - package: glassloc_ros
+    executable: dlv_builder
+    params_files: [../dlv_builder.yaml]
+    params:
+      workspace_min: [-0.20, -0.17, -0.01]
+      workspace_max: [0.20, 0.17, 0.16]
+      voxel_size_m: 0.002
+      num_depths: 64
+      normalisation: eq3
+      ray_range: viewpoint
+      cost_window_px: 1
+      fusion: sum
+      slice_heights_m: [0.02, 0.06, 0.10]
+  - package: glassloc_ros
+    executable: grasp_detector
+    params_files: [../grasp_detector.yaml]
+    params:
+      particles: 50
+      iterations: 20
+      min_score: 0.0
+      max_grasps: 10
+      workspace_min: [-0.20, -0.17, 0.0]
+      workspace_max: [0.20, 0.17, 0.16]
+      table_height_m: 0.0
+      approach_origin_xy: [0.0, -0.72]
+      max_approach_azimuth_rad: 1.0
+      dlv_normalisation: eq3
+  - package: glassloc_ros
+    executable: arm_executor
+    params_files: [../arm_executor.yaml]
+    params:
+      use_sim_time: true           # waits on the bridge's /clock: a slow CPU slows the simulation, not the checks
+      velocity_scale: 1.0
+      object_poses_topic: ""
+      base_pose_source: parameter
+      T_world_base: [0.0, -0.72, -0.73, 0.0, 0.0, 0.7071067811865475, 0.7071067811865476]
+      capture_timeout_s: 300.0
+      build_timeout_s: 600.0
+      detect_timeout_s: 600.0

@@ -1,0 +1,11 @@
+# The robot's world, read by every node and tool that needs it (glassloc_ros.world.load_world).
+# The world frame is the table frame: x along the table's long side, y away from the robot, table top at z = 0.
+world:
+  frame_id: world
+  # base_link in the world frame: x, y, z (m), yaw about z (rad). The simulated Fetch stands here
+  # (fetch_bridge, lytro_emulator); on a real robot it is the base-to-table calibration.
+  base_xyz_yaw: [0.0, -0.72, -0.73, 1.5707963267948966]
+  # The fixed table-top workspace: the box the DLV is built on and grasps are searched in. It covers the
+  # table area the capture viewpoints see, up to 16 cm above the top, and stops short of the tray (y > 0.195).
+  workspace_min: [-0.20, -0.17, -0.01]
+  workspace_max: [0.20, 0.17, 0.16]

@@ -1,0 +1,314 @@
+"""One run of the grasp-success protocol: a scene set up again, then trials until it is clear.
+
+A run (:func:`run_scene`) perturbs the scene spec (:mod:`.scenes`), starts the simulated graph on it
+(:class:`.graph.SimGraph`, every node a process on a private loopback domain), lets the objects settle, and picks
+until every object is on the tray or the number of trials reaches the number of objects (the paper's stopping
+rule). Every trial perceives again.
+
+- ``dlv`` (the system): each trial is one goal of the executor's ``pick`` action (viewpoints, captures, DLV,
+  detection, the ranked grasps tried until one plans). Nothing of the ground truth reaches perception or planning.
+- ``gt-grasps`` (oracle, the execution ceiling) and ``random`` (the floor): the grasps come from
+  :mod:`.grasps` and go to the executor's ``execute_grasp`` service one by one until one plans, the same rule as
+  the action's. No capture is made. ``gt-grasps`` also gives the executor the objects' true shapes
+  (:data:`ORACLE_GRAPH_PARAMS`); ``random`` plans as ``dlv`` does.
+
+A *trial* is a grasp the arm executed. A grasp refused while planning is a *planning refusal*, counted but not a
+trial; a pick in which every grasp was refused (or none was found) is *idle*, and ``max_idle`` idle picks in a row
+end the run. A trial succeeds when an object that was on the table lies on the tray after the place and no
+object was knocked over or off the table (judged from the simulator's ``sim/object_poses``).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from glassloc_ros.world import World, load_world
+from glassloc_sim.protocol.grasps import SourceGrasp, ground_truth_grasps, random_grasps
+from glassloc_sim.protocol.scenes import perturb, run_seed
+from glassloc_sim.protocol.table import ObjectState, table_state
+from glassloc_sim.scenes.spec import load_scene, save_scene
+
+MODES = ("dlv", "gt-grasps", "random")
+ORACLE_MODES = ("gt-grasps",)
+#: What an oracle mode takes from the ground truth besides its grasps: ``gt-grasps`` also plans against the
+#: objects' true shapes (perfect perception of the obstacles), so that it measures what execution alone allows.
+ORACLE_GRAPH_PARAMS = {"gt-grasps": {"arm_executor": {"object_poses_topic": "sim/object_poses"}}}
+
+
+@dataclass
+class Trial:
+    trial: int
+    object: str  # the glassware name of the object the trial is scored on ("" if none is near the grasp)
+    key: str
+    success: bool
+    reason: str
+    seconds: float
+    perception_s: float | None
+    refused: int
+    grasp_world: list[float]  # x y z of the executed grasp (world)
+    picture: str = ""
+
+
+@dataclass
+class RunRecord:
+    scene: str
+    run: int
+    mode: str
+    seed: int
+    objects: list[str]
+    trials: list[Trial] = field(default_factory=list)
+    planning_refusals: int = 0
+    idle_picks: int = 0
+    placed: int = 0
+    perception_s: list[float] = field(default_factory=list)
+    camera_s: list[float] = field(default_factory=list)
+    startup_s: float = 0.0
+    wall_s: float = 0.0
+    error: str = ""
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, d: dict) -> RunRecord:
+        d = dict(d)
+        d["trials"] = [Trial(**t) for t in d.get("trials", [])]
+        return cls(**d)
+
+
+class _Poses:
+    """The latest ground-truth object poses from the bridge (scoring only)."""
+
+    def __init__(self, graph) -> None:
+        from visualization_msgs.msg import MarkerArray
+
+        from glassloc_ros.nodes.conversions import pose_to_matrix
+
+        self._to_T = pose_to_matrix
+        self.msg = None
+        self.count = 0
+        graph.node.create_subscription(MarkerArray, "sim/object_poses", self._on, 5)
+
+    def _on(self, msg) -> None:
+        self.msg, self.count = msg, self.count + 1
+
+    def poses(self) -> dict[str, np.ndarray]:
+        return {m.ns: self._to_T(m.pose) for m in self.msg.markers if m.id == 0 and m.ns != "base_link"}
+
+
+def _settle(graph, poses: _Poses, seconds: float) -> dict[str, np.ndarray]:
+    """Spin ``seconds`` (the objects come to rest), then a fresh pose message."""
+    end = time.monotonic() + seconds
+    graph.spin_until(lambda: time.monotonic() > end, seconds + 30, "the scene to settle")
+    n = poses.count
+    graph.spin_until(lambda: poses.count > n, 30, "fresh object poses")
+    return poses.poses()
+
+
+def _score(before: dict[str, ObjectState], after: dict[str, ObjectState], grasp_xyz: np.ndarray):
+    """(success, key, reason) of one trial from the table before and after it."""
+    placed = [k for k, s in after.items() if s.on_tray and before[k].on_table]
+    broke = [k for k, s in after.items() if before[k].on_table and (s.fallen or (s.knocked_over and not s.on_tray))
+             and not (before[k].knocked_over and not s.fallen)]  # fmt: skip
+    if placed:
+        key = placed[0]
+    else:  # scored on the object nearest the grasp (within 10 cm on the table), else on none
+        near = sorted((float(np.linalg.norm(np.array(s.position[:2]) - grasp_xyz[:2])), k)
+                      for k, s in before.items() if s.on_table)  # fmt: skip
+        key = near[0][1] if near and near[0][0] < 0.10 else ""
+    if placed and not broke:
+        return True, key, "on the tray"
+    why = []
+    if not placed:
+        why.append("no object reached the tray")
+    if broke:
+        why.append("knocked over or off the table: " + ", ".join(broke))
+    return False, key, "; ".join(why)
+
+
+def run_scene(
+    scene_file: Path,
+    run: int,
+    mode: str,
+    *,
+    seed: int,
+    out_dir: Path,
+    progress: Callable[[str], None],
+    graph_params: dict[str, dict[str, Any]] | None = None,
+    viewpoints: list[str] | None = None,
+    max_attempts: int = 10,
+    max_idle: int = 2,
+    pick_timeout_s: float = 900.0,
+    world: World | None = None,
+    on_trial: Callable[[RunRecord, Trial], None] | None = None,
+) -> RunRecord:
+    """One run of ``scene_file`` in ``mode``; writes ``out_dir`` (scene.yaml, logs/, captures/, pictures)."""
+    from glassloc_ros.testing.graph import GraphError, GraphHarness
+    from glassloc_sim.protocol.graph import SimGraph
+
+    if mode not in MODES:
+        raise ValueError(f"unknown mode {mode!r}; modes: {', '.join(MODES)}")
+    world = world or load_world()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    base = load_scene(scene_file)
+    s = run_seed(seed, base.name, run)
+    spec = perturb(base, np.random.default_rng(s))
+    scene_path = save_scene(spec, out_dir / "scene.yaml")
+    rec = RunRecord(base.name, run, mode, s, [o.name for o in spec.objects])
+    t_run = time.monotonic()
+    rng = np.random.default_rng(s + 1)
+    try:
+        with GraphHarness(out_dir / "logs", node_name="protocol_planner") as h:
+            params = {k: dict(v) for k, v in (graph_params or {}).items()}
+            for node, changes in ORACLE_GRAPH_PARAMS.get(mode, {}).items():
+                params.setdefault(node, {}).update(changes)
+            graph = SimGraph(h, scene=scene_path, capture_dir=out_dir / "captures", params=params).start()
+            rec.startup_s = round(graph.startup_s, 1)
+            poses = _Poses(h)
+            volumes: list[Any] = []
+            if mode == "dlv":
+                from glassloc_msgs.msg import DepthLikelihoodVolume
+                from glassloc_ros.nodes.dlv_builder import VOLUME_QOS
+
+                h.node.create_subscription(DepthLikelihoodVolume, "depth_likelihood_volume", volumes.append,
+                                           VOLUME_QOS)  # fmt: skip
+            current = _settle(h, poses, 2.0)
+            state = table_state(current, spec)
+            n_objects = len(state)
+            idle = 0
+            while len(rec.trials) < n_objects and any(st.on_table for st in state.values()) and idle < max_idle:
+                k = len(rec.trials) + 1
+                t0 = time.monotonic()
+                if mode == "dlv":
+                    out = _pick(h, viewpoints or [], max_attempts, pick_timeout_s)
+                else:
+                    grasps = (ground_truth_grasps(current, state, world) if mode == "gt-grasps"
+                              else random_grasps(rng, world, max_attempts))  # fmt: skip
+                    out = _execute_ranked(h, grasps[:max_attempts] if mode == "random" else grasps, world)
+                seconds = time.monotonic() - t0
+                rec.planning_refusals += out["refused"]
+                if out.get("perception_s") is not None:
+                    rec.perception_s.append(round(out["perception_s"], 3))
+                    rec.camera_s.append(round(out["camera_s"], 3))
+                if not out["executed"]:
+                    idle += 1
+                    rec.idle_picks += 1
+                    progress(f"{base.name} run {run} pick {k}: no trial ({out['message'][:160]})")
+                    if mode == "gt-grasps":
+                        break  # the oracle has no other grasps to offer
+                    continue
+                idle = 0
+                after_poses = _settle(h, poses, 1.5)
+                after = table_state(after_poses, spec)
+                gxyz = np.asarray(out["grasp_world"][:3]) if out["grasp_world"] else np.full(3, np.nan)
+                ok, key, why = _score(state, after, gxyz)
+                reason = why if ok else f"{why} ({out['message'][:200]})"
+                trial = Trial(k, after[key].name if key else "", key, ok, reason,
+                              round(seconds, 1), out.get("perception_s"), out["refused"],
+                              [round(float(v), 4) for v in gxyz])  # fmt: skip
+                if not ok and volumes:
+                    trial.picture = _failure_picture(out_dir / f"failed_trial{k}.png", volumes[-1], out, current, spec)
+                rec.trials.append(trial)
+                rec.placed += int(ok)
+                current, state = after_poses, after
+                progress(f"{base.name} run {run} trial {k}: {trial.object or '-'} "
+                         f"{'success' if ok else 'FAILED'} ({trial.seconds:.0f} s) {trial.reason[:120]}")  # fmt: skip
+                if on_trial is not None:
+                    on_trial(rec, trial)
+    except GraphError as err:
+        rec.error = str(err).splitlines()[0][:500]
+        progress(f"{base.name} run {run}: graph error: {rec.error}")
+    rec.wall_s = round(time.monotonic() - t_run, 1)
+    (out_dir / "run.json").write_text(json.dumps(rec.to_json(), indent=2) + "\n")
+    return rec
+
+
+def _pick(graph, viewpoints: list[str], max_attempts: int, timeout_s: float) -> dict[str, Any]:
+    """One goal of the executor's ``pick`` action; the result as a dict."""
+    from rclpy.action import ActionClient
+
+    from glassloc_msgs.action import Pick
+    from glassloc_ros.nodes.conversions import pose_to_matrix
+    from glassloc_ros.testing.graph import GraphError
+
+    if not hasattr(graph, "_pick_client"):
+        graph._pick_client = ActionClient(graph.node, Pick, "/arm_executor/pick")
+        graph.spin_until(graph._pick_client.server_is_ready, 60, "the pick action server")
+    client = graph._pick_client
+    sent = client.send_goal_async(Pick.Goal(viewpoint_names=list(viewpoints), max_attempts=int(max_attempts)))
+    graph.spin_until(sent.done, 30, "the pick goal to be accepted")
+    handle = sent.result()
+    if not handle.accepted:
+        raise GraphError("the executor rejected the pick goal")
+    fut = handle.get_result_async()
+    graph.spin_until(fut.done, timeout_s, "the pick result")
+    r = fut.result().result
+    grasp_world: list[float] = []
+    if r.executed:
+        # The executed grasp is reported in base_link: back to the world for scoring and pictures.
+        T = load_world().T_world_base @ pose_to_matrix(r.executed_grasp.pose)
+        grasp_world = [*map(float, T[:3, 3])]
+    return {"executed": bool(r.executed), "success": bool(r.success), "refused": int(r.refused),
+            "message": r.message, "perception_s": float(r.perception_s), "camera_s": float(r.camera_s),
+            "grasp_world": grasp_world, "grasp_msg": r.executed_grasp}  # fmt: skip
+
+
+def _execute_ranked(graph, grasps: list[SourceGrasp], world: World) -> dict[str, Any]:
+    """``execute_grasp`` with each grasp until one is not refused in planning (the pick action's rule)."""
+    from glassloc_msgs.msg import Grasp
+    from glassloc_msgs.srv import ExecuteGrasp
+    from glassloc_ros.nodes.conversions import matrix_to_pose
+
+    E = ExecuteGrasp.Response
+    rejections = (E.UNREACHABLE, E.COLLISION, E.INVALID_REQUEST)
+    refused, messages = 0, []
+    for g in grasps:
+        req = ExecuteGrasp.Request(grasp=Grasp(pose=matrix_to_pose(g.T_world_grasp), width_m=g.width_m, score=g.score))
+        req.grasp_frame.frame_id = world.frame_id
+        res = graph.call(ExecuteGrasp, "/arm_executor/execute_grasp", req, timeout=600.0)
+        if not res.success and res.error_code in rejections:
+            refused += 1
+            messages.append(res.message[:80])
+            continue
+        return {"executed": True, "success": bool(res.success), "refused": refused, "message": res.message,
+                "grasp_world": [*map(float, g.T_world_grasp[:3, 3])]}  # fmt: skip
+    return {"executed": False, "success": False, "refused": refused, "grasp_world": [],
+            "message": f"all {len(grasps)} grasp(s) refused: " + "; ".join(messages[:3])}  # fmt: skip
+
+
+def _failure_picture(path: Path, volume_msg, out: dict, poses: dict[str, np.ndarray], spec) -> str:
+    """The failed trial's grasp on the DLV's top-down maximum projection, with the true objects (ground truth,
+    for the reader only) as circles."""
+    import cv2
+
+    from glassloc_ros.grasp.pictures import grasps_on_volume, write_png
+    from glassloc_ros.grasp.volume import LikelihoodVolume
+    from glassloc_ros.nodes.conversions import pose_to_matrix, volume_from_msg
+    from glassloc_sim.bridge.pick import object_name, object_obstacle
+
+    vol, T_world_grid, voxel = volume_from_msg(volume_msg)
+    lv = LikelihoodVolume(vol, T_world_grid, voxel, "world")
+    scale = 3
+    if out.get("grasp_msg") is not None:
+        T = load_world().T_world_base @ pose_to_matrix(out["grasp_msg"].pose)
+        img = grasps_on_volume(lv, T[None], np.array([1.0]), scale=scale)
+    else:
+        img = grasps_on_volume(lv, np.zeros((0, 4, 4)), np.zeros(0), scale=scale)
+    for key, T in poses.items():
+        ob = object_obstacle(object_name(key), T, key=key)
+        r = ob.size[0] if ob.kind == "cylinder" else 0.5 * float(np.hypot(ob.size[0], ob.size[1]))
+        c = lv.world_to_index(T[:3, 3][None])[0]
+        centre = (int((c[0] + 0.5) * scale), int((c[1] + 0.5) * scale))
+        cv2.circle(img, centre, max(2, int(r / voxel * scale)), (255, 160, 0), 1, cv2.LINE_AA)
+        cv2.putText(img, key, (centre[0] + 4, centre[1]), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (255, 200, 0), 1)
+    return str(write_png(path, img))
+
+
+__all__ = ["MODES", "ORACLE_MODES", "RunRecord", "Trial", "run_scene"]
