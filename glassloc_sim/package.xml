@@ -7,6 +7,8 @@
   <maintainer email="glassloc@example.com">GlassLoc ROS developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- Every import of glassloc_sim/glassloc_sim has a key here. Keys ending in -pip name PyPI-only packages
+       (rosdep's convention for pip installs); scripts/setup installs the pinned set from requirements.lock. -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>glassloc_msgs</exec_depend>
   <exec_depend>glassloc_ros</exec_depend>
@@ -17,8 +19,12 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-pytorch-pip</exec_depend>
   <exec_depend>python3-pybullet-pip</exec_depend>
+  <!-- mitsuba's wheel brings drjit, which render/ imports too -->
   <exec_depend>python3-mitsuba-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -113,49 +113,147 @@ class NodeProcess:
         return code
 
 
-def load_launch_file(path: Path) -> list[dict[str, Any]]:
-    """Read a launch description: ``nodes: [{package, executable, name?, params_files?, params?, args?,
-    remappings?}]``. Relative params files are resolved against the launch file's folder."""
-    spec = yaml.safe_load(Path(path).read_text()) or {}
-    nodes = spec.get("nodes")
+class LaunchFileError(ValueError):
+    """A launch file that cannot be used; the message names the file and the problem on one line."""
+
+
+NODE_KEYS = ("package", "executable", "name", "params_files", "params", "args", "remappings")
+
+
+def load_launch_file(path: str | Path) -> list[dict[str, Any]]:
+    """Read and check a launch description.
+
+    The file holds either a list of node entries or a mapping with the one key ``nodes`` whose value is that list.
+    An entry is ``{package, executable, name?, params_files?, params?, args?, remappings?}``: strings for
+    ``package``, ``executable`` and ``name``; a list of paths for ``params_files`` (relative ones are resolved
+    against the launch file's folder and must exist); a mapping for ``params`` (written to a params file for the
+    node) and for ``remappings`` (``from: to``); a list of command-line arguments for ``args`` (given before
+    ``--ros-args``). Returns the entries with ``params_files`` as absolute paths and the optional keys filled in.
+
+    Raises
+    ------
+    LaunchFileError
+        The file cannot be read, is not YAML, or an entry has a missing, unknown or wrongly typed key.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise LaunchFileError(f"{path}: cannot read the launch file ({exc.strerror or exc})") from None
+    try:
+        spec = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or type(exc).__name__
+        raise LaunchFileError(f"{path}: not valid YAML{where}: {problem}") from None
+    if isinstance(spec, dict):
+        unknown = sorted(str(k) for k in spec if k != "nodes")
+        if unknown:
+            raise LaunchFileError(f"{path}: unknown top-level key(s) {unknown}; the only key is 'nodes'")
+        nodes = spec.get("nodes")
+    else:
+        nodes = spec
     if not isinstance(nodes, list) or not nodes:
-        raise ValueError(f"{path}: expected a non-empty 'nodes' list")
-    out = []
-    for i, entry in enumerate(nodes):
-        if not isinstance(entry, dict) or not {"package", "executable"} <= entry.keys():
-            raise ValueError(f"{path}: node #{i} needs 'package' and 'executable'")
-        files = [str((Path(path).parent / f).resolve()) for f in entry.get("params_files", [])]
-        out.append({**entry, "params_files": files})
-    return out
+        raise LaunchFileError(
+            f"{path}: expected a non-empty list of nodes (top level, or under 'nodes:'), got {_type_name(nodes)}"
+        )
+    return [_check_entry(path, i, entry) for i, entry in enumerate(nodes)]
+
+
+def _type_name(value: object) -> str:
+    return "nothing" if value is None else f"a {type(value).__name__}"
+
+
+def _check_entry(path: Path, index: int, entry: object) -> dict[str, Any]:
+    where = f"{path}: node #{index}"
+    if not isinstance(entry, dict):
+        raise LaunchFileError(f"{where}: expected a mapping with 'package' and 'executable', got {_type_name(entry)}")
+    unknown = sorted(str(k) for k in entry if k not in NODE_KEYS)
+    if unknown:
+        raise LaunchFileError(f"{where}: unknown key(s) {unknown}; known: {list(NODE_KEYS)}")
+    for key in ("package", "executable"):
+        if key not in entry:
+            raise LaunchFileError(f"{where}: missing '{key}'")
+    for key in ("package", "executable", "name"):
+        if key in entry and (not isinstance(entry[key], str) or not entry[key]):
+            raise LaunchFileError(f"{where}: '{key}' must be a non-empty string, got {entry[key]!r}")
+    where = f"{path}: node #{index} ({entry.get('name') or entry['executable']})"
+    files = entry.get("params_files", [])
+    if not isinstance(files, list) or not all(isinstance(f, str) and f for f in files):
+        raise LaunchFileError(f"{where}: 'params_files' must be a list of paths, got {files!r}")
+    resolved = []
+    for f in files:
+        file = (path.parent / f).resolve()
+        if not file.is_file():
+            raise LaunchFileError(f"{where}: params file '{f}' not found (looked for {file})")
+        resolved.append(str(file))
+    params = entry.get("params", {})
+    if not isinstance(params, dict) or not all(isinstance(k, str) for k in params):
+        raise LaunchFileError(f"{where}: 'params' must be a mapping of parameter names to values, got {params!r}")
+    remappings = entry.get("remappings", {})
+    if not isinstance(remappings, dict) or not all(
+        isinstance(k, str) and isinstance(v, str) for k, v in remappings.items()
+    ):
+        raise LaunchFileError(f"{where}: 'remappings' must be a mapping of names to names, got {remappings!r}")
+    args = entry.get("args", [])
+    if not isinstance(args, list) or not all(
+        isinstance(a, str | int | float) and not isinstance(a, bool) for a in args
+    ):
+        raise LaunchFileError(f"{where}: 'args' must be a list of strings, got {args!r}")
+    return {
+        "package": entry["package"],
+        "executable": entry["executable"],
+        "name": entry.get("name"),
+        "params_files": resolved,
+        "params": params,
+        "remappings": remappings,
+        "args": [str(a) for a in args],
+    }
 
 
 def launch_main(argv: Sequence[str] | None = None) -> int:
-    """``glassloc_launch FILE.yaml``: start every node of a launch file, stop them all on Ctrl-C or when one dies."""
+    """``glassloc_launch FILE.yaml``: start every node of a launch file, stop them all on Ctrl-C or when one dies.
+
+    Exit codes: 0 after Ctrl-C or SIGTERM, 1 when a node exited on its own, 2 for a launch file that cannot be used
+    (one line on stderr naming the problem; nothing is started).
+    """
     import argparse
     import sys
 
-    parser = argparse.ArgumentParser(prog="glassloc_launch", description=launch_main.__doc__)
+    parser = argparse.ArgumentParser(prog="glassloc_launch", description=launch_main.__doc__.split("\n\n")[0])
     parser.add_argument("launch_file", type=Path)
     parser.add_argument("--log-dir", type=Path, default=Path("log/launch"))
     argv = list(sys.argv[1:] if argv is None else argv)
     if "--ros-args" in argv:  # ROS arguments belong to the launched nodes' files, not to the launcher
         argv = argv[: argv.index("--ros-args")]
     args = parser.parse_args(argv)
-    domain_id = int(os.environ.get("ROS_DOMAIN_ID", "0"))
+    try:
+        entries = load_launch_file(args.launch_file)
+        for entry in entries:  # every executable is found before any node starts
+            find_executable(entry["package"], entry["executable"])
+    except (LaunchFileError, ExecutableNotFoundError) as exc:
+        print(f"glassloc_launch: error: {exc}", file=sys.stderr)
+        return 2
+    domain = os.environ.get("ROS_DOMAIN_ID", "0") or "0"
+    if not domain.isdigit():
+        print(f"glassloc_launch: error: ROS_DOMAIN_ID must be a number, got {domain!r}", file=sys.stderr)
+        return 2
+    domain_id = int(domain)
     procs = []
     _stop_on_signals()
     try:
-        for entry in load_launch_file(args.launch_file):
+        for entry in entries:
             proc = NodeProcess(
                 entry["package"],
                 entry["executable"],
                 log_dir=args.log_dir,
                 domain_id=domain_id,
-                name=entry.get("name"),
-                params=entry.get("params"),
+                name=entry["name"],
+                params=entry["params"],
                 params_files=entry["params_files"],
-                remappings=entry.get("remappings"),
-                extra_args=entry.get("args", []),
+                remappings=entry["remappings"],
+                extra_args=entry["args"],
             )
             procs.append(proc)
             print(f"[launch] started {proc.name} (pid {proc.process.pid}), log {proc.log_path}", flush=True)

@@ -90,9 +90,15 @@ def test_waiting_task_is_submitted_once_and_runs(ros_context):
     assert latency < 1.0
 
 
-@pytest.mark.parametrize("executor_cls", [MultiThreadedExecutor])
-def test_stock_executor_resubmits_a_waiting_task(executor_cls, ros_context):
-    """Documents the upstream bug this module works around; if a future rclpy fixes it, this test says so."""
-    counts, received, _ = run_blocked_pool(executor_cls, ros_context)
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason="rclpy#1452: Jazzy's MultiThreadedExecutor (rclpy 7.1.6) submits a task again on every spin while it "
+    "waits for a pool worker; fixed upstream in ros2/rclpy#1547. When this passes, the installed rclpy has the "
+    "fix and NodeExecutor can go.",
+)
+def test_stock_executor_submits_a_waiting_task_once(ros_context):
+    """The behaviour NodeExecutor provides, asked of rclpy's own executor: expected to fail while the bug lasts."""
+    counts, received, _ = run_blocked_pool(MultiThreadedExecutor, ros_context)
     assert received == [7]
-    assert max(counts.values()) > 10, f"rclpy no longer resubmits waiting tasks: drop NodeExecutor? {counts}"
+    assert max(counts.values()) == 1, counts
