@@ -5,12 +5,12 @@ Renders ``--scene`` (default the paper's scene A) from up to six viewpoints arou
 (7x7 views of ``--width``^2, spp 8), computes each viewpoint's ray differences once and fuses them under
 variants: the along-ray likelihood f(s) (eq. 3 as printed, the per-ray distribution option, and sharper
 choices: powers of the eq.-3 numerator, a soft-min with a temperature), eq.-1 sum vs mean/geometric/min
-fusion, and 1/2/4/6 viewpoints. The AUC is the issue's ("within 1 cm of glass" vs "free space >= 2 cm from every
+fusion, and 1/2/4/6 viewpoints. The AUC is the benchmark's ("within 1 cm of glass" vs "free space >= 2 cm from every
 surface") on voxels seen by any viewpoint and, separately, on voxels seen by all of them (that removes the
 coverage effect: voxels seen by more viewpoints get larger sums whatever they hold).
 
-Writes ``OUT/study_dlv_glass.json`` and ``.md``. About 6 minutes on 2 cores at the defaults. Usage:
-``scripts/study_dlv_glass.py [--out out/study] [--width 128] [--voxel 0.004]``.
+Writes ``OUT/dlv_glass.json`` and ``.md``. About 6 minutes on 2 cores at the defaults. Usage:
+``studies/dlv_glass.py [--out docs/studies/results] [--width 128] [--voxel 0.004]``.
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ def likelihood(S: torch.Tensor, kind: str, p: float) -> torch.Tensor:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", default=str(ROOT / "config/scenes/scene_a.yaml"))
-    ap.add_argument("--out", default=str(ROOT / "out/study_dlv_glass"))
+    ap.add_argument("--out", default=str(ROOT / "docs/studies/results"))
     ap.add_argument("--width", type=int, default=128)
     ap.add_argument("--voxel", type=float, default=0.004)
     ap.add_argument("--spp", type=int, default=8)
@@ -88,7 +88,7 @@ def main() -> int:
         print(f"[study] ray differences of viewpoint {i + 1}/{len(lfs)}", flush=True)
         hyp = hypotheses_for(lf, grid, cfg)
         costs.append((ray_difference_volume(lf, hyp, keep_squares=False), hyp))
-        # The crude plane sweep of the issue: whole-pixel shifts, no phase shift (same ray difference otherwise).
+        # The crude plane sweep (the baseline): whole-pixel shifts, no phase shift (same ray difference otherwise).
         crude.append((ray_difference_volume(lf, hyp, keep_squares=False, integer_shifts=True), hyp))
 
     def per_view(kind: str, p: float) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -129,13 +129,13 @@ def main() -> int:
         "positive_voxels": int(labels.positive.sum()), "negative_voxels": int(labels.negative.sum()),
         "seconds": round(time.perf_counter() - t0, 1), "rows": rows,
     }  # fmt: skip
-    (out / "study_dlv_glass.json").write_text(json.dumps(result, indent=1))
+    (out / "dlv_glass.json").write_text(json.dumps(result, indent=1))
     lines = ["| f(s) | viewpoints | fusion | AUC (seen by any) | AUC (seen by all) |", "|---|---|---|---|---|"]
     lines += [
         f"| {r['f']} | {r['viewpoints']} | {r['fusion']} | {r['auc_seen_by_any']} | {r['auc_seen_by_all']} |"
         for r in rows
     ]
-    (out / "study_dlv_glass.md").write_text("\n".join(lines) + "\n")
+    (out / "dlv_glass.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
 

@@ -15,8 +15,8 @@ ray is inside the workspace box for only about three quarters of them, and fusio
   within-resolution fractions (textured pixels, the benchmark's definition with its measured render noise) and
   the glass scores of the benchmark (``_glass_scores``).
 
-Writes ``OUT/study_dlv_ray_range.json`` and ``.md``. About 6 min here (2 cores): renders ~3.5 min, builds and
-fusions ~2.5 min. ``.venv/bin/python scripts/study_dlv_ray_range.py [--out docs/benchmarks] [--cache DIR]``.
+Writes ``OUT/dlv_ray_range.json`` and ``.md``. About 6 min here (2 cores): renders ~3.5 min, builds and
+fusions ~2.5 min. ``.venv/bin/python studies/dlv_ray_range.py [--out docs/studies/results] [--cache DIR]``.
 """
 
 from __future__ import annotations
@@ -94,7 +94,7 @@ def render(include_glass: bool, cache: Path | None):
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "benchmarks")
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "studies" / "results")
     ap.add_argument("--cache", type=Path, default=None, help="keep the renders here (pickles) for reruns")
     args = ap.parse_args()
     t0 = time.perf_counter()
@@ -142,15 +142,15 @@ def main() -> int:
         del readings, plane_costs, glass_res
     doc["seconds"] = round(time.perf_counter() - t0, 1)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "study_dlv_ray_range.json").write_text(json.dumps(doc, indent=1))
+    (args.out / "dlv_ray_range.json").write_text(json.dumps(doc, indent=1))
     keys = ["normalisation", "cost_window_px", "ray_range", "hypotheses_used", "plane_single_textured",
             "plane_fused_textured", "voxel_auc", "voxel_auc_glass_rays", "rmse_m", "mae_m", "delta_1_05",
             "argmax_nearer_background"]  # fmt: skip
-    lines = [f"### study_dlv_ray_range ({doc['date']}, `scripts/study_dlv_ray_range.py`, {doc['seconds']} s)", "",
+    lines = [f"### dlv_ray_range ({doc['date']}, `studies/dlv_ray_range.py`, {doc['seconds']} s)", "",
              "| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]  # fmt: skip
     lines += ["| " + " | ".join(str(r[k]) for k in keys) + " |" for r in doc["rows"]]
-    (args.out / "study_dlv_ray_range.md").write_text("\n".join(lines) + "\n")
-    print(f"wrote {args.out / 'study_dlv_ray_range.json'} and .md", flush=True)
+    (args.out / "dlv_ray_range.md").write_text("\n".join(lines) + "\n")
+    print(f"wrote {args.out / 'dlv_ray_range.json'} and .md", flush=True)
     return 0
 
 
