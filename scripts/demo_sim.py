@@ -60,7 +60,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # Where config/fetch_bridge.yaml (and the emulator's default) put base_link in the scene frame: x y z yaw.
 BASE_XYZ_YAW = (0.0, -0.72, -0.73, math.pi / 2)
 # The grasp detector keeps grasps whose approach heading is within this of the direction from the base to the
-# grasp (docs/grasp.md "Approach azimuth"). Measured (15:59 UTC) with plan_tray_pick from the 'right' viewpoint on
+# grasp (docs/grasp.md "Approach azimuth"). Measured (2026-12-13) with plan_tray_pick from the 'right' viewpoint on
 # scene_a's cups, side grasps turned about the cup: the near wine cup picks up to 90-100 deg, the far short cup
 # up to 70 deg (75 deg and more: pregrasp out of reach); 1.0 rad (57 deg) leaves a margin below 70 deg.
 APPROACH_AZIMUTH_RAD = 1.0

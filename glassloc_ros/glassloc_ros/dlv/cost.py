@@ -247,7 +247,7 @@ def ray_difference_volume(
         Receives a short text line every ~10 % of the work.
     integer_shifts : bool
         Round every correspondence to whole pixels and shift by slicing instead of the frequency-domain phase
-        shift: the crude plane sweep that the issue compares against (a baseline, not the method).
+        shift: the crude plane sweep the method is compared against (a baseline, not the method).
     shift_method : {"chebyshev", "exact"}
         "exact": one phase shift (inverse FFT) per (depth, view, channel). "chebyshev" (default): exact phase
         shifts at a few Chebyshev nodes of each view's shift segment, interpolated to every depth; the number of

@@ -1,7 +1,7 @@
 """Accuracy measures of a DLV against ground truth (ROS-free; used by the benchmark and the tests).
 
 * :func:`roc_auc` - Mann-Whitney ROC AUC of scores of positives against negatives (ties count half).
-* :func:`voxel_labels` - the issue's voxel classes: *positive* = within ``pos_m`` (1 cm) of a glass surface;
+* :func:`voxel_labels` - the benchmark's voxel classes: *positive* = within ``pos_m`` (1 cm) of a glass surface;
   *negative* = free space at least ``neg_m`` (2 cm) from ANY surface (glass, the table top, opaque boxes such as the
   tray), outside every object's convex hull (a cup's cavity is not free space one can label from outside), above
   the table; voxels that no viewpoint sees are neither.

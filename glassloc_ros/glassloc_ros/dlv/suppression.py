@@ -168,8 +168,8 @@ def high_likelihood_threshold(
     volume: np.ndarray, seen: np.ndarray | None, fraction: float, quantile: float = 1.0
 ) -> float:
     """The "high likelihood" of eq. 4's candidates: ``fraction`` x the ``quantile`` of L over the seen voxels
-    (``seen`` > 0; every voxel when None); quantile 1 is the max, the interpretation until 2026-12-14 and the
-    default.
+    (``seen`` > 0; every voxel when None); quantile 1 is the max (the plain reading and the
+    default).
 
     Why a quantile: the max is one voxel, and on the benchmark's glass scene it is an artifact in free space at
     the workspace's top face (docs/dlv.md, "Highlights and the volume's maximum"), so the threshold, and with it

@@ -4,7 +4,7 @@ The driver saves every download as ``<id>.lfp`` (before decoding), the camera's 
 ``calibration.lfp`` and, once it knows the pose, a sidecar ``<id>.json`` (trigger time, frames, ``T_world_cam``).
 This module decodes such a folder again: :func:`load_capture` gives the :class:`LightField` the driver published
 (same views, pose, stamp and ids), and :func:`convert_captures` writes them as ``.npz`` light fields, the files
-``lightfield_player`` serves, so a session's captures can be replayed into the graph or rebuilt with other DLV
+``lightfield_player`` serves, so saved captures can be replayed into the graph or rebuilt with other DLV
 options later:
 
     python -m glassloc_ros.lytro.offline CAPTURE_DIR OUT_DIR

@@ -4,7 +4,7 @@ Jazzy's ``MultiThreadedExecutor._wait_for_ready_callbacks`` yields every task th
 done" before it waits for new work. A task that was just handed to the thread pool but has not started yet
 matches that test, so it is yielded and submitted again, and again: the spinning thread never blocks, it
 holds the GIL in a busy loop, the pool's queue grows to thousands of copies of the same task, and every real
-callback waits behind them. Measured in ``lytro_driver`` (issue 5, docs/lytro.md): with the stock executor
+callback waits behind them. Measured in ``lytro_driver`` (docs/lytro.md): with the stock executor
 the ``/joint_states`` callback ran at a median 38 instead of 97 times a second, the pool queue held up to 6900
 entries, and the newest buffered joint state lagged up to 21 s behind the stream, so the pose at the trigger
 time was not available yet (3 of 4 captures failed). Upstream fixed it after the Jazzy wheels were built

@@ -42,14 +42,14 @@ NORMALISATION, ALT_NORM = "ray_distribution", "eq3"
 # Eq. 3 "as printed" and the crude sweep stay without it; the no-window headline is in params.
 COST_WINDOW = 3
 # Each ray normalised over its hypotheses inside the workspace, which the cost kernel then alone computes (an
-# option, docs/dlv.md; since 2026-12-14). The viewpoint's whole range (the core's default) is timed and scored
+# option, docs/dlv.md). The viewpoint's whole range (the core's default) is timed and scored
 # beside it in params (``*_ray_range_viewpoint``); eq. 3 "as printed" and the crude sweep use that whole range.
 RAY_RANGE = "workspace"
 # "High likelihood" (suppression's candidates and the highlight keys): half the 99.99th percentile of the seen
-# voxels instead of half the max, which is one voxel, an artifact at the workspace's top face (docs/dlv.md;
-# since 2026-12-14 02:30). Both references are reported in params (``highlights``).
+# voxels instead of half the max, which is one voxel, an artifact at the workspace's top face (docs/dlv.md).
+# Both references are reported in params (``highlights``).
 HIGH_LIKELIHOOD_QUANTILE = 0.9999
-WARM_RUNS = 5  # timed builds after the first (median reported; 3 until 2026-12-13 23:50)
+WARM_RUNS = 5  # timed builds after the first (median reported)
 # The default shift tolerance (1e-3) against tighter ones: speed and, on glass, accuracy.
 TOLERANCE_SWEEP = (1e-6, 1e-4)
 # A second viewpoint about 39 deg from the first instead of 20 deg (docs/dlv.md: a wider spread helps on glass).
@@ -224,7 +224,7 @@ def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
 
     everywhere = np.ones_like(both)
     # The exact synthetic plane (band-limited texture, no noise); the headline keys come from the simulator's
-    # renders (_plane_simulator), as the issue asks now that the simulator exists.
+    # renders (_plane_simulator).
     params["plane_exact_renderer_within_resolution_fraction"] = fraction(one.volume, everywhere)
     params["plane_exact_renderer_within_resolution_fraction_fused"] = fraction(two.volume, both)
     params["plane_fused_region_pixels"] = int(both.sum())
@@ -354,7 +354,7 @@ def opaque_boxes(spec) -> list:
 
 
 def scene_voxel_labels(grid, gts, spec):
-    """The issue's voxel classes for a rendered scene spec: its glass meshes, the table, the tray as a box."""
+    """The benchmark's voxel classes for a rendered scene spec: its glass meshes, the table, the tray as a box."""
     return voxel_labels(grid, np.ones(grid.shape, np.uint8), gts[0].world_meshes(), opaque_boxes=opaque_boxes(spec))
 
 
@@ -395,7 +395,7 @@ def _landing_table(estimates: dict, lf0, gt0, spec, seed: int = 0, picture: Path
 
     References: the ground-truth first surface (a perfect transparent-surface depth), the ground-truth first opaque
     surface (a perfect depth of what the pixel shows through the glass) and a uniformly random depth in the search
-    range (chance). The issue's "maximum on the background behind the glass" is ``argmax_near_opaque`` (within
+    range (chance). "The maximum on the background behind the glass" is ``argmax_near_opaque`` (within
     1 cm of the table or tray, not of glass) and, looser, ``argmax_nearer_opaque_than_glass``.
     """
     c = lf0.camera.centre
