@@ -62,7 +62,7 @@ Z_LO, Z_HI, STEP = 0.25, 0.75, 0.001  # the benchmark's ray sampling for the gla
 FRACTIONS = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.975, 0.99, 1.0)
 OPAQUE_GUARD = 1.1  # tuning and verdict: non-glass MAE at most this times the argmax's
 CLEARLY = 0.8  # verdict: glass MAE and RMSE at most this times the argmax's
-# Readout rules: (kind, level, Gaussian smoothing sigma in samples). "peak_of_max" is the plain first-peak rule; the other two
+# Readout rules: (kind, level, Gaussian smoothing sigma in samples). "peak_of_max" is the first-peak rule; the other two
 # were added after looking at tuning-set profiles (scene_a viewpoint 1): the fused profile ripples at a few mm
 # (viewpoint 1's epipolar line crosses texture) and plateaus behind the first surface, so a 5 mm smoothing, a
 # level relative to the ray's range, and the onset of the plateau were tried.
@@ -468,7 +468,7 @@ def markdown(doc: dict) -> str:
             f"{o['delta_1_05']} | {'yes' if t['clearly_better'] else 'no'} | {cs['shift_m']}, {cg['mae_m']}, "
             f"{cg['delta_1_05']} |"
         )
-    lines += ["", "Sweep of the first-peak rule (`peak_of_max`, two viewpoints): glass MAE / δ1.05 / nearer background;"]
+    lines += ["", "Sweep of the first-peak rule (`peak_of_max`, 2 viewpoints): glass MAE / δ1.05 / nearer background;"]
     lines += ["non-glass MAE (metres)", ""]
     keys = [k for k in doc["sweeps"] if k.endswith("/two_viewpoints")]
     lines += ["| r | " + " | ".join(k.split("/")[0] for k in keys) + " |", "|---|" + "---|" * len(keys)]
