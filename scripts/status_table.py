@@ -235,7 +235,7 @@ def tests_row(tests: int | None, junit: Path | None, readme: Path) -> list[str] 
         skipped = sum(int(s.get("skipped", 0)) for s in suites)
         stamp = next((s.get("timestamp") for s in suites if s.get("timestamp")), None)
         date = (stamp or dt.datetime.now(dt.UTC).isoformat())[:10]
-        text = f"{total - failed - skipped} passed, {failed} failed, {skipped} skipped (pytest, not e2e)"
+        text = f"{total - failed - skipped} passed, {failed} failed, {skipped} skipped or xfail (pytest, not e2e)"
         return ["tests (`scripts/test`)", text, date, where]
     if tests is not None:
         date = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d")
