@@ -62,7 +62,9 @@ class Row:
     benchmark: str  # file stem under docs/benchmarks/
     figures: tuple[Figure, ...]
     note: str = ""  # fixed words after the figures (options the figures were measured with)
-    per_mode: bool = False  # one row per mode: files <benchmark>_<mode>.json, or params.modes {mode: {metric: v}}
+    # One row per mode: files <benchmark>_<mode>.json, params.mode, params.modes {mode: {metric: v}}, or metrics
+    # named <metric>_<mode>.
+    per_mode: bool = False
 
 
 F = Figure
@@ -196,6 +198,16 @@ def _mode_records(stem: str, record: dict, row: Row) -> list[tuple[str, dict]]:
     if isinstance(modes, dict) and modes and all(isinstance(m, dict) for m in modes.values()):
         return [(f"{row.capability} ({mode})", {**record, "metrics": m}) for mode, m in modes.items()]
     mode = params.get("mode") or stem.removeprefix(row.benchmark).lstrip("_")
+    metrics = record.get("metrics", {})
+    keys = [f.key for f in row.figures if not f.key.startswith("params.")]
+    if not mode and not any(k in metrics for k in keys):  # metrics per mode as suffixes: success_rate_<mode>
+        suffixed: dict[str, dict] = {}
+        for name, value in metrics.items():
+            for key in keys:
+                if name.startswith(key + "_"):
+                    suffixed.setdefault(name.removeprefix(key + "_"), {})[key] = value
+        if suffixed:
+            return [(f"{row.capability} ({m})", {**record, "metrics": v}) for m, v in suffixed.items()]
     return [(f"{row.capability} ({mode})" if mode else row.capability, record)]
 
 

@@ -104,6 +104,28 @@ def test_missing_files_give_no_row_and_unknown_benchmarks_a_generic_one(copy):
     assert not any(name.startswith("tests") for name in by_name)
 
 
+def test_protocol_modes_from_params_or_metric_suffixes(copy):
+    readme, bench = copy
+    machine = {"date": "2030-03-04T00:00:00Z"}
+    (bench / "protocol.json").write_text(
+        json.dumps({"benchmark": "protocol", "machine": machine, "params": {},
+                    "metrics": {"success_rate_action": 0.5, "trials_action": 20, "success_rate_services": 0.25}})
+    )  # fmt: skip
+    assert run("--readme", str(readme), "--benchmarks", str(bench)).returncode == 0
+    by_name = {r[0]: r for r in table_cells(readme.read_text())}
+    assert by_name["pick protocol (action)"][1] == "success 50.0 %, 20 trials"
+    assert by_name["pick protocol (services)"][1] == "success 25.0 %"
+    (bench / "protocol.json").write_text(
+        json.dumps({"benchmark": "protocol", "machine": machine,
+                    "params": {"modes": {"oracle": {"success_rate": 1.0}, "system": {"success_rate": 0.1}}},
+                    "metrics": {"success_rate": 0.1}})
+    )  # fmt: skip
+    assert run("--readme", str(readme), "--benchmarks", str(bench)).returncode == 0
+    by_name = {r[0]: r for r in table_cells(readme.read_text())}
+    assert by_name["pick protocol (oracle)"][1] == "success 100.0 %"
+    assert by_name["pick protocol (system)"][1] == "success 10.0 %"
+
+
 def test_the_test_count_comes_from_a_junit_file(copy, tmp_path):
     readme, bench = copy
     junit = tmp_path / "junit.xml"
