@@ -56,6 +56,10 @@ nodes:
       workspace_min: [-0.20, -0.17, 0.0]
       workspace_max: [0.20, 0.17, 0.16]
       table_height_m: 0.0
+      # Reachability: the approach heading within 1 rad of the direction from the base (world xy) to the grasp.
+      # Measured (2026-12-13) with plan_tray_pick from the 'right' viewpoint on scene_a's cups, side grasps
+      # turned about the cup: the near wine cup picks up to 90-100 deg, the far short cup up to 70 deg; 1.0 rad
+      # (57 deg) leaves a margin below 70 deg.
       approach_origin_xy: [0.0, -0.72]
       max_approach_azimuth_rad: 1.0
       dlv_normalisation: eq3

@@ -4,7 +4,7 @@
 A centre ray through glass meets the glass (weak evidence: rims, reflections, refraction edges) and then the
 textured background, whose strong match wins the argmax (``ray_argmax_depth``; 60 % of scene_a's glass pixels
 lie nearer the background). The readouts studied here walk each ray from the camera and take the FIRST sample
-that satisfies a rule (``RULES``): the brief's ``peak_of_max`` (the first local maximum with value >= r x the
+that satisfies a rule (``RULES``): the plain ``peak_of_max`` (the first local maximum with value >= r x the
 ray's maximum; r = 1 is the argmax), and two variants tried after looking at tuning-set profiles (5 mm smoothing
 along the ray, level relative to the ray's range; first local maximum / first crossing).
 
@@ -28,10 +28,10 @@ Protocol (fixed before looking at any check pixel):
 * "clearly better" (fixed beforehand): on every check set glass MAE and RMSE at least 20 % lower and delta_1.05
   higher than the argmax, and non-glass MAE at most 1.1x the argmax's.
 
-Writes ``OUT/study_dlv_first_surface.json`` and ``.md`` (tables below a marker; text above it is kept) and
+Writes ``OUT/dlv_first_surface.json`` and ``.md`` (tables below a marker; text above it is kept) and
 ``PICTURES/dlv_first_surface_depth.png``. Renders took 2-3.5 min per 320^2 viewpoint here (2 cores, shared);
 the analysis ~8 min once cached. Run under ``nice -n 10``:
-``nice -n 10 .venv/bin/python scripts/study_dlv_first_surface.py [--check-width 160] [--render scene_a:320 ...]``.
+``nice -n 10 .venv/bin/python studies/dlv_first_surface.py [--check-width 160] [--render scene_a:320 ...]``.
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ Z_LO, Z_HI, STEP = 0.25, 0.75, 0.001  # the benchmark's ray sampling for the gla
 FRACTIONS = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.975, 0.99, 1.0)
 OPAQUE_GUARD = 1.1  # tuning and verdict: non-glass MAE at most this times the argmax's
 CLEARLY = 0.8  # verdict: glass MAE and RMSE at most this times the argmax's
-# Readout rules: (kind, level, Gaussian smoothing sigma in samples). "peak_of_max" is the brief's rule; the other two
+# Readout rules: (kind, level, Gaussian smoothing sigma in samples). "peak_of_max" is the first-peak rule; the other two
 # were added after looking at tuning-set profiles (scene_a viewpoint 1): the fused profile ripples at a few mm
 # (viewpoint 1's epipolar line crosses texture) and plateaus behind the first surface, so a 5 mm smoothing, a
 # level relative to the ray's range, and the onset of the plateau were tried.
@@ -291,7 +291,7 @@ def picture(rows: list[tuple[str, dict, np.ndarray | None, str]], path: Path) ->
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cache", default=str(ROOT / "out/study_first_surface"))
-    ap.add_argument("--out", default=str(ROOT / "docs/benchmarks"))
+    ap.add_argument("--out", default=str(ROOT / "docs/studies/results"))
     ap.add_argument("--pictures", default=str(ROOT / "docs/benchmarks/pictures"))
     ap.add_argument("--tune-scene", default="scene_a")
     ap.add_argument("--check-scene", default="scene_b")
@@ -302,8 +302,8 @@ def main() -> int:
     args = ap.parse_args()
     if args.markdown_only:
         out = Path(args.out)
-        doc = json.loads((out / "study_dlv_first_surface.json").read_text())
-        write_markdown(doc, out / "study_dlv_first_surface.md")
+        doc = json.loads((out / "dlv_first_surface.json").read_text())
+        write_markdown(doc, out / "dlv_first_surface.md")
         return 0
     cache = Path(args.cache)
     cache.mkdir(parents=True, exist_ok=True)
@@ -367,7 +367,7 @@ def main() -> int:
                         "control_argmax_plus_non_glass_median_shift": _round({"shift_m": shift, **control}),
                     })  # fmt: skip
     holds = {k: all(v) for k, v in verdict.items()}
-    # The brief's rule (first local max >= r x max, no smoothing) on the headline volume is the question asked.
+    # The plain first-peak rule (first local max >= r x max, no smoothing) on the headline volume is the question asked.
     r_main = chosen["two_viewpoints", "peak_of_max", "unguarded"]
     r_guard = chosen["two_viewpoints", "peak_of_max", "guarded"]
     lib = getattr(evaluation, "ray_first_surface_depth", None)
@@ -410,8 +410,8 @@ def main() -> int:
             "non_glass_pixels": "not on the glass mask, GT surface point inside the workspace box",
             "load_average_1_5_15": [round(x, 2) for x in os.getloadavg()],
         },
-        "question": "brief's rule (peak_of_max) on two_viewpoints",
-        "holds_brief_rule": holds["two_viewpoints/peak_of_max/guarded"],
+        "question": "the first-peak rule (peak_of_max) on two_viewpoints",
+        "holds_first_peak_rule": holds["two_viewpoints/peak_of_max/guarded"],
         "chosen_fraction_guarded": r_guard, "chosen_fraction_unguarded": r_main,
         "library_function_equals_study_rule": lib_check,
         "check_sets": check_keys, "holds": holds,
@@ -425,12 +425,12 @@ def main() -> int:
     }  # fmt: skip
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "study_dlv_first_surface.json").write_text(json.dumps(doc, indent=1))
-    write_markdown(doc, out / "study_dlv_first_surface.md")
+    (out / "dlv_first_surface.json").write_text(json.dumps(doc, indent=1))
+    write_markdown(doc, out / "dlv_first_surface.md")
     return 0
 
 
-MARK = "<!-- Everything below is generated by scripts/study_dlv_first_surface.py; the text above is kept. -->"
+MARK = "<!-- Everything below is generated by studies/dlv_first_surface.py; the text above is kept. -->"
 
 
 def write_markdown(doc: dict, path: Path) -> None:
@@ -468,7 +468,7 @@ def markdown(doc: dict) -> str:
             f"{o['delta_1_05']} | {'yes' if t['clearly_better'] else 'no'} | {cs['shift_m']}, {cg['mae_m']}, "
             f"{cg['delta_1_05']} |"
         )
-    lines += ["", "Sweep of the brief's rule (`peak_of_max`, two viewpoints): glass MAE / δ1.05 / nearer background;"]
+    lines += ["", "Sweep of the first-peak rule (`peak_of_max`, 2 viewpoints): glass MAE / δ1.05 / nearer background;"]
     lines += ["non-glass MAE (metres)", ""]
     keys = [k for k in doc["sweeps"] if k.endswith("/two_viewpoints")]
     lines += ["| r | " + " | ".join(k.split("/")[0] for k in keys) + " |", "|---|" + "---|" * len(keys)]
