@@ -158,6 +158,7 @@ def mode_metrics(recs: list[RunRecord]) -> dict[str, float]:
     out["median_trial_s"] = round(statistics.median(secs), 2) if secs else 0.0
     if perc:
         out["median_perception_s"] = round(statistics.median(perc), 2)
+    if cam:
         out["median_camera_s"] = round(statistics.median(cam), 2)
     out["median_run_wall_s"] = round(statistics.median([r.wall_s for r in recs]), 1) if recs else 0.0
     return out

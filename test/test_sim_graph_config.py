@@ -1,0 +1,76 @@
+"""The shipped simulated graph (config/launch/sim_graph.yaml) agrees with config/world.yaml and with the shipped
+grasp model, and carries no ground truth into perception or planning."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from glassloc_ros.grasp.classifier import GraspClassifier
+from glassloc_ros.grasp.models import default_model_path
+from glassloc_ros.world import World, WorldConfigError, load_world
+from glassloc_sim.protocol.graph import NODES, emulator_args, load_sim_graph
+
+
+@pytest.fixture(scope="module")
+def graph():
+    return load_sim_graph()
+
+
+def params(graph, exe):
+    return graph[exe].get("params", {})
+
+
+def test_every_node_is_there_and_its_params_files_exist(graph):
+    assert list(graph) == list(NODES)
+    for exe, e in graph.items():
+        for f in e["params_files"]:
+            assert f.endswith(".yaml") and __import__("pathlib").Path(f).is_file(), (exe, f)
+
+
+def test_world_constants_are_the_ones_of_world_yaml(graph):
+    w = load_world()
+    assert list(params(graph, "dlv_builder")["workspace_min"]) == pytest.approx(w.workspace_min)
+    assert list(params(graph, "dlv_builder")["workspace_max"]) == pytest.approx(w.workspace_max)
+    det = params(graph, "grasp_detector")
+    assert det["workspace_min"][:2] == pytest.approx(w.workspace_min[:2]) and det["workspace_min"][2] == 0.0
+    assert det["workspace_max"] == pytest.approx(w.workspace_max)
+    assert det["approach_origin_xy"] == pytest.approx(w.base_xyz_yaw[:2])
+    for exe in ("lytro_driver", "arm_executor"):
+        assert params(graph, exe)["T_world_base"] == pytest.approx(w.T_world_base_list), exe
+
+
+def test_no_ground_truth_reaches_perception_or_planning(graph):
+    ex = params(graph, "arm_executor")
+    assert ex["object_poses_topic"] == "" and ex["base_pose_source"] == "parameter"
+    for exe in ("lytro_driver", "dlv_builder", "grasp_detector", "arm_executor"):
+        text = repr(graph[exe])
+        assert "object_poses" not in text.replace("object_poses_topic': ''", ""), exe
+
+
+def test_volumes_are_built_as_the_shipped_model_was_trained(graph):
+    model = GraspClassifier.load(default_model_path())
+    dlv = params(graph, "dlv_builder")
+    assert dlv["normalisation"] == model.dlv_normalisation
+    assert params(graph, "grasp_detector")["dlv_normalisation"] == model.dlv_normalisation
+    for name, value in model.dlv_options.items():
+        assert dlv[name] == value, name
+
+
+def test_emulator_args_replace_and_add_options():
+    args = ["--scene", "a.yaml", "--port", "5678", "--ros"]
+    assert emulator_args(args, port=0, spp=8) == ["--scene", "a.yaml", "--ros", "--port", "0", "--spp", "8"]
+    assert emulator_args(args, scene=None) == ["--port", "5678", "--ros"]
+
+
+def test_world_file_is_validated(tmp_path):
+    w = load_world()
+    assert np.allclose(np.linalg.inv(w.T_world_base) @ w.T_world_base, np.eye(4))
+    q = w.T_world_base_list[3:]
+    assert np.isclose(np.linalg.norm(q), 1.0)
+    bad = tmp_path / "world.yaml"
+    bad.write_text("world: {base_xyz_yaw: [0, 0, 0], workspace_min: [0, 0, 0], workspace_max: [1, 1, 1]}\n")
+    with pytest.raises(WorldConfigError, match="base_xyz_yaw"):
+        load_world(bad)
+    with pytest.raises(WorldConfigError, match="below"):
+        World((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (1.0, -1.0, 1.0))
