@@ -130,23 +130,15 @@ ROWS = (
         ),
     ),
     Row(
-        "pick demo (whole graph)",
-        "pick",
-        (
-            F("pick_success_rate", lambda v: f"picked in {pct(v)} of runs"),
-            F("params.runs", lambda v: f"{v:.0f} runs"),
-            F("median_run_s", lambda v: f"median run {v:.0f} s"),
-        ),
-    ),
-    Row(
         "pick protocol",
         "protocol",
         (
-            F("success_rate", lambda v: f"success {pct(v)}"),
+            F("success_rate", lambda v: f"grasp success {pct(v)} (paper 81 %)"),
             F("declutter_rate", lambda v: f"declutter {pct(v)}"),
             F("trials", lambda v: f"{v:.0f} trials"),
             F("runs", lambda v: f"{v:.0f} runs"),
             F("planning_refusals", lambda v: f"{v:.0f} planning refusals"),
+            F("median_perception_s", lambda v: f"perception {v:.1f} s"),
         ),
         per_mode=True,
     ),
@@ -197,6 +189,16 @@ def _mode_records(stem: str, record: dict, row: Row) -> list[tuple[str, dict]]:
     modes = params.get("modes")
     if isinstance(modes, dict) and modes and all(isinstance(m, dict) for m in modes.values()):
         return [(f"{row.capability} ({mode})", {**record, "metrics": m}) for mode, m in modes.items()]
+    if isinstance(modes, list) and modes and all(isinstance(m, str) for m in modes):
+        # glassloc-bench protocol: metrics per mode as prefixes, <mode>_<key> with "-" written "_"
+        oracles = set(params.get("oracle_modes", []))
+        out = []
+        for mode in modes:
+            prefix = mode.replace("-", "_") + "_"
+            m = {k.removeprefix(prefix): v for k, v in record.get("metrics", {}).items() if k.startswith(prefix)}
+            label = f"{mode}, oracle" if mode in oracles else ("the system" if mode == "dlv" else mode)
+            out.append((f"{row.capability} ({label})", {**record, "metrics": m}))
+        return out
     mode = params.get("mode") or stem.removeprefix(row.benchmark).lstrip("_")
     metrics = record.get("metrics", {})
     keys = [f.key for f in row.figures if not f.key.startswith("params.")]

@@ -31,12 +31,13 @@ from glassloc_msgs.srv import BuildVolume, DetectGrasps, MoveToViewpoint
 from glassloc_ros.dlv.synthetic import LambertianScene, Plane, SolidTexture, look_at, render_lambertian
 from glassloc_ros.grasp import FeatureConfig, GraspClassifier
 from glassloc_ros.lightfield import LightFieldCamera
+from glassloc_ros.world import load_world
 
 pytestmark = [pytest.mark.graph, pytest.mark.timeout(300)]
 
 TINY = FeatureConfig(size_m=(0.10, 0.06, 0.10), points=(16, 10, 16), image_size=24)
 BOX_MIN, BOX_MAX = [-0.05, -0.05, -0.01], [0.05, 0.05, 0.07]
-BASE_XYZ_YAW = (0.0, -0.72, -0.73, math.pi / 2)  # config/fetch_bridge.yaml: base_link in the scene frame
+BASE_XYZ_YAW = load_world().base_xyz_yaw  # config/world.yaml: base_link in the scene frame
 STAGE_ORDER = ["moving_to_viewpoint", "capturing"] * 2 + ["building_volume", "detecting", "executing"]
 
 

@@ -86,7 +86,7 @@ def test_a_changed_figure_changes_the_row_and_check_says_so(copy):
 
 def test_missing_files_give_no_row_and_unknown_benchmarks_a_generic_one(copy):
     readme, bench = copy
-    (bench / "pick.json").unlink()
+    (bench / "lytro.json").unlink()
     machine = {"date": "2030-03-04T00:00:00Z"}
     (bench / "protocol_services.json").write_text(
         json.dumps({"benchmark": "protocol", "machine": machine, "params": {"mode": "services"},
@@ -98,23 +98,25 @@ def test_missing_files_give_no_row_and_unknown_benchmarks_a_generic_one(copy):
     (bench / "notes.json").write_text(json.dumps({"rows": []}))  # not glassloc-bench form: ignored
     assert run("--readme", str(readme), "--benchmarks", str(bench)).returncode == 0
     by_name = {r[0]: r for r in table_cells(readme.read_text())}
-    assert not any(name.startswith("simulated pick demo") for name in by_name)
-    assert by_name["pick protocol (services)"][1] == "success 25.0 %, 40 trials"
+    assert not any(name.startswith("Lytro") for name in by_name)
+    assert by_name["pick protocol (services)"][1] == "grasp success 25.0 % (paper 81 %), 40 trials"
     assert by_name["reliability"][1] == "faults_survived 9" and "notes" not in by_name
     assert not any(name.startswith("tests") for name in by_name)
 
 
-def test_protocol_modes_from_params_or_metric_suffixes(copy):
+def test_protocol_modes_from_params_or_metric_prefixes(copy):
     readme, bench = copy
     machine = {"date": "2030-03-04T00:00:00Z"}
     (bench / "protocol.json").write_text(
-        json.dumps({"benchmark": "protocol", "machine": machine, "params": {},
-                    "metrics": {"success_rate_action": 0.5, "trials_action": 20, "success_rate_services": 0.25}})
+        json.dumps({"benchmark": "protocol", "machine": machine,
+                    "params": {"modes": ["dlv", "gt-grasps"], "oracle_modes": ["gt-grasps"]},
+                    "metrics": {"success_rate": 0.5, "dlv_success_rate": 0.5, "dlv_trials": 20,
+                                "dlv_median_perception_s": 4.25, "gt_grasps_success_rate": 1.0}})
     )  # fmt: skip
     assert run("--readme", str(readme), "--benchmarks", str(bench)).returncode == 0
     by_name = {r[0]: r for r in table_cells(readme.read_text())}
-    assert by_name["pick protocol (action)"][1] == "success 50.0 %, 20 trials"
-    assert by_name["pick protocol (services)"][1] == "success 25.0 %"
+    assert by_name["pick protocol (the system)"][1] == "grasp success 50.0 % (paper 81 %), 20 trials, perception 4.2 s"
+    assert by_name["pick protocol (gt-grasps, oracle)"][1] == "grasp success 100.0 % (paper 81 %)"
     (bench / "protocol.json").write_text(
         json.dumps({"benchmark": "protocol", "machine": machine,
                     "params": {"modes": {"oracle": {"success_rate": 1.0}, "system": {"success_rate": 0.1}}},
@@ -122,8 +124,8 @@ def test_protocol_modes_from_params_or_metric_suffixes(copy):
     )  # fmt: skip
     assert run("--readme", str(readme), "--benchmarks", str(bench)).returncode == 0
     by_name = {r[0]: r for r in table_cells(readme.read_text())}
-    assert by_name["pick protocol (oracle)"][1] == "success 100.0 %"
-    assert by_name["pick protocol (system)"][1] == "success 10.0 %"
+    assert by_name["pick protocol (oracle)"][1] == "grasp success 100.0 % (paper 81 %)"
+    assert by_name["pick protocol (system)"][1] == "grasp success 10.0 % (paper 81 %)"
 
 
 def test_the_test_count_comes_from_a_junit_file(copy, tmp_path):

@@ -19,6 +19,7 @@ from glassloc_ros.arm.pick_place import (
 )
 from glassloc_ros.arm.place import tray_place_candidates
 from glassloc_ros.arm.trajectory import TrajectoryLimits
+from glassloc_ros.world import load_world
 
 TABLE_TOP = 0.73
 
@@ -175,7 +176,7 @@ def test_markers_to_objects_reads_the_bridge_format():
     from glassloc_ros.nodes.arm_executor import markers_to_objects
     from glassloc_ros.nodes.conversions import matrix_to_pose
 
-    T_world_base = np.array([[0.0, -1, 0, 0], [1, 0, 0, -0.72], [0, 0, 1, -0.73], [0, 0, 0, 1]])
+    T_world_base = load_world().T_world_base
     cyl_world = np.eye(4)
     cyl_world[:3, 3] = [0.03, 0.02, 0.05]
     arr = MarkerArray()
