@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from glassloc_ros.geometry import look_at
 from glassloc_ros.lightfield import LightField, LightFieldCamera
 
 
@@ -150,22 +151,6 @@ def render_lambertian(
                 depth = np.where(hit, lam, np.inf)  # d has unit z in the camera frame: lam is the depth
     lf = LightField(views=views, camera=camera, T_world_cam=T, capture_id=capture_id)
     return lf, depth
-
-
-def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0)) -> np.ndarray:
-    """T_world_cam of an optical frame (x right, y down, z forward) at ``eye`` looking at ``target``."""
-    eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
-    z = target - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, up)
-    if np.linalg.norm(x) < 1e-9:
-        x = np.cross(z, [0.0, 1.0, 0.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([x, y, z], axis=1)
-    T[:3, 3] = eye
-    return T
 
 
 def plane_and_box_views(
