@@ -1,4 +1,5 @@
-"""Grasp features (eqs. 7-9): the vectorised torch path against the plain per-grasp reference, and analytic cases."""
+"""Grasp features (eqs. 7-9): both FeatureExtractor backends against the plain per-grasp reference and each other,
+and analytic cases."""
 
 import numpy as np
 import pytest
@@ -21,7 +22,8 @@ def random_poses(rng, n, lo, hi):
     return T
 
 
-def test_fast_matches_reference_on_a_rotated_grid():
+@pytest.mark.parametrize("backend", ["numba", "torch"])
+def test_fast_matches_reference_on_a_rotated_grid(backend):
     rng = np.random.default_rng(1234)
     scene = make_scene(rng, cups=2, voxel_size_m=0.005)
     # Rotate and shift the grid: the fast path must handle any T_world_grid.
@@ -31,11 +33,42 @@ def test_fast_matches_reference_on_a_rotated_grid():
     vol = LikelihoodVolume(scene.volume.data, Tg, 0.005)
     lo, hi = vol.bounds_world()
     T = random_poses(rng, 7, lo, hi)
-    fast = FeatureExtractor(vol, SMALL, chunk=3).extract(T).numpy()
+    ex = FeatureExtractor(vol, SMALL, chunk=3, backend=backend)
+    assert ex.backend == backend
+    fast = ex.extract(T).numpy()
     ref = extract_features_reference(vol, T, SMALL)
     assert fast.shape == (7, 9, 24, 24)
     assert ref.max() > 0.1  # the grasps see some likelihood, so the comparison is not 0 == 0
     np.testing.assert_allclose(fast, ref, atol=2e-5)
+
+
+@pytest.mark.parametrize("points", [(50, 30, 50), (21, 13, 7)])
+def test_numba_backend_equals_torch_backend_on_random_volumes_and_poses(points):
+    """The fused kernel against grid_sample + projections: random volumes (with empty borders and a rotated
+    grid), random poses half inside and half sticking out of the volume, even and odd sample counts."""
+    rng = np.random.default_rng(7)
+    cfg = FeatureConfig(size_m=(0.10, 0.06, 0.10), points=points, image_size=50)
+    for trial in range(3):
+        data = rng.random((40 + 5 * trial, 37, 30)).astype(np.float32) ** 3
+        Tg = np.eye(4)
+        Tg[:3, :3] = Rotation.random(random_state=rng).as_matrix()
+        Tg[:3, 3] = rng.uniform(-0.1, 0.1, 3)
+        vol = LikelihoodVolume(data, Tg, 0.002 + 0.001 * trial)
+        lo, hi = vol.bounds_world()
+        T = random_poses(rng, 24, lo - 0.03, hi + 0.03)
+        numba_f = FeatureExtractor(vol, cfg, chunk=10, backend="numba").extract(T).numpy()
+        torch_f = FeatureExtractor(vol, cfg, chunk=10, backend="torch").extract(T).numpy()
+        assert np.abs(torch_f).max() > 0.1 and (torch_f == 0).any()  # seen likelihood and cuboids outside
+        np.testing.assert_allclose(numba_f, torch_f, rtol=0, atol=2e-5)
+
+
+def test_backend_choice_and_bad_backends():
+    vol = LikelihoodVolume(np.zeros((3, 3, 3)), np.eye(4), 0.01)
+    assert FeatureExtractor(vol, SMALL).backend == "numba"  # the default on a CPU device
+    assert FeatureExtractor(vol, SMALL, device="cpu", backend="torch").device.type == "cpu"
+    with pytest.raises(GraspInputError, match="backend must be one of"):
+        FeatureExtractor(vol, SMALL, backend="onnx")
+    assert FeatureExtractor(vol, SMALL).extract(np.zeros((0, 4, 4))).shape == (0, 9, 24, 24)
 
 
 def test_trilinear_reference_is_exact_for_linear_fields_and_zero_outside():
@@ -105,6 +138,6 @@ def test_half_turn_features_equal_features_of_the_turned_grasp():
     turned = T.copy()
     turned[:, :3, :3] = T[:, :3, :3] @ Rotation.from_rotvec([np.pi, 0, 0]).as_matrix()
     ex = FeatureExtractor(scene.volume, SMALL)
-    a, b = ex.extract(T).numpy(), ex.extract(turned).numpy()
+    a, b = ex.extract(T).numpy(), ex.extract(turned).numpy()  # numba backend (the default on CPU)
     assert a.max() > 0.1
     np.testing.assert_allclose(half_turn_features(a), b, atol=2e-5)

@@ -15,6 +15,12 @@ Interpretation choices (the paper leaves them open; all sizes are parameters):
   Channels: [Ic_x, Ia_x, Id_x, Ic_y, Ia_y, Id_y, Ic_z, Ia_z, Id_z].
 - Resize to (S, S) (paper: 100) by bilinear interpolation with half-pixel centres and no antialiasing
   (``torch.nn.functional.interpolate(align_corners=False)``, the same as OpenCV ``INTER_LINEAR``).
+
+Two implementations of the same values (``FeatureExtractor(backend=...)``): "numba", a fused CPU kernel that
+interpolates each cuboid sample once and adds it to the nine unresized images at once (``kernels.py``; the
+default on CPU), and "torch", ``grid_sample`` of the whole cuboid then the projections (any torch device; the
+default on CUDA, and the reference the benchmark times the other against). ``extract_features_reference`` is a
+third, plain float64 numpy version, one grasp at a time, that the tests check both against.
 """
 
 from __future__ import annotations
@@ -27,12 +33,15 @@ import numpy as np
 import torch
 import torch.nn.functional as F  # noqa: N812 (torch convention)
 
+from glassloc_ros.grasp import kernels
 from glassloc_ros.grasp.errors import GraspInputError
 from glassloc_ros.grasp.gripper import check_poses
 from glassloc_ros.grasp.volume import LikelihoodVolume
 
 NUM_CHANNELS = 9
 CHANNEL_NAMES = tuple(f"I{kind}_{axis}" for axis in "xyz" for kind in "cad")
+#: ``FeatureExtractor`` implementations; "auto" = "numba" on a CPU device where numba imports, else "torch".
+BACKENDS = ("auto", "numba", "torch")
 
 
 @dataclass(frozen=True)
@@ -91,11 +100,24 @@ def cuboid_points(config: FeatureConfig) -> np.ndarray:
     return np.stack(np.meshgrid(*ax, indexing="ij"), axis=-1)
 
 
+def _resize_groups(groups: list[torch.Tensor], size: int) -> torch.Tensor:
+    """Three (B, 3, h, w) image groups (one per collapsed axis) -> (B, 9, size, size), resized bilinearly.
+
+    The three images of one collapsed axis share a shape, so they are resized together (3 interpolate calls
+    instead of 9); a resize to the same size is the identity and is skipped.
+    """
+    out = []
+    for images in groups:
+        if images.shape[-2:] != (size, size):
+            images = F.interpolate(images, size=(size, size), mode="bilinear", align_corners=False)
+        out.append(images)
+    return torch.cat(out, dim=1)
+
+
 def _project(cube: torch.Tensor, size: int) -> torch.Tensor:
     """(B, nx, ny, nz) cuboid samples -> (B, 9, size, size) feature images (see the module docstring).
 
-    The three images of one collapsed axis share a shape, so they are resized together (3 interpolate calls
-    instead of 9); the slice differences are taken in place. Same values as the one-image-at-a-time version.
+    The slice differences are taken in place. Same values as the one-image-at-a-time version.
     """
     groups = []
     for dim in (1, 2, 3):
@@ -104,17 +126,17 @@ def _project(cube: torch.Tensor, size: int) -> torch.Tensor:
         centre = cube.select(dim, n // 2) if n % 2 else 0.5 * (cube.select(dim, n // 2 - 1) + cube.select(dim, n // 2))
         mean = cube.mean(dim=dim)
         diff = (cube.narrow(dim, 1, n - 1) - cube.narrow(dim, 0, n - 1)).abs_().sum(dim=dim).div_(n)
-        images = torch.stack([centre, mean, diff], dim=1)  # (B, 3, h, w)
-        if images.shape[-2:] != (size, size):  # bilinear resize to the same size is the identity
-            images = F.interpolate(images, size=(size, size), mode="bilinear", align_corners=False)
-        groups.append(images)
-    return torch.cat(groups, dim=1)
+        groups.append(torch.stack([centre, mean, diff], dim=1))  # (B, 3, h, w)
+    return _resize_groups(groups, size)
 
 
 class FeatureExtractor:
-    """Extracts the 9-channel features of many grasps in one volume, vectorised and chunked (torch).
+    """Extracts the 9-channel features of many grasps in one volume, vectorised and chunked.
 
-    The volume is copied to ``device`` once; ``extract`` then costs one ``grid_sample`` per chunk.
+    ``backend`` (see :data:`BACKENDS` and the module docstring): "numba" runs the fused CPU kernel on all the
+    grasps of a call at once, its threads following ``torch.get_num_threads()`` (one setting for both);
+    "torch" copies the volume to ``device`` once and costs one ``grid_sample`` per ``chunk`` grasps.
+    Both give the same features up to float rounding.
     """
 
     def __init__(
@@ -124,28 +146,46 @@ class FeatureExtractor:
         *,
         device: str | torch.device = "cpu",
         chunk: int = 16,
+        backend: str = "auto",
     ) -> None:
         if chunk < 1:
             raise GraspInputError(f"chunk must be >= 1, got {chunk}")
+        if backend not in BACKENDS:
+            raise GraspInputError(f"feature backend must be one of {BACKENDS}, got {backend!r}")
         self.volume = volume
         self.config = config or FeatureConfig()
         self.device = torch.device(device)
         self.chunk = int(chunk)
+        if backend == "auto":
+            backend = "numba" if self.device.type == "cpu" and kernels.available() else "torch"
+        if backend == "numba" and self.device.type != "cpu":
+            raise GraspInputError(f"the numba feature backend runs on the CPU only, not on {self.device}")
+        if backend == "numba" and not kernels.available():
+            raise GraspInputError("the numba feature backend needs numba, which does not import here")
+        self.backend = backend
         self._vol = torch.from_numpy(volume.data).to(self.device)[None, None]  # (1, 1, X, Y, Z)
+        self._padded = kernels.pad_volume(volume.data) if backend == "numba" else None
+        self._axes_np = cuboid_axes(self.config)
         self._axes = [torch.from_numpy(a).to(self.device, torch.float32) for a in cuboid_axes(self.config)]
         # align_corners=True normalisation: index 0 -> -1, n - 1 -> +1
         self._scale = 2.0 / (np.array(volume.shape, dtype=np.float64) - 1.0)
 
-    def _affine(self, T: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-        """Per-grasp (A, b) with grid_sample coordinates ``g = A p + b`` for grasp-frame points ``p``.
-
-        Voxel index = R_grid^T (R_g p + t_g - o_grid) / v; then scaled to [-1, 1] and reordered to
-        (iz, iy, ix), the (W, H, D) order grid_sample expects, all folded into A and b (float64 -> float32).
-        """
+    def _index_affine(self, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per-grasp float64 (A, b) with voxel index (ix, iy, iz) = ``A p + b`` for grasp-frame points ``p``:
+        R_grid^T (R_g p + t_g - o_grid) / v."""
         Tg = self.volume.T_world_grid
         v = self.volume.voxel_size_m
         A = np.einsum("ji,njk->nik", Tg[:3, :3], T[:, :3, :3]) / v
         b = (T[:, :3, 3] - Tg[:3, 3]) @ Tg[:3, :3] / v
+        return A, b
+
+    def _affine(self, T: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-grasp (A, b) with grid_sample coordinates ``g = A p + b`` for grasp-frame points ``p``.
+
+        The voxel index of :meth:`_index_affine`, scaled to [-1, 1] and reordered to (iz, iy, ix), the
+        (W, H, D) order grid_sample expects, all folded into A and b (float64 -> float32).
+        """
+        A, b = self._index_affine(T)
         A = (A * self._scale[None, :, None])[:, ::-1]
         b = (b * self._scale - 1.0)[:, ::-1]
         return (
@@ -188,6 +228,8 @@ class FeatureExtractor:
         whole search iteration at once; memory is about 12 bytes x points x chunk).
         """
         T = check_poses(T_world_grasp)
+        if self.backend == "numba":
+            return self._extract_numba(T, progress)
         out = []
         for s in range(0, len(T), self.chunk):
             out.append(_project(self.sample_cuboids(T[s : s + self.chunk]), self.config.image_size))
@@ -196,6 +238,21 @@ class FeatureExtractor:
         if not out:
             S = self.config.image_size
             return torch.zeros((0, NUM_CHANNELS, S, S), dtype=torch.float32, device=self.device)
+        return out[0] if len(out) == 1 else torch.cat(out)
+
+    def _extract_numba(self, T: np.ndarray, progress: Callable[[int, int], None] | None) -> torch.Tensor:
+        """The fused kernel, ``chunk`` grasps per call (parallel over the grasps), then the resizes."""
+        S = self.config.image_size
+        kernels.set_threads(torch.get_num_threads())
+        out = []
+        for s in range(0, len(T), self.chunk):
+            A, b = self._index_affine(T[s : s + self.chunk])
+            images = kernels.cuboid_images(self._padded, self.volume.shape, A, b, self._axes_np)
+            out.append(_resize_groups([torch.from_numpy(im) for im in images], S))
+            if progress is not None:
+                progress(min(s + self.chunk, len(T)), len(T))
+        if not out:
+            return torch.zeros((0, NUM_CHANNELS, S, S), dtype=torch.float32)
         return out[0] if len(out) == 1 else torch.cat(out)
 
 
@@ -220,9 +277,11 @@ def extract_features(
     *,
     device: str | torch.device = "cpu",
     chunk: int = 16,
+    backend: str = "auto",
 ) -> np.ndarray:
     """Convenience wrapper: (N, 4, 4) grasp poses -> (N, 9, S, S) float32 numpy features."""
-    return FeatureExtractor(volume, config, device=device, chunk=chunk).extract(T_world_grasp).cpu().numpy()
+    ex = FeatureExtractor(volume, config, device=device, chunk=chunk, backend=backend)
+    return ex.extract(T_world_grasp).cpu().numpy()
 
 
 # ------------------------------------------------------------------------------------------- reference
@@ -245,7 +304,7 @@ def trilinear_reference(data: np.ndarray, idx: np.ndarray) -> np.ndarray:
 def extract_features_reference(
     volume: LikelihoodVolume, T_world_grasp: np.ndarray, config: FeatureConfig
 ) -> np.ndarray:
-    """One grasp at a time in float64 numpy + OpenCV resize; the check of :class:`FeatureExtractor`."""
+    """One grasp at a time in float64 numpy + OpenCV resize; the check of both :class:`FeatureExtractor` backends."""
     T = check_poses(T_world_grasp)
     pts = cuboid_points(config)
     S = config.image_size
