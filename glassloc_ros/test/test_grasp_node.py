@@ -36,6 +36,8 @@ BAD = [
     ("max_approach_azimuth_rad", math.nan, "pi"),
     ("approach_clearance_m", -0.1, ">= 0"),
     ("approach_clearance_m", math.inf, ">= 0"),
+    ("converge_patience", -1, ">= 0"),
+    ("converge_eps", math.nan, ">= 0"),
 ]
 
 
@@ -53,6 +55,8 @@ def test_parameters_are_validated_and_the_model_supplies_the_features(ros_contex
         for name, value in (("sampler", "uniform"), ("particles", 20), ("table_height_m", math.nan)):
             assert node.set_parameters([Parameter(name, value=value)])[0].successful
         assert node.get_parameter("particles").value == 20
+        assert node.set_parameters([Parameter("converge_patience", value=4)])[0].successful
+        assert node._detector_config().search.converge_patience == 4  # reaches the search
 
         client = node.create_client(DetectGrasps, "/grasp_detector/detect_grasps")
         executor = SingleThreadedExecutor(context=ros_context)

@@ -253,3 +253,91 @@ def test_detector_applies_the_configured_approach_azimuth():
     assert ws.approach_azimuth_ok(det.poses).all()
     free = GraspDetector(clf, DetectorConfig(search=search, table_height_m=0.0, chunk=32)).detect(scene.volume)
     assert not ws.approach_azimuth_ok(free.poses).all()  # without the constraint some point elsewhere
+
+
+def test_convergence_criterion_stops_a_flat_search_and_not_a_rising_one():
+    """converge_patience p: stop once the mean of the best max_grasps scores rose <= eps over p iterations."""
+    _scene, _centre, ws, _ = _setup()
+    cfg = SearchConfig(particles=40, iterations=30, min_score=0.0, converge_patience=3, converge_eps=1e-3)
+    init = sample_uniform(40, ws, rng=np.random.default_rng(3))
+    flat = particle_search(lambda T: np.full(len(T), 0.5), init, ws, config=cfg, rng=np.random.default_rng(4))
+    # Constant scores: the best-10 mean is 0.5 from the first scoring, so the search stops at iteration 3.
+    assert flat.converged and flat.iterations_run == 3 and flat.evaluations == 4 * 40
+    assert "converged after 3 iterations" in flat.reason
+    assert len(flat.final_particles) == 40 and flat.status is SearchStatus.OK
+
+    calls = []
+
+    def rising(T):  # every scoring beats the last by 0.02: never converges
+        calls.append(1)
+        return np.full(len(T), min(1.0, 0.02 * len(calls)))
+
+    full = particle_search(rising, init, ws, config=cfg, rng=np.random.default_rng(4))
+    assert not full.converged and full.iterations_run == 30 and full.evaluations == 31 * 40
+    off = particle_search(
+        lambda T: np.full(len(T), 0.5),
+        init,
+        ws,
+        config=SearchConfig(particles=40, iterations=30, min_score=0.0),
+        rng=np.random.default_rng(4),
+    )
+    assert not off.converged and off.iterations_run == 30  # patience 0 (the default): the fixed count
+
+
+def test_convergence_criterion_on_the_analytic_scorer_keeps_the_optimum():
+    _scene, centre, ws, rng = _setup()
+    init = sample_uniform(100, ws, rng=rng)
+    cfg = SearchConfig(iterations=100, converge_patience=5, converge_eps=1e-3)
+    res = particle_search(lambda T: side_grasp_score(T, centre), init, ws, config=cfg, rng=rng)
+    assert res.converged and res.iterations_run < 100
+    assert res.scores[0] > 0.85 and np.linalg.norm(res.poses[0, :3, 3] - centre) < 0.01
+
+
+def test_bad_convergence_parameters_are_refused():
+    with pytest.raises(GraspInputError, match="converge_patience"):
+        SearchConfig(converge_patience=-1)
+    with pytest.raises(GraspInputError, match="converge_eps"):
+        SearchConfig(converge_eps=float("nan"))
+
+
+def test_detector_honours_a_cpu_device_and_both_feature_backends():
+    rng = np.random.default_rng(1234)
+    scene = make_scene(rng, cups=1, voxel_size_m=0.005)
+    clf = GraspClassifier(FeatureConfig(size_m=(0.10, 0.06, 0.10), points=(12, 8, 12), image_size=24), device="cpu")
+    search = SearchConfig(particles=16, iterations=2, min_score=0.0)
+    dets = {}
+    for backend in ("numba", "torch"):
+        det = GraspDetector(clf, DetectorConfig(search=search, table_height_m=0.0, feature_backend=backend))
+        assert det.device.type == "cpu"
+        dets[backend] = det.detect(scene.volume)
+        assert dets[backend].iterations == 2 and dets[backend].evaluations == 3 * 16
+    # The same search: equal features up to rounding give equal ranked grasps.
+    np.testing.assert_allclose(dets["numba"].poses, dets["torch"].poses, atol=1e-9)
+    np.testing.assert_allclose(dets["numba"].scores, dets["torch"].scores, atol=1e-4)
+    with pytest.raises(GraspInputError, match="feature_backend"):
+        DetectorConfig(feature_backend="onnx")
+    from glassloc_ros.grasp import FeatureExtractor
+
+    with pytest.raises(GraspInputError, match="CPU only"):
+        FeatureExtractor(scene.volume, clf.feature_config, device="cuda", backend="numba")
+
+
+def test_particles_whose_move_was_rejected_keep_their_score_without_rescoring():
+    _scene, centre, _free, rng = _setup()
+    ws = Workspace.around(
+        _scene.volume, table_height_m=0.0, approach_origin_xy=ORIGIN, max_approach_azimuth_rad=np.radians(45)
+    )
+    seen: list[np.ndarray] = []
+
+    def score(T):
+        seen.append(T.copy())
+        return side_grasp_score(T, centre)
+
+    init = sample_uniform(60, ws, rng=rng)
+    cfg = SearchConfig(particles=60, iterations=10, sigma_r2=0.5, min_score=0.0)
+    res = particle_search(score, init, ws, config=cfg, rng=np.random.default_rng(2))
+    # sigma_r2 0.5 takes many steps out of the 45 deg bound: those particles keep pose and score, unscored.
+    assert res.scored == sum(len(T) for T in seen) and res.scored < res.evaluations - 60
+    # Their reused scores are the scorer's: the final particles' scores equal a fresh scoring.
+    valid = ws.valid(res.final_particles, GripperGeometry())
+    np.testing.assert_allclose(res.final_scores[valid], side_grasp_score(res.final_particles[valid], centre))

@@ -3,7 +3,8 @@
 Architecture (LeNet-5 as in Caffe/GPD, sized for 100 x 100 inputs to about 0.94 M parameters):
 conv 5x5 9->20, ReLU, max-pool 2; conv 5x5 20->50, ReLU, max-pool 4; fully connected -> 150, ReLU, dropout 0.5;
 fully connected -> 2. The paper kept TensorFlow's LeNet defaults; that network on 100 x 100 inputs would have
-~41 M parameters, so we follow the project's 0.9 M sizing. Inference is plain eager torch (no export/TorchScript).
+~41 M parameters, so we follow the project's 0.9 M sizing. Inference is eager torch in channels-last layout with
+in-place ReLUs; a frozen TorchScript graph (oneDNN) measured no faster on this 2-core CPU (docs/grasp.md "Speed").
 A checkpoint is ``<stem>.pt`` (state_dict) + ``<stem>.json`` (feature parameters, architecture, training info).
 """
 
@@ -64,15 +65,19 @@ class LeNet(nn.Module):
         self.hidden = int(hidden)
         self.features = nn.Sequential(
             nn.Conv2d(NUM_CHANNELS, 20, 5),
-            nn.ReLU(),
+            nn.ReLU(inplace=True),  # in place: one pass less over the largest activations (no parameters)
             nn.MaxPool2d(2),
             nn.Conv2d(20, 50, 5),
-            nn.ReLU(),
+            nn.ReLU(inplace=True),
             nn.MaxPool2d(4),
         )
         side = ((image_size - 4) // 2 - 4) // 4
         self.classifier = nn.Sequential(
-            nn.Flatten(), nn.Linear(50 * side * side, hidden), nn.ReLU(), nn.Dropout(0.5), nn.Linear(hidden, 2)
+            nn.Flatten(),
+            nn.Linear(50 * side * side, hidden),
+            nn.ReLU(inplace=True),
+            nn.Dropout(0.5),
+            nn.Linear(hidden, 2),
         )
         # Per-channel input standardisation, set from the training set (DLV likelihoods are small, ~0.01-0.1,
         # and a LeNet on raw values of that scale barely moves from its initial constant output).

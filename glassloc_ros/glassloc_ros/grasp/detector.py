@@ -11,7 +11,7 @@ import torch
 
 from glassloc_ros.grasp.classifier import GraspClassifier
 from glassloc_ros.grasp.errors import GraspInputError
-from glassloc_ros.grasp.features import FeatureExtractor
+from glassloc_ros.grasp.features import BACKENDS, FeatureExtractor
 from glassloc_ros.grasp.gripper import GripperGeometry
 from glassloc_ros.grasp.sampling import Workspace, sample_seeded, sample_uniform
 from glassloc_ros.grasp.search import SearchConfig, SearchStatus, particle_search
@@ -27,7 +27,8 @@ class DetectorConfig:
     the robot base, metres) with ``max_approach_azimuth_rad``: only grasps pointing away from the robot (both None
     = off; see ``Workspace``); ``approach_clearance_m`` (0 = off): the gripper must also clear the table that far
     back along the approach (the executor's pre-grasp). ``sampler``: uniform (paper), seeded (GPG-like) or mixed
-    (half each)."""
+    (half each). ``feature_backend``: ``FeatureExtractor``'s (``features.BACKENDS``; "auto" = the fused numba
+    kernel on CPU, grid_sample on other devices)."""
 
     search: SearchConfig = field(default_factory=SearchConfig)
     gripper: GripperGeometry = field(default_factory=GripperGeometry)
@@ -41,10 +42,13 @@ class DetectorConfig:
     sampler: str = "mixed"
     seed: int = 1234
     chunk: int = 16
+    feature_backend: str = "auto"
 
     def __post_init__(self) -> None:
         if self.sampler not in SAMPLERS:
             raise GraspInputError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
+        if self.feature_backend not in BACKENDS:
+            raise GraspInputError(f"feature_backend must be one of {BACKENDS}, got {self.feature_backend!r}")
         if (self.workspace_min is None) != (self.workspace_max is None):
             raise GraspInputError("give both workspace_min and workspace_max, or neither")
         # The approach bounds are checked now (by Workspace, on a placeholder box), not at the first search.
@@ -90,6 +94,8 @@ class Detection:
     widths_m: np.ndarray  # (M,)
     seconds: float = 0.0
     evaluations: int = 0
+    iterations: int = 0  # search iterations run (fewer than configured when the search converged)
+    scored: int = 0  # poses the LeNet scored (evaluations less invalid and unmoved particles)
 
 
 def initial_candidates(
@@ -120,7 +126,11 @@ class GraspDetector:
     def scorer(self, volume: LikelihoodVolume) -> Callable[[np.ndarray], np.ndarray]:
         """Pose -> features -> LeNet score, for one volume."""
         extractor = FeatureExtractor(
-            volume, self.classifier.feature_config, device=self.classifier.device, chunk=self.config.chunk
+            volume,
+            self.classifier.feature_config,
+            device=self.classifier.device,
+            chunk=self.config.chunk,
+            backend=self.config.feature_backend,
         )
         return lambda T: self.classifier.scores(extractor.extract(T))
 
@@ -150,4 +160,14 @@ class GraspDetector:
             SearchStatus.NO_GRASP: DetectionStatus.NO_GRASP,
         }[res.status]
         widths = np.full(len(res.poses), cfg.gripper.max_opening_m)
-        return Detection(status, res.reason, res.poses, res.scores, widths, time.monotonic() - start, res.evaluations)
+        return Detection(
+            status,
+            res.reason,
+            res.poses,
+            res.scores,
+            widths,
+            time.monotonic() - start,
+            res.evaluations,
+            res.iterations_run,
+            res.scored,
+        )

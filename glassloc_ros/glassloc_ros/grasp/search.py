@@ -6,10 +6,15 @@ covariance ``sigma_t2 * I`` (paper: 1e-4 m^2), rotation by a random rotation vec
 ``sigma_r2 * I`` (paper: 0.03 rad^2) composed on the right (in the grasp frame). Particles that leave the
 workspace (box, table, approach bounds: ``Workspace.valid``) score 0, so resampling drops them, and are never
 returned; with the approach-azimuth constraint on, a diffusion step that would leave it is rejected (the
-particle keeps its pose). After the last diffusion the particles are scored once more (the paper returns C; we
-need its scores to rank it), pooled with the best particles seen during the search, and reduced by non-maximum
-suppression on pose distance. A parallel-jaw grasp turned by pi about its approach axis is the same grasp, so
-the angular distance takes the smaller of the two.
+particle keeps its pose, and its score: it is not scored again). After the last diffusion the particles are
+scored once more (the paper returns C; we need its scores to rank it), pooled with the best particles seen during
+the search, and reduced by non-maximum suppression on pose distance. A parallel-jaw grasp turned by pi about its
+approach axis is the same grasp, so the angular distance takes the smaller of the two.
+
+Convergence criterion (the paper runs "until the convergence criterion" and states none): with
+``converge_patience`` = p > 0 the search stops after the scoring of iteration k >= p when the mean of the best
+``max_grasps`` scores seen so far has risen by no more than ``converge_eps`` since iteration k - p; those
+particles are then the final set. ``iterations`` stays the cap; p = 0 runs all of them (the paper's fixed count).
 """
 
 from __future__ import annotations
@@ -41,10 +46,17 @@ class SearchConfig:
     nms_angle_rad: float = 0.5
     min_score: float = 0.5
     max_grasps: int = 10
+    converge_patience: int = 0
+    converge_eps: float = 1e-3
 
     def __post_init__(self) -> None:
         if self.particles < 1 or self.iterations < 0:
             raise GraspInputError(f"need particles >= 1 and iterations >= 0, got {self.particles}, {self.iterations}")
+        if self.converge_patience < 0 or not (np.isfinite(self.converge_eps) and self.converge_eps >= 0):
+            raise GraspInputError(
+                f"need converge_patience >= 0 and a finite converge_eps >= 0, got {self.converge_patience}, "
+                f"{self.converge_eps}"
+            )
         if not (self.sigma_t2 >= 0 and self.sigma_r2 >= 0):
             raise GraspInputError("diffusion covariances must be >= 0")
         if self.max_grasps < 1:
@@ -70,6 +82,9 @@ class SearchResult:
     mean_score_history: list[float] = field(default_factory=list)
     max_score_history: list[float] = field(default_factory=list)
     evaluations: int = 0
+    iterations_run: int = 0  # diffusion steps taken (= config.iterations unless the search converged earlier)
+    converged: bool = False  # stopped by the convergence criterion
+    scored: int = 0  # poses the scorer evaluated: ``evaluations`` less invalid ones and unmoved (cached) particles
 
 
 def systematic_resample(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -144,19 +159,29 @@ def particle_search(
     n = config.particles
     C = init[rng.choice(len(init), size=n, replace=len(init) < n)] if len(init) != n else init.copy()
 
-    def score(T: np.ndarray) -> np.ndarray:
-        s = np.zeros(len(T))
-        ok = workspace.valid(T, gripper)
+    scored = 0
+
+    def score(T: np.ndarray, known: np.ndarray, known_s: np.ndarray) -> np.ndarray:
+        # ``known``: particles that kept their parent's pose; their parent's score is reused (the scorer is a
+        # function of the pose), so only moved, valid particles reach the scorer.
+        nonlocal scored
+        s = np.where(known, known_s, 0.0)
+        ok = workspace.valid(T, gripper) & ~known
         if np.any(ok):
             s[ok] = np.clip(np.asarray(scorer(T[ok]), dtype=np.float64), 0.0, 1.0)
+            scored += int(ok.sum())
         return s
 
     best_T = np.zeros((0, 4, 4))
     best_s = np.zeros(0)
     mean_hist, max_hist = [], []
     evals = 0
+    top_hist: list[float] = []  # mean of the best max_grasps scores seen, after each scoring
+    seen_s = np.zeros(0)
+    converged = False
+    known, known_s = np.zeros(n, dtype=bool), np.zeros(n)
     for k in range(config.iterations + 1):
-        s = score(C)
+        s = score(C, known, known_s)
         evals += len(C)
         mean_hist.append(float(s.mean()))
         max_hist.append(float(s.max()))
@@ -169,13 +194,24 @@ def particle_search(
             progress(k, config.iterations, float(s.max()))
         if k == config.iterations:
             break
-        parents = C[systematic_resample(s, rng)]
+        p = config.converge_patience
+        if p > 0:
+            seen_s = np.sort(np.concatenate([seen_s, s]))[::-1][: config.max_grasps]
+            top_hist.append(float(seen_s.mean()))
+            if k >= p and top_hist[k] - top_hist[k - p] <= config.converge_eps:
+                converged = True
+                break
+        picked = systematic_resample(s, rng)
+        parents = C[picked]
         C = diffuse(parents, config.sigma_t2, config.sigma_r2, rng)
+        known = np.zeros(n, dtype=bool)
         if workspace.approach_origin_xy is not None:
             # A move that turns a particle's approach back towards the robot is rejected (it keeps its parent's
             # pose): the diffusion does not walk out of the azimuth constraint (other bounds: score 0, see above).
             back = ~workspace.approach_azimuth_ok(C) & workspace.approach_azimuth_ok(parents)
             C[back] = parents[back]
+            known = back
+        known_s = s[picked]
     final_T, final_s = C, s
     pool_T = np.concatenate([best_T, final_T]) if config.keep_best_seen else final_T
     pool_s = np.concatenate([best_s, final_s]) if config.keep_best_seen else final_s
@@ -193,6 +229,9 @@ def particle_search(
         mean_hist,
         max_hist,
         evals,
+        k,
+        converged,
+        scored,
     )
     if not np.any(good):
         result.status = SearchStatus.NO_GRASP
@@ -211,4 +250,6 @@ def particle_search(
     )
     result.poses, result.scores = pool_T[good][keep], pool_s[good][keep]
     result.reason = f"{len(keep)} grasp(s), best score {result.scores[0]:.3f}, {evals} evaluations"
+    if converged:
+        result.reason += f" (converged after {k} iterations)"
     return result

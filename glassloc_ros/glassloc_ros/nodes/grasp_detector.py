@@ -80,6 +80,10 @@ class GraspDetectorNode(Node):
         p("image_size", 0)
         p("particles", 100)
         p("iterations", 100)
+        # Stop when the mean of the best max_grasps scores rose <= converge_eps over converge_patience iterations
+        # (SearchConfig; patience 0 = run all iterations).
+        p("converge_patience", SearchConfig().converge_patience)
+        p("converge_eps", SearchConfig().converge_eps)
         p("sigma_t2", 1e-4)
         p("sigma_r2", 0.03)
         p("sampler", "mixed")
@@ -205,6 +209,8 @@ class GraspDetectorNode(Node):
             search=SearchConfig(
                 particles=self._param("particles"),
                 iterations=self._param("iterations"),
+                converge_patience=self._param("converge_patience"),
+                converge_eps=self._param("converge_eps"),
                 sigma_t2=self._param("sigma_t2"),
                 sigma_r2=self._param("sigma_r2"),
                 min_score=self._param("min_score"),
@@ -325,7 +331,15 @@ class GraspDetectorNode(Node):
         return arr
 
 
-_POSITIVE_INTS = {"particles": 1, "iterations": 0, "max_grasps": 1, "chunk": 1, "seed": 0, "torch_threads": 0}
+_POSITIVE_INTS = {
+    "particles": 1,
+    "iterations": 0,
+    "converge_patience": 0,
+    "max_grasps": 1,
+    "chunk": 1,
+    "seed": 0,
+    "torch_threads": 0,
+}
 
 
 def _invalid_reason(name: str, value) -> str:
@@ -344,7 +358,7 @@ def _invalid_reason(name: str, value) -> str:
             return f"must be three positive lengths (or all 0 for the model's), got {vals}"
         if name == "cuboid_points" and any(vals) and min(vals) < 2:
             return f"must be three integers >= 2 (or all 0 for the model's), got {vals}"
-    if name in ("sigma_t2", "sigma_r2", "nms_translation_m", "nms_angle_rad") and not (
+    if name in ("sigma_t2", "sigma_r2", "nms_translation_m", "nms_angle_rad", "converge_eps") and not (
         math.isfinite(value) and value >= 0
     ):
         return f"must be finite and >= 0, got {value}"

@@ -16,11 +16,35 @@ Metric keys (see docs/grasp.md):
   scorer on a synthetic cup, 100 particles x 100 iterations from uniform candidates.
 - synthetic_train_samples, synthetic_heldout_accuracy, synthetic_heldout_positive_rate: a LeNet trained on
   geometric labels of synthetic cup scenes (small features) and tested on unseen scenes.
+
+Detection (``GraspDetector.detect`` with the shipped model; rendered volumes cached under
+``$GLASSLOC_BENCH_CACHE/grasp`` (default ``out/bench_cache/grasp``), keyed by their parameters, rebuilt when absent):
+- detect_s_protocol / detect_cpu_s_protocol: median wall / process CPU seconds of 5 detections at the protocol's
+  setting (``PROTOCOL_SEARCH``: the demo's 50 particles x 20 iterations, with the convergence criterion of
+  ``SearchConfig``'s defaults) on the demo's scene: scene_a rendered from the demo's two viewpoints
+  (config/viewpoints.yaml left/right, the bridge's base pose) with the demo's camera (7 x 7 views of 96^2, spp 4),
+  its DLV (eq. 3, 64 depths, 2 mm) over the demo's detector box, and the demo's detector options.
+- detect_s_paper / detect_cpu_s_paper: the same at the paper's 100 x 100 (fixed count, no convergence stop).
+- detect_s_protocol_reference, detect_speedup_vs_reference: the protocol's detections with the previous path
+  (``feature_backend="torch"``: ``grid_sample`` of the whole cuboid, then the projections), in the same run;
+  the ratio reference / current of the medians.
+- detect_evaluations_protocol / detect_iterations_protocol: LeNet evaluations and iterations of one of them.
+- geometric_success_protocol / geometric_success_paper: share of the returned grasps (up to 10 per scene after
+  NMS, ``min_score`` 0) that the ground-truth labeller (``labels.label_grasps``, table at z = 0) accepts, pooled
+  over held-out rendered scenes (``random_clutter`` seeds 13 on, which the shipped model never saw: it was
+  trained on seeds 0-12) rendered and built like its training data (7 x 7 views of 96^2, spp 4, 64 depths, 2 mm),
+  at each setting. The detector options there are the grasp-data mining tool's: the data set's box, the table
+  check, mixed sampler; search seed 10000 + scene seed. ``convergence_sweep`` (params) gives the same share,
+  evaluations and time at 50 x 20 for other ``converge_patience`` values (0 = off): how the default was chosen.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 import os
+import statistics
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -28,7 +52,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from glassloc_ros.grasp import FeatureConfig, FeatureExtractor, GraspClassifier, SearchConfig, TrainConfig, Workspace
+from glassloc_ros.grasp import (
+    DetectorConfig,
+    FeatureConfig,
+    FeatureExtractor,
+    GraspClassifier,
+    GraspDetector,
+    LikelihoodVolume,
+    SearchConfig,
+    TrainConfig,
+    Workspace,
+)
 from glassloc_ros.grasp.features import FAST_FEATURES
 from glassloc_ros.grasp.pictures import feature_grid, grasps_on_volume, write_png
 from glassloc_ros.grasp.sampling import sample_uniform
@@ -36,6 +70,19 @@ from glassloc_ros.grasp.search import particle_search
 from glassloc_ros.grasp.synthetic import make_scene, make_training_set, side_grasp_score
 
 SMALL = FeatureConfig(size_m=(0.10, 0.06, 0.10), points=(25, 15, 25), image_size=32)
+
+#: The protocol's search: the demo's 50 x 20 (scripts/demo_sim.py), stopped by SearchConfig's default convergence
+#: criterion. The paper's: 100 x 100, every iteration.
+PROTOCOL_SEARCH = SearchConfig(particles=50, iterations=20, min_score=0.0)
+PAPER_SEARCH = SearchConfig(particles=100, iterations=100, min_score=0.0, converge_patience=0)
+#: The demo's rendering and DLV (scripts/demo_sim.py defaults): camera 7 x 7 views of 96^2, spp 4; 64 depths, 2 mm.
+DEMO_RENDER = {"width": 96, "grid": 7, "spp": 4, "num_depths": 64, "voxel_size_m": 0.002}
+#: The demo's detector box: the objects' xy +- 0.07 m, z from the table to 0.16 m (scripts/demo_sim.py
+#: workspace_box; the DLV box starts 1 cm below the table), the azimuth bound about the base (1.0 rad), and
+#: config/grasp_detector.yaml's 0.10 m pre-grasp clearance.
+DEMO_BOX_MARGIN_M, DEMO_BOX_TOP_M, DEMO_AZIMUTH_RAD, DEMO_CLEARANCE_M = 0.07, 0.16, 1.0, 0.10
+HELD_OUT_FIRST_SEED = 13  # the shipped model's data set: seeds 0-12 trained, 13-15 held out
+SEARCH_SEED = 10_000  # + scene seed, as glassloc_sim.grasp_data.mining
 
 
 def _rate(fn: Callable[[], object], n: int) -> float:
@@ -55,6 +102,226 @@ def _feature_difference(paper: np.ndarray, fast: np.ndarray, n_paper: tuple, n_f
             f *= np.array(n_fast, dtype=np.float32)[None, :, None, None]
         out[name] = float(np.abs(f - p).mean() / max(np.abs(p).mean(), 1e-12))
     return out
+
+
+def _cache_dir() -> Path:
+    return Path(os.environ.get("GLASSLOC_BENCH_CACHE", "out/bench_cache")) / "grasp"
+
+
+def _cached_volume(name: str, params: dict, build: Callable[[], LikelihoodVolume]) -> LikelihoodVolume:
+    """``build()``'s volume, saved as ``<cache>/<name>_<hash of params>.npz`` and read back on later runs."""
+    key = hashlib.sha1(json.dumps(params, sort_keys=True).encode()).hexdigest()[:12]
+    path = _cache_dir() / f"{name}_{key}.npz"
+    if path.exists():
+        with np.load(path) as z:
+            return LikelihoodVolume(z["data"], z["T_world_grid"], float(z["voxel_size_m"]))
+    vol = build()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez_compressed(tmp, data=vol.data, T_world_grid=vol.T_world_grid, voxel_size_m=vol.voxel_size_m)
+    tmp.replace(path)
+    return vol
+
+
+def _demo_camera():
+    from glassloc_ros.lightfield import LightFieldCamera
+
+    w, f = DEMO_RENDER["width"], 440.0 * DEMO_RENDER["width"] / 320.0  # the emulator's scene camera
+    return LightFieldCamera(width=w, height=w, fx=f, fy=f, cx=(w - 1) / 2, cy=(w - 1) / 2, grid=DEMO_RENDER["grid"])
+
+
+def _demo_scene(progress: Callable[[str], None]) -> tuple[LikelihoodVolume, DetectorConfig]:
+    """The demo's scene volume (rendered directly, without the emulator's lenslet round trip) and detector options."""
+    from glassloc_ros.arm.viewpoints import load_viewpoints
+    from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv
+    from glassloc_sim.benchmarks.dlv import _scene_a_path
+    from glassloc_sim.lytro_emulator.scene_source import BRIDGE_BASE_XYZ_YAW, base_pose
+    from glassloc_sim.render import render_lightfield
+    from glassloc_sim.scenes.spec import load_scene
+
+    scene_path = _scene_a_path()
+    spec = load_scene(scene_path)
+    xy = np.array([o.pose.position[:2] for o in spec.objects], dtype=np.float64)
+    lo = [*(xy.min(axis=0) - DEMO_BOX_MARGIN_M), -0.01]
+    hi = [*(xy.max(axis=0) + DEMO_BOX_MARGIN_M), DEMO_BOX_TOP_M]
+    views = load_viewpoints(scene_path.parents[1] / "viewpoints.yaml")
+    T_world_base = base_pose(BRIDGE_BASE_XYZ_YAW)
+    poses = [T_world_base @ views[name] for name in ("left", "right")]
+    params = {"scene": scene_path.read_text(), "poses": np.round(poses, 9).tolist(), "box": [lo, hi], **DEMO_RENDER}
+
+    def build() -> LikelihoodVolume:
+        cam = _demo_camera()
+        lfs = []
+        for i, T in enumerate(poses):
+            progress(f"rendering the demo's scene from viewpoint {i + 1}/2 (cached afterwards)")
+            lfs.append(render_lightfield(spec, cam, T, spp=DEMO_RENDER["spp"], seed=i, ground_truth=False)[0])
+        grid = WorkspaceGrid.from_box(lo, hi, DEMO_RENDER["voxel_size_m"])
+        dlv = build_dlv(lfs, grid, DLVConfig(num_depths=DEMO_RENDER["num_depths"]))
+        return LikelihoodVolume(dlv.volume, grid.T_world_grid, grid.voxel_size_m)
+
+    vol = _cached_volume("demo_scene_a", params, build)
+    cfg = DetectorConfig(
+        search=PROTOCOL_SEARCH,
+        workspace_min=(lo[0], lo[1], 0.0),
+        workspace_max=tuple(hi),
+        table_height_m=0.0,
+        approach_origin_xy=tuple(T_world_base[:2, 3]),
+        max_approach_azimuth_rad=DEMO_AZIMUTH_RAD,
+        approach_clearance_m=DEMO_CLEARANCE_M,
+        sampler="mixed",
+        chunk=128,
+    )
+    return vol, cfg
+
+
+def _held_out_scenes(
+    n: int, progress: Callable[[str], None]
+) -> tuple[list[tuple[int, LikelihoodVolume, tuple]], object]:
+    """(seed, DLV, (surface points, normals)) of ``n`` held-out clutter scenes, rendered like the training data."""
+    from glassloc_sim.grasp_data.dataset import DatasetConfig, generate_scene, scene_surface
+    from glassloc_sim.render import scene_glass_meshes
+    from glassloc_sim.scenes import random_clutter
+
+    base = DatasetConfig(
+        scenes=1, camera=_demo_camera(), spp=DEMO_RENDER["spp"], num_depths=DEMO_RENDER["num_depths"], previews=False
+    )
+    out = []
+    for seed in range(HELD_OUT_FIRST_SEED, HELD_OUT_FIRST_SEED + n):
+        cfg = dataclasses.replace(base, first_seed=seed, candidates=1, min_negatives=0)
+        params = {k: v for k, v in cfg.to_dict().items() if k not in ("candidates", "min_negatives", "previews")}
+        say = lambda m, seed=seed: progress(f"held-out scene seed {seed}: {m}")  # noqa: E731
+        vol = _cached_volume(
+            f"heldout_{seed}", params, lambda cfg=cfg, say=say: generate_scene(0, cfg, progress=say).volume
+        )
+        surface = scene_surface(scene_glass_meshes(random_clutter(seed)), spacing_m=cfg.surface_spacing_m, seed=seed)
+        out.append((seed, vol, surface))
+    return out, base
+
+
+def _timed_detections(detector: GraspDetector, volume: LikelihoodVolume, runs: int) -> dict:
+    walls, cpus, det = [], [], None
+    for _ in range(runs):
+        t0, c0 = time.perf_counter(), time.process_time()
+        det = detector.detect(volume)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return {
+        "wall_s": statistics.median(walls),
+        "cpu_s": statistics.median(cpus),
+        "walls": [round(w, 3) for w in walls],
+        "evaluations": det.evaluations,
+        "scored": det.scored,
+        "iterations": det.iterations,
+        "grasps": len(det.poses),
+        "best_score": float(det.scores[0]) if len(det.scores) else 0.0,
+        "detection": det,
+    }
+
+
+def _geometric_success(clf: GraspClassifier, scenes, base, search: SearchConfig) -> dict:
+    """Pooled share of returned grasps the labeller accepts, over ``scenes``, for one search setting."""
+    from glassloc_ros.grasp.labels import GraspLabel, LabelConfig, label_grasps
+
+    ok = total = evals = 0
+    seconds = 0.0
+    per_scene = []
+    for seed, vol, (points, normals) in scenes:
+        cfg = DetectorConfig(
+            search=search,
+            workspace_min=tuple(base.box_min),
+            workspace_max=tuple(base.box_max),
+            table_height_m=base.table_height_m,
+            sampler="mixed",
+            seed=SEARCH_SEED + seed,
+            chunk=128,
+        )
+        det = GraspDetector(clf, cfg).detect(vol)
+        seconds += det.seconds
+        evals += det.evaluations
+        n_ok = 0
+        if len(det.poses):
+            codes, _ = label_grasps(det.poses, points, normals, config=LabelConfig(table_height_m=base.table_height_m))
+            n_ok = int(np.sum(codes == GraspLabel.SUCCESS))
+        ok, total = ok + n_ok, total + len(det.poses)
+        per_scene.append([seed, n_ok, len(det.poses)])
+    return {
+        "success": ok / max(total, 1),
+        "successes": ok,
+        "grasps": total,
+        "per_scene": per_scene,
+        "mean_evaluations": evals / len(scenes),
+        "mean_seconds": seconds / len(scenes),
+    }
+
+
+def _detection(quick: bool, progress: Callable[[str], None], out_dir: Path | None = None) -> tuple[dict, dict]:
+    """The detection keys (see the module docstring)."""
+    from glassloc_ros.grasp.models import default_model_path
+
+    clf = GraspClassifier.load(default_model_path())
+    volume, demo_cfg = _demo_scene(progress)
+    progress(f"demo scene volume {volume.shape}; warming up (numba kernel compile or cache load)")
+    t0 = time.perf_counter()
+    GraspDetector(clf, dataclasses.replace(demo_cfg, search=dataclasses.replace(PROTOCOL_SEARCH, iterations=1))).detect(
+        volume
+    )
+    warmup_s = time.perf_counter() - t0
+    runs = 5  # the protocol's median of 5, also in quick mode (seconds each)
+    protocol = _timed_detections(GraspDetector(clf, demo_cfg), volume, runs)
+    progress(f"protocol detection (50 x 20, converging): {protocol}")
+    ref_cfg = dataclasses.replace(demo_cfg, feature_backend="torch")
+    reference = _timed_detections(GraspDetector(clf, ref_cfg), volume, runs)
+    progress(f"protocol detection, reference features (grid_sample): {reference}")
+    paper = _timed_detections(
+        GraspDetector(clf, dataclasses.replace(demo_cfg, search=PAPER_SEARCH)), volume, 1 if quick else 3
+    )
+    progress(f"paper detection (100 x 100): {paper}")
+
+    scenes, base = _held_out_scenes(2 if quick else 6, progress)
+    success_protocol = _geometric_success(clf, scenes, base, PROTOCOL_SEARCH)
+    progress(f"geometric success, protocol setting: {success_protocol}")
+    success_paper = _geometric_success(clf, scenes, base, PAPER_SEARCH)
+    progress(f"geometric success, paper setting: {success_paper}")
+    sweep = {}
+    for patience in (0, 3, 5, 10):
+        if patience == PROTOCOL_SEARCH.converge_patience:
+            sweep[patience] = success_protocol
+            continue
+        sweep[patience] = _geometric_success(
+            clf, scenes, base, dataclasses.replace(PROTOCOL_SEARCH, converge_patience=patience)
+        )
+        progress(f"50 x 20 with converge_patience {patience}: {sweep[patience]}")
+    if out_dir is not None:
+        for name, timed in (("protocol", protocol), ("paper", paper)):
+            det = timed["detection"]
+            write_png(
+                out_dir / f"detect_{name}_grasps_on_demo_dlv.png", grasps_on_volume(volume, det.poses, det.scores)
+            )
+    for timed in (protocol, reference, paper):
+        del timed["detection"]
+    metrics = {
+        "detect_s_protocol": protocol["wall_s"],
+        "detect_cpu_s_protocol": protocol["cpu_s"],
+        "detect_s_paper": paper["wall_s"],
+        "detect_cpu_s_paper": paper["cpu_s"],
+        "detect_s_protocol_reference": reference["wall_s"],
+        "detect_speedup_vs_reference": reference["wall_s"] / protocol["wall_s"],
+        "detect_evaluations_protocol": protocol["evaluations"],
+        "detect_iterations_protocol": protocol["iterations"],
+        "geometric_success_protocol": success_protocol["success"],
+        "geometric_success_paper": success_paper["success"],
+    }
+    params = {
+        "protocol_search": dataclasses.asdict(PROTOCOL_SEARCH),
+        "paper_search": dataclasses.asdict(PAPER_SEARCH),
+        "demo_volume_shape": list(volume.shape),
+        "warmup_s": warmup_s,
+        "detections": {"protocol": protocol, "reference": reference, "paper": paper},
+        "held_out_seeds": [s for s, _, _ in scenes],
+        "geometric_success": {"protocol": success_protocol, "paper": success_paper},
+        "convergence_sweep": {str(p): {k: v for k, v in r.items() if k != "per_scene"} for p, r in sweep.items()},
+    }
+    return metrics, params
 
 
 def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
@@ -152,8 +419,10 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
     pos = np.flatnonzero(yt == 1)
     if len(pos):
         write_png(out_dir / "positive_sample_features.png", feature_grid(Xt[pos[0]]))
+    det_metrics, det_params = _detection(quick, progress, out_dir)
     return {
         "params": {
+            **det_params,
             "device": device,
             "torch_threads": torch.get_num_threads(),
             "load_average_at_start": load,
@@ -186,5 +455,6 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
             "synthetic_train_samples": len(y),
             "synthetic_heldout_accuracy": acc,
             "synthetic_heldout_positive_rate": float(np.mean(yt == 1)),
+            **det_metrics,
         },
     }
