@@ -4,7 +4,8 @@ Architecture (LeNet-5 as in Caffe/GPD, sized for 100 x 100 inputs to about 0.94 
 conv 5x5 9->20, ReLU, max-pool 2; conv 5x5 20->50, ReLU, max-pool 4; fully connected -> 150, ReLU, dropout 0.5;
 fully connected -> 2. The paper kept TensorFlow's LeNet defaults; that network on 100 x 100 inputs would have
 ~41 M parameters, so we follow the project's 0.9 M sizing. Inference is eager torch in channels-last layout with
-in-place ReLUs; a frozen TorchScript graph (oneDNN) measured no faster on this 2-core CPU (docs/grasp.md "Speed").
+in-place ReLUs. A frozen, ``optimize_for_inference`` TorchScript graph was measured and not adopted: 22 % less
+CPU time than this at 1 thread, 20 % more at 2, and logits that differ by up to 0.012 (docs/grasp.md "Speed").
 A checkpoint is ``<stem>.pt`` (state_dict) + ``<stem>.json`` (feature parameters, architecture, training info).
 """
 

@@ -69,8 +69,27 @@ if numba is not None:
         c1 = c10 + ty * (c11 - c10)
         return c0 + tx * (c1 - c0)
 
+    @njit(inline="always", fastmath=True, boundscheck=False)
+    def _trilinear_inside(flat, sx, sy, fx, fy, fz):  # pragma: no cover - compiled
+        # _trilinear for a point known to be inside (-1, X) x (-1, Y) x (-1, Z): no test
+        xp, yp, zp = fx + 1.0, fy + 1.0, fz + 1.0
+        xi, yi, zi = int(xp), int(yp), int(zp)
+        tx = np.float32(xp - xi)
+        ty = np.float32(yp - yi)
+        tz = np.float32(zp - zi)
+        o = xi * sx + yi * sy + zi
+        c00 = flat[o] + tz * (flat[o + 1] - flat[o])
+        c01 = flat[o + sy] + tz * (flat[o + sy + 1] - flat[o + sy])
+        c10 = flat[o + sx] + tz * (flat[o + sx + 1] - flat[o + sx])
+        c11 = flat[o + sx + sy] + tz * (flat[o + sx + sy + 1] - flat[o + sx + sy])
+        c0 = c00 + ty * (c01 - c00)
+        c1 = c10 + ty * (c11 - c10)
+        return c0 + tx * (c1 - c0)
+
     @njit(parallel=True, fastmath=True, cache=True, boundscheck=False)
-    def _cuboid_images(vol, shape, A, b, ax, ay, az, centres, out_x, out_y, out_z):  # pragma: no cover - compiled
+    def _cuboid_images(
+        vol, shape, A, b, ax, ay, az, centres, inside, out_x, out_y, out_z
+    ):  # pragma: no cover - compiled
         # vol: padded (X+2, Y+2, Z+2) float32; shape: (X, Y, Z); A (N, 3, 3), b (N, 3): voxel index = A p + b for a
         # grasp-frame point p; ax, ay, az: the cuboid's sample coordinates; centres (3, 3): per axis (first,
         # second, weight) of the centre plane. Outputs (N, 3, ., .) float32: [centre, mean, diff] collapsing x
@@ -104,8 +123,16 @@ if numba is not None:
                     qx = px + a01 * ay[j]
                     qy = py + a11 * ay[j]
                     qz = pz + a21 * ay[j]
-                    for k in range(nz):
-                        row[k] = _trilinear(flat, sx, sy, qx + a02 * az[k], qy + a12 * az[k], qz + a22 * az[k], X, Y, Z)
+                    if inside[n]:  # the whole cuboid is inside: no per-sample test
+                        for k in range(nz):
+                            row[k] = _trilinear_inside(
+                                flat, sx, sy, qx + a02 * az[k], qy + a12 * az[k], qz + a22 * az[k]
+                            )
+                    else:
+                        for k in range(nz):
+                            row[k] = _trilinear(
+                                flat, sx, sy, qx + a02 * az[k], qy + a12 * az[k], qz + a22 * az[k], X, Y, Z
+                            )
                     # collapsing z: images (i, j)
                     sz = np.float32(0.0)
                     dz = np.float32(0.0)
@@ -170,6 +197,11 @@ def cuboid_images(
     out_y = np.empty((N, 3, nx, nz), dtype=np.float32)
     out_z = np.empty((N, 3, nx, ny), dtype=np.float32)
     centres = np.array([centre_weights(n) for n in (nx, ny, nz)], dtype=np.float64)
+    # The cuboid's samples are inside its eight corner samples' hull, and the volume's test region is convex:
+    # a cuboid whose corners pass (with a margin for rounding) needs no per-sample test.
+    corners = np.stack(np.meshgrid([ax[0], ax[-1]], [ay[0], ay[-1]], [az[0], az[-1]], indexing="ij"), -1).reshape(-1, 3)
+    idx = np.einsum("nij,kj->nki", np.asarray(A, dtype=np.float64), corners) + np.asarray(b, np.float64)[:, None]
+    inside = np.all((idx > -1.0 + 1e-6) & (idx < np.asarray(shape, dtype=np.float64) - 1e-6), axis=(1, 2))
     _cuboid_images(
         padded,
         np.asarray(shape, dtype=np.int64),
@@ -179,6 +211,7 @@ def cuboid_images(
         ay,
         az,
         centres,
+        inside,
         out_x,
         out_y,
         out_z,

@@ -24,7 +24,7 @@ Detection (``GraspDetector.detect`` with the shipped model; rendered volumes cac
   ``SearchConfig``'s defaults) on the demo's scene: scene_a rendered from the demo's two viewpoints
   (config/viewpoints.yaml left/right, the bridge's base pose) with the demo's camera (7 x 7 views of 96^2, spp 4),
   its DLV (eq. 3, 64 depths, 2 mm) over the demo's detector box, and the demo's detector options.
-- detect_s_paper / detect_cpu_s_paper: the same at the paper's 100 x 100 (fixed count, no convergence stop).
+- detect_s_paper / detect_cpu_s_paper: one detection at the paper's 100 x 100 (fixed count, no convergence stop).
 - detect_s_protocol_reference, detect_speedup_vs_reference: the protocol's detections with the previous path
   (``feature_backend="torch"``: ``grid_sample`` of the whole cuboid, then the projections), in the same run;
   the ratio reference / current of the medians.
@@ -273,7 +273,7 @@ def _detection(quick: bool, progress: Callable[[str], None], out_dir: Path | Non
     reference = _timed_detections(GraspDetector(clf, ref_cfg), volume, runs)
     progress(f"protocol detection, reference features (grid_sample): {reference}")
     paper = _timed_detections(
-        GraspDetector(clf, dataclasses.replace(demo_cfg, search=PAPER_SEARCH)), volume, 1 if quick else 3
+        GraspDetector(clf, dataclasses.replace(demo_cfg, search=PAPER_SEARCH)), volume, 1
     )
     progress(f"paper detection (100 x 100): {paper}")
 
