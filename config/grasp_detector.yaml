@@ -15,6 +15,12 @@ grasp_detector:
     image_size: 0                  # paper 100; 0 = the model's
     particles: 100
     iterations: 100
+    # Convergence criterion: stop once the mean of the best max_grasps scores rose by <= converge_eps over the last
+    # converge_patience iterations (0 = run all iterations, the paper's fixed count). 5 measured: at the demo's
+    # 50 x 20 it halves the LeNet evaluations with no loss of geometric success on held-out scenes (docs/grasp.md
+    # "Speed").
+    converge_patience: 5
+    converge_eps: 1.0e-3
     sigma_t2: 1.0e-4               # translation diffusion covariance (m^2)
     sigma_r2: 0.03                 # rotation diffusion covariance (rad^2)
     sampler: mixed                 # uniform (paper) | seeded (GPG-like) | mixed (half each)

@@ -20,8 +20,8 @@ Metric keys (see docs/grasp.md):
 Detection (``GraspDetector.detect`` with the shipped model; rendered volumes cached under
 ``$GLASSLOC_BENCH_CACHE/grasp`` (default ``out/bench_cache/grasp``), keyed by their parameters, rebuilt when absent):
 - detect_s_protocol / detect_cpu_s_protocol: median wall / process CPU seconds of 5 detections at the protocol's
-  setting (``PROTOCOL_SEARCH``: the demo's 50 particles x 20 iterations, with the convergence criterion of
-  ``SearchConfig``'s defaults) on the demo's scene: scene_a rendered from the demo's two viewpoints
+  setting (``_protocol_search()``: the demo's 50 particles x 20 iterations, with the convergence criterion of
+  config/grasp_detector.yaml) on the demo's scene: scene_a rendered from the demo's two viewpoints
   (config/viewpoints.yaml left/right, the bridge's base pose) with the demo's camera (7 x 7 views of 96^2, spp 4),
   its DLV (eq. 3, 64 depths, 2 mm) over the demo's detector box, and the demo's detector options.
 - detect_s_paper / detect_cpu_s_paper: one detection at the paper's 100 x 100 (fixed count, no convergence stop).
@@ -71,9 +71,25 @@ from glassloc_ros.grasp.synthetic import make_scene, make_training_set, side_gra
 
 SMALL = FeatureConfig(size_m=(0.10, 0.06, 0.10), points=(25, 15, 25), image_size=32)
 
-#: The protocol's search: the demo's 50 x 20 (scripts/demo_sim.py), stopped by SearchConfig's default convergence
-#: criterion. The paper's: 100 x 100, every iteration.
-PROTOCOL_SEARCH = SearchConfig(particles=50, iterations=20, min_score=0.0)
+
+def _deployed_convergence() -> dict:
+    """converge_patience and converge_eps of config/grasp_detector.yaml (the node's deployed values)."""
+    import yaml
+
+    from glassloc_sim.benchmarks.dlv import _scene_a_path
+
+    doc = yaml.safe_load((_scene_a_path().parents[1] / "grasp_detector.yaml").read_text())
+    p = doc["grasp_detector"]["ros__parameters"]
+    return {"converge_patience": int(p["converge_patience"]), "converge_eps": float(p["converge_eps"])}
+
+
+def _protocol_search() -> SearchConfig:
+    """The protocol's search: the demo's 50 x 20 (scripts/demo_sim.py), stopped by the deployed convergence
+    criterion (config/grasp_detector.yaml)."""
+    return SearchConfig(particles=50, iterations=20, min_score=0.0, **_deployed_convergence())
+
+
+#: The paper's search: 100 x 100, every iteration.
 PAPER_SEARCH = SearchConfig(particles=100, iterations=100, min_score=0.0, converge_patience=0)
 #: The demo's rendering and DLV (scripts/demo_sim.py defaults): camera 7 x 7 views of 96^2, spp 4; 64 depths, 2 mm.
 DEMO_RENDER = {"width": 96, "grid": 7, "spp": 4, "num_depths": 64, "voxel_size_m": 0.002}
@@ -130,7 +146,7 @@ def _demo_camera():
     return LightFieldCamera(width=w, height=w, fx=f, fy=f, cx=(w - 1) / 2, cy=(w - 1) / 2, grid=DEMO_RENDER["grid"])
 
 
-def _demo_scene(progress: Callable[[str], None]) -> tuple[LikelihoodVolume, DetectorConfig]:
+def _demo_scene(progress: Callable[[str], None], search: SearchConfig) -> tuple[LikelihoodVolume, DetectorConfig]:
     """The demo's scene volume (rendered directly, without the emulator's lenslet round trip) and detector options."""
     from glassloc_ros.arm.viewpoints import load_viewpoints
     from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv
@@ -161,7 +177,7 @@ def _demo_scene(progress: Callable[[str], None]) -> tuple[LikelihoodVolume, Dete
 
     vol = _cached_volume("demo_scene_a", params, build)
     cfg = DetectorConfig(
-        search=PROTOCOL_SEARCH,
+        search=search,
         workspace_min=(lo[0], lo[1], 0.0),
         workspace_max=tuple(hi),
         table_height_m=0.0,
@@ -196,6 +212,10 @@ def _held_out_scenes(
         surface = scene_surface(scene_glass_meshes(random_clutter(seed)), spacing_m=cfg.surface_spacing_m, seed=seed)
         out.append((seed, vol, surface))
     return out, base
+
+
+def _shown(timed: dict) -> dict:
+    return {k: v for k, v in timed.items() if k != "detection"}
 
 
 def _timed_detections(detector: GraspDetector, volume: LikelihoodVolume, runs: int) -> dict:
@@ -259,36 +279,35 @@ def _detection(quick: bool, progress: Callable[[str], None], out_dir: Path | Non
     from glassloc_ros.grasp.models import default_model_path
 
     clf = GraspClassifier.load(default_model_path())
-    volume, demo_cfg = _demo_scene(progress)
+    protocol_search = _protocol_search()
+    volume, demo_cfg = _demo_scene(progress, protocol_search)
     progress(f"demo scene volume {volume.shape}; warming up (numba kernel compile or cache load)")
     t0 = time.perf_counter()
-    GraspDetector(clf, dataclasses.replace(demo_cfg, search=dataclasses.replace(PROTOCOL_SEARCH, iterations=1))).detect(
+    GraspDetector(clf, dataclasses.replace(demo_cfg, search=dataclasses.replace(protocol_search, iterations=1))).detect(
         volume
     )
     warmup_s = time.perf_counter() - t0
     runs = 5  # the protocol's median of 5, also in quick mode (seconds each)
     protocol = _timed_detections(GraspDetector(clf, demo_cfg), volume, runs)
-    progress(f"protocol detection (50 x 20, converging): {protocol}")
+    progress(f"protocol detection (50 x 20, converging): {_shown(protocol)}")
     ref_cfg = dataclasses.replace(demo_cfg, feature_backend="torch")
     reference = _timed_detections(GraspDetector(clf, ref_cfg), volume, runs)
-    progress(f"protocol detection, reference features (grid_sample): {reference}")
-    paper = _timed_detections(
-        GraspDetector(clf, dataclasses.replace(demo_cfg, search=PAPER_SEARCH)), volume, 1
-    )
-    progress(f"paper detection (100 x 100): {paper}")
+    progress(f"protocol detection, reference features (grid_sample): {_shown(reference)}")
+    paper = _timed_detections(GraspDetector(clf, dataclasses.replace(demo_cfg, search=PAPER_SEARCH)), volume, 1)
+    progress(f"paper detection (100 x 100): {_shown(paper)}")
 
     scenes, base = _held_out_scenes(2 if quick else 6, progress)
-    success_protocol = _geometric_success(clf, scenes, base, PROTOCOL_SEARCH)
+    success_protocol = _geometric_success(clf, scenes, base, protocol_search)
     progress(f"geometric success, protocol setting: {success_protocol}")
     success_paper = _geometric_success(clf, scenes, base, PAPER_SEARCH)
     progress(f"geometric success, paper setting: {success_paper}")
     sweep = {}
     for patience in (0, 3, 5, 10):
-        if patience == PROTOCOL_SEARCH.converge_patience:
+        if patience == protocol_search.converge_patience:
             sweep[patience] = success_protocol
             continue
         sweep[patience] = _geometric_success(
-            clf, scenes, base, dataclasses.replace(PROTOCOL_SEARCH, converge_patience=patience)
+            clf, scenes, base, dataclasses.replace(protocol_search, converge_patience=patience)
         )
         progress(f"50 x 20 with converge_patience {patience}: {sweep[patience]}")
     if out_dir is not None:
@@ -312,7 +331,7 @@ def _detection(quick: bool, progress: Callable[[str], None], out_dir: Path | Non
         "geometric_success_paper": success_paper["success"],
     }
     params = {
-        "protocol_search": dataclasses.asdict(PROTOCOL_SEARCH),
+        "protocol_search": dataclasses.asdict(protocol_search),
         "paper_search": dataclasses.asdict(PAPER_SEARCH),
         "demo_volume_shape": list(volume.shape),
         "warmup_s": warmup_s,
