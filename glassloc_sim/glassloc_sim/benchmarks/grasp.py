@@ -22,8 +22,10 @@ Detection (``GraspDetector.detect`` with the shipped model; rendered volumes cac
 - detect_s_protocol / detect_cpu_s_protocol: median wall / process CPU seconds of 5 detections at the protocol's
   setting (``_protocol_search()``: the demo's 50 particles x 20 iterations, with the convergence criterion of
   config/grasp_detector.yaml) on the demo's scene: scene_a rendered from the demo's two viewpoints
-  (config/viewpoints.yaml left/right, the bridge's base pose) with the demo's camera (7 x 7 views of 96^2, spp 4),
-  its DLV (eq. 3, 64 depths, 2 mm) over the demo's detector box, and the demo's detector options.
+  (config/viewpoints.yaml left/right, config/world.yaml's base pose) with the demo's camera (7 x 7 views of 96^2,
+  spp 4),
+  its DLV over the fixed table-top box, and the demo's detector options: all from config/launch/sim_graph.yaml
+  (the graph the demo and the protocol launch) and config/grasp_detector.yaml.
 - detect_s_paper / detect_cpu_s_paper: one detection at the paper's 100 x 100 (fixed count, no convergence stop).
 - detect_s_protocol_reference, detect_speedup_vs_reference: the protocol's detections with the previous path
   (``feature_backend="torch"``: ``grid_sample`` of the whole cuboid, then the projections), in the same run;
@@ -72,31 +74,49 @@ from glassloc_ros.grasp.synthetic import make_scene, make_training_set, side_gra
 SMALL = FeatureConfig(size_m=(0.10, 0.06, 0.10), points=(25, 15, 25), image_size=32)
 
 
-def _deployed_convergence() -> dict:
-    """converge_patience and converge_eps of config/grasp_detector.yaml (the node's deployed values)."""
-    import yaml
-
+def _config_dir() -> Path:
     from glassloc_sim.benchmarks.dlv import _scene_a_path
 
-    doc = yaml.safe_load((_scene_a_path().parents[1] / "grasp_detector.yaml").read_text())
-    p = doc["grasp_detector"]["ros__parameters"]
+    return _scene_a_path().parents[1]
+
+
+def _yaml(path: Path) -> dict:
+    import yaml
+
+    return yaml.safe_load(path.read_text())
+
+
+def _deployed_convergence() -> dict:
+    """converge_patience and converge_eps of config/grasp_detector.yaml (the node's deployed values)."""
+    p = _yaml(_config_dir() / "grasp_detector.yaml")["grasp_detector"]["ros__parameters"]
     return {"converge_patience": int(p["converge_patience"]), "converge_eps": float(p["converge_eps"])}
 
 
+def _demo_graph() -> dict[str, dict]:
+    """The demo's and the protocol's node settings (config/launch/sim_graph.yaml): executable -> params (args for
+    the emulator, as a dict of its options)."""
+    nodes = _yaml(_config_dir() / "launch" / "sim_graph.yaml")["nodes"]
+    out = {n["executable"]: dict(n.get("params", {})) for n in nodes}
+    emu = next(n for n in nodes if n["executable"] == "lytro_emulator")["args"]
+    out["lytro_emulator"] = {emu[i].lstrip("-"): emu[i + 1] for i in range(0, len(emu) - 1) if emu[i].startswith("--")}
+    return out
+
+
 def _protocol_search() -> SearchConfig:
-    """The protocol's search: the demo's 50 x 20 (scripts/demo_sim.py), stopped by the deployed convergence
+    """The protocol's search: the demo's 50 x 20 (config/launch/sim_graph.yaml), stopped by the deployed convergence
     criterion (config/grasp_detector.yaml)."""
-    return SearchConfig(particles=50, iterations=20, min_score=0.0, **_deployed_convergence())
+    det = _demo_graph()["grasp_detector"]
+    return SearchConfig(
+        particles=int(det["particles"]),
+        iterations=int(det["iterations"]),
+        min_score=float(det["min_score"]),
+        max_grasps=int(det["max_grasps"]),
+        **_deployed_convergence(),
+    )
 
 
 #: The paper's search: 100 x 100, every iteration.
 PAPER_SEARCH = SearchConfig(particles=100, iterations=100, min_score=0.0, converge_patience=0)
-#: The demo's rendering and DLV (scripts/demo_sim.py defaults): camera 7 x 7 views of 96^2, spp 4; 64 depths, 2 mm.
-DEMO_RENDER = {"width": 96, "grid": 7, "spp": 4, "num_depths": 64, "voxel_size_m": 0.002}
-#: The demo's detector box: the objects' xy +- 0.07 m, z from the table to 0.16 m (scripts/demo_sim.py
-#: workspace_box; the DLV box starts 1 cm below the table), the azimuth bound about the base (1.0 rad), and
-#: config/grasp_detector.yaml's 0.10 m pre-grasp clearance.
-DEMO_BOX_MARGIN_M, DEMO_BOX_TOP_M, DEMO_AZIMUTH_RAD, DEMO_CLEARANCE_M = 0.07, 0.16, 1.0, 0.10
 HELD_OUT_FIRST_SEED = 13  # the shipped model's data set: seeds 0-12 trained, 13-15 held out
 SEARCH_SEED = 10_000  # + scene seed, as glassloc_sim.grasp_data.mining
 
@@ -142,50 +162,62 @@ def _cached_volume(name: str, params: dict, build: Callable[[], LikelihoodVolume
 def _demo_camera():
     from glassloc_ros.lightfield import LightFieldCamera
 
-    w, f = DEMO_RENDER["width"], 440.0 * DEMO_RENDER["width"] / 320.0  # the emulator's scene camera
-    return LightFieldCamera(width=w, height=w, fx=f, fy=f, cx=(w - 1) / 2, cy=(w - 1) / 2, grid=DEMO_RENDER["grid"])
+    emu = _demo_graph()["lytro_emulator"]
+    w, f = int(emu["width"]), 440.0 * int(emu["width"]) / 320.0  # the emulator's scene camera
+    return LightFieldCamera(width=w, height=w, fx=f, fy=f, cx=(w - 1) / 2, cy=(w - 1) / 2, grid=int(emu["grid"]))
 
 
 def _demo_scene(progress: Callable[[str], None], search: SearchConfig) -> tuple[LikelihoodVolume, DetectorConfig]:
-    """The demo's scene volume (rendered directly, without the emulator's lenslet round trip) and detector options."""
+    """The demo's scene volume (rendered directly, without the emulator's lenslet round trip) and detector options,
+    all from config/launch/sim_graph.yaml (+ config/grasp_detector.yaml for what it leaves at the defaults)."""
     from glassloc_ros.arm.viewpoints import load_viewpoints
     from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv
-    from glassloc_sim.benchmarks.dlv import _scene_a_path
-    from glassloc_sim.lytro_emulator.scene_source import BRIDGE_BASE_XYZ_YAW, base_pose
+    from glassloc_ros.world import load_world
+    from glassloc_sim.lytro_emulator.scene_source import base_pose
     from glassloc_sim.render import render_lightfield
     from glassloc_sim.scenes.spec import load_scene
 
-    scene_path = _scene_a_path()
+    graph = _demo_graph()
+    dlv_p, det_p, emu = graph["dlv_builder"], graph["grasp_detector"], graph["lytro_emulator"]
+    deployed = _yaml(_config_dir() / "grasp_detector.yaml")["grasp_detector"]["ros__parameters"]
+    scene_path = _config_dir().parent / graph["fetch_bridge"]["scene_file"]
     spec = load_scene(scene_path)
-    xy = np.array([o.pose.position[:2] for o in spec.objects], dtype=np.float64)
-    lo = [*(xy.min(axis=0) - DEMO_BOX_MARGIN_M), -0.01]
-    hi = [*(xy.max(axis=0) + DEMO_BOX_MARGIN_M), DEMO_BOX_TOP_M]
-    views = load_viewpoints(scene_path.parents[1] / "viewpoints.yaml")
-    T_world_base = base_pose(BRIDGE_BASE_XYZ_YAW)
+    views = load_viewpoints(_config_dir() / "viewpoints.yaml")
+    T_world_base = base_pose(load_world().base_xyz_yaw)
     poses = [T_world_base @ views[name] for name in ("left", "right")]
-    params = {"scene": scene_path.read_text(), "poses": np.round(poses, 9).tolist(), "box": [lo, hi], **DEMO_RENDER}
+    dlv_opts = {k: dlv_p[k] for k in ("num_depths", "normalisation", "ray_range", "cost_window_px", "fusion")}
+    lo, hi, voxel = dlv_p["workspace_min"], dlv_p["workspace_max"], float(dlv_p["voxel_size_m"])
+    spp = int(emu["spp"])
+    params = {
+        "scene": scene_path.read_text(),
+        "poses": np.round(poses, 9).tolist(),
+        "box": [lo, hi, voxel],
+        "camera": _demo_camera().to_dict(),
+        "spp": spp,
+        **dlv_opts,
+    }
 
     def build() -> LikelihoodVolume:
         cam = _demo_camera()
         lfs = []
         for i, T in enumerate(poses):
             progress(f"rendering the demo's scene from viewpoint {i + 1}/2 (cached afterwards)")
-            lfs.append(render_lightfield(spec, cam, T, spp=DEMO_RENDER["spp"], seed=i, ground_truth=False)[0])
-        grid = WorkspaceGrid.from_box(lo, hi, DEMO_RENDER["voxel_size_m"])
-        dlv = build_dlv(lfs, grid, DLVConfig(num_depths=DEMO_RENDER["num_depths"]))
+            lfs.append(render_lightfield(spec, cam, T, spp=spp, seed=i, ground_truth=False)[0])
+        grid = WorkspaceGrid.from_box(lo, hi, voxel)
+        dlv = build_dlv(lfs, grid, DLVConfig(**dlv_opts))
         return LikelihoodVolume(dlv.volume, grid.T_world_grid, grid.voxel_size_m)
 
     vol = _cached_volume("demo_scene_a", params, build)
     cfg = DetectorConfig(
         search=search,
-        workspace_min=(lo[0], lo[1], 0.0),
-        workspace_max=tuple(hi),
-        table_height_m=0.0,
-        approach_origin_xy=tuple(T_world_base[:2, 3]),
-        max_approach_azimuth_rad=DEMO_AZIMUTH_RAD,
-        approach_clearance_m=DEMO_CLEARANCE_M,
-        sampler="mixed",
-        chunk=128,
+        workspace_min=tuple(det_p["workspace_min"]),
+        workspace_max=tuple(det_p["workspace_max"]),
+        table_height_m=float(det_p["table_height_m"]),
+        approach_origin_xy=tuple(det_p["approach_origin_xy"]),
+        max_approach_azimuth_rad=float(det_p["max_approach_azimuth_rad"]),
+        approach_clearance_m=float(deployed["approach_clearance_m"]),
+        sampler=str(deployed["sampler"]),
+        chunk=int(deployed["chunk"]),
     )
     return vol, cfg
 
@@ -198,9 +230,9 @@ def _held_out_scenes(
     from glassloc_sim.render import scene_glass_meshes
     from glassloc_sim.scenes import random_clutter
 
-    base = DatasetConfig(
-        scenes=1, camera=_demo_camera(), spp=DEMO_RENDER["spp"], num_depths=DEMO_RENDER["num_depths"], previews=False
-    )
+    emu = _demo_graph()["lytro_emulator"]
+    num_depths = int(_demo_graph()["dlv_builder"]["num_depths"])
+    base = DatasetConfig(scenes=1, camera=_demo_camera(), spp=int(emu["spp"]), num_depths=num_depths, previews=False)
     out = []
     for seed in range(HELD_OUT_FIRST_SEED, HELD_OUT_FIRST_SEED + n):
         cfg = dataclasses.replace(base, first_seed=seed, candidates=1, min_negatives=0)
