@@ -32,6 +32,7 @@ def test_scene_capture_at_the_joint_state_pose(graph, tmp_path, request):
     graph.start(
         "glassloc_ros", "lytro_driver",
         params={"host": "127.0.0.1", "port": port, "save_dir": str(tmp_path), "encoding": "32FC3", "pose_wait_s": 5.0,
+                "io_timeout_s": 120.0,  # the emulator renders while the camera "exposes": a loaded CPU is slow
                 "T_world_base": [x, y, z, 0.0, 0.0, float(np.sin(yaw / 2)), float(np.cos(yaw / 2))]},
     )  # fmt: skip
     # This process plays the Fetch bridge: the arm holds still at the 'left' viewpoint, 100 Hz joint states.
