@@ -7,6 +7,7 @@ from glassloc_ros.geometry import look_at
 from glassloc_ros.lightfield import LightField, LightFieldCamera
 from glassloc_ros.lightfield.lightfield import LightFieldFormatError
 from glassloc_ros.nodes.conversions import (
+    checked_pose_to_matrix,
     lightfield_from_msg,
     lightfield_to_msg,
     matrix_to_pose,
@@ -71,3 +72,19 @@ def test_pose_and_volume_roundtrip():
     built = volume_to_msg(vol, T_world_grid=T, voxel_size_m=0.002, frame_id="world", ray_range="workspace",
                           cost_window_px=3, fusion="mean")  # fmt: skip
     assert (built.ray_range, built.cost_window_px, built.fusion) == ("workspace", 3, "mean")
+
+
+@pytest.mark.parametrize(
+    ("q", "words"),
+    [((0, 0, 0, 0), "zero"), ((0, 0, 0, 2.0), "norm is 2"), ((0.5, 0, 0, 0), "norm is 0.5"),
+     ((0, 1.5708, 3.1416, 0), "not 1"), ((0, 0, 0, float("nan")), "NaN")],
+)  # fmt: skip
+def test_request_poses_need_a_unit_quaternion(q, words):
+    """pose_to_matrix normalises any non-zero quaternion; a request's pose is refused, naming it and the problem."""
+    pose = matrix_to_pose(np.eye(4))
+    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = q
+    with pytest.raises(ValueError, match=words) as err:
+        checked_pose_to_matrix(pose, "place_pose")
+    assert str(err.value).startswith("place_pose: ")
+    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = 0, 0, 0, 1.005  # within 1 %
+    np.testing.assert_allclose(checked_pose_to_matrix(pose, "place_pose"), np.eye(4), atol=1e-12)

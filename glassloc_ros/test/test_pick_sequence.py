@@ -211,6 +211,21 @@ def test_validate_goal():
         validate_goal([1], known, default, 1)
 
 
+def test_each_viewpoint_once_and_long_lists_are_cut_in_the_message():
+    """A viewpoint named twice is refused (a long list of one name would never end); a message lists at most 5
+    names, each at most 40 characters."""
+    known, default = ["left", "right", "centre"], ["left", "right"]
+    for names in (["left", "left"], ["right", "left", "right"], ["left"] * 10000):
+        with pytest.raises(PickGoalError, match="named more than once") as e:
+            validate_goal(names, known, default, 1)
+        assert len(str(e.value)) < 200
+    with pytest.raises(PickGoalError, match=r"'vp0', 'vp1', 'vp2', 'vp3', 'vp4', \.\.\. \(5000 in all\)") as e:
+        validate_goal([f"vp{i}" for i in range(5000)], known, default, 1)
+    with pytest.raises(PickGoalError, match="unknown viewpoint") as e:
+        validate_goal(["x" * 100000], known, default, 1)
+    assert len(str(e.value)) < 200
+
+
 def test_bad_arguments_raise_before_anything_runs():
     cell = FakeCell()
     with pytest.raises(PickGoalError, match="no viewpoints"):

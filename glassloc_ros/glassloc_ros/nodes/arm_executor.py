@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.action.server import ServerGoalHandle
 from rclpy.callback_groups import ReentrantCallbackGroup
@@ -58,8 +59,25 @@ from glassloc_ros.arm.trajectory import JointTrajectory, TrajectoryLimits, plan_
 from glassloc_ros.arm.viewpoints import load_viewpoints
 from glassloc_ros.geometry import transform_from_pose_list
 from glassloc_ros.nodes import run_node
-from glassloc_ros.nodes.conversions import matrix_to_pose, pose_to_matrix
+from glassloc_ros.nodes.conversions import checked_pose_to_matrix, matrix_to_pose, pose_to_matrix
 from glassloc_ros.pick import Outcome, PickError, PickGoalError, run_pick, validate_goal
+
+
+def request_pose(pose: Any, what: str) -> np.ndarray:
+    """A request's geometry_msgs/Pose as (4, 4), or ArmInputError naming ``what`` and the problem."""
+    try:
+        return checked_pose_to_matrix(pose, what)
+    except ValueError as err:
+        raise ArmInputError(str(err)) from err
+
+
+def refuse_runtime_changes(params: Sequence[Any]) -> SetParametersResult:
+    """``add_on_set_parameters_callback`` of a node that reads its parameters only at start-up: a change is
+    refused with that reason (rather than accepted and ignored)."""
+    names = ", ".join(p.name for p in params)
+    return SetParametersResult(
+        successful=False, reason=f"{names}: read once at start-up; restart the node with the new value"
+    )
 
 
 def _duration(t: float) -> Duration:
@@ -85,6 +103,8 @@ class RosRobot:
         self._stamp = -np.inf
         self.cancel = threading.Event()
         self.clock_stall_s = clock_stall_s
+        self.joint_state_timeout_s = 1.0  # the same freshness have_state() asks for
+        self.failure = ""  # why the last wait ended early ("" = it did not), for the request's message
 
     def now(self) -> float:
         """Node-clock time in seconds."""
@@ -121,7 +141,12 @@ class RosRobot:
 
     def have_state(self) -> bool:
         with self._lock:
-            return all(n in self._js for n in ARM_JOINTS) and self.now() - self._stamp < 1.0
+            return all(n in self._js for n in ARM_JOINTS) and self.now() - self._stamp < self.joint_state_timeout_s
+
+    def state_age(self) -> float:
+        """Seconds (node clock) since the last joint state."""
+        with self._lock:
+            return self.now() - self._stamp
 
     def _state(self, names) -> tuple[np.ndarray, np.ndarray]:
         with self._lock:
@@ -148,9 +173,14 @@ class RosRobot:
         goal = traj.positions[-1]
         stopped = []
 
+        self.failure = ""
+
         def done() -> bool:
             if self.cancel.is_set():
                 stopped.append(True)
+                return True
+            if (age := self.state_age()) > self.joint_state_timeout_s:  # the robot went silent: stop waiting
+                self.failure = f"no joint states from the robot for {age:.1f} s (the robot driver stopped?)"
                 return True
             q, v = self._state(ARM_JOINTS)
             done_time = self.now() - t0 >= traj.duration
@@ -158,10 +188,15 @@ class RosRobot:
 
         try:
             ok = self.wait_until(done, timeout_s - (self.now() - t0))
-        except ClockStalledError as err:
+        except ClockStalledError as err:  # under use_sim_time a stopped simulator stops /clock too
             self.node.get_logger().error(str(err))
+            self.failure = str(err)
             return False
         if stopped:
+            self.stop()
+            return False
+        if self.failure:
+            self.node.get_logger().error(f"motion stopped: {self.failure}")
             self.stop()
             return False
         return ok
@@ -194,7 +229,11 @@ class RosRobot:
         return float(np.sum(self._state(FINGER_JOINTS)[0]))
 
     def stop(self) -> None:
-        """Jerk-limited stop from the measured state; an empty trajectory (hold) if that cannot be planned."""
+        """Jerk-limited stop from the measured state; an empty trajectory (hold) if that cannot be planned or the
+        measured state is stale."""
+        if self.state_age() > self.joint_state_timeout_s:
+            self.node.traj_pub.publish(JointTrajectoryMsg(joint_names=list(ARM_JOINTS)))
+            return
         q, v = self._state(ARM_JOINTS)
         res = plan_stop(
             q, np.clip(v, -self.node.limits.velocity, self.node.limits.velocity), np.zeros(8), self.node.limits
@@ -234,8 +273,8 @@ def markers_to_objects(msg: MarkerArray, base_frame: str) -> dict[str, Obstacle]
 
 
 class ArmExecutor(Node):
-    def __init__(self) -> None:
-        super().__init__("arm_executor")
+    def __init__(self, **kwargs) -> None:
+        super().__init__("arm_executor", **kwargs)
         d = self.declare_parameter
         d("trajectory_topic", "arm_controller/joint_trajectory")
         d("gripper_topic", "gripper_controller/command")
@@ -313,6 +352,8 @@ class ArmExecutor(Node):
         self.create_service(Trigger, "~/stop", self._on_stop, callback_group=cb)
         self.create_timer(1.0 / float(g("state_rate_hz")), self._publish_state, callback_group=cb)
         self._init_pick(cb)
+        # Every parameter is read once, above: a change at run time would be accepted and have no effect.
+        self.add_on_set_parameters_callback(refuse_runtime_changes)
         src = f"parameters + objects from {self.objects_topic}" if self.objects_topic else "parameters (table, tray)"
         self.get_logger().info(f"arm executor ready; viewpoints: {', '.join(self.viewpoints)}; scene: {src}")
 
@@ -362,7 +403,7 @@ class ArmExecutor(Node):
     def _pose_in_base(self, ps: PoseStamped, what: str) -> np.ndarray:
         """``ps`` as a base_link pose; ``ps`` may be in base_link ("" too) or in ``world_frame`` (converted with
         the base pose, :meth:`world_in_base`)."""
-        return self._matrix_in_base(ps.header.frame_id, pose_to_matrix(ps.pose), what)
+        return self._matrix_in_base(ps.header.frame_id, request_pose(ps.pose, what), what)
 
     def _matrix_in_base(self, frame: str, T: np.ndarray, what: str) -> np.ndarray:
         if frame not in ("", self.base_frame, self.world_frame):
@@ -425,6 +466,7 @@ class ArmExecutor(Node):
         if fail is not None:
             return self._fail_move(res, fail)
         self._set_state(ArmState.MOVING, label)
+        self.robot.failure = ""
         out = execute_plan(GraspPlan(GraspPlanStatus.SUCCESS, [stage]), self.robot, self.limits,
                            cancel=self.robot.cancel, timeout_margin_s=self.timeout_margin)  # fmt: skip
         T_reached = self.kin.camera_pose(self.robot.arm_positions())
@@ -436,8 +478,21 @@ class ArmExecutor(Node):
         res.error_code = codes.get(out.status, E.LIMITS)
         err = float(np.linalg.norm(T_reached[:3, 3] - T[:3, 3]))
         res.message = f"reached, position error {err * 1000:.1f} mm" if out.success else out.reason
-        self._set_state(ArmState.IDLE if out.success else ArmState.ERROR, "idle", "" if out.success else out.reason)
+        if not out.success and self.robot.failure:
+            res.message += f": {self.robot.failure}"
+        self._set_state(*self._state_after(out.status, res.message))
         return res
+
+    @staticmethod
+    def _state_after(status: ExecStatus, reason: str) -> tuple[int, str, str | None]:
+        """``_set_state`` arguments after an execution: IDLE on success, and also after a requested stop (a
+        cancel or ``~/stop``: the arm was stopped on purpose and takes requests, ``last_error`` is kept); ERROR
+        with the reason otherwise."""
+        if status is ExecStatus.SUCCESS:
+            return ArmState.IDLE, "idle", ""
+        if status is ExecStatus.ABORTED:
+            return ArmState.IDLE, "idle", None
+        return ArmState.ERROR, "idle", reason
 
     def _fail_move(self, res, fail: GraspPlan):
         E = type(res)  # MoveToViewpoint.Response or ExecuteGrasp.Response: both carry the codes
@@ -475,6 +530,7 @@ class ArmExecutor(Node):
                 self._state.holding_object = stage.name == "lift"
             self._set_state(ArmState.GRASPING, stage.name)
 
+        self.robot.failure = ""
         out = execute_plan(
             pp.plan, self.robot, self.limits, cancel=self.robot.cancel, timeout_margin_s=self.timeout_margin,
             on_stage=on_stage,
@@ -483,14 +539,18 @@ class ArmExecutor(Node):
                  ExecStatus.GRIPPER_EMPTY: E.GRIPPER_EMPTY}  # fmt: skip
         res.success, res.error_code = out.success, codes.get(out.status, E.LIMITS)
         res.message = f"placed {what} ({pp.plan.reason})" if out.success else f"{out.stage}: {out.reason}"
+        if not out.success and self.robot.failure:
+            res.message += f": {self.robot.failure}"
         res.duration_s = out.duration_s
         self._state.holding_object = False
-        self._set_state(ArmState.IDLE if out.success else ArmState.ERROR, "idle", "" if out.success else res.message)
+        self._set_state(*self._state_after(out.status, res.message))
 
     def _on_grasp(self, req: ExecuteGrasp.Request, res: ExecuteGrasp.Response) -> ExecuteGrasp.Response:
         E = ExecuteGrasp.Response  # error-code constants
         try:
-            T_grasp = self._matrix_in_base(req.grasp_frame.frame_id, pose_to_matrix(req.grasp.pose), "grasp pose")
+            T_grasp = self._matrix_in_base(
+                req.grasp_frame.frame_id, request_pose(req.grasp.pose, "grasp pose"), "grasp pose"
+            )
             if not (np.isfinite(req.grasp.width_m) and 0 < req.grasp.width_m <= 0.1):
                 raise ArmInputError(f"grasp width must be in (0, 0.1] m, got {req.grasp.width_m}")
             T_place = self._pose_in_base(req.place_pose, "place_pose") if req.place_pose.header.frame_id else None
@@ -584,7 +644,7 @@ class ArmExecutor(Node):
                 )
                 place = goal.place_pose
                 T_place = self._pose_in_base(place, "place_pose") if place.header.frame_id else None
-            except (PickGoalError, ArmInputError) as err:
+            except (PickGoalError, ArmInputError, ValueError) as err:
                 code = err.code if isinstance(err, PickGoalError) else PickError.EXECUTION_FAILED
                 result.success, result.error_code, result.message = False, int(code), f"invalid goal: {err}"
                 self.get_logger().warning(f"pick: {result.message}")
@@ -671,6 +731,9 @@ class ArmExecutor(Node):
             if cancel.is_set() or time.monotonic() > deadline:
                 client.remove_pending_request(future)
                 return None, "canceled" if cancel.is_set() else f"{name} did not answer in {timeout_s:g} s"
+            if not client.service_is_ready():  # the server left (its node died): no answer will come
+                client.remove_pending_request(future)
+                return None, f"service {name} went away before answering (its node stopped or died)"
         res = future.result()
         if res is None:
             return None, f"{name} returned no response"

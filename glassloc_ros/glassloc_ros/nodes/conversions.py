@@ -40,6 +40,25 @@ def pose_to_matrix(pose: Pose) -> np.ndarray:
     return T
 
 
+# How far from 1 the norm of a quaternion in a request may be (tf2's validateQuaternion tolerance). Further off, the
+# client most likely sent something else (Euler angles, an all-zero default), and the request is refused.
+QUATERNION_NORM_TOLERANCE = 0.01
+
+
+def checked_pose_to_matrix(pose: Pose, what: str) -> np.ndarray:
+    """A request's geometry_msgs/Pose -> (4, 4), or ValueError naming ``what`` and the problem (NaN or inf, a zero
+    or non-unit quaternion). :func:`pose_to_matrix` normalises any non-zero quaternion; requests use this."""
+    try:
+        T = pose_to_matrix(pose)
+    except ValueError as err:
+        raise ValueError(f"{what}: {err}") from err
+    q = pose.orientation
+    norm = float(np.linalg.norm([q.x, q.y, q.z, q.w]))
+    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+        raise ValueError(f"{what}: quaternion norm is {norm:.6g}, not 1 (x, y, z, w of a unit quaternion expected)")
+    return T
+
+
 def matrix_to_pose(T: np.ndarray) -> Pose:
     """(4, 4) homogeneous transform -> geometry_msgs/Pose."""
     T = np.asarray(T, dtype=np.float64)

@@ -39,7 +39,7 @@ from glassloc_ros.dlv.ray_range import RAY_RANGES
 from glassloc_ros.lightfield import LightField
 from glassloc_ros.lightfield.lightfield import LightFieldFormatError
 from glassloc_ros.nodes import run_node
-from glassloc_ros.nodes.conversions import lightfield_from_msg, ns_to_stamp, volume_to_msg
+from glassloc_ros.nodes.conversions import checked_pose_to_matrix, lightfield_from_msg, ns_to_stamp, volume_to_msg
 from glassloc_ros.nodes.lightfield_player import LIGHT_FIELD_QOS
 
 VOLUME_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -49,6 +49,13 @@ def mono8(img: np.ndarray, header: Header) -> Image:
     msg = Image(header=header, height=img.shape[0], width=img.shape[1], encoding="mono8", step=img.shape[1])
     msg.data = img.tobytes()
     return msg
+
+
+class _Value:
+    """``.value`` of a parameter value (the shape ``get_parameter`` returns), for a request being checked."""
+
+    def __init__(self, value) -> None:
+        self.value = value
 
 
 class DLVBuilder(Node):
@@ -138,10 +145,21 @@ class DLVBuilder(Node):
                 )
             if p.name in ("voxel_size_m", "num_depths", "memory_budget_mb", "max_buffered") and not p.value > 0:
                 return SetParametersResult(successful=False, reason=f"{p.name} must be positive")
+        # The rest of what a build checks, on the configuration and grid the next build would use.
+        changed = {p.name: p.value for p in params}
+        try:
+            self._config(changed).validate()
+            self._grid(changed)
+        except (DLVInputError, ValueError) as err:
+            return SetParametersResult(successful=False, reason=f"{', '.join(changed)}: {err}")
         return SetParametersResult(successful=True)
 
-    def _config(self) -> DLVConfig:
-        g = self.get_parameter
+    def _value(self, name: str, changed: dict | None):
+        """Parameter ``name``: its value in ``changed`` (a set request being checked), else the current one."""
+        return changed[name] if changed and name in changed else self.get_parameter(name).value
+
+    def _config(self, changed: dict | None = None) -> DLVConfig:
+        g = lambda name: _Value(self._value(name, changed))  # noqa: E731
         return DLVConfig(
             num_depths=int(g("num_depths").value),
             depth_min_m=float(g("depth_min_m").value),
@@ -165,8 +183,8 @@ class DLVBuilder(Node):
             ray_range=str(g("ray_range").value),
         )
 
-    def _grid(self) -> WorkspaceGrid:
-        g = self.get_parameter
+    def _grid(self, changed: dict | None = None) -> WorkspaceGrid:
+        g = lambda name: _Value(self._value(name, changed))  # noqa: E731
         return WorkspaceGrid.from_box(
             np.asarray(g("workspace_min").value, dtype=np.float64),
             np.asarray(g("workspace_max").value, dtype=np.float64),
@@ -205,11 +223,25 @@ class DLVBuilder(Node):
         self.get_logger().error(f"build_volume failed: {message}")
         return response
 
+    def _request_light_field(self, i: int, msg: LightFieldMsg) -> LightField:
+        """A request's light field #i, checked as a request (unit quaternion, the builder's world frame)."""
+        what = f"light field #{i} ('{msg.capture_id}')"
+        world = str(self.get_parameter("world_frame").value)
+        if msg.world_frame_id not in ("", world):
+            raise LightFieldFormatError(
+                f"{what}: camera_pose is in frame '{msg.world_frame_id}', the workspace in '{world}' (no tf here)"
+            )
+        checked_pose_to_matrix(msg.camera_pose, f"{what} camera_pose")
+        try:
+            return lightfield_from_msg(msg)
+        except LightFieldFormatError as err:
+            raise LightFieldFormatError(f"{what}: {err}") from err
+
     def _on_build(self, request: BuildVolume.Request, response: BuildVolume.Response) -> BuildVolume.Response:
         t0 = time.perf_counter()
         try:
             if request.light_fields:
-                fields = [lightfield_from_msg(m) for m in request.light_fields]
+                fields = [self._request_light_field(i, m) for i, m in enumerate(request.light_fields)]
                 source = "request"
             else:
                 with self._lock:

@@ -56,7 +56,7 @@ from glassloc_ros.grasp.detector import SAMPLERS
 from glassloc_ros.grasp.gripper import box_corners
 from glassloc_ros.grasp.models import default_model_path
 from glassloc_ros.nodes import run_node
-from glassloc_ros.nodes.conversions import matrix_to_pose, volume_from_msg
+from glassloc_ros.nodes.conversions import checked_pose_to_matrix, matrix_to_pose, volume_from_msg
 
 VOLUME_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -246,7 +246,10 @@ class GraspDetectorNode(Node):
         if self._classifier is None:
             return self._fail(response, self._model_error)
         try:
+            checked_pose_to_matrix(msg.origin, "volume origin")
             data, T_world_grid, voxel = volume_from_msg(msg)
+            if data.size and float(np.nanmin(data)) < 0.0:
+                raise ValueError(f"likelihoods must be >= 0, the volume has {float(np.nanmin(data)):g}")
             volume = LikelihoodVolume(data, T_world_grid, voxel, msg.header.frame_id or "world")
             config = self._detector_config()
         except ValueError as err:  # GraspInputError is a ValueError

@@ -54,6 +54,8 @@ class LightFieldPlayer(Node):
         for p in params:
             if p.name == "encoding" and p.value not in ENCODINGS:
                 return SetParametersResult(successful=False, reason=f"encoding must be one of {ENCODINGS}")
+            if p.name == "topic":  # the publisher is made once, at start-up
+                return SetParametersResult(successful=False, reason="topic: read once at start-up; restart the node")
         return SetParametersResult(successful=True)
 
     def _files(self) -> list[Path]:

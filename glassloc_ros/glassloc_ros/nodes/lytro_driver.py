@@ -13,6 +13,7 @@ import importlib
 import os
 import threading
 
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.event_handler import QoSMessageLostInfo, SubscriptionEventCallbacks
 from rclpy.node import Node
@@ -25,11 +26,14 @@ from glassloc_ros.geometry import transform_from_pose_list
 from glassloc_ros.lytro import ClientConfig, LytroCapturer, LytroClient, PoseStamper
 from glassloc_ros.nodes import run_node
 from glassloc_ros.nodes.conversions import lightfield_to_msg, stamp_to_ns
+from glassloc_ros.nodes.lightfield_player import ENCODINGS
 
 LIGHT_FIELD_QOS = QoSProfile(
     depth=4, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
 )
 IDENTITY_POSE = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+# Parameters read at every capture; every other one is read once at start-up.
+RUNTIME_PARAMETERS = ("encoding", "publish_raw")
 
 
 def load_callable(spec: str):
@@ -114,10 +118,22 @@ class LytroDriver(Node):
         self._lock = threading.Lock()
         self._publisher = self.create_publisher(LightFieldMsg, g("topic").value, LIGHT_FIELD_QOS)
         self.create_service(Capture, "~/capture", self._on_capture, callback_group=MutuallyExclusiveCallbackGroup())
+        # Every parameter but publish_raw and encoding is read once, above: refuse changes rather than ignore them.
+        self.add_on_set_parameters_callback(self._validate_parameters)
         self.get_logger().info(
             f"Lytro at {config.host}:{config.port}; saving to {g('save_dir').value}; pose from {source}; "
             f"publishing on '{g('topic').value}'"
         )
+
+    def _validate_parameters(self, params) -> SetParametersResult:
+        for prm in params:
+            if prm.name == "encoding" and prm.value not in ENCODINGS:
+                return SetParametersResult(successful=False, reason=f"encoding must be one of {ENCODINGS}")
+            if prm.name not in RUNTIME_PARAMETERS:
+                return SetParametersResult(
+                    successful=False, reason=f"{prm.name}: read once at start-up; restart the node with the new value"
+                )
+        return SetParametersResult(successful=True)
 
     def _on_joint_state(self, msg: JointState) -> None:
         if self.capturer.stamper is not None:

@@ -25,6 +25,7 @@ from __future__ import annotations
 import enum
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -165,7 +166,7 @@ def validate_goal(
 
     Parameters
     ----------
-    viewpoints : the goal's viewpoint names, in order; empty = ``default``.
+    viewpoints : the goal's viewpoint names, in order, each at most once; empty = ``default``.
     known : every viewpoint name the executor has.
     default : the executor's default list.
     max_attempts : grasps to try; 0 means 1.
@@ -177,10 +178,19 @@ def validate_goal(
         raise PickGoalError("no viewpoints: the goal names none and the executor has no default list")
     unknown = [n for n in names if n not in known]
     if unknown:
-        raise PickGoalError(f"unknown viewpoint(s) {', '.join(map(repr, unknown))}; known: {', '.join(known)}")
+        raise PickGoalError(f"unknown viewpoint(s) {_listing(unknown)}; known: {', '.join(known)}")
+    repeated = sorted(n for n, k in Counter(names).items() if k > 1)
+    if repeated:  # a second capture from the same viewpoint adds nothing to the volume, and a long list never ends
+        raise PickGoalError(f"viewpoint(s) {_listing(repeated)} named more than once: name each viewpoint once")
     if isinstance(max_attempts, bool) or not isinstance(max_attempts, int) or max_attempts < 0:
         raise PickGoalError(f"max_attempts must be an integer >= 0, got {max_attempts!r}", PickError.EXECUTION_FAILED)
     return names, max(1, max_attempts)
+
+
+def _listing(names: Sequence[str], most: int = 5, width: int = 40) -> str:
+    """``'a', 'b', ... (12 in all)``: at most ``most`` names, each cut to ``width`` characters."""
+    shown = [repr(n if len(n) <= width else n[:width] + "...") for n in names[:most]]
+    return ", ".join(shown) + (f", ... ({len(names)} in all)" if len(names) > most else "")
 
 
 class _Progress:

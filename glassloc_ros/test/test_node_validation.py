@@ -1,0 +1,227 @@
+"""In-process node tests (own rclpy Context): requests and parameter sets a careless task planner sends.
+
+The arm executor's robot here is a joint-state publisher that holds the arm still: enough for requests refused
+before planning, for a stop during a motion (the arm never reaches the goal, the stop ends the wait) and for a
+robot that falls silent mid-motion (the publisher stops).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+from action_msgs.msg import GoalStatus
+from rclpy.action import ActionClient
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from glassloc_msgs.action import Pick
+from glassloc_msgs.msg import ArmState
+from glassloc_msgs.srv import BuildVolume, DetectGrasps, MoveToViewpoint
+from glassloc_ros.arm import ARM_JOINTS, FINGER_JOINTS, FetchKinematics
+from glassloc_ros.arm.viewpoints import load_viewpoints
+from glassloc_ros.nodes.arm_executor import ArmExecutor
+from glassloc_ros.nodes.conversions import matrix_to_pose, volume_to_msg
+from glassloc_ros.nodes.dlv_builder import DLVBuilder
+from glassloc_ros.nodes.lightfield_player import LightFieldPlayer
+from glassloc_ros.nodes.lytro_driver import LytroDriver
+
+
+class Spinner:
+    """Nodes of one context spun by a MultiThreadedExecutor in a background thread."""
+
+    def __init__(self, context, *nodes: Node) -> None:
+        self.executor = MultiThreadedExecutor(num_threads=4, context=context)
+        for n in nodes:
+            self.executor.add_node(n)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=5)
+        self.thread.join(timeout=5)
+
+
+def wait_for(predicate, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.02)
+
+
+def result_of(future, timeout: float = 30.0):
+    wait_for(future.done, timeout, "a response")
+    return future.result()
+
+
+class StillRobot(Node):
+    """Publishes /joint_states of an arm that stays at ``q`` (fingers open) at 50 Hz while ``publishing`` is set."""
+
+    def __init__(self, context, q: np.ndarray) -> None:
+        super().__init__("still_robot", context=context)
+        self.q = q
+        self.publishing = threading.Event()
+        self.publishing.set()
+        self.pub = self.create_publisher(JointState, "/joint_states", 10)
+        self.create_timer(0.02, self._tick)
+
+    def _tick(self) -> None:
+        if self.publishing.is_set():
+            names = [*ARM_JOINTS, *FINGER_JOINTS]
+            msg = JointState(name=names, position=[*map(float, self.q), 0.05, 0.05], velocity=[0.0] * len(names))
+            msg.header.stamp = self.get_clock().now().to_msg()
+            self.pub.publish(msg)
+
+
+def test_executor_refuses_parameter_changes_it_would_ignore(ros_context):
+    node = ArmExecutor(context=ros_context)
+    try:
+        for name, value in (("service_wait_s", -1.0), ("velocity_scale", math.nan), ("default_viewpoints", ["x"])):
+            res = node.set_parameters([Parameter(name, value=value)])[0]
+            assert not res.successful and name in res.reason and "start-up" in res.reason, res.reason
+        assert node.get_parameter("service_wait_s").value == 5.0
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize(
+    ("change", "words"),
+    [(lambda p: setattr(p.position, "x", math.nan), "NaN"),
+     (lambda p: setattr(p.orientation, "w", 0.0), "zero"),
+     (lambda p: setattr(p.orientation, "w", 2.0), "norm is 2")],
+)  # fmt: skip
+def test_pick_goal_with_a_bad_place_pose_ends_with_a_code_and_a_reason(ros_context, change, words):
+    """It used to end ABORTED with error code NONE and no message ("Error raised in execute callback")."""
+    node = ArmExecutor(context=ros_context)
+    planner = Node("planner", context=ros_context)
+    spin = Spinner(ros_context, node, planner)
+    try:
+        client = ActionClient(planner, Pick, "/arm_executor/pick")
+        assert client.wait_for_server(timeout_sec=10)
+        goal = Pick.Goal(viewpoint_names=["left"])
+        goal.place_pose.header.frame_id = "base_link"
+        goal.place_pose.pose.orientation.w = 1.0
+        change(goal.place_pose.pose)
+        handle = result_of(client.send_goal_async(goal))
+        assert handle.accepted
+        res = result_of(handle.get_result_async())
+        assert res.status == GoalStatus.STATUS_ABORTED
+        assert res.result.error_code == Pick.Result.EXECUTION_FAILED and not res.result.success
+        assert "place_pose" in res.result.message and words in res.result.message, res.result.message
+    finally:
+        spin.close()
+        planner.destroy_node()
+        node.destroy_node()
+
+
+def test_a_stop_during_a_motion_leaves_the_arm_idle_and_a_silent_robot_is_named(ros_context):
+    """After a stop (or a cancel) the executor's ~/state is IDLE, not ERROR; when the joint states stop during a
+    motion, the move fails within seconds saying so, not after the motion's timeout."""
+    kin = FetchKinematics()
+    q_left = kin.solve_ik(load_viewpoints()["left"], frame="lf_camera_optical", q_seed=np.zeros(8)).q
+    robot = StillRobot(ros_context, q_left)
+    node = ArmExecutor(context=ros_context)
+    planner = Node("planner", context=ros_context)
+    states: list[ArmState] = []
+    planner.create_subscription(ArmState, "/arm_executor/state", states.append, 50)
+    spin = Spinner(ros_context, robot, node, planner)
+    try:
+        move = planner.create_client(MoveToViewpoint, "/arm_executor/move_to_viewpoint")
+        stop = planner.create_client(Trigger, "/arm_executor/stop")
+        assert move.wait_for_service(timeout_sec=10) and stop.wait_for_service(timeout_sec=10)
+
+        moving = move.call_async(MoveToViewpoint.Request(viewpoint_name="right"))
+        wait_for(lambda: any(s.state == ArmState.MOVING for s in states), 60, "the arm moving")
+        assert result_of(stop.call_async(Trigger.Request())).success
+        res = result_of(moving)
+        assert not res.success and res.error_code == MoveToViewpoint.Response.ABORTED, res.message
+        n = len(states)
+        wait_for(lambda: len(states) > n + 1, 10, "the next states")
+        assert states[-1].state == ArmState.IDLE, (states[-1].state, states[-1].last_error)
+
+        moving = move.call_async(MoveToViewpoint.Request(viewpoint_name="right"))
+        wait_for(lambda: states[-1].state == ArmState.MOVING, 60, "the arm moving again")
+        robot.publishing.clear()
+        t0 = time.monotonic()
+        res = result_of(moving)
+        assert time.monotonic() - t0 < 5.0
+        assert not res.success and "no joint states from the robot" in res.message, res.message
+        assert states[-1].state == ArmState.ERROR and "joint states" in states[-1].last_error
+    finally:
+        spin.close()
+        for n in (planner, node, robot):
+            n.destroy_node()
+
+
+def test_builder_checks_parameters_and_request_light_fields_as_a_build_would(ros_context):
+    node = DLVBuilder(context=ros_context)
+    try:
+        for name, value, words in (
+            ("tau", -1.0, "tau must be finite"),
+            ("pad_px", -3, "pad_px must be >= 1"),
+            ("gradient_weight", 2.0, "gradient_weight"),
+            ("workspace_max", [-1.0, -1.0, -1.0], "min < max"),
+            ("shift_tolerance", math.nan, "shift_tolerance"),
+        ):
+            res = node.set_parameters([Parameter(name, value=value)])[0]
+            assert not res.successful and words in res.reason, (name, res.reason)
+        assert node.set_parameters([Parameter("tau", value=0.5)])[0].successful
+
+        from glassloc_msgs.msg import LightField as LightFieldMsg
+
+        for change, words in (
+            (lambda m: setattr(m, "world_frame_id", "base_link"), "in frame 'base_link'"),
+            (lambda m: setattr(m.camera_pose.orientation, "w", 2.0), "camera_pose: quaternion norm is 2"),
+        ):
+            msg = LightFieldMsg(capture_id="c0", world_frame_id="world")
+            msg.camera_pose.orientation.w = 1.0
+            change(msg)
+            res = node._on_build(BuildVolume.Request(light_fields=[msg]), BuildVolume.Response())
+            assert not res.success and "light field #0 ('c0')" in res.message and words in res.message, res.message
+    finally:
+        node.destroy_node()
+
+
+def test_detector_refuses_negative_likelihoods_and_a_non_unit_origin(ros_context, tmp_path):
+    from glassloc_ros.grasp import FeatureConfig, GraspClassifier
+    from glassloc_ros.nodes.grasp_detector import GraspDetectorNode
+
+    tiny = FeatureConfig(size_m=(0.10, 0.06, 0.10), points=(16, 10, 16), image_size=24)
+    model = GraspClassifier(tiny).save(tmp_path / "tiny")
+    node = GraspDetectorNode(context=ros_context, parameter_overrides=[Parameter("model_path", value=str(model))])
+    try:
+        vol = np.random.default_rng(1234).random((8, 8, 8), dtype=np.float32)
+        good = volume_to_msg(vol, T_world_grid=np.eye(4), voxel_size_m=0.01, frame_id="world")
+        for change, words in (
+            (lambda m: setattr(m, "data", (vol - 0.5).ravel().tolist()), "likelihoods must be >= 0"),
+            (lambda m: setattr(m.origin.orientation, "w", 3.0), "volume origin: quaternion norm is 3"),
+        ):
+            msg = volume_to_msg(vol, T_world_grid=np.eye(4), voxel_size_m=0.01, frame_id="world")
+            change(msg)
+            res = node._on_detect(DetectGrasps.Request(volume=msg), DetectGrasps.Response())
+            assert not res.success and words in res.message, res.message
+        assert good.origin == matrix_to_pose(np.eye(4))
+    finally:
+        node.destroy_node()
+
+
+def test_driver_and_player_refuse_changes_to_parameters_read_at_start_up(ros_context, tmp_path):
+    driver = LytroDriver(context=ros_context, parameter_overrides=[Parameter("save_dir", value=str(tmp_path))])
+    player = LightFieldPlayer(context=ros_context)
+    try:
+        for name, value in (("retries", -1), ("io_timeout_s", -1.0), ("port", 70000)):
+            res = driver.set_parameters([Parameter(name, value=value)])[0]
+            assert not res.successful and f"{name}: read once at start-up" in res.reason, res.reason
+        assert not driver.set_parameters([Parameter("encoding", value="bgr8")])[0].successful
+        assert driver.set_parameters([Parameter("encoding", value="rgb8")])[0].successful  # read at every capture
+        res = player.set_parameters([Parameter("topic", value="elsewhere")])[0]
+        assert not res.successful and "start-up" in res.reason
+    finally:
+        driver.destroy_node()
+        player.destroy_node()
