@@ -121,8 +121,9 @@ def test_pick_goal_with_a_bad_place_pose_ends_with_a_code_and_a_reason(ros_conte
 
 
 def test_a_stop_during_a_motion_leaves_the_arm_idle_and_a_silent_robot_is_named(ros_context):
-    """After a stop (or a cancel) the executor's ~/state is IDLE, not ERROR; when the joint states stop during a
-    motion, the move fails within seconds saying so, not after the motion's timeout."""
+    """A move to where the camera is succeeds at once; after a stop (or a cancel) the executor's ~/state is IDLE,
+    not ERROR; when the joint states stop during a motion, the move fails within seconds saying so, not after the
+    motion's timeout."""
     kin = FetchKinematics()
     q_left = kin.solve_ik(load_viewpoints()["left"], frame="lf_camera_optical", q_seed=np.zeros(8)).q
     robot = StillRobot(ros_context, q_left)
@@ -135,6 +136,10 @@ def test_a_stop_during_a_motion_leaves_the_arm_idle_and_a_silent_robot_is_named(
         move = planner.create_client(MoveToViewpoint, "/arm_executor/move_to_viewpoint")
         stop = planner.create_client(Trigger, "/arm_executor/stop")
         assert move.wait_for_service(timeout_sec=10) and stop.wait_for_service(timeout_sec=10)
+
+        # The viewpoint the arm is at: nothing to move (a zero-length move used to fail the trajectory check).
+        res = result_of(move.call_async(MoveToViewpoint.Request(viewpoint_name="left")), 60)
+        assert res.success and res.message.startswith("already there"), res.message
 
         moving = move.call_async(MoveToViewpoint.Request(viewpoint_name="right"))
         wait_for(lambda: any(s.state == ArmState.MOVING for s in states), 60, "the arm moving")

@@ -62,6 +62,11 @@ from glassloc_ros.nodes import run_node
 from glassloc_ros.nodes.conversions import checked_pose_to_matrix, matrix_to_pose, pose_to_matrix
 from glassloc_ros.pick import Outcome, PickError, PickGoalError, run_pick, validate_goal
 
+# A camera move whose target is this close to the camera's pose is not made (the planner cannot time a move of
+# zero length): a request for the viewpoint the arm is at succeeds at once.
+ALREADY_THERE_M = 0.002
+ALREADY_THERE_RAD = 0.01
+
 
 def request_pose(pose: Any, what: str) -> np.ndarray:
     """A request's geometry_msgs/Pose as (4, 4), or ArmInputError naming ``what`` and the problem."""
@@ -447,6 +452,17 @@ class ArmExecutor(Node):
         """Plan and execute a camera move to ``T`` ((4, 4) T_base_cam); the caller owns the arm. Fills ``res``."""
         E = MoveToViewpoint.Response  # error-code constants
         self._set_state(ArmState.PLANNING, label)
+        T_now = self.kin.camera_pose(self.robot.arm_positions())
+        angle = float(Rotation.from_matrix(T_now[:3, :3].T @ T[:3, :3]).magnitude())
+        offset = float(np.linalg.norm(T_now[:3, 3] - T[:3, 3]))
+        if offset < ALREADY_THERE_M and angle < ALREADY_THERE_RAD:  # a zero-length move does not plan: none needed
+            res.success, res.error_code = True, E.NONE
+            res.message = f"already there, position error {offset * 1000:.1f} mm"
+            res.reached_camera_pose.header.frame_id = self.base_frame
+            res.reached_camera_pose.header.stamp = self.get_clock().now().to_msg()
+            res.reached_camera_pose.pose = matrix_to_pose(T_now)
+            self._set_state(ArmState.IDLE, "idle", "")
+            return res
         try:
             scene = self.pick_scene()  # the fixed boxes, plus the objects' shapes in simulation
         except (TimeoutError, ClockStalledError) as err:
@@ -668,6 +684,8 @@ class ArmExecutor(Node):
             result.detect_s, result.perception_s = t.detect_s, t.perception_s
             if out.grasp is not None:
                 result.executed_grasp = out.grasp
+            if out.error is PickError.CANCELED:  # stopped on purpose: the arm is idle, whatever the stage left
+                self._set_state(ArmState.IDLE, "idle")
             if out.error is PickError.CANCELED and self._cancel_request_seen(goal_handle):
                 goal_handle.canceled()
             elif out.success:
@@ -710,11 +728,15 @@ class ArmExecutor(Node):
             f"{self.objects_topic} carries no '{self.base_frame}' pose marker (ns '{self.base_frame}', id 0)"
         )
 
-    def call_service(self, client: Client, request: Any, timeout_s: float, cancel: threading.Event) -> tuple[Any, str]:
+    def call_service(
+        self, client: Client, request: Any, timeout_s: float, cancel: threading.Event, *, resend: bool = True
+    ) -> tuple[Any, str]:
         """Call a service from a callback thread: wait on the future, never spin. (response, "") or (None, why).
 
         Waits ``service_wait_s`` for the server to appear and ``timeout_s`` for the answer (wall time); returns
-        early, abandoning the request, when ``cancel`` is set."""
+        early, abandoning the request, when ``cancel`` is set or every server left. A server that appears while
+        the request waits (a restarted node, discovered after the request went to its dead predecessor) never got
+        it: the request is sent again once when ``resend`` (idempotent services), else the call fails saying so."""
         name = client.srv_name
         deadline = time.monotonic() + self.service_wait
         while not client.service_is_ready():
@@ -724,9 +746,11 @@ class ArmExecutor(Node):
                 return None, f"service {name} is not available (waited {self.service_wait:g} s)"
             time.sleep(0.05)
         done = threading.Event()
+        servers = self.count_services(name)
         future = client.call_async(request)
         future.add_done_callback(lambda _f: done.set())
         deadline = time.monotonic() + timeout_s
+        resent = False
         while not done.wait(0.05):
             if cancel.is_set() or time.monotonic() > deadline:
                 client.remove_pending_request(future)
@@ -734,6 +758,17 @@ class ArmExecutor(Node):
             if not client.service_is_ready():  # the server left (its node died): no answer will come
                 client.remove_pending_request(future)
                 return None, f"service {name} went away before answering (its node stopped or died)"
+            now = self.count_services(name)
+            if now > servers:  # a server appeared after the request was sent
+                if not resend or resent:
+                    client.remove_pending_request(future)
+                    return None, f"service {name} restarted while the request waited (not sent again)"
+                self.get_logger().warning(f"{name}: a new server appeared while the request waited; sending it again")
+                client.remove_pending_request(future)
+                future = client.call_async(request)
+                future.add_done_callback(lambda _f: done.set())
+                resent = True
+            servers = now
         res = future.result()
         if res is None:
             return None, f"{name} returned no response"
@@ -780,7 +815,9 @@ class _PickOps:
 
     def capture(self, label: str, cancel: threading.Event) -> Outcome:
         n = self.node
-        res, why = n.call_service(n.capture_client, Capture.Request(label=label), n.stage_timeouts["capture"], cancel)
+        res, why = n.call_service(  # a capture sent twice could take two pictures
+            n.capture_client, Capture.Request(label=label), n.stage_timeouts["capture"], cancel, resend=False
+        )
         if res is None:
             return Outcome(False, why)
         timings = {"camera_s": res.camera_s, "download_s": res.download_s, "decode_s": res.decode_s}
