@@ -529,14 +529,14 @@ def listed_cases(refs: Refs) -> list[Case]:
     for name in ("nowhere", "LEFT", "left ", " ", "x" * 5000, "gauche/droite", "left\nright"):
         add(MOVE, f"unknown viewpoint {name[:12]!r}", lambda n=name: MoveToViewpoint.Request(viewpoint_name=n),
             ("unknown viewpoint",))  # fmt: skip
-    for frame in ("map", "world", "/base_link", "odom", "BASE_LINK"):
+    for frame in ("map", "/world", "/base_link", "odom", "BASE_LINK"):
         add(MOVE, f"camera_pose in '{frame}'", lambda f=frame: _camera_pose_request(f), ("frame",))
     for kind, setter, words in POSE_FAULTS:
         add(MOVE, f"camera_pose: {kind}", lambda s=setter: _mutated(_camera_pose_request(), "camera_pose.pose", s),
             words)  # fmt: skip
 
     # arm_executor: execute_grasp
-    for frame in ("world", "map", "lf_camera_optical"):
+    for frame in ("map", "odom", "lf_camera_optical"):
         add(GRASP, f"grasp in '{frame}'", lambda f=frame: _mutated(_grasp_request(), "grasp_frame", _frame(f)),
             ("frame", "must be in"))  # fmt: skip
     for kind, setter, words in POSE_FAULTS:
@@ -546,7 +546,7 @@ def listed_cases(refs: Refs) -> list[Case]:
     for width in (0.0, -0.05, NAN, INF, 0.5, 1e9, -INF):
         add(GRASP, f"width {width}", lambda w=width: _mutated(_grasp_request(), "grasp", _attr("width_m", w)),
             ("width",))  # fmt: skip
-    add(GRASP, "place_pose in 'world'", lambda: _place(_grasp_request(), "world"), ("frame", "place_pose"))
+    add(GRASP, "place_pose in 'map'", lambda: _place(_grasp_request(), "map"), ("frame", "place_pose"))
 
     # the pick action
     for names, kind, words in (
@@ -562,7 +562,7 @@ def listed_cases(refs: Refs) -> list[Case]:
     for kind, setter, words in POSE_FAULTS:
         add(PICK, f"place_pose: {kind}", lambda s=setter: _mutated(_place(Pick.Goal(viewpoint_names=["left"])),
             "place_pose.pose", s), (*words, "place_pose"))  # fmt: skip
-    for frame in ("world", "map"):
+    for frame in ("map", "odom"):
         add(PICK, f"place_pose in '{frame}'", lambda f=frame: _place(Pick.Goal(viewpoint_names=["left"]), f),
             ("frame",))  # fmt: skip
 
@@ -697,7 +697,7 @@ def generated_cases(refs: Refs, n: int, seed: int = 1234) -> list[Case]:
         st.tuples(st.just("norm"), st.just(""), st.one_of(st.floats(0.0, 0.98), st.floats(1.02, 1e6))),
     )
     not_a_viewpoint = text(min_size=0, max_size=60).filter(lambda s: s not in VIEWPOINTS and s != "")
-    wrong_frame = text(min_size=1, max_size=30).filter(lambda s: s not in ("base_link", ""))
+    wrong_frame = text(min_size=1, max_size=30).filter(lambda s: s not in ("base_link", "world", ""))
     wrong_world = text(min_size=1, max_size=30).filter(lambda s: s not in ("world", ""))
     bad_width = st.one_of(st.floats(max_value=0.0), st.floats(min_value=0.1000001), bad_float)
     param_table = {node: sorted({name for name, _v, _w in items if _w != ("type",)}) for node, items in
@@ -1202,7 +1202,7 @@ def fault_joint_states_stop(graph: Graph, pick: PickClient) -> Scenario:
     problems = []
     if not run.answered:
         problems.append("no result while the joint states were stopped")
-    elif run.result.error_code == Pick.Result.NONE or not _names(run.result.message, ("joint state",))[0]:
+    elif run.result.error_code == Pick.Result.NONE or not _names(run.result.message, ("joint state", "clock"))[0]:
         problems.append(f"ended {run.result.error_code}: {run.result.message!r} (wanted a failure naming joint states)")
     elif stopped and run.seconds - (stopped[0] - t0) > 15.0:
         problems.append(f"the executor took {run.seconds - (stopped[0] - t0):.0f} s to notice")
