@@ -1414,6 +1414,16 @@ def soak_png(path: Path, rss: list[dict[str, float]]) -> None:
     cv2.imwrite(str(path), img)
 
 
+def soak_goal(k: int) -> Pick.Goal:
+    """Goal ``k`` of a soak: one viewpoint (left and right in turn), one grasp, and one release pose above the tray
+    centre (the gripper's approach axis down), so a grasp that plans is not tried against every tray release."""
+    goal = Pick.Goal(viewpoint_names=[VIEWPOINTS[k % 2]], max_attempts=1)
+    goal.place_pose.header.frame_id = "base_link"
+    goal.place_pose.pose.position.x, goal.place_pose.pose.position.z = 1.04, 0.86  # arm_executor's tray_center_xyz
+    goal.place_pose.pose.orientation.y = goal.place_pose.pose.orientation.w = math.sqrt(0.5)
+    return goal
+
+
 # --------------------------------------------------------------------------------------------------- run
 def light_graph_parts(graph: Graph, work: Path, n_generated: int, n_soak: int, progress: Progress) -> dict:
     """Hostile planner, concurrency, the light graph's faults and the soak."""
@@ -1437,7 +1447,7 @@ def light_graph_parts(graph: Graph, work: Path, n_generated: int, n_soak: int, p
     ]  # fmt: skip
     for s in scenarios:
         progress(f"fault: {s.name}: {'survived' if s.survived else 'NOT SURVIVED'}: {s.why[:200]}")
-    soak = run_soak(graph, pick, n_soak, lambda k: Pick.Goal(viewpoint_names=[VIEWPOINTS[k % 2]], max_attempts=1),
+    soak = run_soak(graph, pick, n_soak, soak_goal,
                     240.0, progress)  # fmt: skip
     return {"hostile": hostile, "concurrency": concurrency, "scenarios": scenarios, "soak": soak}
 
@@ -1461,7 +1471,7 @@ def camera_graph_parts(graph: Graph, work: Path, root: Path, n_soak: int, progre
         for s in scenarios:
             progress(f"fault: {s.name}: {'survived' if s.survived else 'NOT SURVIVED'}: {s.why[:200]}")
         n_lfp, bad_lfp = lfp_files_complete(save_dir)
-        soak = run_soak(graph, pick, n_soak, lambda k: Pick.Goal(viewpoint_names=[VIEWPOINTS[k % 2]], max_attempts=1),
+        soak = run_soak(graph, pick, n_soak, soak_goal,
                         900.0, progress)  # fmt: skip
     finally:
         proxy.close()
