@@ -97,7 +97,8 @@ def test_executor_refuses_parameter_changes_it_would_ignore(ros_context):
      (lambda p: setattr(p.orientation, "w", 2.0), "norm is 2")],
 )  # fmt: skip
 def test_pick_goal_with_a_bad_place_pose_ends_with_a_code_and_a_reason(ros_context, change, words):
-    """It used to end ABORTED with error code NONE and no message ("Error raised in execute callback")."""
+    """EXECUTION_FAILED with a message naming the place pose, not ABORTED with code NONE and an empty message (an
+    exception escaping the execute callback gives that)."""
     node = ArmExecutor(context=ros_context)
     planner = Node("planner", context=ros_context)
     spin = Spinner(ros_context, node, planner)
@@ -137,7 +138,7 @@ def test_a_stop_during_a_motion_leaves_the_arm_idle_and_a_silent_robot_is_named(
         stop = planner.create_client(Trigger, "/arm_executor/stop")
         assert move.wait_for_service(timeout_sec=10) and stop.wait_for_service(timeout_sec=10)
 
-        # The viewpoint the arm is at: nothing to move (a zero-length move used to fail the trajectory check).
+        # The viewpoint the arm is at: nothing to move (a zero-length move does not pass the trajectory check).
         res = result_of(move.call_async(MoveToViewpoint.Request(viewpoint_name="left")), 60)
         assert res.success and res.message.startswith("already there"), res.message
 

@@ -79,6 +79,7 @@ REFUSAL_S = 20.0
 CANCEL_S = 10.0
 DEAD_SERVER_S = 45.0
 GOOD_EVERY = 25  # a good request after this many bad ones to the same target
+WHY_CHARS = 500  # of each answer kept in records.json (one case names a 5000-character viewpoint)
 
 
 # ------------------------------------------------------------------------------------------------ the graph
@@ -879,8 +880,8 @@ class HostileRunner:
             crashed = self.g.check_crashes(f"{case.target}: {case.kind}")
             if crashed:
                 ok, why = False, f"{why}; node(s) died: {', '.join(crashed)}"
-            rec = {"target": case.target, "kind": case.kind, "source": case.source, "handled": ok, "why": why,
-                   "seconds": round(seconds, 3)}  # fmt: skip
+            rec = {"target": case.target, "kind": case.kind, "source": case.source, "handled": ok,
+                   "why": why[:WHY_CHARS], "seconds": round(seconds, 3)}  # fmt: skip
             self.records.append(rec)
             if not ok:
                 self.progress(f"MISHANDLED {case.target} [{case.kind}]: {why[:300]}")
