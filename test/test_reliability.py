@@ -26,7 +26,7 @@ def test_bad_requests_concurrency_and_faults(graph, tmp_path):
     cases = rel.listed_cases(refs) + rel.param_cases(rel.PARAM_FAULTS) + rel.generated_cases(refs, 40)
     cases.sort(key=lambda c: c.target)
     hostile = rel.HostileRunner(g, pick, refs, print)
-    hostile.run(cases)
+    hostile.run(cases, stop_after=1)  # a bug that came back fails the test at once, not after every case
     mishandled = [r for r in hostile.records if not r["handled"]]
     assert not mishandled, mishandled
     assert {r["target"] for r in hostile.records} >= {rel.MOVE, rel.GRASP, rel.BUILD, rel.DETECT, rel.PICK}

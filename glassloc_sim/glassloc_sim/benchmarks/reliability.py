@@ -874,8 +874,11 @@ class HostileRunner:
         self._since_good: dict[str, int] = {}
         self._vp = 0
 
-    def run(self, cases: list[Case]) -> None:
+    def run(self, cases: list[Case], *, stop_after: int | None = None) -> None:
+        """Send every case (or stop once ``stop_after`` were mishandled: a test needs the first, fast)."""
         for i, case in enumerate(cases):
+            if stop_after is not None and sum(not r["handled"] for r in self.records) >= stop_after:
+                return
             ok, why, seconds = self.send(case)
             crashed = self.g.check_crashes(f"{case.target}: {case.kind}")
             if crashed:
