@@ -18,7 +18,8 @@ with the paper's numbers beside ours. Pictures (``protocol_files/``): an outcome
 for failed ``dlv`` trials the grasp on the DLV with the true objects.
 
 Every run's record is kept under ``--work`` (default ``out/protocol``): a stopped benchmark resumes where it
-stopped (``--fresh`` starts over). One progress line per trial.
+stopped (``--fresh`` starts over; ``--report-only`` reports the records there without running). One progress
+line per trial.
 """
 
 from __future__ import annotations
@@ -57,6 +58,11 @@ def add_arguments(p: argparse._ArgumentGroup) -> None:
     p.add_argument("--max-idle", type=int, default=2, help="picks in a row without a trial that end a run")
     p.add_argument("--keep-logs", action="store_true", help="keep each run's node logs and captures")
     p.add_argument(
+        "--report-only",
+        action="store_true",
+        help="run nothing: report the records under --work (a mode or scene may have fewer runs)",
+    )
+    p.add_argument(
         "--param", action="append", default=[], metavar="NODE.NAME=YAML",
         help="change a node parameter of the simulated graph, e.g. grasp_detector.particles=100",
     )  # fmt: skip
@@ -78,7 +84,7 @@ def _graph_params(items: list[str]) -> dict[str, dict]:
 def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None], options=None) -> dict:
     opts = options or argparse.Namespace(
         scenes=None, runs=10, seed=0, perception=list(MODES), work=Path("out/protocol"), fresh=False,
-        max_attempts=10, max_idle=2, keep_logs=False, param=[],
+        max_attempts=10, max_idle=2, keep_logs=False, param=[], report_only=False,
     )  # fmt: skip
     scenes = scene_files(opts.scenes or [config_dir() / "scenes"])
     runs = 1 if quick else int(opts.runs)
@@ -98,6 +104,8 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None], options=
                         progress(f"{mode} {rec.scene} run {r}: resumed ({len(rec.trials)} trials, {rec.placed} placed)")
                         records[mode].append(rec)
                         continue
+                if getattr(opts, "report_only", False):
+                    continue
                 if work.exists():
                     shutil.rmtree(work)
                 rec = run_scene(scene, r, mode, seed=opts.seed, out_dir=work, progress=progress, graph_params=params,
