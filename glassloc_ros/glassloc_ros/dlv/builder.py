@@ -18,12 +18,17 @@ from glassloc_ros.dlv.cost import (
     is_cost_window,
     ray_difference_volume,
 )
+from glassloc_ros.dlv.cue import CUE_FUSIONS, cue_volume
 from glassloc_ros.dlv.errors import DLVInputError, VolumeTooLargeError
 from glassloc_ros.dlv.fusion import FUSIONS, ViewProjection, fuse
 from glassloc_ros.dlv.grid import SPACINGS, DepthHypotheses, WorkspaceGrid
 from glassloc_ros.dlv.ray_range import RANGE_MARGIN_PX, RAY_RANGES, workspace_ray_ranges
 from glassloc_ros.dlv.suppression import SuppressionResult, squares_masks, suppress_reflections
 from glassloc_ros.lightfield import LightField
+
+#: ``DLVConfig.fusion`` values: eq. 1's ``sum``, the ``mean`` option, and the "no depth fits" cue
+#: (:data:`glassloc_ros.dlv.cue.CUE_FUSIONS`), each of which yields one float volume.
+BUILD_FUSIONS = FUSIONS + CUE_FUSIONS
 
 
 @dataclass(frozen=True)
@@ -39,7 +44,10 @@ class DLVConfig:
     kernels on CPU and torch elsewhere; "numba" / "torch" force one.
     ``integer_shifts`` replaces the sub-pixel phase shift by whole-pixel shifts (the crude plane-sweep baseline).
     ``fusion``: "sum" is eq. 1 as written (default); "mean" divides the sum by the number of viewpoints that see
-    each voxel (an option, not the paper: it removes the step at the edge of a second viewpoint's frustum).
+    each voxel (an option, not the paper: it removes the step at the edge of a second viewpoint's frustum);
+    "nofit" (an option, not the paper) replaces the DLV by the "no depth fits" cue: per viewpoint the smallest
+    cost over each pixel's hypotheses, ranked within the view, back-projected and averaged over the viewpoints
+    that see each voxel (:mod:`glassloc_ros.dlv.cue`; no eq. 3 and no reflection suppression on it).
     ``normalisation``: "eq3" is eq. 3 as printed (default); "ray_distribution" makes each ray's likelihoods sum
     to 1 (an option; see :func:`glassloc_ros.dlv.cost.normalise`).
     ``cost_window_px`` (odd; 1 = none, the paper) averages each depth slice of the per-pixel cost over that square
@@ -95,8 +103,8 @@ class DLVConfig:
             raise DLVInputError(f"cost_window_px must be an odd integer >= 1, got {self.cost_window_px}")
         if self.ray_range not in RAY_RANGES:
             raise DLVInputError(f"ray_range must be one of {RAY_RANGES}, got {self.ray_range!r}")
-        if self.fusion not in FUSIONS:
-            raise DLVInputError(f"fusion must be one of {FUSIONS}, got {self.fusion!r}")
+        if self.fusion not in BUILD_FUSIONS:
+            raise DLVInputError(f"fusion must be one of {BUILD_FUSIONS}, got {self.fusion!r}")
         if self.shift_method not in SHIFT_METHODS:
             raise DLVInputError(f"shift_method must be one of {SHIFT_METHODS}, got {self.shift_method!r}")
         if not (np.isfinite(self.shift_tolerance) and self.shift_tolerance > 0):
@@ -264,7 +272,8 @@ def build_dlv(
     costs = []
     hyps = [hypotheses_for(lf, grid, config) for lf in light_fields]
     squares: list[bool | np.ndarray] = [False] * len(light_fields)
-    if config.suppress_reflections:  # T^2 only where eq. 4 can read it: the pixels that highlights reach
+    # T^2 only where eq. 4 can read it: the pixels that highlights reach (the cue has no eq. 4).
+    if config.suppress_reflections and config.fusion not in CUE_FUSIONS:
         views = [ViewProjection(lf.camera, lf.T_world_cam, h) for lf, h in zip(light_fields, hyps, strict=True)]
         centres = [lf.centre_view for lf in light_fields]
         squares = squares_masks(views, centres, saturation_level=config.saturation_level)
@@ -319,7 +328,8 @@ def fuse_cost_volumes(
     config.validate()
     if len(costs) != len(light_fields) or not costs:
         raise DLVInputError("need one cost volume per light field, at least one")
-    if config.suppress_reflections and any(cv.Q is None for cv in costs):
+    cue = config.fusion in CUE_FUSIONS
+    if config.suppress_reflections and not cue and any(cv.Q is None for cv in costs):
         raise DLVInputError("reflection suppression needs cost volumes with Q (keep_squares=True)")
     for i, cv in enumerate(costs):
         if cv.ray_range is not None and not _same_grid(cv.ray_range_grid, grid):
@@ -339,6 +349,20 @@ def fuse_cost_volumes(
     views = [
         ViewProjection(lf.camera, lf.T_world_cam, cv.hypotheses) for lf, cv in zip(light_fields, costs, strict=True)
     ]
+    if cue:  # the "no depth fits" cue instead of eqs. 1 and 3-6 (docs/studies/dlv_cue.md)
+        volume, seen = cue_volume(costs, views, grid, window_px=config.cost_window_px, kernel=config.kernel)
+        say(f"no-fit cue over {len(costs)} viewpoint(s)")
+        timings["fusion"] = time.perf_counter() - t1
+        return DLVResult(
+            volume=volume,
+            grid=grid,
+            seen=seen,
+            capture_ids=[lf.capture_id for lf in light_fields],
+            hypotheses=[v.hypotheses for v in views],
+            reflection_suppressed=False,
+            tau=config.tau,
+            timings_s=timings,
+        )
     normalised = [cv.normalised(config.normalisation, config.cost_window_px) for cv in costs]
     volume, seen = fuse(
         normalised, views, grid, voxel_chunk=config.voxel_chunk, progress=say, mode=config.fusion, kernel=config.kernel

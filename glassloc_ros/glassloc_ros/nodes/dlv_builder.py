@@ -31,8 +31,8 @@ from glassloc_msgs.msg import DepthLikelihoodVolume
 from glassloc_msgs.msg import LightField as LightFieldMsg
 from glassloc_msgs.srv import BuildVolume
 from glassloc_ros.dlv import DLVConfig, DLVInputError, WorkspaceGrid, build_dlv
+from glassloc_ros.dlv.builder import BUILD_FUSIONS as FUSIONS
 from glassloc_ros.dlv.cost import KERNELS, NORMALISATIONS, SHIFT_METHODS, is_cost_window
-from glassloc_ros.dlv.fusion import FUSIONS
 from glassloc_ros.dlv.grid import SPACINGS
 from glassloc_ros.dlv.pictures import height_slices, projections
 from glassloc_ros.dlv.ray_range import RAY_RANGES
