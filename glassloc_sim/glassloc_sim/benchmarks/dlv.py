@@ -672,6 +672,9 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
     glass_m, glass_p = _glass(cam, cfg, quick, out_dir, progress)
     metrics.update(glass_m)
     params.update(glass_p)
+    deployed_m, deployed_p = _deployed(quick, out_dir, progress)
+    metrics.update(deployed_m)
+    params.update(deployed_p)
     params.update(
         {
             "camera": cam.to_dict(),
@@ -708,5 +711,248 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
         "voxel_auc",
         "highlight_false_voxels_before",
         "highlight_false_voxels_after",
+        *DEPLOYED_ORDER,
     ]
+    order += [k for k in metrics if k.startswith("deployed_") and k not in order]
     return {"params": params, "metrics": {k: metrics[k] for k in order}}
+
+
+# ---- The volume the detector receives: the protocol's box, the demo's renders, named capture viewpoints ----------
+# The protocol's fixed table-top box (world = table frame, table top z = 0), 2 mm voxels, and the demo's DLV depth
+# hypotheses (scripts/demo_sim.py: 64, as the shipped grasp model's training volumes).
+DEPLOYED_BOX = ([-0.20, -0.17, -0.01], [0.20, 0.17, 0.16])
+DEPLOYED_VOXEL_M, DEPLOYED_DEPTHS = 0.002, 64
+# Viewpoint sets (names in config/viewpoints.yaml): the two the demo uses, two 120 deg apart, the six-view ring.
+RING = ("ring_m60", "ring_m36", "ring_m12", "ring_p12", "ring_p36", "ring_p60")
+DEPLOYED_SETS = {"two_current": ("left", "right"), "two_wide": ("ring_m60", "ring_p60"), "six_ring": RING}
+# The chosen build: the "no depth fits" cue (DLVConfig.fusion "nofit") from the six-view ring.
+DEPLOYED_FUSION, DEPLOYED_SET = "nofit", "six_ring"
+# Scenes: two of the eight and one the project has never seen (the generator's seed; training uses seeds 0-15).
+DEPLOYED_SCENES = ("scene_a", "scene_h", "clutter_1001")
+# The demo's emulated camera (7 x 7 views, spp 4; lytro_emulator's field of view) at 96 px, and at 160 px.
+DEPLOYED_WIDTHS, DEPLOYED_SPP, DEPLOYED_GRID = (96, 160), 4, 7
+
+
+def deployed_camera(width: int) -> LightFieldCamera:
+    """The lytro_emulator's kept camera at ``width`` px (``--width``, ``--grid 7``): the default field of view."""
+    f = 440.0 * width / 320
+    c = (width - 1) / 2
+    return LightFieldCamera(width=width, height=width, fx=f, fy=f, cx=c, cy=c, grid=DEPLOYED_GRID)
+
+
+def deployed_scene(name: str):
+    """A scene spec: ``scene_<x>`` from config/scenes, ``clutter_<seed>`` from the generator."""
+    from glassloc_sim.scenes import random_clutter
+    from glassloc_sim.scenes.spec import load_scene
+
+    if name.startswith("clutter_"):
+        return random_clutter(int(name.split("_", 1)[1]))
+    return load_scene(_scene_a_path().with_name(f"{name}.yaml"))
+
+
+def viewpoint_poses_world(names) -> dict[str, np.ndarray]:
+    """T_world_cam of named viewpoints (config/viewpoints.yaml, base_link) with the simulator's base placement."""
+    from glassloc_ros.arm.viewpoints import load_viewpoints
+    from glassloc_sim.bridge.sim import DEFAULT_T_WORLD_BASE
+
+    vps = load_viewpoints()
+    return {n: DEFAULT_T_WORLD_BASE @ vps[n] for n in names}
+
+
+def glass_auc_labels(grid: WorkspaceGrid, spec) -> tuple[np.ndarray, np.ndarray]:
+    """Positives: voxels within 1 cm of a glass surface; negatives: at least 2 cm from every glass surface; both
+    above the table (z > 0). Unlike :func:`scene_voxel_labels` (the DLV benchmark's classes) negatives may lie near
+    the table, the tray or inside a cup: every voxel the detector could put a grasp in counts."""
+    from glassloc_sim.render.ground_truth import scene_glass_meshes
+
+    d = voxel_labels(grid, np.ones(grid.shape, np.uint8), scene_glass_meshes(spec)).distance_glass_m
+    above = grid.voxel_centres()[..., 2] > 0.0
+    return (d <= 0.01) & above, (d >= 0.02) & above
+
+
+def viewpoint_moves() -> dict:
+    """Collision-free moves of the wrist camera through each viewpoint set, planned as arm_executor's
+    move_to_viewpoint plans them (GraspPlanner.move_to of lf_camera_optical, the table and tray of
+    config/arm_executor.yaml), from the bridge's initial arm state: per viewpoint the trajectory seconds or why
+    not, and each set's total."""
+    import yaml
+    from scipy.spatial.transform import Rotation
+
+    from glassloc_ros.arm.description import config_dir
+    from glassloc_ros.arm.grasp_plan import GraspPlanner
+    from glassloc_ros.arm.kinematics import FetchKinematics, Obstacle
+    from glassloc_ros.arm.pick_place import TrayModel
+    from glassloc_ros.arm.trajectory import TrajectoryLimits
+    from glassloc_ros.arm.viewpoints import load_viewpoints
+
+    cfg_dir = config_dir()
+    p = yaml.safe_load((cfg_dir / "arm_executor.yaml").read_text())["arm_executor"]["ros__parameters"]
+    q0 = yaml.safe_load((cfg_dir / "fetch_bridge.yaml").read_text())["fetch_bridge"]["ros__parameters"]
+    q0 = np.asarray(q0["initial_positions"], dtype=np.float64)
+    kin = FetchKinematics()
+    T = np.eye(4)
+    T[:3, 3] = p["table_center_xyz"]
+    T_tray = np.eye(4)
+    T_tray[:3, :3] = Rotation.from_euler("z", float(p["tray_yaw"])).as_matrix()
+    T_tray[:3, 3] = p["tray_center_xyz"]
+    tray = TrayModel(T_tray, tuple(float(v) for v in p["tray_size_xyz"]), float(p["tray_wall_m"]))
+    kin.set_obstacles([Obstacle("table", "box", tuple(p["table_size_xyz"]), T), *tray.boxes()])
+    limits = TrajectoryLimits.fetch(velocity_scale=float(p["velocity_scale"]), acceleration=p["acceleration_limits"],
+                                    jerk=p["jerk_limits"])  # fmt: skip
+    planner = GraspPlanner(kin, limits)
+    vps = load_viewpoints()
+    out = {}
+    for set_name, names in DEPLOYED_SETS.items():
+        q, moves, total = q0, {}, 0.0
+        for n in names:
+            stage, q_end, fail = planner.move_to("viewpoint", q, vps[n], frame="lf_camera_optical", finger=0.05)
+            if fail is not None:
+                moves[n] = f"not reached: {fail.reason}"
+                continue
+            moves[n] = round(stage.trajectory.duration, 2)
+            total += stage.trajectory.duration
+            q = q_end
+        out[set_name] = {"move_seconds": moves, "total_move_seconds": round(total, 2),
+                         "all_reached": all(isinstance(v, float) for v in moves.values())}  # fmt: skip
+    return out
+
+
+def _deployed(quick: bool, out_dir: Path, progress) -> tuple[dict, dict]:
+    """Voxel AUC of the volume the grasp detector receives, per scene, camera width, viewpoint set and build.
+
+    Renders each scene from every named viewpoint of :data:`DEPLOYED_SETS` as the lytro_emulator renders a capture
+    (kept 7 x 7 views, spp 4; the arm reaches the named pose), computes the ray differences once per viewpoint
+    and fuses each set under the node's default build (eq. 3, eq. 1 sum, suppression) and under the cue
+    (``fusion: nofit``); AUC over every box voxel above the table (unseen voxels hold 0, as in the volume the
+    detector gets) and over the voxels some viewpoint of the set sees.
+    """
+    from glassloc_sim.render import render_lightfield
+
+    scenes = DEPLOYED_SCENES[:1] if quick else DEPLOYED_SCENES
+    widths = DEPLOYED_WIDTHS[:1] if quick else DEPLOYED_WIDTHS
+    names = list(dict.fromkeys(n for s in DEPLOYED_SETS.values() for n in s))
+    poses = viewpoint_poses_world(names)
+    grid = WorkspaceGrid.from_box(*DEPLOYED_BOX, DEPLOYED_VOXEL_M)
+    node = DLVConfig(num_depths=DEPLOYED_DEPTHS)  # the node's defaults at the demo's depth count
+    builds = {"node_default": node, "nofit": DLVConfig(**{**node.__dict__, "fusion": DEPLOYED_FUSION})}
+    rows, seconds = {}, {}
+    for width in widths:
+        cam = deployed_camera(width)
+        for scene in scenes:
+            spec = deployed_scene(scene)
+            pos, neg = glass_auc_labels(grid, spec)
+            t = time.perf_counter()
+            lfs = {}
+            for i, n in enumerate(names):
+                progress(f"deployed: rendering {scene} from {n} ({width} px, spp {DEPLOYED_SPP})")
+                lfs[n] = render_lightfield(spec, cam, poses[n], spp=DEPLOYED_SPP, seed=i, ground_truth=False,
+                                           capture_id=n)[0]  # fmt: skip
+            t_render = time.perf_counter() - t
+            t = time.perf_counter()
+            costs = dict(zip(names, build_dlv(list(lfs.values()), grid, node, keep_cost_volumes=True).cost_volumes,
+                             strict=True))  # fmt: skip
+            t_cost = time.perf_counter() - t
+            seconds[f"{scene}_{width}"] = {"render": round(t_render, 1), "ray_differences": round(t_cost, 1)}
+            for set_name, members in DEPLOYED_SETS.items():
+                cvs, views = [costs[n] for n in members], [lfs[n] for n in members]
+                for build, cfg in builds.items():
+                    t = time.perf_counter()
+                    res = fuse_cost_volumes(cvs, views, grid, cfg)
+                    seen = res.seen > 0
+                    row = {
+                        "voxel_auc": round(roc_auc(res.volume[pos], res.volume[neg]), 4),
+                        "voxel_auc_seen": round(roc_auc(res.volume[pos & seen], res.volume[neg & seen]), 4),
+                        "seen_fraction": round(float(seen.mean()), 4),
+                        "fuse_seconds": round(time.perf_counter() - t, 2),
+                    }
+                    rows[f"{scene}_{width}_{set_name}_{build}"] = row
+                    progress(f"deployed: {scene} {width} px {set_name} {build}: {row}")
+                    if (scene, width, set_name) == (scenes[0], widths[0], DEPLOYED_SET):
+                        slices = height_slices(res.volume, grid, (0.02, 0.06, 0.10))
+                        tiles = [np.pad(img, 2, constant_values=255) for img in slices]
+                        cv2.imwrite(str(out_dir / f"dlv_deployed_{scene}_{set_name}_{build}_slices_xy.png"),
+                                    np.concatenate(tiles, 1))  # fmt: skip
+                    del res
+            del costs, lfs
+    truth_scene = deployed_scene(scenes[0])
+    pos, _ = glass_auc_labels(grid, truth_scene)
+    cv2.imwrite(str(out_dir / f"dlv_deployed_{scenes[0]}_truth_slices_xy.png"),
+                np.concatenate([np.pad(img, 2, constant_values=255) for img in
+                                height_slices(pos.astype(np.float32), grid, (0.02, 0.06, 0.10), 1.0)], 1))  # fmt: skip
+
+    def mean_auc(width, set_name, build):
+        return round(float(np.mean([rows[f"{s}_{width}_{set_name}_{build}"]["voxel_auc"] for s in scenes])), 4)
+
+    w0 = widths[0]
+    metrics = {
+        "deployed_voxel_auc": mean_auc(w0, DEPLOYED_SET, "nofit"),
+        "deployed_voxel_auc_min_scene": min(rows[f"{s}_{w0}_{DEPLOYED_SET}_nofit"]["voxel_auc"] for s in scenes),
+        "deployed_voxel_auc_node_default": mean_auc(w0, "two_current", "node_default"),
+    }
+    for set_name in DEPLOYED_SETS:
+        for width in widths:
+            metrics[f"deployed_voxel_auc_nofit_{set_name}_{width}px"] = mean_auc(width, set_name, "nofit")
+            metrics[f"deployed_voxel_auc_node_default_{set_name}_{width}px"] = mean_auc(width, set_name, "node_default")
+    params = {
+        "deployed": {
+            "box_m": DEPLOYED_BOX,
+            "voxel_size_m": DEPLOYED_VOXEL_M,
+            "num_depths": DEPLOYED_DEPTHS,
+            "spp": DEPLOYED_SPP,
+            "grid": DEPLOYED_GRID,
+            "widths_px": list(widths),
+            "scenes": list(scenes),
+            "viewpoint_sets": {k: list(v) for k, v in DEPLOYED_SETS.items()},
+            "chosen": {"fusion": DEPLOYED_FUSION, "viewpoints": DEPLOYED_SET, "width_px": w0},
+            "labels": "positive: <= 1 cm from glass; negative: >= 2 cm from glass; both z > 0 (table top)",
+            "headline": "mean over the scenes of the AUC over every box voxel above the table (unseen voxels hold 0)",
+            "rows": rows,
+            "seconds": seconds,
+            "viewpoint_moves": viewpoint_moves(),
+        }
+    }
+    return metrics, params
+
+
+DEPLOYED_ORDER = ("deployed_voxel_auc", "deployed_voxel_auc_min_scene", "deployed_voxel_auc_node_default")
+
+
+def run_deployed(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
+    """Only the deployed-volume part of the benchmark (``python -m glassloc_sim.benchmarks.dlv --deployed``)."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    metrics, params = _deployed(quick, out_dir, progress)
+    return {"params": params, "metrics": metrics}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m glassloc_sim.benchmarks.dlv --deployed [--quick] --out FILE.json``: the deployed-volume keys
+    alone, in glassloc-bench form (JSON, markdown table, pictures in ``FILE_files/``)."""
+    import argparse
+    import json
+    import sys
+
+    from glassloc_sim.bench import machine_info, markdown_table
+
+    ap = argparse.ArgumentParser(prog="python -m glassloc_sim.benchmarks.dlv", description=main.__doc__.split(":")[0])
+    ap.add_argument("--deployed", action="store_true", required=True, help="run the deployed-volume part only")
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--out", required=True, type=Path)
+    a = ap.parse_args(argv)
+    start = time.monotonic()
+
+    def progress(message: str) -> None:
+        print(f"[{time.monotonic() - start:7.1f} s] dlv deployed: {message}", file=sys.stderr, flush=True)
+
+    result = run_deployed(quick=a.quick, out_dir=a.out.with_name(a.out.stem + "_files"), progress=progress)
+    record = {"benchmark": "dlv_deployed", "machine": machine_info(), "params": {"quick": a.quick, **result["params"]},
+              "metrics": result["metrics"]}  # fmt: skip
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    a.out.write_text(json.dumps(record, indent=2) + "\n")
+    a.out.with_suffix(".md").write_text(markdown_table(record) + "\n")
+    print(markdown_table(record))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
