@@ -100,3 +100,27 @@ def test_hard_negative_mining_adds_labelled_search_results(tiny_dataset):
     assert 1 <= ev["grasps"] == len(ev["labels"]) and 0 <= ev["successes"] <= ev["grasps"]
     with pytest.raises(GraspDataError, match="features differ"):
         mine_scene(out, 0, GraspClassifier(FeatureConfig(points=(8, 8, 8), image_size=24)), iterations=1)
+
+
+def test_ring_viewpoints_and_the_cue_are_recorded_for_the_trainer(tmp_path):
+    """A data set rendered from the six ring viewpoints on ``fusion: nofit`` volumes: the manifest says so, the
+    trainer's reading of it gives the model's dlv_options, and the volumes are the cue (values in [0, 1))."""
+    from glassloc_sim.grasp_data.dataset import dlv_build_options
+
+    assert "viewpoints" not in DatasetConfig().to_dict() and "dlv" not in DatasetConfig().to_dict()
+    with pytest.raises(GraspDataError, match="viewpoints"):
+        DatasetConfig(viewpoints="everywhere")
+    with pytest.raises(GraspDataError, match="fusion"):
+        DatasetConfig(dlv_fusion="product")
+    config = DatasetConfig(scenes=1, first_seed=3, camera=CAMERA, spp=1, voxel_size_m=0.01, num_depths=8,
+                           features=TINY, candidates=40, surface_spacing_m=0.006, keep_volumes=True, previews=False,
+                           viewpoints="ring", dlv_fusion="nofit")  # fmt: skip
+    lines: list[str] = []
+    manifest = generate_dataset(tmp_path, config, progress=lines.append)
+    assert manifest["config"]["viewpoints"] == "ring" and manifest["config"]["dlv"] == {"fusion": "nofit"}
+    assert any("from 6 viewpoints" in line for line in lines)
+    normalisation, options = dlv_build_options(json.loads((tmp_path / "manifest.json").read_text()))
+    assert options["fusion"] == "nofit" and normalisation == "eq3"
+    with np.load(tmp_path / "volume_00000.npz") as z:
+        data = z["data"]
+    assert data.max() < 1.0 and data.min() >= 0.0 and np.count_nonzero(data) > data.size // 2

@@ -31,6 +31,8 @@ from glassloc_ros.dlv.reference import reference_dlv
 from glassloc_ros.dlv.suppression import high_likelihood_threshold, saturated_voxel_mask
 from glassloc_ros.dlv.synthetic import Box, LambertianScene, Plane, SolidTexture, look_at, render_lambertian
 from glassloc_ros.lightfield import LightFieldCamera
+from glassloc_sim.grasp_data.viewpoints import RING
+from glassloc_sim.grasp_data.viewpoints import named_viewpoints_world as viewpoint_poses_world
 
 WORKSPACE = ([-0.3, -0.3, -0.02], [0.3, 0.3, 0.28])
 EYES = ([-0.15, 0.08, 0.46], [-0.15, -0.08, 0.46])
@@ -723,7 +725,6 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
 DEPLOYED_BOX = ([-0.20, -0.17, -0.01], [0.20, 0.17, 0.16])
 DEPLOYED_VOXEL_M, DEPLOYED_DEPTHS = 0.002, 64
 # Viewpoint sets (names in config/viewpoints.yaml): the two the demo uses, two 120 deg apart, the six-view ring.
-RING = ("ring_m60", "ring_m36", "ring_m12", "ring_p12", "ring_p36", "ring_p60")
 DEPLOYED_SETS = {"two_current": ("left", "right"), "two_wide": ("ring_m60", "ring_p60"), "six_ring": RING}
 # The chosen build: the "no depth fits" cue (DLVConfig.fusion "nofit") from the six-view ring.
 DEPLOYED_FUSION, DEPLOYED_SET = "nofit", "six_ring"
@@ -748,15 +749,6 @@ def deployed_scene(name: str):
     if name.startswith("clutter_"):
         return random_clutter(int(name.split("_", 1)[1]))
     return load_scene(_scene_a_path().with_name(f"{name}.yaml"))
-
-
-def viewpoint_poses_world(names) -> dict[str, np.ndarray]:
-    """T_world_cam of named viewpoints (config/viewpoints.yaml, base_link) with the simulator's base placement."""
-    from glassloc_ros.arm.viewpoints import load_viewpoints
-    from glassloc_sim.bridge.sim import DEFAULT_T_WORLD_BASE
-
-    vps = load_viewpoints()
-    return {n: DEFAULT_T_WORLD_BASE @ vps[n] for n in names}
 
 
 def glass_auc_labels(grid: WorkspaceGrid, spec) -> tuple[np.ndarray, np.ndarray]:

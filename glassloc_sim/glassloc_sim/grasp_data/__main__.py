@@ -34,6 +34,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--no-previews", action="store_true")
     p.add_argument("--device", default="cpu", help="torch device for the DLV and the features")
     p.add_argument("--restart", action="store_true", help="ignore existing shards")
+    p.add_argument(
+        "--viewpoints", default="default", help="capture viewpoints: default (two, 20 deg apart) | ring (six ring_*)"
+    )
+    p.add_argument("--fusion", default="sum", help="DLVConfig.fusion of the volumes: sum | mean | nofit (the cue)")
     return p.parse_args(argv)
 
 
@@ -55,6 +59,8 @@ def main(argv: list[str] | None = None) -> int:
             surface_spacing_m=a.surface_spacing,
             keep_volumes=a.keep_volumes,
             previews=not a.no_previews,
+            viewpoints=a.viewpoints,
+            dlv_fusion=a.fusion,
         )
         start = time.perf_counter()
         manifest = generate_dataset(

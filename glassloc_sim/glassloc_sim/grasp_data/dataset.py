@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv
+from glassloc_ros.dlv import DLVConfig, DLVInputError, WorkspaceGrid, build_dlv
 from glassloc_ros.fileio import atomic_write
 from glassloc_ros.grasp import FeatureConfig, FeatureExtractor, GraspInputError, LikelihoodVolume, Workspace
 from glassloc_ros.grasp.classifier import DLV_OPTION_DEFAULTS, check_dlv_options
@@ -42,6 +42,7 @@ from glassloc_ros.grasp.pictures import feature_grid, grasps_on_volume, write_pn
 from glassloc_ros.grasp.sampling import sample_seeded, sample_uniform
 from glassloc_ros.grasp.synthetic import shell_volume
 from glassloc_ros.lightfield import LightFieldCamera
+from glassloc_sim.grasp_data.viewpoints import VIEWPOINT_SETS, training_viewpoints
 
 SOURCE_GT, SOURCE_DLV, SOURCE_UNIFORM = 0, 1, 2
 
@@ -63,6 +64,12 @@ class DatasetConfig:
     candidates : candidates per scene; split ``gt_fraction`` / ``dlv_fraction`` / rest uniform.
     negative_ratio : at most this many negatives per positive are kept (at least ``min_negatives``).
     surface_spacing_m : spacing of the ground-truth surface samples used for labels.
+    viewpoints : capture viewpoints of the renders (:data:`.viewpoints.VIEWPOINT_SETS`: "default", the two of
+        ``render.cli.default_viewpoints``, or "ring", the six ring_* viewpoints of config/viewpoints.yaml).
+    dlv_fusion : ``DLVConfig.fusion`` of the volumes ("sum", eq. 1; "nofit", the "no depth fits" cue).
+    Both are left out of :meth:`to_dict` (and so of the manifest) at their defaults, so data sets made before them
+    keep their configuration; "dlv_fusion" is written as the manifest's ``config.dlv.fusion``, which the trainer
+    copies into the model's ``dlv_options``.
     """
 
     scenes: int = 4
@@ -85,8 +92,16 @@ class DatasetConfig:
     surface_spacing_m: float = 0.003
     keep_volumes: bool = False
     previews: bool = True
+    viewpoints: str = "default"
+    dlv_fusion: str = "sum"
 
     def __post_init__(self) -> None:
+        if self.viewpoints not in VIEWPOINT_SETS:
+            raise GraspDataError(f"viewpoints must be one of {VIEWPOINT_SETS}, got {self.viewpoints!r}")
+        try:
+            DLVConfig(fusion=self.dlv_fusion).validate()
+        except DLVInputError as err:
+            raise GraspDataError(f"dlv_fusion: {err}") from err
         if self.scenes < 1 or self.candidates < 1 or self.spp < 1:
             raise GraspDataError(f"scenes, candidates and spp must be >= 1, got {self.scenes}, {self.candidates}")
         if not (self.gt_fraction >= 0 and self.dlv_fraction >= 0 and self.gt_fraction + self.dlv_fraction <= 1):
@@ -98,6 +113,10 @@ class DatasetConfig:
         d = asdict(self)
         d["camera"] = {k: getattr(self.camera, k) for k in ("width", "height", "fx", "fy", "cx", "cy", "grid")}
         d["features"] = self.features.to_dict()
+        if d.pop("viewpoints") != "default":
+            d["viewpoints"] = self.viewpoints
+        if d.pop("dlv_fusion") != "sum":
+            d["dlv"] = {"fusion": self.dlv_fusion}
         return json.loads(json.dumps(d))  # tuples -> lists: equal to what manifest.json reads back
 
 
@@ -145,7 +164,6 @@ def generate_scene(
 ) -> SceneSamples:
     """Render, build the DLV, sample, label and featurise scene ``k`` (seed ``first_seed + k``)."""
     from glassloc_sim.render import render_lightfield
-    from glassloc_sim.render.cli import default_viewpoints
     from glassloc_sim.scenes import random_clutter
 
     say = progress or (lambda _m: None)
@@ -156,15 +174,19 @@ def generate_scene(
     times["scene"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     light_fields, gt = [], None
-    for i, T_world_cam in enumerate(default_viewpoints()):
+    for i, T_world_cam in enumerate(training_viewpoints(config.viewpoints)):
         lf, g = render_lightfield(spec, config.camera, T_world_cam, spp=config.spp, seed=1000 * seed + i)
         light_fields.append(lf)
         gt = gt or g
     times["render"] = time.perf_counter() - t0
-    say(f"scene {k} (seed {seed}): {len(spec.objects)} objects rendered from 2 viewpoints in {times['render']:.1f} s")
+    say(
+        f"scene {k} (seed {seed}): {len(spec.objects)} objects rendered from {len(light_fields)} viewpoints in "
+        f"{times['render']:.1f} s"
+    )
     t0 = time.perf_counter()
     grid = WorkspaceGrid.from_box(config.box_min, config.box_max, config.voxel_size_m)
-    dlv = build_dlv(light_fields, grid, DLVConfig(num_depths=config.num_depths, device=device))
+    dlv_config = DLVConfig(num_depths=config.num_depths, device=device, fusion=config.dlv_fusion)
+    dlv = build_dlv(light_fields, grid, dlv_config)
     volume = LikelihoodVolume(dlv.volume, grid.T_world_grid, grid.voxel_size_m, grid.frame_id)
     times["dlv"] = time.perf_counter() - t0
     say(f"scene {k}: DLV {volume.shape} in {times['dlv']:.1f} s (max {volume.data.max():.3f})")

@@ -26,6 +26,7 @@ from glassloc_ros.fileio import atomic_write
 from glassloc_ros.grasp import FeatureConfig, FeatureExtractor, LikelihoodVolume
 from glassloc_ros.lightfield import LightFieldCamera
 from glassloc_sim.grasp_data.dataset import DLV_MANIFEST_OPTIONS, GraspDataError, _save_npz
+from glassloc_sim.grasp_data.viewpoints import VIEWPOINT_SETS, training_viewpoints
 
 
 def scene_shards(data_dir: Path, k: int) -> list[Path]:
@@ -43,22 +44,23 @@ def rebuild_scene(
     *,
     device: str = "cpu",
     progress: Callable[[str], None] | None = None,
+    viewpoints: str | None = None,
 ) -> dict:
     """Render scene ``k`` again, build its DLV with ``dlv_config``, write its volume and re-featurised shards."""
     from glassloc_sim.render import render_lightfield
-    from glassloc_sim.render.cli import default_viewpoints
     from glassloc_sim.scenes import random_clutter
 
     say = progress or (lambda _m: None)
     cfg = json.loads((data_dir / "manifest.json").read_text())["config"]
     seed = int(cfg["first_seed"]) + k
+    which = viewpoints or cfg.get("viewpoints", "default")
     cam = LightFieldCamera(**cfg["camera"])
     times = {}
     t0 = time.perf_counter()
     spec = random_clutter(seed)
     lfs = [
         render_lightfield(spec, cam, T, spp=int(cfg["spp"]), seed=1000 * seed + i)[0]
-        for i, T in enumerate(default_viewpoints())
+        for i, T in enumerate(training_viewpoints(which))
     ]
     times["render"] = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -96,12 +98,20 @@ def rebuild_dataset(
     *,
     device: str = "cpu",
     progress: Callable[[str], None] | None = None,
+    viewpoints: str | None = None,
 ) -> dict:
-    """Rebuild every scene of ``data_dir`` into ``out_dir`` (scenes whose volume exists there are skipped)."""
+    """Rebuild every scene of ``data_dir`` into ``out_dir`` (scenes whose volume exists there are skipped).
+
+    ``viewpoints`` (:data:`.viewpoints.VIEWPOINT_SETS`): render from these instead of the data set's own (None).
+    """
     data_dir, out = Path(data_dir), Path(out_dir)
     if data_dir.resolve() == out.resolve():
         raise GraspDataError("write the rebuilt data set to another folder")
+    if viewpoints is not None and viewpoints not in VIEWPOINT_SETS:
+        raise GraspDataError(f"viewpoints must be one of {VIEWPOINT_SETS}, got {viewpoints!r}")
     manifest = json.loads((data_dir / "manifest.json").read_text())
+    if viewpoints is not None:
+        manifest["config"]["viewpoints"] = viewpoints
     # what a classifier trained on it records (dataset.dlv_build_options, scripts/train_grasp_classifier.py)
     manifest["config"]["dlv"] = {name: getattr(dlv_config, name) for name in DLV_MANIFEST_OPTIONS}
     manifest["rebuilt_from"] = str(data_dir)
@@ -113,7 +123,7 @@ def rebuild_dataset(
         if (out / f"volume_{k:05d}.npz").exists() and all((out / s.name).exists() for s in scene_shards(data_dir, k)):
             say(f"scene {k}: already rebuilt, skipped")
             continue
-        info = rebuild_scene(data_dir, out, k, dlv_config, device=device, progress=say)
+        info = rebuild_scene(data_dir, out, k, dlv_config, device=device, progress=say, viewpoints=viewpoints)
         manifest["scenes"][str(k)]["rebuild_seconds"] = info["seconds"]
         atomic_write(out / "manifest.json", json.dumps(manifest, indent=2).encode())
         eta = (time.perf_counter() - start) / (i + 1) * (len(scenes) - i - 1)
@@ -129,7 +139,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--normalisation", default="ray_distribution", help="DLVConfig.normalisation")
     p.add_argument("--ray-range", default="viewpoint", help="DLVConfig.ray_range")
     p.add_argument("--cost-window-px", type=int, default=1, help="DLVConfig.cost_window_px")
-    p.add_argument("--fusion", default="sum", help="DLVConfig.fusion")
+    p.add_argument("--fusion", default="sum", help="DLVConfig.fusion (sum | mean | nofit: the cue)")
+    p.add_argument("--viewpoints", default=None, help="render from: default | ring (default: the data set's own)")
     p.add_argument("--device", default="cpu")
     a = p.parse_args(argv)
     try:
@@ -143,7 +154,9 @@ def main(argv: list[str] | None = None) -> int:
             device=a.device,
         )
         cfg.validate()
-        rebuild_dataset(a.data, a.out, cfg, device=a.device, progress=lambda m: print(m, flush=True))
+        rebuild_dataset(
+            a.data, a.out, cfg, device=a.device, progress=lambda m: print(m, flush=True), viewpoints=a.viewpoints
+        )
     except (GraspDataError, ValueError, OSError, KeyError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

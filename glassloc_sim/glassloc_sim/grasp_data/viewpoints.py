@@ -1,0 +1,37 @@
+"""Capture viewpoints of the training renders, in the scene frame (table top z = 0).
+
+``default``: ``render.cli.default_viewpoints()``, two viewpoints 20 deg apart (the paper's two per pick; every data
+set before the ring). ``ring``: the six ``ring_*`` viewpoints of config/viewpoints.yaml (base_link, the arm's
+capture poses) placed with the simulator's base pose, the viewpoints the "no depth fits" cue is measured best
+from (docs/studies/dlv_cue.md).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+RING = ("ring_m60", "ring_m36", "ring_m12", "ring_p12", "ring_p36", "ring_p60")
+VIEWPOINT_SETS = ("default", "ring")
+
+
+def named_viewpoints_world(names) -> dict[str, np.ndarray]:
+    """T_world_cam of named viewpoints (config/viewpoints.yaml, base_link) with the simulator's base placement."""
+    from glassloc_ros.arm.viewpoints import load_viewpoints
+    from glassloc_sim.bridge.sim import DEFAULT_T_WORLD_BASE
+
+    vps = load_viewpoints()
+    missing = [n for n in names if n not in vps]
+    if missing:
+        raise KeyError(f"viewpoints {missing} not in config/viewpoints.yaml (known: {sorted(vps)})")
+    return {n: DEFAULT_T_WORLD_BASE @ vps[n] for n in names}
+
+
+def training_viewpoints(which: str) -> list[np.ndarray]:
+    """T_world_cam of the viewpoint set ``which`` (one of :data:`VIEWPOINT_SETS`)."""
+    from glassloc_sim.render.cli import default_viewpoints
+
+    if which == "default":
+        return default_viewpoints()
+    if which == "ring":
+        return list(named_viewpoints_world(RING).values())
+    raise ValueError(f"viewpoints must be one of {VIEWPOINT_SETS}, got {which!r}")
