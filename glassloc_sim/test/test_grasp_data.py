@@ -112,15 +112,18 @@ def test_ring_viewpoints_and_the_cue_are_recorded_for_the_trainer(tmp_path):
         DatasetConfig(viewpoints="everywhere")
     with pytest.raises(GraspDataError, match="fusion"):
         DatasetConfig(dlv_fusion="product")
+    with pytest.raises(GraspDataError, match="cost_window_px"):
+        DatasetConfig(dlv_cost_window_px=2)
     config = DatasetConfig(scenes=1, first_seed=3, camera=CAMERA, spp=1, voxel_size_m=0.01, num_depths=8,
                            features=TINY, candidates=40, surface_spacing_m=0.006, keep_volumes=True, previews=False,
-                           viewpoints="ring", dlv_fusion="nofit")  # fmt: skip
+                           viewpoints="ring", dlv_fusion="nofit", dlv_cost_window_px=3)  # fmt: skip
     lines: list[str] = []
     manifest = generate_dataset(tmp_path, config, progress=lines.append)
-    assert manifest["config"]["viewpoints"] == "ring" and manifest["config"]["dlv"] == {"fusion": "nofit"}
+    assert manifest["config"]["viewpoints"] == "ring"
+    assert manifest["config"]["dlv"] == {"fusion": "nofit", "cost_window_px": 3}
     assert any("from 6 viewpoints" in line for line in lines)
     normalisation, options = dlv_build_options(json.loads((tmp_path / "manifest.json").read_text()))
-    assert options["fusion"] == "nofit" and normalisation == "eq3"
+    assert (options["fusion"], options["cost_window_px"], normalisation) == ("nofit", 3, "eq3")
     with np.load(tmp_path / "volume_00000.npz") as z:
         data = z["data"]
     assert data.max() < 1.0 and data.min() >= 0.0 and np.count_nonzero(data) > data.size // 2

@@ -726,8 +726,9 @@ DEPLOYED_BOX = ([-0.20, -0.17, -0.01], [0.20, 0.17, 0.16])
 DEPLOYED_VOXEL_M, DEPLOYED_DEPTHS = 0.002, 64
 # Viewpoint sets (names in config/viewpoints.yaml): the two the demo uses, two 120 deg apart, the six-view ring.
 DEPLOYED_SETS = {"two_current": ("left", "right"), "two_wide": ("ring_m60", "ring_p60"), "six_ring": RING}
-# The chosen build: the "no depth fits" cue (DLVConfig.fusion "nofit") from the six-view ring.
-DEPLOYED_FUSION, DEPLOYED_SET = "nofit", "six_ring"
+# The chosen build: the "no depth fits" cue (DLVConfig.fusion "nofit") of the cost aggregated over 3 x 3 px
+# (cost_window_px; +0.03-0.04 AUC over none on every scene, docs/studies/dlv_cue.md) from the six-view ring.
+DEPLOYED_FUSION, DEPLOYED_WINDOW, DEPLOYED_SET = "nofit", 3, "six_ring"
 # Scenes: two of the eight and one the project has never seen (the generator's seed; training uses seeds 0-15).
 DEPLOYED_SCENES = ("scene_a", "scene_h", "clutter_1001")
 # The demo's emulated camera (7 x 7 views, spp 4; lytro_emulator's field of view) at 96 px, and at 160 px.
@@ -826,7 +827,9 @@ def _deployed(quick: bool, out_dir: Path, progress) -> tuple[dict, dict]:
     poses = viewpoint_poses_world(names)
     grid = WorkspaceGrid.from_box(*DEPLOYED_BOX, DEPLOYED_VOXEL_M)
     node = DLVConfig(num_depths=DEPLOYED_DEPTHS)  # the node's defaults at the demo's depth count
-    builds = {"node_default": node, "nofit": DLVConfig(**{**node.__dict__, "fusion": DEPLOYED_FUSION})}
+    cue = DLVConfig(**{**node.__dict__, "fusion": DEPLOYED_FUSION})
+    chosen = DLVConfig(**{**cue.__dict__, "cost_window_px": DEPLOYED_WINDOW})
+    builds = {"node_default": node, "nofit": cue, "chosen": chosen}
     rows, seconds = {}, {}
     for width in widths:
         cam = deployed_camera(width)
@@ -877,14 +880,14 @@ def _deployed(quick: bool, out_dir: Path, progress) -> tuple[dict, dict]:
 
     w0 = widths[0]
     metrics = {
-        "deployed_voxel_auc": mean_auc(w0, DEPLOYED_SET, "nofit"),
-        "deployed_voxel_auc_min_scene": min(rows[f"{s}_{w0}_{DEPLOYED_SET}_nofit"]["voxel_auc"] for s in scenes),
+        "deployed_voxel_auc": mean_auc(w0, DEPLOYED_SET, "chosen"),
+        "deployed_voxel_auc_min_scene": min(rows[f"{s}_{w0}_{DEPLOYED_SET}_chosen"]["voxel_auc"] for s in scenes),
         "deployed_voxel_auc_node_default": mean_auc(w0, "two_current", "node_default"),
     }
     for set_name in DEPLOYED_SETS:
         for width in widths:
-            metrics[f"deployed_voxel_auc_nofit_{set_name}_{width}px"] = mean_auc(width, set_name, "nofit")
-            metrics[f"deployed_voxel_auc_node_default_{set_name}_{width}px"] = mean_auc(width, set_name, "node_default")
+            for build in builds:
+                metrics[f"deployed_voxel_auc_{build}_{set_name}_{width}px"] = mean_auc(width, set_name, build)
     params = {
         "deployed": {
             "box_m": DEPLOYED_BOX,
@@ -895,7 +898,11 @@ def _deployed(quick: bool, out_dir: Path, progress) -> tuple[dict, dict]:
             "widths_px": list(widths),
             "scenes": list(scenes),
             "viewpoint_sets": {k: list(v) for k, v in DEPLOYED_SETS.items()},
-            "chosen": {"fusion": DEPLOYED_FUSION, "viewpoints": DEPLOYED_SET, "width_px": w0},
+            "builds": {
+                name: {k: getattr(cfg, k) for k in ("normalisation", "fusion", "cost_window_px", "ray_range")}
+                for name, cfg in builds.items()
+            },
+            "chosen": {"build": "chosen", "viewpoints": DEPLOYED_SET, "width_px": w0},
             "labels": "positive: <= 1 cm from glass; negative: >= 2 cm from glass; both z > 0 (table top)",
             "headline": "mean over the scenes of the AUC over every box voxel above the table (unseen voxels hold 0)",
             "rows": rows,

@@ -38,6 +38,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "--viewpoints", default="default", help="capture viewpoints: default (two, 20 deg apart) | ring (six ring_*)"
     )
     p.add_argument("--fusion", default="sum", help="DLVConfig.fusion of the volumes: sum | mean | nofit (the cue)")
+    p.add_argument("--cost-window-px", type=int, default=1, help="DLVConfig.cost_window_px of the volumes")
     return p.parse_args(argv)
 
 
@@ -61,6 +62,7 @@ def main(argv: list[str] | None = None) -> int:
             previews=not a.no_previews,
             viewpoints=a.viewpoints,
             dlv_fusion=a.fusion,
+            dlv_cost_window_px=a.cost_window_px,
         )
         start = time.perf_counter()
         manifest = generate_dataset(

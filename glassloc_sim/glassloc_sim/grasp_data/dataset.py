@@ -66,10 +66,11 @@ class DatasetConfig:
     surface_spacing_m : spacing of the ground-truth surface samples used for labels.
     viewpoints : capture viewpoints of the renders (:data:`.viewpoints.VIEWPOINT_SETS`: "default", the two of
         ``render.cli.default_viewpoints``, or "ring", the six ring_* viewpoints of config/viewpoints.yaml).
-    dlv_fusion : ``DLVConfig.fusion`` of the volumes ("sum", eq. 1; "nofit", the "no depth fits" cue).
-    Both are left out of :meth:`to_dict` (and so of the manifest) at their defaults, so data sets made before them
-    keep their configuration; "dlv_fusion" is written as the manifest's ``config.dlv.fusion``, which the trainer
-    copies into the model's ``dlv_options``.
+    dlv_fusion, dlv_cost_window_px : ``DLVConfig.fusion`` ("sum", eq. 1; "nofit", the "no depth fits" cue) and
+        ``DLVConfig.cost_window_px`` of the volumes.
+    These three are left out of :meth:`to_dict` (and so of the manifest) at their defaults, so data sets made
+    before them keep their configuration; the DLV options are written as the manifest's ``config.dlv``, which the
+    trainer copies into the model's ``dlv_options``.
     """
 
     scenes: int = 4
@@ -94,14 +95,15 @@ class DatasetConfig:
     previews: bool = True
     viewpoints: str = "default"
     dlv_fusion: str = "sum"
+    dlv_cost_window_px: int = 1
 
     def __post_init__(self) -> None:
         if self.viewpoints not in VIEWPOINT_SETS:
             raise GraspDataError(f"viewpoints must be one of {VIEWPOINT_SETS}, got {self.viewpoints!r}")
         try:
-            DLVConfig(fusion=self.dlv_fusion).validate()
+            DLVConfig(fusion=self.dlv_fusion, cost_window_px=self.dlv_cost_window_px).validate()
         except DLVInputError as err:
-            raise GraspDataError(f"dlv_fusion: {err}") from err
+            raise GraspDataError(f"dlv options: {err}") from err
         if self.scenes < 1 or self.candidates < 1 or self.spp < 1:
             raise GraspDataError(f"scenes, candidates and spp must be >= 1, got {self.scenes}, {self.candidates}")
         if not (self.gt_fraction >= 0 and self.dlv_fraction >= 0 and self.gt_fraction + self.dlv_fraction <= 1):
@@ -115,8 +117,10 @@ class DatasetConfig:
         d["features"] = self.features.to_dict()
         if d.pop("viewpoints") != "default":
             d["viewpoints"] = self.viewpoints
-        if d.pop("dlv_fusion") != "sum":
-            d["dlv"] = {"fusion": self.dlv_fusion}
+        dlv = {"fusion": d.pop("dlv_fusion"), "cost_window_px": d.pop("dlv_cost_window_px")}
+        dlv = {k: v for k, v in dlv.items() if v != getattr(DLVConfig(), k)}
+        if dlv:
+            d["dlv"] = dlv
         return json.loads(json.dumps(d))  # tuples -> lists: equal to what manifest.json reads back
 
 
@@ -185,7 +189,9 @@ def generate_scene(
     )
     t0 = time.perf_counter()
     grid = WorkspaceGrid.from_box(config.box_min, config.box_max, config.voxel_size_m)
-    dlv_config = DLVConfig(num_depths=config.num_depths, device=device, fusion=config.dlv_fusion)
+    dlv_config = DLVConfig(
+        num_depths=config.num_depths, device=device, fusion=config.dlv_fusion, cost_window_px=config.dlv_cost_window_px
+    )
     dlv = build_dlv(light_fields, grid, dlv_config)
     volume = LikelihoodVolume(dlv.volume, grid.T_world_grid, grid.voxel_size_m, grid.frame_id)
     times["dlv"] = time.perf_counter() - t0
