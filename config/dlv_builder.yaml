@@ -44,8 +44,9 @@ dlv_builder:
     shift_tolerance: 1.0e-3
     kernel: auto
     # Eq. 1 fusion: sum (the paper) | mean (divide by the viewpoints that see a voxel; an option) | nofit (an option:
-    # the volume is the "no depth fits" cue instead of the DLV, best from the six ring_* viewpoints of
-    # config/viewpoints.yaml; a grasp model trained on sum volumes does not read it; docs/studies/dlv_cue.md).
+    # the volume is the "no depth fits" cue instead of the DLV, best with cost_window_px 3 from the six ring_*
+    # viewpoints of config/viewpoints.yaml; a grasp model trained on sum volumes does not read it;
+    # docs/studies/dlv_cue.md).
     fusion: sum
     # Horizontal slices published as mono8 images on <volume_topic>/slice_xy_<i> (world heights, metres).
     slice_heights_m: [0.02, 0.06, 0.10, 0.14]
