@@ -720,9 +720,8 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
 
 
 # ---- The volume the detector receives: the protocol's box, the demo's renders, named capture viewpoints ----------
-# The protocol's fixed table-top box (world = table frame, table top z = 0), 2 mm voxels, and the demo's DLV depth
-# hypotheses (scripts/demo_sim.py: 64, as the shipped grasp model's training volumes).
-DEPLOYED_BOX = ([-0.20, -0.17, -0.01], [0.20, 0.17, 0.16])
+# The fixed table-top box of config/world.yaml (world = table frame, table top z = 0; the protocol's), 2 mm voxels,
+# and the demo's DLV depth hypotheses (64, as the shipped grasp model's training volumes).
 DEPLOYED_VOXEL_M, DEPLOYED_DEPTHS = 0.002, 64
 # Viewpoint sets (names in config/viewpoints.yaml): the two the demo uses, two 120 deg apart, the six-view ring.
 DEPLOYED_SETS = {"two_current": ("left", "right"), "two_wide": ("ring_m60", "ring_p60"), "six_ring": RING}
@@ -824,8 +823,12 @@ def _deployed(quick: bool, out_dir: Path, progress) -> tuple[dict, dict]:
     scenes = DEPLOYED_SCENES[:1] if quick else DEPLOYED_SCENES
     widths = DEPLOYED_WIDTHS[:1] if quick else DEPLOYED_WIDTHS
     names = list(dict.fromkeys(n for s in DEPLOYED_SETS.values() for n in s))
+    from glassloc_ros.world import load_world
+
     poses = viewpoint_poses_world(names)
-    grid = WorkspaceGrid.from_box(*DEPLOYED_BOX, DEPLOYED_VOXEL_M)
+    world = load_world()
+    box = (list(world.workspace_min), list(world.workspace_max))
+    grid = WorkspaceGrid.from_box(*box, DEPLOYED_VOXEL_M, frame_id=world.frame_id)
     node = DLVConfig(num_depths=DEPLOYED_DEPTHS)  # the node's defaults at the demo's depth count
     cue = DLVConfig(**{**node.__dict__, "fusion": DEPLOYED_FUSION})
     chosen = DLVConfig(**{**cue.__dict__, "cost_window_px": DEPLOYED_WINDOW})
@@ -890,7 +893,7 @@ def _deployed(quick: bool, out_dir: Path, progress) -> tuple[dict, dict]:
                 metrics[f"deployed_voxel_auc_{build}_{set_name}_{width}px"] = mean_auc(width, set_name, build)
     params = {
         "deployed": {
-            "box_m": DEPLOYED_BOX,
+            "box_m": box,
             "voxel_size_m": DEPLOYED_VOXEL_M,
             "num_depths": DEPLOYED_DEPTHS,
             "spp": DEPLOYED_SPP,

@@ -2,7 +2,7 @@
 
 ``default``: ``render.cli.default_viewpoints()``, two viewpoints 20 deg apart (the paper's two per pick; every data
 set before the ring). ``ring``: the six ``ring_*`` viewpoints of config/viewpoints.yaml (base_link, the arm's
-capture poses) placed with the simulator's base pose, the viewpoints the "no depth fits" cue is measured best
+capture poses) placed with the base pose of config/world.yaml, the viewpoints the "no depth fits" cue is measured best
 from (docs/studies/dlv_cue.md).
 """
 
@@ -15,15 +15,17 @@ VIEWPOINT_SETS = ("default", "ring")
 
 
 def named_viewpoints_world(names) -> dict[str, np.ndarray]:
-    """T_world_cam of named viewpoints (config/viewpoints.yaml, base_link) with the simulator's base placement."""
+    """T_world_cam of named viewpoints (config/viewpoints.yaml, base_link) with the base pose of config/world.yaml
+    (where the simulated Fetch stands)."""
     from glassloc_ros.arm.viewpoints import load_viewpoints
-    from glassloc_sim.bridge.sim import DEFAULT_T_WORLD_BASE
+    from glassloc_ros.world import load_world
 
     vps = load_viewpoints()
     missing = [n for n in names if n not in vps]
     if missing:
         raise KeyError(f"viewpoints {missing} not in config/viewpoints.yaml (known: {sorted(vps)})")
-    return {n: DEFAULT_T_WORLD_BASE @ vps[n] for n in names}
+    T_world_base = load_world().T_world_base
+    return {n: T_world_base @ vps[n] for n in names}
 
 
 def training_viewpoints(which: str) -> list[np.ndarray]:
