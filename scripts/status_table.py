@@ -108,6 +108,14 @@ ROWS = (
         ),
     ),
     Row(
+        "DLV glass cue (`fusion: nofit`, six ring viewpoints; not yet in the pick)",
+        "dlv_deployed",
+        (
+            F("deployed_voxel_auc", lambda v: f"glass voxel AUC {v:.2f}"),
+            F("deployed_voxel_auc_node_default", lambda v: f"node default from left/right {v:.2f}"),
+        ),
+    ),
+    Row(
         "grasp detection",
         "grasp",
         (

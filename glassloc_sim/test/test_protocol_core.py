@@ -124,7 +124,11 @@ def test_metrics_and_tables():
     assert m["success_rate_wine_cup"] == 1.0 and m["success_rate_short_cup"] == 0.5
     assert m["median_perception_s"] == 5.0 and m["median_trial_s"] == 31.5
     md = tables({"dlv": [r1, r2]})
-    assert "| scene_a | 2 | 2 | 0.70 | 0.75 |" in md and "| wine_cup | 0.82 (50) | 1.00 (2) |" in md
+    assert (
+        "| scene_a | 2 | 2 | 0.70 | 0.75 |" in md
+        and "| runs (dlv) |" in md
+        and "| wine_cup | 0.82 (50) | 1.00 (2) |" in md
+    )
     assert "| **overall** | 0.81 (220) | 0.75 (4) |" in md
     back = RunRecord.from_json(r1.to_json())
     assert back == r1

@@ -177,11 +177,11 @@ def tables(records: dict[str, list[RunRecord]]) -> str:
     m = {mode: mode_metrics(recs) for mode, recs in records.items()}
     scenes = sorted({r.scene for recs in records.values() for r in recs})
     lines = ["### Table I: object grasp percentage per scene", "",
-             "| scene | objects | runs | paper | " + " | ".join(modes) + " |",
+             "| scene | objects | runs (" + " / ".join(modes) + ") | paper | " + " | ".join(modes) + " |",
              "|---|---|---|---|" + "---|" * len(modes)]  # fmt: skip
     for s in scenes:
         any_recs = next(r for recs in records.values() for r in recs if r.scene == s)
-        runs = max(sum(r.scene == s for r in recs) for recs in records.values())
+        runs = " / ".join(str(sum(r.scene == s for r in recs)) for recs in records.values())
         cells = [f"{m[mode].get(f'object_grasp_percentage_{s}', float('nan')):.2f}" for mode in modes]
         paper = f"{PAPER_SCENES[s]:.2f}" if s in PAPER_SCENES else "-"
         lines.append(f"| {s} | {len(any_recs.objects)} | {runs} | {paper} | " + " | ".join(cells) + " |")
