@@ -231,3 +231,29 @@ def test_driver_and_player_refuse_changes_to_parameters_read_at_start_up(ros_con
     finally:
         driver.destroy_node()
         player.destroy_node()
+
+
+def test_builder_clears_unnamed_light_fields_it_built_from(ros_context):
+    """A light field without a capture_id is buffered as 'unnamed-<n>'; clear_buffer must remove it too."""
+    from glassloc_ros.dlv.synthetic import LambertianScene, Plane, SolidTexture, look_at, render_lambertian
+    from glassloc_ros.lightfield import LightFieldCamera
+    from glassloc_ros.nodes.conversions import lightfield_to_msg
+
+    node = DLVBuilder(
+        context=ros_context,
+        parameter_overrides=[Parameter("workspace_min", value=[-0.05, -0.05, -0.01]),
+                             Parameter("workspace_max", value=[0.05, 0.05, 0.05]),
+                             Parameter("voxel_size_m", value=0.01), Parameter("num_depths", value=8)],
+    )  # fmt: skip
+    try:
+        cam = LightFieldCamera(width=24, height=24, cx=11.5, cy=11.5, grid=3)
+        sc = LambertianScene(SolidTexture.random(np.random.default_rng(7)), planes=[Plane((0, 0, 0), (0, 0, 1))])
+        for eye in ([0.02, 0.08, 0.45], [0.02, -0.08, 0.45]):
+            lf = render_lambertian(sc, cam, look_at(eye, [0, 0, 0]), capture_id="")[0]
+            node._on_light_field(lightfield_to_msg(lf, encoding="32FC3"))
+        assert len(node._buffer) == 2 and all(k.startswith("unnamed-") for k in node._buffer)
+        res = node._on_build(BuildVolume.Request(clear_buffer=True), BuildVolume.Response())
+        assert res.success, res.message
+        assert len(node._buffer) == 0
+    finally:
+        node.destroy_node()

@@ -247,7 +247,9 @@ class DLVBuilder(Node):
                 with self._lock:
                     # Stamp order, not arrival order: a replayed bag may deliver out of order, and the fused
                     # volume (float sums) and its capture_ids must not depend on that.
-                    fields = sorted(self._buffer.values(), key=lambda lf: (lf.stamp_ns, lf.capture_id))
+                    items = sorted(self._buffer.items(), key=lambda kv: (kv[1].stamp_ns, kv[1].capture_id))
+                fields = [lf for _, lf in items]
+                used_keys = [key for key, _ in items]  # an unnamed light field is buffered as "unnamed-<n>"
                 source = "buffer"
             grid = self._grid()
             config = self._config()
@@ -292,8 +294,8 @@ class DLVBuilder(Node):
             pub.publish(mono8(img, header))
         if request.clear_buffer and source == "buffer":
             with self._lock:
-                for lf in fields:
-                    self._buffer.pop(lf.capture_id, None)
+                for key in used_keys:
+                    self._buffer.pop(key, None)
         response.success = True
         response.volume = msg
         response.build_seconds = time.perf_counter() - t0
