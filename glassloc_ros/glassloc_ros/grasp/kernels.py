@@ -54,20 +54,7 @@ if numba is not None:
         # neighbours outside: 0, as grid_sample's zero padding.
         if not (-1.0 < fx < X and -1.0 < fy < Y and -1.0 < fz < Z):
             return np.float32(0.0)
-        # fx + 1 > 0 here, so truncation is the floor (the +1 is the padding)
-        xp, yp, zp = fx + 1.0, fy + 1.0, fz + 1.0
-        xi, yi, zi = int(xp), int(yp), int(zp)
-        tx = np.float32(xp - xi)
-        ty = np.float32(yp - yi)
-        tz = np.float32(zp - zi)
-        o = xi * sx + yi * sy + zi
-        c00 = flat[o] + tz * (flat[o + 1] - flat[o])
-        c01 = flat[o + sy] + tz * (flat[o + sy + 1] - flat[o + sy])
-        c10 = flat[o + sx] + tz * (flat[o + sx + 1] - flat[o + sx])
-        c11 = flat[o + sx + sy] + tz * (flat[o + sx + sy + 1] - flat[o + sx + sy])
-        c0 = c00 + ty * (c01 - c00)
-        c1 = c10 + ty * (c11 - c10)
-        return c0 + tx * (c1 - c0)
+        return _trilinear_inside(flat, sx, sy, fx, fy, fz)
 
     @njit(inline="always", fastmath=True, boundscheck=False)
     def _trilinear_inside(flat, sx, sy, fx, fy, fz):  # pragma: no cover - compiled

@@ -111,8 +111,7 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None], options=
                 rec = run_scene(scene, r, mode, seed=opts.seed, out_dir=work, progress=progress, graph_params=params,
                                 max_attempts=opts.max_attempts, max_idle=opts.max_idle)  # fmt: skip
                 if not opts.keep_logs and not rec.error:
-                    for sub in ("captures",):
-                        shutil.rmtree(work / sub, ignore_errors=True)
+                    shutil.rmtree(work / "captures", ignore_errors=True)
                 records[mode].append(rec)
                 progress(f"{mode} {rec.scene} run {r}: {rec.placed}/{len(rec.objects)} placed in {len(rec.trials)} "
                          f"trials, {rec.planning_refusals} refusals, {rec.wall_s:.0f} s"

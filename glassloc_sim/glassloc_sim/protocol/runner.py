@@ -173,7 +173,14 @@ def run_scene(
             rec.startup_s = round(graph.startup_s, 1)
             poses = _Poses(h)
             volumes: list[Any] = []
+            pick_client = None
             if mode == "dlv":
+                from rclpy.action import ActionClient
+
+                from glassloc_msgs.action import Pick
+
+                pick_client = ActionClient(h.node, Pick, "/arm_executor/pick")
+                h.spin_until(pick_client.server_is_ready, 60, "the pick action server")
                 from glassloc_msgs.msg import DepthLikelihoodVolume
                 from glassloc_ros.nodes.dlv_builder import VOLUME_QOS
 
@@ -187,7 +194,7 @@ def run_scene(
                 k = len(rec.trials) + 1
                 t0 = time.monotonic()
                 if mode == "dlv":
-                    out = _pick(h, viewpoints or [], max_attempts, pick_timeout_s)
+                    out = _pick(h, pick_client, viewpoints or [], max_attempts, pick_timeout_s, world)
                 else:
                     grasps = (ground_truth_grasps(current, state, world) if mode == "gt-grasps"
                               else random_grasps(rng, world, max_attempts))  # fmt: skip
@@ -214,7 +221,7 @@ def run_scene(
                               round(seconds, 1), out.get("perception_s"), out["refused"],
                               [round(float(v), 4) for v in gxyz])  # fmt: skip
                 if not ok and volumes:
-                    trial.picture = _failure_picture(out_dir / f"failed_trial{k}.png", volumes[-1], out, current, spec)
+                    trial.picture = _failure_picture(out_dir / f"failed_trial{k}.png", volumes[-1], out, current, world)
                 rec.trials.append(trial)
                 rec.placed += int(ok)
                 current, state = after_poses, after
@@ -230,18 +237,12 @@ def run_scene(
     return rec
 
 
-def _pick(graph, viewpoints: list[str], max_attempts: int, timeout_s: float) -> dict[str, Any]:
-    """One goal of the executor's ``pick`` action; the result as a dict."""
-    from rclpy.action import ActionClient
-
+def _pick(graph, client, viewpoints: list[str], max_attempts: int, timeout_s: float, world: World) -> dict[str, Any]:
+    """One goal of the executor's ``pick`` action (``client``, a ready ActionClient); the result as a dict."""
     from glassloc_msgs.action import Pick
     from glassloc_ros.nodes.conversions import pose_to_matrix
     from glassloc_ros.testing.graph import GraphError
 
-    if not hasattr(graph, "_pick_client"):
-        graph._pick_client = ActionClient(graph.node, Pick, "/arm_executor/pick")
-        graph.spin_until(graph._pick_client.server_is_ready, 60, "the pick action server")
-    client = graph._pick_client
     sent = client.send_goal_async(Pick.Goal(viewpoint_names=list(viewpoints), max_attempts=int(max_attempts)))
     graph.spin_until(sent.done, 30, "the pick goal to be accepted")
     handle = sent.result()
@@ -253,7 +254,7 @@ def _pick(graph, viewpoints: list[str], max_attempts: int, timeout_s: float) -> 
     grasp_world: list[float] = []
     if r.executed:
         # The executed grasp is reported in base_link: back to the world for scoring and pictures.
-        T = load_world().T_world_base @ pose_to_matrix(r.executed_grasp.pose)
+        T = world.T_world_base @ pose_to_matrix(r.executed_grasp.pose)
         grasp_world = [*map(float, T[:3, 3])]
     return {"executed": bool(r.executed), "success": bool(r.success), "refused": int(r.refused),
             "message": r.message, "perception_s": float(r.perception_s), "camera_s": float(r.camera_s),
@@ -283,7 +284,7 @@ def _execute_ranked(graph, grasps: list[SourceGrasp], world: World) -> dict[str,
             "message": f"all {len(grasps)} grasp(s) refused: " + "; ".join(messages[:3])}  # fmt: skip
 
 
-def _failure_picture(path: Path, volume_msg, out: dict, poses: dict[str, np.ndarray], spec) -> str:
+def _failure_picture(path: Path, volume_msg, out: dict, poses: dict[str, np.ndarray], world: World) -> str:
     """The failed trial's grasp on the DLV's top-down maximum projection, with the true objects (ground truth,
     for the reader only) as circles."""
     import cv2
@@ -297,7 +298,7 @@ def _failure_picture(path: Path, volume_msg, out: dict, poses: dict[str, np.ndar
     lv = LikelihoodVolume(vol, T_world_grid, voxel, "world")
     scale = 3
     if out.get("grasp_msg") is not None:
-        T = load_world().T_world_base @ pose_to_matrix(out["grasp_msg"].pose)
+        T = world.T_world_base @ pose_to_matrix(out["grasp_msg"].pose)
         img = grasps_on_volume(lv, T[None], np.array([1.0]), scale=scale)
     else:
         img = grasps_on_volume(lv, np.zeros((0, 4, 4)), np.zeros(0), scale=scale)

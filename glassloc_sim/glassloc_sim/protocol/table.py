@@ -8,6 +8,7 @@ than 30 degrees (the flat spoon is never upright, so only its fall counts).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,10 +37,9 @@ class ObjectState:
         return not self.on_tray and not self.fallen
 
 
-def _flat(name: str, cache: dict[str, bool] = {}) -> bool:  # noqa: B006 - a per-process cache
-    if name not in cache:
-        cache[name] = make_object(name).height < FLAT_HEIGHT_M
-    return cache[name]
+@functools.cache
+def _flat(name: str) -> bool:
+    return make_object(name).height < FLAT_HEIGHT_M
 
 
 def table_state(poses: dict[str, np.ndarray], spec: SceneSpec) -> dict[str, ObjectState]:
