@@ -5,7 +5,9 @@
 # Cuboid parameters all 0 = take them from the model's .json; explicit values must match it.
 grasp_detector:
   ros__parameters:
-    model_path: ""                 # <stem>.pt (+ .json) from GraspClassifier.save; "" = shipped model; "none" = no model
+    # <stem>.pt (+ .json) from GraspClassifier.save; "" = the shipped default (grasp_lenet); a bare name = that
+    # shipped model (grasp_lenet, grasp_lenet_cue); "none" = no model
+    model_path: ""
     device: cpu                    # torch device for features and the LeNet (cpu, cuda, cuda:0, ...)
     volume_topic: depth_likelihood_volume
     grasps_topic: grasps

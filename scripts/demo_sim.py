@@ -81,11 +81,11 @@ def approach_azimuth_deg(T_world_grasp: np.ndarray, base_xy: np.ndarray) -> floa
 
 
 def default_viewpoints() -> list[str]:
-    """The executor's ``default_viewpoints`` (config/arm_executor.yaml): what a goal naming none captures from."""
-    import yaml
+    """The executor's ``default_viewpoints`` as the simulated graph starts it (config/launch/sim_graph.yaml): what a
+    goal naming none captures from."""
+    from glassloc_sim.protocol.graph import deployed_perception
 
-    doc = yaml.safe_load((ROOT / "config" / "arm_executor.yaml").read_text())
-    return list(doc["arm_executor"]["ros__parameters"]["default_viewpoints"])
+    return deployed_perception()["viewpoints"]
 
 
 def graph_changes(args: argparse.Namespace) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]:

@@ -26,6 +26,7 @@ from glassloc_ros.grasp import CheckpointError, FeatureConfig, GraspClassifier, 
 from glassloc_ros.grasp.classifier import DLV_OPTION_DEFAULTS
 from glassloc_ros.grasp.features import half_turn_features
 from glassloc_sim.grasp_data.dataset import GraspDataError, dlv_build_options, load_shards
+from glassloc_sim.grasp_data.viewpoints import training_viewpoint_names
 
 
 def binary_metrics(scores: np.ndarray, labels: np.ndarray, threshold: float = 0.5) -> dict:
@@ -166,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     report = {
         "date": time.strftime("%Y-%m-%d"),
         "machine": f"{platform.processor() or 'cpu'}, {os.cpu_count()} cores, torch {torch.__version__}",
-        "data": str(a.data),
+        "data": Path(a.data).name,
         "train_scenes": int(len(scenes) - n_held),
         "held_out_scenes": int(n_held),
         "held_out_scene_seeds": [int(s) for s in held],
@@ -197,6 +198,15 @@ def main(argv: list[str] | None = None) -> int:
         len(yt) and report["held_out"]["accuracy"] > report["held_out"]["majority_baseline"]
     )
     clf.info.update({"report": {k: report[k] for k in ("train", "held_out", "beats_baseline", "data", "date")}})
+    # What the training volumes were captured like: the detector's users must capture the same way.
+    dc = manifest["config"]
+    clf.info["training_data"] = {
+        "viewpoints": dc.get("viewpoints", "default"),
+        "viewpoint_names": list(training_viewpoint_names(dc.get("viewpoints", "default"))),
+        **{k: dc[k] for k in ("scenes", "first_seed", "spp", "num_depths", "voxel_size_m", "candidates") if k in dc},
+        "camera_width_px": dc.get("camera", {}).get("width"),
+        "camera_grid": dc.get("camera", {}).get("grid"),
+    }
     pt = clf.save(out / a.name)
     atomic_write(out / "report.json", json.dumps(report, indent=2).encode())
     atomic_write(out / "report.md", markdown(report).encode())

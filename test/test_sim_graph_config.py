@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from glassloc_ros.grasp.classifier import GraspClassifier
-from glassloc_ros.grasp.models import default_model_path
+from glassloc_ros.grasp.models import default_model_path, is_model_name, shipped_model_path, shipped_models
 from glassloc_ros.world import World, WorldConfigError, load_world
-from glassloc_sim.protocol.graph import NODES, emulator_args, load_sim_graph
+from glassloc_sim.protocol.graph import NODES, deployed_perception, emulator_args, load_sim_graph
 
 
 @pytest.fixture(scope="module")
@@ -48,13 +48,30 @@ def test_no_ground_truth_reaches_perception_or_planning(graph):
         assert "object_poses" not in text.replace("object_poses_topic': ''", ""), exe
 
 
-def test_volumes_are_built_as_the_shipped_model_was_trained(graph):
-    model = GraspClassifier.load(default_model_path())
+def graph_model(graph) -> GraspClassifier:
+    name = params(graph, "grasp_detector").get("model_path", "")
+    path = shipped_model_path(name) if is_model_name(name) else (name or default_model_path())
+    assert path is not None, f"the launch file's model_path {name!r} is no shipped model ({shipped_models()})"
+    return GraspClassifier.load(path)
+
+
+def test_volumes_are_built_as_the_graph_model_was_trained(graph):
+    model = graph_model(graph)
     dlv = params(graph, "dlv_builder")
     assert dlv["normalisation"] == model.dlv_normalisation
     assert params(graph, "grasp_detector")["dlv_normalisation"] == model.dlv_normalisation
     for name, value in model.dlv_options.items():
         assert dlv[name] == value, name
+
+
+def test_the_graph_captures_from_the_viewpoints_the_model_was_trained_on():
+    d = deployed_perception()
+    model = graph_model(load_sim_graph())
+    trained = model.info.get("training_data", {})
+    assert d["viewpoints"] == trained["viewpoint_names"]
+    assert d["camera"]["width"] == trained["camera_width_px"] and d["camera"]["grid"] == trained["camera_grid"]
+    assert d["camera"]["spp"] == trained["spp"] and d["dlv"]["num_depths"] == trained["num_depths"]
+    assert d["dlv"]["voxel_size_m"] == pytest.approx(trained["voxel_size_m"])
 
 
 def test_emulator_args_replace_and_add_options():

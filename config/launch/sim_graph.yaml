@@ -42,13 +42,16 @@ nodes:
       num_depths: 64
       normalisation: eq3
       ray_range: viewpoint
-      cost_window_px: 1
-      fusion: sum
+      # The "no depth fits" glass cue of the ray differences aggregated over 3 x 3 px (docs/studies/dlv_cue.md):
+      # high on glass, where eq. 3's volume keeps the refracted background. The grasp model is trained on it.
+      cost_window_px: 3
+      fusion: nofit
       slice_heights_m: [0.02, 0.06, 0.10]
   - package: glassloc_ros
     executable: grasp_detector
     params_files: [../grasp_detector.yaml]
     params:
+      model_path: grasp_lenet_cue  # shipped: trained on these volumes from these viewpoints
       particles: 50
       iterations: 20
       min_score: 0.0
@@ -68,6 +71,9 @@ nodes:
     params_files: [../arm_executor.yaml]
     params:
       use_sim_time: true           # waits on the bridge's /clock: a slow CPU slows the simulation, not the checks
+      # What a pick goal naming no viewpoints captures from: the ring's two ends, 120 degrees apart (the cue
+      # separates glass from free space where the views' rays cross; config/viewpoints.yaml).
+      default_viewpoints: [ring_m60, ring_p60]
       velocity_scale: 1.0
       object_poses_topic: ""
       base_pose_source: parameter

@@ -190,6 +190,26 @@ def test_shipped_default_model_loads_when_present(ros_context):
         node.destroy_node()
 
 
+def test_model_path_takes_a_shipped_model_by_name(ros_context):
+    """A bare name loads that shipped checkpoint; an unknown name leaves the node without a model, saying which
+    names there are."""
+    from glassloc_ros.grasp.models import is_model_name, shipped_model_path, shipped_models
+
+    assert is_model_name("grasp_lenet_cue") and not is_model_name("models/a.pt") and not is_model_name("")
+    names = shipped_models()
+    if not names:
+        pytest.skip("no classifier shipped in glassloc_ros/grasp/models/")
+    for name, expect in ((names[-1], shipped_model_path(names[-1])), ("no_such_model", None)):
+        node = GraspDetectorNode(context=ros_context, parameter_overrides=[Parameter("model_path", value=name)])
+        try:
+            assert node._model_path == expect, (name, node._model_error)
+            if expect is None:
+                assert node._classifier is None and "no shipped model 'no_such_model'" in node._model_error
+                assert names[0] in node._model_error
+        finally:
+            node.destroy_node()
+
+
 def test_approach_azimuth_parameters_reach_the_detector_at_runtime(ros_context, tmp_path):
     """Off by default; set at runtime the search honours it; one of the two alone is off with a warning; bad
     values are refused and the node keeps serving."""

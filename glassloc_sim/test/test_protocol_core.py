@@ -143,3 +143,35 @@ def test_live_objects_move_the_rendered_scene():
     assert [(o.name, o.id) for o in moved.objects] == [("wine_cup", 1)]  # the fallen cup is out of view
     assert np.allclose(moved.objects[0].pose.matrix()[:3, 3], [0.02, 0.31, 0.0])
     assert moved.table == spec.table and moved.lighting == spec.lighting
+
+
+def test_the_received_volume_is_scored_against_the_objects_on_the_table():
+    """A volume that is high exactly near the cup on the table scores AUC 1, its negation 0, a constant 0.5; the
+    object already on the tray does not count."""
+    from glassloc_msgs.msg import DepthLikelihoodVolume
+    from glassloc_ros.dlv.evaluation import glass_auc_classes
+    from glassloc_ros.dlv.grid import WorkspaceGrid
+    from glassloc_ros.nodes.conversions import matrix_to_pose
+    from glassloc_sim.glassware import make_object
+    from glassloc_sim.protocol.runner import volume_glass_auc
+
+    spec = load_scene(SCENES / "scene_h.yaml")
+    poses = {"wine_cup_2": pose(-0.05, 0.0), "tall_cup_3": pose(0.05, 0.30)}  # the tall cup is on the tray
+    state = table_state(poses, spec)
+    grid = WorkspaceGrid.from_box((-0.2, -0.17, -0.01), (0.2, 0.17, 0.16), 0.004)
+    cup = make_object("wine_cup")
+    T = poses["wine_cup_2"]
+    pos, neg = glass_auc_classes(grid, [(1, "wine_cup", cup.vertices @ T[:3, :3].T + T[:3, 3], cup.faces)])
+    assert pos.sum() > 50 and neg.sum() > 1000
+
+    def msg(data):
+        m = DepthLikelihoodVolume(size_x=grid.shape[0], size_y=grid.shape[1], size_z=grid.shape[2],
+                                  voxel_size_m=grid.voxel_size_m, origin=matrix_to_pose(grid.T_world_grid))  # fmt: skip
+        m.data = np.ascontiguousarray(data, np.float32).tobytes()
+        return m
+
+    truth = pos.astype(np.float32)
+    assert volume_glass_auc(msg(truth), poses, state) == pytest.approx(1.0)
+    assert volume_glass_auc(msg(1.0 - truth), poses, state) == pytest.approx(0.0)
+    assert volume_glass_auc(msg(np.full(grid.shape, 0.3)), poses, state) == pytest.approx(0.5)
+    assert math.isnan(volume_glass_auc(msg(truth), {"tall_cup_3": poses["tall_cup_3"]}, state))

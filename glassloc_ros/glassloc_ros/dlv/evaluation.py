@@ -252,3 +252,28 @@ def landing_classes(
     classes[rows, cols] = np.select([g & o, g, o], [LANDING_BOTH, LANDING_GLASS, LANDING_OPAQUE], LANDING_ELSEWHERE)
     nearer[rows, cols] = d_opaque < d_glass
     return classes, nearer
+
+
+def glass_auc_classes(
+    grid: WorkspaceGrid,
+    glass_meshes: Sequence[tuple],
+    *,
+    table_z: float = 0.0,
+    pos_m: float = 0.01,
+    neg_m: float = 0.02,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The classes of the *deployed* glass AUC: positives within ``pos_m`` (1 cm) of a glass surface, negatives at
+    least ``neg_m`` (2 cm) from every glass surface, both above the table (z > ``table_z``; the grid's frame is
+    z up). Unlike :func:`voxel_labels` every voxel counts, seen or not, and negatives may lie near the table, the
+    tray or inside a cup: every voxel the grasp detector could put a grasp in. Boolean (nx, ny, nz) each."""
+    d = voxel_labels(grid, np.ones(grid.shape, np.uint8), glass_meshes, table_z=table_z).distance_glass_m
+    above = grid.voxel_centres()[..., 2] > table_z
+    return (d <= pos_m) & above, (d >= neg_m) & above
+
+
+def glass_voxel_auc(volume: np.ndarray, grid: WorkspaceGrid, glass_meshes: Sequence[tuple], **kw) -> float:
+    """ROC AUC of ``volume``'s values on glass voxels against free-space voxels (:func:`glass_auc_classes`);
+    NaN when the box holds no glass voxel."""
+    pos, neg = glass_auc_classes(grid, glass_meshes, **kw)
+    v = np.asarray(volume)
+    return roc_auc(v[pos], v[neg])

@@ -7,10 +7,11 @@ invalid volume, when no model is loaded, or when no grasp scores above ``min_sco
 ``grasps_topic`` (glassloc_msgs/GraspArray) and gripper outlines coloured by score on ``markers_topic``
 (visualization_msgs/MarkerArray). Parameters: see ``config/grasp_detector.yaml`` and docs/grasp.md.
 
-``model_path`` "" = the classifier shipped with the package (``glassloc_ros/grasp/models/``) if there is one,
-"none" = no model. ``cuboid_size_m`` / ``cuboid_points`` / ``image_size`` all 0 = the model's own feature
-parameters; explicit values must match the model's (checked at load). A volume whose ``normalisation`` field
-differs from the normalisation the model was trained on is refused (success=false, the node keeps serving).
+``model_path`` "" = the default classifier shipped with the package (``glassloc_ros/grasp/models/``) if there is
+one, a bare name (``grasp_lenet_cue``) = that shipped classifier, "none" = no model, anything else = a file.
+``cuboid_size_m`` / ``cuboid_points`` / ``image_size`` all 0 = the model's own feature parameters; explicit
+values must match the model's (checked at load). A volume whose ``normalisation`` field differs from the
+normalisation the model was trained on is refused (success=false, the node keeps serving).
 ``dlv_normalisation`` says how DLVs arriving here are built when they do not say so themselves (older
 producers, ``normalisation`` ""); when it differs from the model's, a warning is logged at load and with every
 search ("" = not checked). A volume whose ``ray_range``, ``cost_window_px`` or ``fusion`` differs from the
@@ -54,7 +55,7 @@ from glassloc_ros.grasp import (
 from glassloc_ros.grasp.classifier import DLV_OPTION_DEFAULTS
 from glassloc_ros.grasp.detector import SAMPLERS
 from glassloc_ros.grasp.gripper import box_corners
-from glassloc_ros.grasp.models import default_model_path
+from glassloc_ros.grasp.models import default_model_path, is_model_name, shipped_model_path, shipped_models
 from glassloc_ros.nodes import run_node
 from glassloc_ros.nodes.conversions import checked_pose_to_matrix, matrix_to_pose, volume_from_msg
 
@@ -157,6 +158,13 @@ class GraspDetectorNode(Node):
             if builtin is None:
                 return
             path = str(builtin)
+        elif is_model_name(path):
+            shipped = shipped_model_path(path)
+            if shipped is None:
+                self._model_error = f"model not loaded: no shipped model '{path}' (shipped: {shipped_models()})"
+                self.get_logger().error(self._model_error)
+                return
+            path = str(shipped)
         try:
             clf = GraspClassifier.load(path, device=self._param("device"))
             wanted = self._feature_config(clf.feature_config)

@@ -12,6 +12,7 @@ specular highlights before and after reflection suppression. Pictures go to ``ou
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import resource
 import time
@@ -722,16 +723,32 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
 # ---- The volume the detector receives: the protocol's box, the demo's renders, named capture viewpoints ----------
 # The fixed table-top box of config/world.yaml (world = table frame, table top z = 0; the protocol's), 2 mm voxels,
 # and the demo's DLV depth hypotheses (64, as the shipped grasp model's training volumes).
-DEPLOYED_VOXEL_M, DEPLOYED_DEPTHS = 0.002, 64
+DEPLOYED_VOXEL_M = 0.002
 # Viewpoint sets (names in config/viewpoints.yaml): the two the demo uses, two 120 deg apart, the six-view ring.
 DEPLOYED_SETS = {"two_current": ("left", "right"), "two_wide": ("ring_m60", "ring_p60"), "six_ring": RING}
-# The chosen build: the "no depth fits" cue (DLVConfig.fusion "nofit") of the cost aggregated over 3 x 3 px
-# (cost_window_px; +0.03-0.04 AUC over none on every scene, docs/studies/dlv_cue.md) from the six-view ring.
-DEPLOYED_FUSION, DEPLOYED_WINDOW, DEPLOYED_SET = "nofit", 3, "six_ring"
+# The chosen build and viewpoint set are the simulated graph's (config/launch/sim_graph.yaml, read by
+# :func:`deployed_settings`): the "no depth fits" cue (DLVConfig.fusion "nofit") of the cost aggregated over
+# 3 x 3 px from the ring's two ends (docs/studies/dlv_cue.md).
 # Scenes: two of the eight and one the project has never seen (the generator's seed; training uses seeds 0-15).
 DEPLOYED_SCENES = ("scene_a", "scene_h", "clutter_1001")
 # The demo's emulated camera (7 x 7 views, spp 4; lytro_emulator's field of view) at 96 px, and at 160 px.
 DEPLOYED_WIDTHS, DEPLOYED_SPP, DEPLOYED_GRID = (96, 160), 4, 7
+
+
+def deployed_settings() -> tuple[str, dict[str, tuple[str, ...]], DLVConfig, int]:
+    """(the graph's viewpoint set name, the sets measured, its DLVConfig, its camera width) from
+    config/launch/sim_graph.yaml: the volume the detector receives in the protocol's ``dlv`` mode."""
+    from glassloc_sim.protocol.graph import deployed_perception
+
+    d = deployed_perception()
+    members = tuple(d["viewpoints"])
+    sets = dict(DEPLOYED_SETS)
+    name = next((k for k, v in sets.items() if v == members), "sim_graph")
+    sets.setdefault(name, members)
+    p = d["dlv"]
+    cfg = DLVConfig(num_depths=int(p["num_depths"]), normalisation=p["normalisation"], ray_range=p["ray_range"],
+                    cost_window_px=int(p["cost_window_px"]), fusion=p["fusion"])  # fmt: skip
+    return name, sets, cfg, int(d["camera"]["width"])
 
 
 def deployed_camera(width: int) -> LightFieldCamera:
@@ -752,14 +769,11 @@ def deployed_scene(name: str):
 
 
 def glass_auc_labels(grid: WorkspaceGrid, spec) -> tuple[np.ndarray, np.ndarray]:
-    """Positives: voxels within 1 cm of a glass surface; negatives: at least 2 cm from every glass surface; both
-    above the table (z > 0). Unlike :func:`scene_voxel_labels` (the DLV benchmark's classes) negatives may lie near
-    the table, the tray or inside a cup: every voxel the detector could put a grasp in counts."""
+    """The deployed AUC's classes (:func:`glassloc_ros.dlv.evaluation.glass_auc_classes`) for scene ``spec``."""
+    from glassloc_ros.dlv.evaluation import glass_auc_classes
     from glassloc_sim.render.ground_truth import scene_glass_meshes
 
-    d = voxel_labels(grid, np.ones(grid.shape, np.uint8), scene_glass_meshes(spec)).distance_glass_m
-    above = grid.voxel_centres()[..., 2] > 0.0
-    return (d <= 0.01) & above, (d >= 0.02) & above
+    return glass_auc_classes(grid, scene_glass_meshes(spec))
 
 
 def viewpoint_moves() -> dict:
@@ -820,18 +834,19 @@ def _deployed(quick: bool, out_dir: Path, progress) -> tuple[dict, dict]:
     """
     from glassloc_sim.render import render_lightfield
 
+    deployed_set, sets, chosen, width0 = deployed_settings()
     scenes = DEPLOYED_SCENES[:1] if quick else DEPLOYED_SCENES
-    widths = DEPLOYED_WIDTHS[:1] if quick else DEPLOYED_WIDTHS
-    names = list(dict.fromkeys(n for s in DEPLOYED_SETS.values() for n in s))
+    widths = (width0, *(w for w in DEPLOYED_WIDTHS if w != width0))
+    widths = widths[:1] if quick else widths
+    names = list(dict.fromkeys(n for s in sets.values() for n in s))
     from glassloc_ros.world import load_world
 
     poses = viewpoint_poses_world(names)
     world = load_world()
     box = (list(world.workspace_min), list(world.workspace_max))
     grid = WorkspaceGrid.from_box(*box, DEPLOYED_VOXEL_M, frame_id=world.frame_id)
-    node = DLVConfig(num_depths=DEPLOYED_DEPTHS)  # the node's defaults at the demo's depth count
-    cue = DLVConfig(**{**node.__dict__, "fusion": DEPLOYED_FUSION})
-    chosen = DLVConfig(**{**cue.__dict__, "cost_window_px": DEPLOYED_WINDOW})
+    node = DLVConfig(num_depths=chosen.num_depths)  # the node's defaults at the graph's depth count
+    cue = dataclasses.replace(node, fusion="nofit")
     builds = {"node_default": node, "nofit": cue, "chosen": chosen}
     rows, seconds = {}, {}
     for width in widths:
@@ -851,7 +866,7 @@ def _deployed(quick: bool, out_dir: Path, progress) -> tuple[dict, dict]:
                              strict=True))  # fmt: skip
             t_cost = time.perf_counter() - t
             seconds[f"{scene}_{width}"] = {"render": round(t_render, 1), "ray_differences": round(t_cost, 1)}
-            for set_name, members in DEPLOYED_SETS.items():
+            for set_name, members in sets.items():
                 cvs, views = [costs[n] for n in members], [lfs[n] for n in members]
                 for build, cfg in builds.items():
                     t = time.perf_counter()
@@ -865,7 +880,7 @@ def _deployed(quick: bool, out_dir: Path, progress) -> tuple[dict, dict]:
                     }
                     rows[f"{scene}_{width}_{set_name}_{build}"] = row
                     progress(f"deployed: {scene} {width} px {set_name} {build}: {row}")
-                    if (scene, width, set_name) == (scenes[0], widths[0], DEPLOYED_SET):
+                    if (scene, width, set_name) == (scenes[0], widths[0], deployed_set):
                         slices = height_slices(res.volume, grid, (0.02, 0.06, 0.10))
                         tiles = [np.pad(img, 2, constant_values=255) for img in slices]
                         cv2.imwrite(str(out_dir / f"dlv_deployed_{scene}_{set_name}_{build}_slices_xy.png"),
@@ -883,11 +898,11 @@ def _deployed(quick: bool, out_dir: Path, progress) -> tuple[dict, dict]:
 
     w0 = widths[0]
     metrics = {
-        "deployed_voxel_auc": mean_auc(w0, DEPLOYED_SET, "chosen"),
-        "deployed_voxel_auc_min_scene": min(rows[f"{s}_{w0}_{DEPLOYED_SET}_chosen"]["voxel_auc"] for s in scenes),
+        "deployed_voxel_auc": mean_auc(w0, deployed_set, "chosen"),
+        "deployed_voxel_auc_min_scene": min(rows[f"{s}_{w0}_{deployed_set}_chosen"]["voxel_auc"] for s in scenes),
         "deployed_voxel_auc_node_default": mean_auc(w0, "two_current", "node_default"),
     }
-    for set_name in DEPLOYED_SETS:
+    for set_name in sets:
         for width in widths:
             for build in builds:
                 metrics[f"deployed_voxel_auc_{build}_{set_name}_{width}px"] = mean_auc(width, set_name, build)
@@ -895,17 +910,22 @@ def _deployed(quick: bool, out_dir: Path, progress) -> tuple[dict, dict]:
         "deployed": {
             "box_m": box,
             "voxel_size_m": DEPLOYED_VOXEL_M,
-            "num_depths": DEPLOYED_DEPTHS,
+            "num_depths": chosen.num_depths,
             "spp": DEPLOYED_SPP,
             "grid": DEPLOYED_GRID,
             "widths_px": list(widths),
             "scenes": list(scenes),
-            "viewpoint_sets": {k: list(v) for k, v in DEPLOYED_SETS.items()},
+            "viewpoint_sets": {k: list(v) for k, v in sets.items()},
             "builds": {
                 name: {k: getattr(cfg, k) for k in ("normalisation", "fusion", "cost_window_px", "ray_range")}
                 for name, cfg in builds.items()
             },
-            "chosen": {"build": "chosen", "viewpoints": DEPLOYED_SET, "width_px": w0},
+            "chosen": {
+                "build": "chosen",
+                "viewpoints": deployed_set,
+                "width_px": w0,
+                "source": "config/launch/sim_graph.yaml",
+            },
             "labels": "positive: <= 1 cm from glass; negative: >= 2 cm from glass; both z > 0 (table top)",
             "headline": "mean over the scenes of the AUC over every box voxel above the table (unseen voxels hold 0)",
             "rows": rows,

@@ -167,6 +167,10 @@ def mode_metrics(recs: list[RunRecord]) -> dict[str, float]:
         out["median_perception_s"] = round(statistics.median(perc), 2)
     if cam:
         out["median_camera_s"] = round(statistics.median(cam), 2)
+    aucs = [a for r in recs for a in r.volume_auc]
+    if aucs:  # the glass voxel AUC of the volumes the detector received (dlv mode)
+        out["deployed_voxel_auc"] = round(statistics.mean(aucs), 4)
+        out["deployed_voxel_auc_min"] = round(min(aucs), 4)
     out["median_run_wall_s"] = round(statistics.median([r.wall_s for r in recs]), 1) if recs else 0.0
     return out
 

@@ -51,6 +51,14 @@ class GraspDataError(ValueError):
     """Bad dataset configuration or unreadable shards."""
 
 
+def _world_box() -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """The table-top workspace of config/world.yaml: the box the deployed DLV is built on."""
+    from glassloc_ros.world import load_world
+
+    w = load_world()
+    return tuple(w.workspace_min), tuple(w.workspace_max)
+
+
 @dataclass(frozen=True)
 class DatasetConfig:
     """Sizes of the generated data set (defaults: the CI-sized light field, 2 mm DLV, fast features).
@@ -79,8 +87,8 @@ class DatasetConfig:
         default_factory=lambda: LightFieldCamera(width=128, height=128, fx=176.0, fy=176.0, cx=63.5, cy=63.5)
     )
     spp: int = 8
-    box_min: tuple[float, float, float] = (-0.20, -0.17, 0.0)
-    box_max: tuple[float, float, float] = (0.20, 0.17, 0.20)
+    box_min: tuple[float, float, float] = field(default_factory=lambda: _world_box()[0])
+    box_max: tuple[float, float, float] = field(default_factory=lambda: _world_box()[1])
     table_height_m: float = 0.0
     voxel_size_m: float = 0.002
     num_depths: int = 100

@@ -3,7 +3,9 @@
 ``default``: ``render.cli.default_viewpoints()``, two viewpoints 20 deg apart (the paper's two per pick; every data
 set before the ring). ``ring``: the six ``ring_*`` viewpoints of config/viewpoints.yaml (base_link, the arm's
 capture poses) placed with the base pose of config/world.yaml, the viewpoints the "no depth fits" cue is measured best
-from (docs/studies/dlv_cue.md).
+from (docs/studies/dlv_cue.md). ``wide``: the ring's two ends, ``ring_m60`` and ``ring_p60`` (120 deg apart), the
+simulated graph's capture viewpoints (config/launch/sim_graph.yaml): nearly the six-view cue at a third of the
+captures.
 """
 
 from __future__ import annotations
@@ -11,7 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 RING = ("ring_m60", "ring_m36", "ring_m12", "ring_p12", "ring_p36", "ring_p60")
-VIEWPOINT_SETS = ("default", "ring")
+WIDE = ("ring_m60", "ring_p60")
+VIEWPOINT_SETS = ("default", "ring", "wide")
 
 
 def named_viewpoints_world(names) -> dict[str, np.ndarray]:
@@ -28,6 +31,14 @@ def named_viewpoints_world(names) -> dict[str, np.ndarray]:
     return {n: T_world_base @ vps[n] for n in names}
 
 
+def training_viewpoint_names(which: str) -> tuple[str, ...]:
+    """The config/viewpoints.yaml names of the viewpoint set ``which``; none for ``default`` (the renderer's own
+    pair, in the scene frame, not named poses of the arm)."""
+    if which not in VIEWPOINT_SETS:
+        raise ValueError(f"viewpoints must be one of {VIEWPOINT_SETS}, got {which!r}")
+    return {"default": (), "ring": RING, "wide": WIDE}[which]
+
+
 def training_viewpoints(which: str) -> list[np.ndarray]:
     """T_world_cam of the viewpoint set ``which`` (one of :data:`VIEWPOINT_SETS`)."""
     from glassloc_sim.render.cli import default_viewpoints
@@ -36,4 +47,6 @@ def training_viewpoints(which: str) -> list[np.ndarray]:
         return default_viewpoints()
     if which == "ring":
         return list(named_viewpoints_world(RING).values())
+    if which == "wide":
+        return list(named_viewpoints_world(WIDE).values())
     raise ValueError(f"viewpoints must be one of {VIEWPOINT_SETS}, got {which!r}")

@@ -40,6 +40,39 @@ def load_sim_graph(path: str | Path | None = None) -> dict[str, dict[str, Any]]:
     return out
 
 
+def node_parameters(entry: Mapping[str, Any]) -> dict[str, Any]:
+    """The parameters a launch entry starts its node with: its params files' ``ros__parameters`` (in order),
+    then the entry's own ``params``."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for f in entry.get("params_files", []):
+        doc = yaml.safe_load(Path(f).read_text()) or {}
+        for section in doc.values():
+            if isinstance(section, dict):
+                out.update(section.get("ros__parameters", {}))
+    out.update(entry.get("params", {}))
+    return out
+
+
+def deployed_perception(path: str | Path | None = None) -> dict[str, Any]:
+    """What perception the simulated graph runs: the capture viewpoints (the executor's ``default_viewpoints``,
+    what a pick goal naming none captures from), the dlv_builder's parameters, the detector's ``model_path`` and
+    the emulated camera (``--width``, ``--grid``, ``--spp``). The DLV benchmark measures this volume."""
+    graph = load_sim_graph(path)
+    args = graph["lytro_emulator"].get("args", [])
+
+    def arg(name: str, default: int) -> int:
+        return int(args[args.index(name) + 1]) if name in args else default
+
+    return {
+        "viewpoints": list(node_parameters(graph["arm_executor"])["default_viewpoints"]),
+        "dlv": node_parameters(graph["dlv_builder"]),
+        "model_path": node_parameters(graph["grasp_detector"]).get("model_path", ""),
+        "camera": {"width": arg("--width", 96), "grid": arg("--grid", 7), "spp": arg("--spp", 4)},
+    }
+
+
 def emulator_args(args: list[str], **changes: Any) -> list[str]:
     """The emulator's argument list with ``--<name> value`` replaced or added for each change (``scene``,
     ``port``, ...; ``None`` removes the option)."""

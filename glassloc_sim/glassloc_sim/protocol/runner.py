@@ -69,6 +69,8 @@ class RunRecord:
     placed: int = 0
     perception_s: list[float] = field(default_factory=list)
     camera_s: list[float] = field(default_factory=list)
+    #: per pick (dlv mode): the glass voxel AUC of the volume the detector received, scored on the table as it was
+    volume_auc: list[float] = field(default_factory=list)
     startup_s: float = 0.0
     wall_s: float = 0.0
     error: str = ""
@@ -194,7 +196,12 @@ def run_scene(
                 k = len(rec.trials) + 1
                 t0 = time.monotonic()
                 if mode == "dlv":
+                    n_volumes = len(volumes)
                     out = _pick(h, pick_client, viewpoints or [], max_attempts, pick_timeout_s, world)
+                    if len(volumes) > n_volumes:
+                        auc = volume_glass_auc(volumes[-1], current, state)
+                        if np.isfinite(auc):
+                            rec.volume_auc.append(round(auc, 4))
                 else:
                     grasps = (ground_truth_grasps(current, state, world) if mode == "gt-grasps"
                               else random_grasps(rng, world, max_attempts))  # fmt: skip
@@ -284,6 +291,25 @@ def _execute_ranked(graph, grasps: list[SourceGrasp], world: World) -> dict[str,
             "message": f"all {len(grasps)} grasp(s) refused: " + "; ".join(messages[:3])}  # fmt: skip
 
 
+def volume_glass_auc(volume_msg, poses: dict[str, np.ndarray], state: dict[str, ObjectState]) -> float:
+    """Glass voxel AUC (:func:`glassloc_ros.dlv.evaluation.glass_voxel_auc`) of a received volume against the
+    objects still on the table where the simulator has them (scoring only; NaN when none lies in the box)."""
+    from glassloc_ros.dlv.evaluation import glass_voxel_auc
+    from glassloc_ros.dlv.grid import WorkspaceGrid
+    from glassloc_ros.nodes.conversions import volume_from_msg
+    from glassloc_sim.bridge.pick import object_name
+    from glassloc_sim.glassware import make_object
+
+    vol, T_world_grid, voxel = volume_from_msg(volume_msg)
+    grid = WorkspaceGrid(T_world_grid, voxel, vol.shape)
+    meshes = []
+    for i, (key, T) in enumerate(sorted(poses.items())):
+        if key in state and state[key].on_table:
+            obj = make_object(object_name(key))
+            meshes.append((i, key, obj.vertices @ T[:3, :3].T + T[:3, 3], obj.faces))
+    return glass_voxel_auc(vol, grid, meshes) if meshes else float("nan")
+
+
 def _failure_picture(path: Path, volume_msg, out: dict, poses: dict[str, np.ndarray], world: World) -> str:
     """The failed trial's grasp on the DLV's top-down maximum projection, with the true objects (ground truth,
     for the reader only) as circles."""
@@ -312,4 +338,4 @@ def _failure_picture(path: Path, volume_msg, out: dict, poses: dict[str, np.ndar
     return str(write_png(path, img))
 
 
-__all__ = ["MODES", "ORACLE_MODES", "RunRecord", "Trial", "run_scene"]
+__all__ = ["MODES", "ORACLE_MODES", "RunRecord", "Trial", "run_scene", "volume_glass_auc"]
