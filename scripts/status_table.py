@@ -108,10 +108,11 @@ ROWS = (
         ),
     ),
     Row(
-        "DLV glass cue (`fusion: nofit`, six ring viewpoints; not yet in the pick)",
+        "DLV glass cue (`fusion: nofit`, ring_m60 + ring_p60: the simulated graph's)",
         "dlv_deployed",
         (
             F("deployed_voxel_auc", lambda v: f"glass voxel AUC {v:.2f}"),
+            F("deployed_voxel_auc_chosen_six_ring_96px", lambda v: f"six ring views {v:.2f}"),
             F("deployed_voxel_auc_node_default", lambda v: f"node default from left/right {v:.2f}"),
         ),
     ),
@@ -147,6 +148,7 @@ ROWS = (
             F("runs", lambda v: f"{v:.0f} runs"),
             F("planning_refusals", lambda v: f"{v:.0f} planning refusals"),
             F("median_perception_s", lambda v: f"perception {v:.1f} s"),
+            F("deployed_voxel_auc", lambda v: f"received volumes' glass AUC {v:.2f}"),
         ),
         per_mode=True,
     ),
