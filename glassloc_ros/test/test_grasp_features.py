@@ -1,11 +1,13 @@
 """Grasp features (eqs. 7-9): both FeatureExtractor backends against the plain per-grasp reference and each other,
-and analytic cases."""
+analytic cases, and the fused kernel's resize weights, output buffer and warm-up."""
 
 import numpy as np
 import pytest
+import torch
+import torch.nn.functional as F  # noqa: N812 (torch convention)
 from scipy.spatial.transform import Rotation
 
-from glassloc_ros.grasp import FeatureConfig, FeatureExtractor, GraspInputError, LikelihoodVolume
+from glassloc_ros.grasp import FeatureConfig, FeatureExtractor, GraspInputError, LikelihoodVolume, kernels
 from glassloc_ros.grasp.features import cuboid_points, extract_features_reference, trilinear_reference
 from glassloc_ros.grasp.synthetic import make_scene
 
@@ -42,10 +44,11 @@ def test_fast_matches_reference_on_a_rotated_grid(backend):
     np.testing.assert_allclose(fast, ref, atol=2e-5)
 
 
-@pytest.mark.parametrize("points", [(50, 30, 50), (21, 13, 7)])
+@pytest.mark.parametrize("points", [(50, 30, 50), (21, 13, 7), (64, 40, 57)])
 def test_numba_backend_equals_torch_backend_on_random_volumes_and_poses(points):
-    """The fused kernel against grid_sample + projections: random volumes (with empty borders and a rotated
-    grid), random poses half inside and half sticking out of the volume, even and odd sample counts."""
+    """The fused kernel against grid_sample + projections + interpolate: random volumes (with empty borders and a
+    rotated grid), random poses half inside and half sticking out of the volume, even and odd sample counts, and
+    images resized up, not at all and down."""
     rng = np.random.default_rng(7)
     cfg = FeatureConfig(size_m=(0.10, 0.06, 0.10), points=points, image_size=50)
     for trial in range(3):
@@ -141,3 +144,59 @@ def test_half_turn_features_equal_features_of_the_turned_grasp():
     a, b = ex.extract(T).numpy(), ex.extract(turned).numpy()  # numba backend (the default on CPU)
     assert a.max() > 0.1
     np.testing.assert_allclose(half_turn_features(a), b, atol=2e-5)
+
+
+needs_numba = pytest.mark.skipif(not kernels.available(), reason="numba not installed")
+
+
+@pytest.mark.parametrize(("n_in", "n_out"), [(30, 50), (50, 50), (64, 50), (7, 24), (13, 100), (57, 8)])
+def test_resize_weights_reproduce_torch_bilinear_interpolate(n_in, n_out):
+    """Two source samples and weights per output pixel, applied along both axes, give F.interpolate's image."""
+    rng = np.random.default_rng(n_in * 1000 + n_out)
+    img = rng.random((3, n_in, 11)).astype(np.float32)
+    src, w = kernels.resize_weights(n_in, n_out)
+    cols, wc = kernels.resize_weights(11, 17)
+    rows = w[0][:, None] * img[:, src[0]] + w[1][:, None] * img[:, src[1]]  # (3, n_out, 11)
+    ours = wc[0] * rows[..., cols[0]] + wc[1] * rows[..., cols[1]]
+    ref = F.interpolate(torch.from_numpy(img)[None], size=(n_out, 17), mode="bilinear", align_corners=False)
+    np.testing.assert_allclose(ours, ref[0].numpy(), rtol=0, atol=1e-6)
+    assert src.min() >= 0 and src.max() <= n_in - 1
+    if n_in == n_out:  # the identity: each pixel from itself
+        assert np.array_equal(src[0], np.arange(n_in)) and np.all(w[0] == 1) and np.all(w[1] == 0)
+
+
+@needs_numba
+def test_cuboid_features_write_into_the_given_buffer_and_refuse_a_wrong_one():
+    rng = np.random.default_rng(2)
+    data = rng.random((30, 30, 30)).astype(np.float32)
+    vol = LikelihoodVolume(data, np.eye(4), 0.004)
+    lo, hi = vol.bounds_world()
+    T = random_poses(rng, 5, lo, hi)
+    ex = FeatureExtractor(vol, SMALL, backend="numba")
+    A, b = ex._index_affine(T)
+    padded = kernels.pad_volume(data)
+    out = np.full((5, 9, 24, 24), np.nan, dtype=np.float32)
+    got = kernels.cuboid_features(padded, vol.shape, A, b, ex._axes_np, 24, out)
+    assert got is out and np.isfinite(out).all()
+    np.testing.assert_array_equal(out, ex.extract(T).numpy())
+    for bad in (np.zeros((5, 9, 24, 24)), np.zeros((4, 9, 24, 24), np.float32), np.zeros((5, 24, 24, 9), np.float32)):
+        with pytest.raises(ValueError, match="C-contiguous float32"):
+            kernels.cuboid_features(padded, vol.shape, A, b, ex._axes_np, 24, bad)
+
+
+@needs_numba
+def test_warm_up_compiles_the_specialisation_that_extraction_uses():
+    """After warm_up (here in its background thread) a real extraction adds no compiled signature."""
+    thread = kernels.warm_up(background=True)
+    thread.join(timeout=300)
+    assert not thread.is_alive()
+    seconds = kernels.warm_up()
+    assert isinstance(seconds, float) and seconds >= 0
+    signatures = list(kernels._cuboid_features.signatures)
+    assert len(signatures) >= 1
+    scene = make_scene(np.random.default_rng(8), cups=1, voxel_size_m=0.005)
+    lo, hi = scene.volume.bounds_world()
+    FeatureExtractor(scene.volume, SMALL, chunk=3, backend="numba").extract(
+        random_poses(np.random.default_rng(8), 7, lo, hi)
+    )
+    assert list(kernels._cuboid_features.signatures) == signatures

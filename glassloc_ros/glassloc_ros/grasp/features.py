@@ -17,10 +17,11 @@ Interpretation choices (the paper leaves them open; all sizes are parameters):
   (``torch.nn.functional.interpolate(align_corners=False)``, the same as OpenCV ``INTER_LINEAR``).
 
 Two implementations of the same values (``FeatureExtractor(backend=...)``): "numba", a fused CPU kernel that
-interpolates each cuboid sample once and adds it to the nine unresized images at once (``kernels.py``; the
-default on CPU), and "torch", ``grid_sample`` of the whole cuboid then the projections (any torch device; the
-default on CUDA, and the reference the benchmark times the other against). ``extract_features_reference`` is a
-third, plain float64 numpy version, one grasp at a time, that the tests check both against.
+interpolates each cuboid sample once, adds it to the nine unresized images at once and resizes them into the
+output (``kernels.py``; the default on CPU), and "torch", ``grid_sample`` of the whole cuboid then the
+projections (any torch device; the default on CUDA, and the reference the benchmark times the other against).
+``extract_features_reference`` is a third, plain float64 numpy version, one grasp at a time, that the tests check
+both against.
 """
 
 from __future__ import annotations
@@ -241,19 +242,17 @@ class FeatureExtractor:
         return out[0] if len(out) == 1 else torch.cat(out)
 
     def _extract_numba(self, T: np.ndarray, progress: Callable[[int, int], None] | None) -> torch.Tensor:
-        """The fused kernel, ``chunk`` grasps per call (parallel over the grasps), then the resizes."""
+        """The fused kernel (features resized in it), ``chunk`` grasps per call (parallel over the grasps), all
+        written into one output array."""
         S = self.config.image_size
         kernels.set_threads(torch.get_num_threads())
-        out = []
+        out = np.empty((len(T), NUM_CHANNELS, S, S), dtype=np.float32)
         for s in range(0, len(T), self.chunk):
             A, b = self._index_affine(T[s : s + self.chunk])
-            images = kernels.cuboid_images(self._padded, self.volume.shape, A, b, self._axes_np)
-            out.append(_resize_groups([torch.from_numpy(im) for im in images], S))
+            kernels.cuboid_features(self._padded, self.volume.shape, A, b, self._axes_np, S, out[s : s + self.chunk])
             if progress is not None:
                 progress(min(s + self.chunk, len(T)), len(T))
-        if not out:
-            return torch.zeros((0, NUM_CHANNELS, S, S), dtype=torch.float32)
-        return out[0] if len(out) == 1 else torch.cat(out)
+        return torch.from_numpy(out)
 
 
 def half_turn_features(features: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:

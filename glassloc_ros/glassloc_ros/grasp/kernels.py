@@ -1,19 +1,31 @@
-"""Fused CPU kernel of the cuboid projections (numba): sample, project and reduce in one pass per grasp.
+"""Fused CPU kernel of the grasp features (numba): sample, project, reduce and resize in one pass per grasp.
 
 What it replaces: ``grid_sample`` writes the whole (nx, ny, nz) cuboid of trilinear samples (75,000 floats per
 grasp with the fast features) and ``_project`` then reads it nine times (three centre slices, three means, three
 slice-difference sums). Here every sample is interpolated once and added at once to the nine (unresized) images:
 the means and the difference sums along x, y and z are running sums over the sample order (x outer, z inner),
 with the previous x slice, the previous y row and the previous z sample kept for the differences, and the
-centre slices are the samples of the one or two middle indices. Nothing of cuboid size is written. Values are
-the same as ``grid_sample(mode="bilinear", padding_mode="zeros", align_corners=True)`` followed by
-``_project`` (trilinear from the eight nearest voxels, 0 outside the volume), up to float rounding: coordinates
-are float64 here, float32 in ``grid_sample``.
+centre slices are the samples of the one or two middle indices. Nothing of cuboid size is written. The nine
+images are then resized into the caller's (N, 9, S, S) output by bilinear interpolation from two rows and two
+columns (:func:`resize_weights`, the weights of ``interpolate(mode="bilinear", align_corners=False)``; a side
+already S long is copied): no resized copies, no concatenation. Values are the same as
+``grid_sample(mode="bilinear", padding_mode="zeros", align_corners=True)`` followed by ``_project`` and the
+resize (trilinear from the eight nearest voxels, 0 outside the volume), up to float rounding: coordinates are
+float64 here, float32 in ``grid_sample``.
+
+Compiled code is cached on disk (``cache=True``): in ``__pycache__`` next to this file where that is writable
+(an installed colcon package's is), else numba's per-user cache directory; ``NUMBA_CACHE_DIR`` overrides both.
+A fresh process then loads the kernel in about a second instead of compiling it (tens of seconds; the grasp
+benchmark's ``first_detect_s_cold`` / ``first_detect_s_cached``). :func:`warm_up` compiles or loads it ahead of
+the first detection, optionally in a background thread.
 
 Numba is optional: :func:`available` says whether it imports; callers fall back to the torch path otherwise.
 """
 
 from __future__ import annotations
+
+import threading
+import time
 
 import numpy as np
 
@@ -47,7 +59,7 @@ def centre_weights(n: int) -> tuple[int, int, float]:
 
 if numba is not None:
 
-    @njit(inline="always", fastmath=True, boundscheck=False)
+    @njit(inline="always", fastmath=True, cache=True, boundscheck=False)
     def _trilinear(flat, sx, sy, fx, fy, fz, X, Y, Z):  # pragma: no cover - compiled
         # (fx, fy, fz): fractional index into the unpadded (X, Y, Z) volume; ``flat``: the volume padded by one
         # voxel, raveled (C order, strides sx, sy, 1). A point at or beyond one voxel outside has all eight
@@ -56,7 +68,7 @@ if numba is not None:
             return np.float32(0.0)
         return _trilinear_inside(flat, sx, sy, fx, fy, fz)
 
-    @njit(inline="always", fastmath=True, boundscheck=False)
+    @njit(inline="always", fastmath=True, cache=True, boundscheck=False)
     def _trilinear_inside(flat, sx, sy, fx, fy, fz):  # pragma: no cover - compiled
         # _trilinear for a point known to be inside (-1, X) x (-1, Y) x (-1, Z): no test
         xp, yp, zp = fx + 1.0, fy + 1.0, fz + 1.0
@@ -73,14 +85,31 @@ if numba is not None:
         c1 = c10 + ty * (c11 - c10)
         return c0 + tx * (c1 - c0)
 
+    @njit(inline="always", fastmath=True, cache=True, boundscheck=False)
+    def _resize(img, dst, rows, row_w, cols, col_w):  # pragma: no cover - compiled
+        # dst[r, c] = bilinear from img's rows rows[:, r] (weights row_w[:, r]) and columns cols[:, c], in the
+        # order of torch's upsample_bilinear2d: w_r0 (w_c0 x00 + w_c1 x01) + w_r1 (w_c0 x10 + w_c1 x11)
+        for r in range(dst.shape[0]):
+            r0, r1 = rows[0, r], rows[1, r]
+            u0, u1 = row_w[0, r], row_w[1, r]
+            for c in range(dst.shape[1]):
+                c0, c1 = cols[0, c], cols[1, c]
+                v0, v1 = col_w[0, c], col_w[1, c]
+                dst[r, c] = u0 * (v0 * img[r0, c0] + v1 * img[r0, c1]) + u1 * (v0 * img[r1, c0] + v1 * img[r1, c1])
+
+    @njit(inline="always", fastmath=True, cache=True, boundscheck=False)
+    def _divide(img, n):  # pragma: no cover - compiled
+        for r in range(img.shape[0]):
+            for c in range(img.shape[1]):
+                img[r, c] = img[r, c] / n
+
     @njit(parallel=True, fastmath=True, cache=True, boundscheck=False)
-    def _cuboid_images(
-        vol, shape, A, b, ax, ay, az, centres, inside, out_x, out_y, out_z
-    ):  # pragma: no cover - compiled
+    def _cuboid_features(vol, shape, A, b, ax, ay, az, centres, inside, src, weights, out):  # pragma: no cover
         # vol: padded (X+2, Y+2, Z+2) float32; shape: (X, Y, Z); A (N, 3, 3), b (N, 3): voxel index = A p + b for a
         # grasp-frame point p; ax, ay, az: the cuboid's sample coordinates; centres (3, 3): per axis (first,
-        # second, weight) of the centre plane. Outputs (N, 3, ., .) float32: [centre, mean, diff] collapsing x
-        # (ny, nz), y (nx, nz), z (nx, ny).
+        # second, weight) of the centre plane; src (3, 2, S) int64 and weights (3, 2, S) float32: per grasp axis
+        # the two samples and weights of each resized pixel. out (N, 9, S, S) float32: [centre, mean, diff]
+        # collapsing x (rows y, cols z), y (x, z), z (x, y).
         X, Y, Z = shape[0], shape[1], shape[2]
         flat = vol.ravel()
         sy = Z + 2
@@ -152,25 +181,43 @@ if numba is not None:
                             ix[0, j, k] += wci * row[k]
                     for k in range(nz):
                         prev_x[j, k] = row[k]
-            out_x[n, 0] = ix[0]
-            out_x[n, 1] = ix[1] / nx
-            out_x[n, 2] = ix[2] / nx
-            out_y[n, 0] = iy[0]
-            out_y[n, 1] = iy[1] / ny
-            out_y[n, 2] = iy[2] / ny
-            out_z[n, 0] = iz[0]
-            out_z[n, 1] = iz[1] / nz
-            out_z[n, 2] = iz[2] / nz
+            # sums -> means (eq. 8) and difference sums / n (eq. 9)
+            for c in range(1, 3):
+                _divide(ix[c], nx)
+                _divide(iy[c], ny)
+                _divide(iz[c], nz)
+            for c in range(3):
+                _resize(ix[c], out[n, c], src[1], weights[1], src[2], weights[2])
+                _resize(iy[c], out[n, 3 + c], src[0], weights[0], src[2], weights[2])
+                _resize(iz[c], out[n, 6 + c], src[0], weights[0], src[1], weights[1])
 
 
-def cuboid_images(
+def resize_weights(n_in: int, n_out: int) -> tuple[np.ndarray, np.ndarray]:
+    """Bilinear resize of ``n_in`` samples to ``n_out`` with half-pixel centres and no antialiasing (the rule of
+    ``torch.nn.functional.interpolate(mode="bilinear", align_corners=False)`` and OpenCV ``INTER_LINEAR``):
+    (2, n_out) int64 source indices and (2, n_out) float32 weights of each output pixel. The source position is
+    computed in float32 as torch computes it, so the weights are torch's (float64 would move them by up to a few
+    1e-6). Equal sizes give the identity (weights 1 and 0)."""
+    f32 = np.float32
+    scale = f32(n_in) / f32(n_out)
+    pos = np.maximum(scale * (np.arange(n_out, dtype=f32) + f32(0.5)) - f32(0.5), f32(0.0))
+    i0 = np.minimum(np.floor(pos).astype(np.int64), n_in - 1)
+    i1 = np.minimum(i0 + 1, n_in - 1)
+    w1 = np.clip(pos - i0.astype(f32), f32(0.0), f32(1.0))
+    return np.stack([i0, i1]), np.stack([f32(1.0) - w1, w1])
+
+
+def cuboid_features(
     padded: np.ndarray,
     shape: tuple[int, int, int],
     A: np.ndarray,
     b: np.ndarray,
     axes: list[np.ndarray],
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Unresized projection images of N grasps' cuboids: (N, 3, ny, nz), (N, 3, nx, nz), (N, 3, nx, ny) float32.
+    image_size: int,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
+    """The (N, 9, S, S) float32 feature images (S = ``image_size``, channel order of ``features.CHANNEL_NAMES``)
+    of N grasps' cuboids, written into ``out`` (a C-contiguous float32 array of that shape) if given.
 
     ``padded``: :func:`pad_volume` of the (X, Y, Z) = ``shape`` volume; ``A`` (N, 3, 3) and ``b`` (N, 3): voxel
     index ``A p + b`` of the grasp-frame point p; ``axes``: the cuboid's sample coordinates along x, y, z.
@@ -178,18 +225,22 @@ def cuboid_images(
     if numba is None:  # pragma: no cover
         raise RuntimeError("numba is not installed; use FeatureExtractor(..., backend='torch')")
     ax, ay, az = (np.ascontiguousarray(a, dtype=np.float64) for a in axes)
-    nx, ny, nz = len(ax), len(ay), len(az)
+    S = int(image_size)
     N = len(A)
-    out_x = np.empty((N, 3, ny, nz), dtype=np.float32)
-    out_y = np.empty((N, 3, nx, nz), dtype=np.float32)
-    out_z = np.empty((N, 3, nx, ny), dtype=np.float32)
-    centres = np.array([centre_weights(n) for n in (nx, ny, nz)], dtype=np.float64)
+    if out is None:
+        out = np.empty((N, 9, S, S), dtype=np.float32)
+    elif out.shape != (N, 9, S, S) or out.dtype != np.float32 or not out.flags.c_contiguous:
+        raise ValueError(f"out must be a C-contiguous float32 array of shape {(N, 9, S, S)}")
+    tables = [resize_weights(len(a), S) for a in (ax, ay, az)]
+    src = np.stack([t[0] for t in tables])
+    weights = np.stack([t[1] for t in tables])
+    centres = np.array([centre_weights(len(a)) for a in (ax, ay, az)], dtype=np.float64)
     # The cuboid's samples are inside its eight corner samples' hull, and the volume's test region is convex:
     # a cuboid whose corners pass (with a margin for rounding) needs no per-sample test.
     corners = np.stack(np.meshgrid([ax[0], ax[-1]], [ay[0], ay[-1]], [az[0], az[-1]], indexing="ij"), -1).reshape(-1, 3)
     idx = np.einsum("nij,kj->nki", np.asarray(A, dtype=np.float64), corners) + np.asarray(b, np.float64)[:, None]
     inside = np.all((idx > -1.0 + 1e-6) & (idx < np.asarray(shape, dtype=np.float64) - 1e-6), axis=(1, 2))
-    _cuboid_images(
+    _cuboid_features(
         padded,
         np.asarray(shape, dtype=np.int64),
         np.ascontiguousarray(A, dtype=np.float64),
@@ -199,8 +250,29 @@ def cuboid_images(
         az,
         centres,
         inside,
-        out_x,
-        out_y,
-        out_z,
+        src,
+        weights,
+        out,
     )
-    return out_x, out_y, out_z
+    return out
+
+
+def warm_up(*, background: bool = False) -> threading.Thread | float:
+    """Compile the kernel, or load it from the disk cache, on a tiny input, so that the first real call does not
+    pay for it. Returns the seconds it took, or with ``background`` the started daemon thread (a call made while
+    it runs waits for the compilation instead of starting a second one). No-op (0.0) without numba."""
+    if numba is None:
+        return 0.0
+
+    def run() -> float:
+        t0 = time.perf_counter()
+        A = np.tile(np.eye(3), (1, 1, 1))
+        axis = np.array([-0.5, 0.5])
+        cuboid_features(pad_volume(np.zeros((2, 2, 2), np.float32)), (2, 2, 2), A, np.zeros((1, 3)), [axis] * 3, 2)
+        return time.perf_counter() - t0
+
+    if not background:
+        return run()
+    thread = threading.Thread(target=run, name="grasp-kernel-warm-up", daemon=True)
+    thread.start()
+    return thread
