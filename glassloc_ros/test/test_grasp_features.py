@@ -175,11 +175,13 @@ def test_cuboid_features_write_into_the_given_buffer_and_refuse_a_wrong_one():
     ex = FeatureExtractor(vol, SMALL, backend="numba")
     A, b = ex._index_affine(T)
     padded = kernels.pad_volume(data)
-    out = np.full((5, 9, 24, 24), np.nan, dtype=np.float32)
+    out = np.full((5, 24, 24, 9), np.nan, dtype=np.float32)
     got = kernels.cuboid_features(padded, vol.shape, A, b, ex._axes_np, 24, out)
     assert got is out and np.isfinite(out).all()
-    np.testing.assert_array_equal(out, ex.extract(T).numpy())
-    for bad in (np.zeros((5, 9, 24, 24)), np.zeros((4, 9, 24, 24), np.float32), np.zeros((5, 24, 24, 9), np.float32)):
+    features = ex.extract(T)
+    assert features.shape == (5, 9, 24, 24) and features.is_contiguous(memory_format=torch.channels_last)
+    np.testing.assert_array_equal(out.transpose(0, 3, 1, 2), features.numpy())
+    for bad in (np.zeros((5, 24, 24, 9)), np.zeros((4, 24, 24, 9), np.float32), np.zeros((5, 9, 24, 24), np.float32)):
         with pytest.raises(ValueError, match="C-contiguous float32"):
             kernels.cuboid_features(padded, vol.shape, A, b, ex._axes_np, 24, bad)
 

@@ -31,6 +31,9 @@ Detection (``GraspDetector.detect`` with the shipped model; rendered volumes cac
   (``feature_backend="torch"``: ``grid_sample`` of the whole cuboid, then the projections), in the same run;
   the ratio reference / current of the medians.
 - detect_evaluations_protocol / detect_iterations_protocol: LeNet evaluations and iterations of one of them.
+- first_detect_s_cold / first_detect_s_cached: the first protocol detection of a fresh process (a new Python,
+  the model and the demo volume loaded first, not timed), with an empty numba cache (``NUMBA_CACHE_DIR`` a new
+  directory: the feature kernel is compiled) and with the cache that run left (the kernel is loaded from disk).
 - geometric_success_protocol / geometric_success_paper: share of the returned grasps (up to 10 per scene after
   NMS, ``min_score`` 0) that the ground-truth labeller (``labels.label_grasps``, table at z = 0) accepts, pooled
   over held-out rendered scenes (``random_clutter`` seeds 13 on, which the shipped model never saw: it was
@@ -47,6 +50,9 @@ import hashlib
 import json
 import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -270,6 +276,50 @@ def _timed_detections(detector: GraspDetector, volume: LikelihoodVolume, runs: i
     }
 
 
+def first_detection_main() -> None:
+    """Child process of :func:`_first_detections`: time the first protocol detection of this process and print
+    it as JSON (one line)."""
+    from glassloc_ros.grasp.models import default_model_path
+
+    t0 = time.perf_counter()
+    clf = GraspClassifier.load(default_model_path())
+    volume, cfg = _demo_scene(lambda _m: None, _protocol_search())
+    t1 = time.perf_counter()
+    det = GraspDetector(clf, cfg).detect(volume)
+    t2 = time.perf_counter()
+    again = GraspDetector(clf, cfg).detect(volume)
+    t3 = time.perf_counter()
+    print(
+        json.dumps(
+            {
+                "load_s": t1 - t0,
+                "first_detect_s": t2 - t1,
+                "second_detect_s": t3 - t2,
+                "evaluations": det.evaluations,
+                "same_grasps": bool(np.array_equal(det.poses, again.poses)),
+            }
+        )
+    )
+
+
+def _first_detections(progress: Callable[[str], None]) -> dict:
+    """First detections in fresh processes, with an empty numba cache directory and then with the one it left."""
+    out = {}
+    code = "from glassloc_sim.benchmarks.grasp import first_detection_main; first_detection_main()"
+    with tempfile.TemporaryDirectory(prefix="glassloc-numba-cache-") as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        for name in ("cold", "cached"):
+            t0 = time.perf_counter()
+            run = subprocess.run(
+                [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=False, timeout=900
+            )
+            if run.returncode != 0:
+                raise RuntimeError(f"first-detection child ({name}) failed: {run.stderr[-2000:]}")
+            out[name] = {**json.loads(run.stdout.strip().splitlines()[-1]), "process_s": time.perf_counter() - t0}
+            progress(f"first detection in a fresh process, numba cache {name}: {out[name]}")
+    return out
+
+
 def _geometric_success(clf: GraspClassifier, scenes, base, search: SearchConfig) -> dict:
     """Pooled share of returned grasps the labeller accepts, over ``scenes``, for one search setting."""
     from glassloc_ros.grasp.labels import GraspLabel, LabelConfig, label_grasps
@@ -320,13 +370,16 @@ def _detection(quick: bool, progress: Callable[[str], None], out_dir: Path | Non
     )
     warmup_s = time.perf_counter() - t0
     runs = 5  # the protocol's median of 5, also in quick mode (seconds each)
+    load_before = os.getloadavg()[0]
     protocol = _timed_detections(GraspDetector(clf, demo_cfg), volume, runs)
+    load_protocol = [load_before, os.getloadavg()[0]]
     progress(f"protocol detection (50 x 20, converging): {_shown(protocol)}")
     ref_cfg = dataclasses.replace(demo_cfg, feature_backend="torch")
     reference = _timed_detections(GraspDetector(clf, ref_cfg), volume, runs)
     progress(f"protocol detection, reference features (grid_sample): {_shown(reference)}")
     paper = _timed_detections(GraspDetector(clf, dataclasses.replace(demo_cfg, search=PAPER_SEARCH)), volume, 1)
     progress(f"paper detection (100 x 100): {_shown(paper)}")
+    first = _first_detections(progress)
 
     scenes, base = _held_out_scenes(2 if quick else 6, progress)
     success_protocol = _geometric_success(clf, scenes, base, protocol_search)
@@ -359,6 +412,8 @@ def _detection(quick: bool, progress: Callable[[str], None], out_dir: Path | Non
         "detect_speedup_vs_reference": reference["wall_s"] / protocol["wall_s"],
         "detect_evaluations_protocol": protocol["evaluations"],
         "detect_iterations_protocol": protocol["iterations"],
+        "first_detect_s_cold": first["cold"]["first_detect_s"],
+        "first_detect_s_cached": first["cached"]["first_detect_s"],
         "geometric_success_protocol": success_protocol["success"],
         "geometric_success_paper": success_paper["success"],
     }
@@ -367,7 +422,9 @@ def _detection(quick: bool, progress: Callable[[str], None], out_dir: Path | Non
         "paper_search": dataclasses.asdict(PAPER_SEARCH),
         "demo_volume_shape": list(volume.shape),
         "warmup_s": warmup_s,
+        "load_average_protocol_detections": load_protocol,  # 1-minute load before and after them
         "detections": {"protocol": protocol, "reference": reference, "paper": paper},
+        "first_detections": first,
         "held_out_seeds": [s for s, _, _ in scenes],
         "geometric_success": {"protocol": success_protocol, "paper": success_paper},
         "convergence_sweep": {str(p): {k: v for k, v in r.items() if k != "per_scene"} for p, r in sweep.items()},
