@@ -1,6 +1,12 @@
 """Grasp features (eqs. 7-9): both FeatureExtractor backends against the plain per-grasp reference and each other,
 analytic cases, and the fused kernel's resize weights, output buffer and warm-up."""
 
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -175,13 +181,13 @@ def test_cuboid_features_write_into_the_given_buffer_and_refuse_a_wrong_one():
     ex = FeatureExtractor(vol, SMALL, backend="numba")
     A, b = ex._index_affine(T)
     padded = kernels.pad_volume(data)
-    out = np.full((5, 24, 24, 9), np.nan, dtype=np.float32)
+    out = np.full((5, 9, 24, 24), np.nan, dtype=np.float32)
     got = kernels.cuboid_features(padded, vol.shape, A, b, ex._axes_np, 24, out)
     assert got is out and np.isfinite(out).all()
     features = ex.extract(T)
-    assert features.shape == (5, 9, 24, 24) and features.is_contiguous(memory_format=torch.channels_last)
-    np.testing.assert_array_equal(out.transpose(0, 3, 1, 2), features.numpy())
-    for bad in (np.zeros((5, 24, 24, 9)), np.zeros((4, 24, 24, 9), np.float32), np.zeros((5, 9, 24, 24), np.float32)):
+    assert features.shape == (5, 9, 24, 24) and features.is_contiguous()
+    np.testing.assert_array_equal(out, features.numpy())
+    for bad in (np.zeros((5, 9, 24, 24)), np.zeros((4, 9, 24, 24), np.float32), np.zeros((5, 24, 24, 9), np.float32)):
         with pytest.raises(ValueError, match="C-contiguous float32"):
             kernels.cuboid_features(padded, vol.shape, A, b, ex._axes_np, 24, bad)
 
@@ -202,3 +208,31 @@ def test_warm_up_compiles_the_specialisation_that_extraction_uses():
         random_poses(np.random.default_rng(8), 7, lo, hi)
     )
     assert list(kernels._cuboid_features.signatures) == signatures
+
+
+WARM_UP_CHILD = """
+import json
+from glassloc_ros.grasp import kernels
+kernels.warm_up()
+stats = kernels._cuboid_features.stats
+print(json.dumps({"hits": sum(stats.cache_hits.values()), "misses": sum(stats.cache_misses.values())}))
+"""
+
+
+@needs_numba
+@pytest.mark.e2e
+def test_the_kernel_is_compiled_once_and_loaded_from_the_disk_cache_by_a_fresh_process(tmp_path):
+    """Two fresh processes sharing a NUMBA_CACHE_DIR: the first compiles and writes the cache, the second loads
+    it and compiles nothing (the first takes tens of seconds: e2e)."""
+    source = str(Path(kernels.__file__).parents[2])  # the children import the glassloc_ros this test imported
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    env["PYTHONPATH"] = os.pathsep.join([source, *filter(None, [os.environ.get("PYTHONPATH")])])
+    runs = []
+    for _ in range(2):
+        run = subprocess.run(
+            [sys.executable, "-c", WARM_UP_CHILD], env=env, capture_output=True, text=True, check=True, timeout=600
+        )
+        runs.append(json.loads(run.stdout.strip().splitlines()[-1]))
+    assert runs[0] == {"hits": 0, "misses": 1}
+    assert runs[1] == {"hits": 1, "misses": 0}
+    assert any(p.suffix == ".nbi" for p in tmp_path.rglob("*"))

@@ -226,9 +226,7 @@ class FeatureExtractor:
         """(N, 4, 4) grasp poses (world) -> (N, 9, S, S) float32 features on ``device``.
 
         Chunks of ``chunk`` grasps share one ``grid_sample`` call (give chunk >= the particle count to score a
-        whole search iteration at once; memory is about 12 bytes x points x chunk). The numba backend's tensor is
-        in channels-last memory (``torch.channels_last``, the layout the LeNet runs in), the torch backend's is
-        contiguous; the values do not depend on it.
+        whole search iteration at once; memory is about 12 bytes x points x chunk).
         """
         T = check_poses(T_world_grasp)
         if self.backend == "numba":
@@ -245,16 +243,16 @@ class FeatureExtractor:
 
     def _extract_numba(self, T: np.ndarray, progress: Callable[[int, int], None] | None) -> torch.Tensor:
         """The fused kernel (features resized in it), ``chunk`` grasps per call (parallel over the grasps), all
-        written into one channels-last output."""
+        written into one output array."""
         S = self.config.image_size
         kernels.set_threads(torch.get_num_threads())
-        out = np.empty((len(T), S, S, NUM_CHANNELS), dtype=np.float32)
+        out = np.empty((len(T), NUM_CHANNELS, S, S), dtype=np.float32)
         for s in range(0, len(T), self.chunk):
             A, b = self._index_affine(T[s : s + self.chunk])
             kernels.cuboid_features(self._padded, self.volume.shape, A, b, self._axes_np, S, out[s : s + self.chunk])
             if progress is not None:
                 progress(min(s + self.chunk, len(T)), len(T))
-        return torch.from_numpy(out).permute(0, 3, 1, 2)  # (N, 9, S, S) in channels-last memory
+        return torch.from_numpy(out)
 
 
 def half_turn_features(features: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:

@@ -8,8 +8,7 @@ with the previous x slice, the previous y row and the previous z sample kept for
 centre slices are the samples of the one or two middle indices. Nothing of cuboid size is written. The nine
 images are then resized into the caller's (N, 9, S, S) output by bilinear interpolation from two rows and two
 columns (:func:`resize_weights`, the weights of ``interpolate(mode="bilinear", align_corners=False)``; a side
-already S long is copied), channels last (N, S, S, 9), the LeNet's inference layout: no resized copies, no
-concatenation, no layout conversion. Values are the same as
+already S long is copied): no resized copies, no concatenation. Values are the same as
 ``grid_sample(mode="bilinear", padding_mode="zeros", align_corners=True)`` followed by ``_project`` and the
 resize (trilinear from the eight nearest voxels, 0 outside the volume), up to float rounding: coordinates are
 float64 here, float32 in ``grid_sample``.
@@ -109,8 +108,8 @@ if numba is not None:
         # vol: padded (X+2, Y+2, Z+2) float32; shape: (X, Y, Z); A (N, 3, 3), b (N, 3): voxel index = A p + b for a
         # grasp-frame point p; ax, ay, az: the cuboid's sample coordinates; centres (3, 3): per axis (first,
         # second, weight) of the centre plane; src (3, 2, S) int64 and weights (3, 2, S) float32: per grasp axis
-        # the two samples and weights of each resized pixel. out (N, S, S, 9) float32, channels last: [centre,
-        # mean, diff] collapsing x (rows y, cols z), y (x, z), z (x, y).
+        # the two samples and weights of each resized pixel. out (N, 9, S, S) float32: [centre, mean, diff]
+        # collapsing x (rows y, cols z), y (x, z), z (x, y).
         X, Y, Z = shape[0], shape[1], shape[2]
         flat = vol.ravel()
         sy = Z + 2
@@ -188,9 +187,9 @@ if numba is not None:
                 _divide(iy[c], ny)
                 _divide(iz[c], nz)
             for c in range(3):
-                _resize(ix[c], out[n, :, :, c], src[1], weights[1], src[2], weights[2])
-                _resize(iy[c], out[n, :, :, 3 + c], src[0], weights[0], src[2], weights[2])
-                _resize(iz[c], out[n, :, :, 6 + c], src[0], weights[0], src[1], weights[1])
+                _resize(ix[c], out[n, c], src[1], weights[1], src[2], weights[2])
+                _resize(iy[c], out[n, 3 + c], src[0], weights[0], src[2], weights[2])
+                _resize(iz[c], out[n, 6 + c], src[0], weights[0], src[1], weights[1])
 
 
 def resize_weights(n_in: int, n_out: int) -> tuple[np.ndarray, np.ndarray]:
@@ -217,9 +216,8 @@ def cuboid_features(
     image_size: int,
     out: np.ndarray | None = None,
 ) -> np.ndarray:
-    """The feature images of N grasps' cuboids, channels last: (N, S, S, 9) float32 (S = ``image_size``, channel
-    order of ``features.CHANNEL_NAMES``), written into ``out`` (a C-contiguous float32 array of that shape) if
-    given.
+    """The (N, 9, S, S) float32 feature images (S = ``image_size``, channel order of ``features.CHANNEL_NAMES``)
+    of N grasps' cuboids, written into ``out`` (a C-contiguous float32 array of that shape) if given.
 
     ``padded``: :func:`pad_volume` of the (X, Y, Z) = ``shape`` volume; ``A`` (N, 3, 3) and ``b`` (N, 3): voxel
     index ``A p + b`` of the grasp-frame point p; ``axes``: the cuboid's sample coordinates along x, y, z.
@@ -230,9 +228,9 @@ def cuboid_features(
     S = int(image_size)
     N = len(A)
     if out is None:
-        out = np.empty((N, S, S, 9), dtype=np.float32)
-    elif out.shape != (N, S, S, 9) or out.dtype != np.float32 or not out.flags.c_contiguous:
-        raise ValueError(f"out must be a C-contiguous float32 array of shape {(N, S, S, 9)}")
+        out = np.empty((N, 9, S, S), dtype=np.float32)
+    elif out.shape != (N, 9, S, S) or out.dtype != np.float32 or not out.flags.c_contiguous:
+        raise ValueError(f"out must be a C-contiguous float32 array of shape {(N, 9, S, S)}")
     tables = [resize_weights(len(a), S) for a in (ax, ay, az)]
     src = np.stack([t[0] for t in tables])
     weights = np.stack([t[1] for t in tables])
