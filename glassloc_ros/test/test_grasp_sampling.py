@@ -91,3 +91,24 @@ def test_seeded_sampler_equals_the_plain_formulas(voxel, monkeypatch):
     assert len(fast) == len(plain) > 50
     assert any(crossed)  # some seed's neighbourhood left the volume
     np.testing.assert_allclose(fast, plain, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("turned", [False, True])
+def test_seed_voxels_in_the_workspace_equal_the_test_of_every_centre(turned):
+    rng = np.random.default_rng(6)
+    Tg = np.eye(4)
+    Tg[:3, 3] = [-0.11, 0.037, 0.002]
+    if turned:
+        c, s = np.cos(0.3), np.sin(0.3)
+        Tg[:2, :2] = [[c, -s], [s, c]]
+    vol = LikelihoodVolume(rng.random((40, 33, 21)).astype(np.float32), Tg, 0.002)
+    lo, hi = vol.bounds_world()
+    # a box cutting every axis, with faces on voxel centres (the <= / >= edges)
+    edge = vol.index_to_world(np.array([[5.0, 7.0, 3.0], [30.0, 25.0, 15.0]]))
+    ws = Workspace(tuple(np.minimum(edge[0], edge[1])), tuple(np.maximum(edge[0], edge[1])))
+    flat = np.flatnonzero(vol.data.ravel() > 0.2)
+    plain = ws.contains(vol.index_to_world(np.stack(np.unravel_index(flat, vol.shape), axis=-1)))
+    fast = sampling._in_workspace(vol, ws, flat)
+    assert 0 < plain.sum() < len(flat) and np.all(hi > lo)
+    np.testing.assert_array_equal(fast, plain)
+    assert sampling._in_workspace(vol, ws, flat[:0]).shape == (0,)

@@ -206,6 +206,26 @@ def _orthonormal(x: np.ndarray, hint: np.ndarray) -> np.ndarray:
     return np.stack([x, y, z], axis=-1)
 
 
+def _in_workspace(volume: LikelihoodVolume, workspace: Workspace, flat: np.ndarray) -> np.ndarray:
+    """(n,) bool: the centres of the voxels with flat indices ``flat`` lie in the workspace box.
+
+    On a grid whose rotation is the identity (the DLV builder's boxes) the test is per axis, on the X + Y + Z
+    voxel coordinates, and gives the same answer as testing every centre (a product with an exact identity adds
+    only exact zeros); otherwise every centre is computed.
+    """
+    if len(flat) == 0:
+        return np.zeros(0, dtype=bool)
+    idx = np.unravel_index(flat, volume.shape)
+    if not np.array_equal(volume.T_world_grid[:3, :3], np.eye(3)):
+        return workspace.contains(volume.index_to_world(np.stack(idx, axis=-1)))
+    t = volume.T_world_grid[:3, 3]
+    ok = np.ones(len(flat), dtype=bool)
+    for axis in range(3):
+        c = np.arange(volume.shape[axis], dtype=np.float64) * volume.voxel_size_m + t[axis]
+        ok &= ((c >= workspace.box_min[axis]) & (c <= workspace.box_max[axis]))[idx[axis]]
+    return ok
+
+
 def _neighbour_weights(padded: np.ndarray, r: int, seed_idx: np.ndarray, offs: np.ndarray) -> np.ndarray:
     """(n, K) likelihoods at the K voxel offsets ``offs`` (K, 3), |offset| <= ``r``, of the n seed voxels
     ``seed_idx`` (n, 3), 0 outside the volume: ``padded`` is the volume with ``r`` zeros on every side, so this
@@ -253,11 +273,8 @@ def sample_seeded(
     if peak <= 0:
         return np.zeros((0, 4, 4))
     flat = np.flatnonzero(data.ravel() >= min(min_likelihood, relative_likelihood * peak))
-    centres = volume.index_to_world(np.stack(np.unravel_index(flat, data.shape), axis=-1)) if len(flat) else None
-    if centres is not None:
-        keep = workspace.contains(centres)
-        flat, centres = flat[keep], centres[keep]
-    if centres is None or len(flat) == 0:
+    flat = flat[_in_workspace(volume, workspace, flat)]
+    if len(flat) == 0:
         return np.zeros((0, 4, 4))
     weights = data.ravel()[flat].astype(np.float64)
     weights /= weights.sum()
