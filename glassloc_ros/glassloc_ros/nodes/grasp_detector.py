@@ -51,6 +51,7 @@ from glassloc_ros.grasp import (
     GripperGeometry,
     LikelihoodVolume,
     SearchConfig,
+    kernels,
 )
 from glassloc_ros.grasp.classifier import DLV_OPTION_DEFAULTS
 from glassloc_ros.grasp.detector import SAMPLERS
@@ -120,6 +121,8 @@ class GraspDetectorNode(Node):
         self._model_path: Path | None = None
         self._model_error = "no model loaded (set the model_path parameter)"
         self._load_model()
+        if self._classifier is not None and self._classifier.device.type == "cpu":
+            kernels.warm_up(background=True)  # the feature kernel compiles or loads now, not at the first request
         group = MutuallyExclusiveCallbackGroup()
         self.create_subscription(DepthLikelihoodVolume, self._param("volume_topic"), self._on_volume, VOLUME_QOS)
         self._grasps_pub = self.create_publisher(GraspArray, self._param("grasps_topic"), LATCHED_QOS)
