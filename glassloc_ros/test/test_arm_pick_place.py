@@ -6,6 +6,7 @@ import pytest
 
 from glassloc_ros.arm import ArmInputError, FetchKinematics, Obstacle
 from glassloc_ros.arm.grasp_plan import GraspPlanner
+from glassloc_ros.arm.kinematics import PlanningCanceledError
 from glassloc_ros.arm.pick_place import (
     FLAT_PLACE_YAWS_DEG,
     PickScene,
@@ -198,3 +199,32 @@ def test_markers_to_objects_reads_the_bridge_format():
     del arr.markers[0]  # world-frame markers without the base pose cannot be placed
     with pytest.raises(ArmInputError):
         markers_to_objects(arr, "base_link")
+
+
+def test_plan_tray_pick_stops_when_asked(planner):
+    """A ``should_stop`` that turns True ends the planning with PlanningCanceledError at that check (no further
+    work) and restores the planner's scene; one that stays False changes nothing. The blocked pick (a shelf over
+    the reach) is the slow case: every lift, place candidate and the flipped grasp are tried before it fails."""
+    q0 = planner.kin.solve_ik(_side_grasp(0.6, 0.0, 1.0), q_seed=np.zeros(8)).q
+    cup = _cylinder("cup", 0.76, -0.03, 0.035, 0.10)
+    G = _side_grasp(0.74, -0.03, TABLE_TOP + 0.06, pitch_deg=15.0)
+    shelf_T = np.eye(4)
+    shelf_T[:3, 3] = [0.72, 0.0, TABLE_TOP + 0.13]
+    scene = _scene({"cup": cup, "shelf": Obstacle("shelf", "box", (0.4, 0.8, 0.02), shelf_T)})
+    calls = []
+    never = plan_tray_pick(planner, q0, G, 0.07, scene, should_stop=lambda: calls.append(1) and False)
+    assert not never.success and "shelf" in never.plan.reason
+    assert never.plan.reason == plan_tray_pick(planner, q0, G, 0.07, scene).plan.reason  # same planning
+    n_full = len(calls)
+    assert n_full > 30, n_full  # checked throughout: IK attempts, line points, collision samples
+    for stop_at in (1, n_full // 2, n_full - 1):
+        seen = []
+        with pytest.raises(PlanningCanceledError, match="planning canceled during"):
+            stop = lambda s=seen, k=stop_at: s.append(1) or len(s) >= k  # noqa: E731
+            plan_tray_pick(planner, q0, G, 0.07, scene, should_stop=stop)
+        assert len(seen) == stop_at  # nothing is checked (or planned) after the stop
+        assert planner.kin.obstacles == [] and planner.kin.attached is None
+    # a viewpoint move stops the same way
+    with pytest.raises(PlanningCanceledError):
+        planner.move_to("viewpoint", q0, _side_grasp(0.6, 0.1, 1.0), frame="grasp_link", finger=0.05,
+                        should_stop=lambda: True)  # fmt: skip

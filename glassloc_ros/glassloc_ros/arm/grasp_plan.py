@@ -5,20 +5,33 @@ Everything is planned and checked before the first motion: every arm stage is a 
 collision-checked against the kinematics' obstacles. Straight-line stages (approach, lift, place, retreat) are
 IK solutions at points along the Cartesian line, chained with through-velocities so the arm does not stop at
 each point; their largest deviation from the line is measured and bounded.
+
+Planning can be stopped: :meth:`GraspPlanner.plan_pick_place` and :meth:`GraspPlanner.move_to` take a
+``should_stop`` callable, checked before every IK attempt, place candidate, line point, via point and collision
+sample; when it returns True the call ends with :class:`~glassloc_ros.arm.kinematics.PlanningCanceledError`
+(within one IK attempt: milliseconds) and the kinematics' scene is restored.
 """
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
 
 from glassloc_ros.arm.description import FINGER_MAX_M
-from glassloc_ros.arm.kinematics import ArmInputError, FetchKinematics, Obstacle, check_pose, wrap_near
+from glassloc_ros.arm.kinematics import (
+    ArmInputError,
+    FetchKinematics,
+    Obstacle,
+    check_pose,
+    check_stop,
+    wrap_near,
+)
 from glassloc_ros.arm.trajectory import JointTrajectory, TrajectoryLimits, plan_chain, validate_trajectory
 
 
@@ -111,6 +124,22 @@ class GraspPlanner:
         self.kin = kin
         self.limits = limits
         self.config = GraspPlanConfig() if config is None else config
+        self._should_stop: Callable[[], bool] | None = None
+
+    @contextlib.contextmanager
+    def stoppable(self, should_stop: Callable[[], bool] | None) -> Iterator[None]:
+        """Check ``should_stop`` (if given) throughout the planning inside the ``with`` block."""
+        if should_stop is None:
+            yield
+            return
+        saved, self._should_stop = self._should_stop, should_stop
+        try:
+            yield
+        finally:
+            self._should_stop = saved
+
+    def _stop(self, where: str) -> None:
+        check_stop(self._should_stop, where)
 
     # --------------------------------------------------------------------------------------------- pieces
     def clamp_start(self, q: np.ndarray, tolerance: float = 0.01) -> np.ndarray:
@@ -126,6 +155,7 @@ class GraspPlanner:
         stride = max(1, round(self.config.collision_check_dt / self.config.dt))
         idx = [*list(range(0, len(traj), stride)), len(traj) - 1]
         for i in idx:
+            self._stop("a collision check")
             hits = self.kin.collisions(traj.positions[i], finger=finger)
             if hits:
                 return f"t = {traj.times[i]:.2f} s: " + ", ".join(f"{a}-{b}" for a, b in hits[:3])
@@ -146,6 +176,22 @@ class GraspPlanner:
         return GraspPlan(status, reason=f"{name}: {why}", failed_stage=name)
 
     def move_to(
+        self,
+        name: str,
+        q_start: np.ndarray,
+        T_goal: np.ndarray,
+        *,
+        frame: str,
+        finger: float,
+        rng=None,
+        should_stop: Callable[[], bool] | None = None,
+    ) -> tuple[Stage | None, np.ndarray | None, GraspPlan | None]:
+        """Collision-free move of ``frame`` to ``T_goal`` (:meth:`_move_to`); ``should_stop``: see the module
+        docstring (:class:`~glassloc_ros.arm.kinematics.PlanningCanceledError`)."""
+        with self.stoppable(should_stop):
+            return self._move_to(name, q_start, T_goal, frame=frame, finger=finger, rng=rng)
+
+    def _move_to(
         self, name: str, q_start: np.ndarray, T_goal: np.ndarray, *, frame: str, finger: float, rng=None
     ) -> tuple[Stage | None, np.ndarray | None, GraspPlan | None]:
         """Collision-free move of ``frame`` to ``T_goal``: a joint-space Ruckig move, else via hover poses.
@@ -163,7 +209,7 @@ class GraspPlanner:
         q_start = self.clamp_start(q_start)
         ik = self.kin.solve_ik(
             T_goal, frame=frame, q_seed=q_start, rng=rng, restarts=self.config.ik_restarts, finger=finger,
-            solutions=self.config.goal_ik_solutions,
+            solutions=self.config.goal_ik_solutions, should_stop=self._should_stop,
         )  # fmt: skip
         if not ik.success:
             status = GraspPlanStatus.COLLISION if ik.status.value == "collision" else GraspPlanStatus.UNREACHABLE
@@ -199,7 +245,9 @@ class GraspPlanner:
         for h in self.config.hover_heights_m:
             T_above = T_goal.copy()
             T_above[2, 3] += h
-            ik_v = self.kin.solve_ik(T_above, frame=frame, q_seed=ik.q, rng=rng, restarts=5, finger=finger)
+            ik_v = self.kin.solve_ik(
+                T_above, frame=frame, q_seed=ik.q, rng=rng, restarts=5, finger=finger, should_stop=self._should_stop
+            )
             if ik_v.success:
                 vias.append(ik_v.q)
         jitter = np.random.default_rng(0) if rng is None else rng
@@ -209,6 +257,7 @@ class GraspPlanner:
             v[0] = self.kin.limits.upper[0]
             vias.append(v)
         for q_via in vias:
+            self._stop(f"{name} (via points)")
             if self.kin.in_collision(q_via, finger=finger):
                 continue
             res = plan_chain([q_start, q_via, ik.q], self.limits, dt=self.config.dt)
@@ -230,7 +279,10 @@ class GraspPlanner:
         # Across at hover height: a Cartesian line keeps the arm near the workspace; else a joint move.
         across, q2, f2, _ = self.line_to(f"{name} (across)", q1, T_above, frame=frame, finger=finger)
         if f2:
-            ik2 = self.kin.solve_ik(T_above, frame=frame, q_seed=q1, rng=rng, restarts=self.config.ik_restarts)
+            ik2 = self.kin.solve_ik(
+                T_above, frame=frame, q_seed=q1, rng=rng, restarts=self.config.ik_restarts,
+                should_stop=self._should_stop,
+            )  # fmt: skip
             if not ik2.success:
                 fail.reason = "; ".join([fail.reason, *notes, f2.reason])
                 return None, None, fail
@@ -257,6 +309,7 @@ class GraspPlanner:
         qs = [np.asarray(q_start, dtype=np.float64)]
         rng = np.random.default_rng(0)
         for k, T in enumerate(_interp_poses(T0, T_goal, n)[1:], start=1):
+            self._stop(f"{name} (line point {k}/{n})")
             # Seeded at the previous point; DLS with clipped limits can stall against a limit, so a few seeds
             # jittered around the previous point are tried before giving up (still no jumps: <= max_line_jump).
             for attempt in range(1 + self.config.line_seed_jitters):
@@ -366,6 +419,7 @@ class GraspPlanner:
         width_m: float,
         rng: np.random.Generator | None = None,
         target: Obstacle | None = None,
+        should_stop: Callable[[], bool] | None = None,
     ) -> GraspPlan:
         """Full pick-and-place plan for a ``grasp_link`` pose and release pose(s) (all base_link).
 
@@ -377,7 +431,15 @@ class GraspPlanner:
         gripper (attached to the collision model) from the lift to the release. A parallel-jaw grasp is
         symmetric under a half turn about its approach axis; when the grasp as given fails, the flipped one (and
         correspondingly flipped release poses) is tried, and both failures are reported if both fail.
+
+        ``should_stop``: see the module docstring; a stop raises
+        :class:`~glassloc_ros.arm.kinematics.PlanningCanceledError`.
         """
+        with self.stoppable(should_stop):
+            return self._plan_both(q_current, T_base_grasp, T_base_place, width_m=width_m, rng=rng, target=target)
+
+    def _plan_both(self, q_current, T_base_grasp, T_base_place, *, width_m, rng, target) -> GraspPlan:
+        """:meth:`plan_pick_place` as given, then flipped."""
         places = [np.asarray(T_base_place, dtype=np.float64)] if np.ndim(T_base_place) == 2 else list(T_base_place)
         if not places:
             raise ArmInputError("at least one place pose is needed")
@@ -452,6 +514,7 @@ class GraspPlanner:
         q_lifted = q
         fails = []
         for k, T_place in enumerate(places):
+            self._stop(f"place candidate {k + 1}/{len(places)}")
             tail = self._plan_place(q_lifted, T_place, f_open=f_open, f_closed=f_closed, open_w=open_w, rng=rng)
             if isinstance(tail, GraspPlan):
                 fails.append(tail)
@@ -479,7 +542,10 @@ class GraspPlanner:
         carried = self.kin.attached
         try:
             # Cheap reachability screen of the release pose before planning the transfer.
-            ik = self.kin.solve_ik(T_base_place, q_seed=q, rng=rng, restarts=cfg.place_screen_restarts, finger=f_closed)
+            ik = self.kin.solve_ik(
+                T_base_place, q_seed=q, rng=rng, restarts=cfg.place_screen_restarts, finger=f_closed,
+                should_stop=self._should_stop,
+            )  # fmt: skip
             if not ik.success:
                 st = GraspPlanStatus.COLLISION if ik.status.value == "collision" else GraspPlanStatus.UNREACHABLE
                 return self._fail(st, "place", ik.reason)

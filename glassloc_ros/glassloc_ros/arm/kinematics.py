@@ -12,7 +12,7 @@ from __future__ import annotations
 import enum
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,6 +32,16 @@ from glassloc_ros.geometry import check_transform
 
 class ArmInputError(ValueError):
     """Bad input to the arm core: wrong lengths, unknown joints, NaN values, non-rigid poses."""
+
+
+class PlanningCanceledError(RuntimeError):
+    """A planning call was stopped by its ``should_stop`` callable (a cancel request); no result exists."""
+
+
+def check_stop(should_stop: Callable[[], bool] | None, where: str) -> None:
+    """Raise :class:`PlanningCanceledError` naming ``where`` when ``should_stop`` is given and returns True."""
+    if should_stop is not None and should_stop():
+        raise PlanningCanceledError(f"planning canceled during {where}")
 
 
 class IKStatus(enum.Enum):
@@ -312,6 +322,7 @@ class FetchKinematics:
         check_collision: bool = True,
         finger: float = 0.05,
         solutions: int = 1,
+        should_stop: Callable[[], bool] | None = None,
     ) -> IKResult:
         """Damped-least-squares IK of ``frame`` to ``T_target`` (base_link) over torso + 7 arm joints.
 
@@ -324,6 +335,9 @@ class FetchKinematics:
         joint limits (normalised margin, capped at 15 % of the range; ties go to the one nearest the seed) is
         returned: planners use it for goals, where a contorted solution at a limit leaves no room for the
         straight lines that follow.
+
+        ``should_stop`` (optional) is called before every attempt; when it returns True the solve ends with
+        :class:`PlanningCanceledError`.
         """
         t0 = time.perf_counter()
         T_target = check_pose(T_target, "IK target")
@@ -343,6 +357,7 @@ class FetchKinematics:
         found: list[tuple[np.ndarray, float, float, int]] = []
         ref = seed if seed is not None else np.zeros(len(ARM_JOINTS))
         for attempt in range(restarts + 1):
+            check_stop(should_stop, f"IK of {frame}")
             q_arm = self.limits.clamp(seed) if attempt == 0 and seed is not None else self.random_configuration(rng)
             q = self._full_q(q_arm, finger)
             converged = False

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -204,6 +204,7 @@ def plan_tray_pick(
     rng: np.random.Generator | None = None,
     unknown_above_m: float = 0.02,
     place_yaws_deg: Sequence[float] | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> PickPlan:
     """Plan picking the object at ``T_base_grasp`` (grasp_link, base_link) and releasing it in the tray.
 
@@ -223,11 +224,20 @@ def plan_tray_pick(
         (:func:`~glassloc_ros.arm.place.release_yaws` orders them and drops those pointing the hand back at the
         robot); None: :func:`place_yaws` (the default sets for upright and flat objects); ``(0.0,)``: keep the
         grasp's heading.
+    should_stop
+        Called throughout the planning (before every IK attempt, place candidate, line point and collision
+        sample); when it returns True the planning ends with
+        :class:`~glassloc_ros.arm.kinematics.PlanningCanceledError` (a cancel request: nothing was planned).
 
     Returns
     -------
     PickPlan
         Failures (nothing fits, unreachable, collision, limits) are values with a reason.
+
+    Raises
+    ------
+    PlanningCanceledError
+        ``should_stop`` returned True.
     """
     T_base_grasp = check_pose(T_base_grasp, "grasp pose")
     if target_key is None and find:
@@ -272,7 +282,9 @@ def plan_tray_pick(
     try:
         kin.set_obstacles([*static, *others])
         kin.attach(None)
-        plan = planner.plan_pick_place(q_current, T_base_grasp, places, width_m=width_m, rng=rng, target=target)
+        plan = planner.plan_pick_place(
+            q_current, T_base_grasp, places, width_m=width_m, rng=rng, target=target, should_stop=should_stop
+        )
     finally:
         kin.set_obstacles(saved)
         kin.attach(attached)

@@ -54,6 +54,7 @@ from glassloc_msgs.srv import BuildVolume, Capture, DetectGrasps, ExecuteGrasp, 
 from glassloc_ros.arm import ARM_JOINTS, FINGER_JOINTS, ArmInputError, FetchKinematics, Obstacle
 from glassloc_ros.arm.execution import ExecStatus, execute_plan
 from glassloc_ros.arm.grasp_plan import GraspPlan, GraspPlanConfig, GraspPlanner, GraspPlanStatus
+from glassloc_ros.arm.kinematics import PlanningCanceledError
 from glassloc_ros.arm.pick_place import PickScene, PlaceOrder, TrayModel, plan_tray_pick
 from glassloc_ros.arm.trajectory import JointTrajectory, TrajectoryLimits, plan_stop
 from glassloc_ros.arm.viewpoints import load_viewpoints
@@ -473,10 +474,15 @@ class ArmExecutor(Node):
         self.kin.set_obstacles([*fixed, *scene.objects.values()])
         try:
             stage, _, fail = self.planner.move_to(
-                "viewpoint", self.robot.arm_positions(), T, frame="lf_camera_optical", finger=0.05
-            )
+                "viewpoint", self.robot.arm_positions(), T, frame="lf_camera_optical", finger=0.05,
+                should_stop=self.robot.cancel.is_set,
+            )  # fmt: skip
         except ArmInputError as err:
             stage, fail = None, GraspPlan(GraspPlanStatus.UNREACHABLE, reason=str(err))
+        except PlanningCanceledError as err:  # a cancel, ~/stop or a newer request: the arm has not moved
+            res.success, res.error_code, res.message = False, E.ABORTED, str(err)
+            self._set_state(ArmState.IDLE, "idle")
+            return res
         finally:
             self.kin.set_obstacles(fixed)
         if fail is not None:
@@ -530,10 +536,16 @@ class ArmExecutor(Node):
             res.success, res.error_code, res.message = False, E.TIMEOUT, str(err)
             self._set_state(ArmState.ERROR, "idle", res.message)
             return
-        pp = plan_tray_pick(
-            self.planner, self.robot.arm_positions(), T_grasp, width, scene, place=T_place, order=self.place_order,
-            drop_m=self.place_drop, unknown_above_m=self.unknown_above,
-        )  # fmt: skip
+        try:
+            pp = plan_tray_pick(
+                self.planner, self.robot.arm_positions(), T_grasp, width, scene, place=T_place,
+                order=self.place_order, drop_m=self.place_drop, unknown_above_m=self.unknown_above,
+                should_stop=self.robot.cancel.is_set,
+            )  # fmt: skip
+        except PlanningCanceledError as err:  # a cancel, ~/stop or a newer request: the arm has not moved
+            res.success, res.error_code, res.message = False, E.ABORTED, str(err)
+            self._set_state(ArmState.IDLE, "idle")
+            return
         what = f"object '{pp.target_key}'" if pp.target_key else "unknown object"
         self.get_logger().info(f"grasp on {what}: {pp.plan.reason or pp.plan.status.value} ({pp.n_places} places)")
         if not pp.success:
