@@ -4,11 +4,12 @@ import subprocess
 import time
 
 import pytest
+from std_msgs.msg import Header as HeaderMsg
 from test_graph_lightfield import write_lightfields
 
 from glassloc_msgs.msg import LightField as LightFieldMsg
 from glassloc_msgs.srv import Capture
-from glassloc_ros.bag.store import BagReader
+from glassloc_ros.bag.store import BagReader, BagWriter, make_typestore
 from glassloc_ros.launcher import find_executable
 from glassloc_ros.nodes.lightfield_player import LIGHT_FIELD_QOS
 
@@ -66,3 +67,34 @@ def test_bag_play_rejects_a_truncated_bag(tmp_path):
     )
     assert result.returncode == 2
     assert "cannot open bag" in result.stderr
+
+
+def test_bag_play_refuses_a_bag_with_a_damaged_chunk_and_publishes_nothing(graph, tmp_path):
+    """Bytes overwritten inside a recorded message: bag_play exits 2 naming the bag and the chunk whose CRC fails,
+    publishes nothing and leaves the file as it was."""
+    store = make_typestore()
+    Header, Time = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
+    bag = tmp_path / "damaged"
+    with BagWriter(bag) as writer:
+        writer.add_topic("/header", "std_msgs/msg/Header")
+        for i in range(3):
+            msg = Header(stamp=Time(sec=i, nanosec=0), frame_id=f"frame_{i}" * 50)
+            writer.write("/header", 1_000 + i, bytes(store.serialize_cdr(msg, "std_msgs/msg/Header")))
+    mcap = next(bag.glob("*.mcap"))
+    data = bytearray(mcap.read_bytes())
+    at = data.index(b"frame_1")
+    data[at : at + 7] = b"garbage"
+    mcap.write_bytes(bytes(data))
+    received = []
+    graph.node.create_subscription(HeaderMsg, "/header", received.append, 10)
+    # A player that replayed the bag would wait for this test's subscription and then publish to it.
+    args = [str(bag), "--wait-for-subscribers", "1", "--wait-timeout", "10"]
+    play = graph.start("glassloc_ros", "bag_play", name="bag_play", extra_args=args, oneshot=True)
+    assert wait_exit(play, 60) == 2, play.log_text()
+    graph.processes.remove(play)  # its exit status 2 is the expected answer
+    log = play.log_text()
+    assert "corrupt" in log and "chunk 1 of 1" in log and "CRC-32" in log and str(bag) in log, log
+    t_end = time.monotonic() + 1.0
+    graph.spin_until(lambda: time.monotonic() > t_end, 5.0, "a second of spinning")
+    assert received == [] and "published" not in log
+    assert mcap.read_bytes() == bytes(data)

@@ -8,7 +8,15 @@ import pytest
 import yaml
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from glassloc_ros.bag.store import BagError, BagReader, BagWriter, QosSpec, make_typestore, playback_schedule
+from glassloc_ros.bag.store import (
+    BagError,
+    BagReader,
+    BagWriter,
+    QosSpec,
+    make_typestore,
+    mcap_chunks,
+    playback_schedule,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -102,3 +110,40 @@ def test_playback_schedule_keeps_spacing_scaled_by_rate():
     assert playback_schedule([5_000_000_000, 5_500_000_000, 7_000_000_000], 2.0) == [0.0, 0.25, 1.0]
     with pytest.raises(ValueError):
         playback_schedule([1], 0.0)
+
+
+def test_a_damaged_chunk_is_refused_naming_the_chunk_and_the_file_is_left_as_it_was(tmp_path):
+    """BagWriter seals every chunk's CRC-32; bytes overwritten inside a message are a BagError naming the bag and
+    the chunk (rosbags verifies the CRC), before any message is yielded; reading never changes the file. A bag
+    from rosbags' own writer (CRC 0) is read and counted as unverified."""
+    store = make_typestore()
+    payloads = [serialized_header(store, f"frame_{i:03d}" * 40) for i in range(5)]
+    with BagWriter(tmp_path / "bag") as writer:
+        writer.add_topic("/header", "std_msgs/msg/Header")
+        for i, data in enumerate(payloads):
+            writer.write("/header", 1_000 + i, data)
+    mcap = next((tmp_path / "bag").glob("*.mcap"))
+    (chunk,) = mcap_chunks(mcap)
+    assert chunk.crc != 0 and chunk.compression == ""
+    with BagReader(tmp_path / "bag") as reader:
+        assert reader.unverified_chunks == 0
+        assert [m.data for m in reader.messages()] == payloads  # the sealed CRC matches the data
+    data = bytearray(mcap.read_bytes())
+    at = data.index(b"frame_002")
+    data[at : at + 4] = b"XXXX"  # inside the third message's frame id: the CDR still parses
+    mcap.write_bytes(bytes(data))
+    with BagReader(tmp_path / "bag") as reader:
+        got = []
+        with pytest.raises(BagError, match=r"corrupt.*chunk 1 of 1 .*fails its CRC-32.*the bag was not changed"):
+            got.extend(reader.messages())
+        assert got == []
+    assert mcap.read_bytes() == bytes(data)
+
+    raw = Writer(tmp_path / "raw", version=9, storage_plugin=StoragePlugin.MCAP)
+    raw.open()
+    conn = raw.add_connection("/header", "std_msgs/msg/Header", typestore=store)
+    raw.write(conn, 1, payloads[0])
+    raw.close()
+    with BagReader(tmp_path / "raw") as reader:
+        assert reader.unverified_chunks == 1
+        assert [m.data for m in reader.messages()] == payloads[:1]

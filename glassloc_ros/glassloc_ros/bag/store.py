@@ -2,11 +2,19 @@
 
 Messages stay serialized (CDR bytes) end to end: the recorder writes what the middleware delivered and the player
 publishes those bytes unchanged, so a replayed message is byte-identical to the recorded one.
+
+Damage is detected with the MCAP format's own chunk checksum (the CRC-32 of a chunk's uncompressed records).
+rosbags' reader verifies it whenever it is set ("Chunk checksum mismatch"), but rosbags' writer leaves it 0 ("not
+computed"); :class:`BagWriter` therefore fills in every chunk's CRC when it closes the file
+(:func:`seal_mcap_chunks`, hand-written: about 40 lines over the MCAP record layout, because neither rosbags nor
+an installed library writes it). A bag whose chunks have no CRC (rosbags' writer, other tools with checksums
+turned off) is read, and :attr:`BagReader.unverified_chunks` says how many chunks could not be checked.
 """
 
 from __future__ import annotations
 
 import os
+import zlib
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +27,91 @@ from rosbags.typesys.store import Typestore
 
 class BagError(RuntimeError):
     """A bag cannot be written or read: unknown message type, truncated or corrupt file, existing output."""
+
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+_OP_FOOTER, _OP_CHUNK = 0x02, 0x06
+
+
+@dataclass(frozen=True)
+class McapChunk:
+    """One chunk record of an MCAP file: where its CRC field and its records are (byte offsets), the stored CRC
+    (0 = none) and the compression (``""`` = none)."""
+
+    index: int
+    start_ns: int
+    end_ns: int
+    crc_offset: int
+    crc: int
+    compression: str
+    records_offset: int
+    records_length: int
+
+
+def mcap_chunks(path: str | os.PathLike) -> list[McapChunk]:
+    """The chunk records of an MCAP file, read from its top-level record headers (the data is not read).
+
+    Raises BagError for a file that is not MCAP or whose records run past its end."""
+    path = Path(path)
+    out: list[McapChunk] = []
+    with path.open("rb") as f:
+        if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            raise BagError(f"'{path}' is not an MCAP file (no MCAP magic)")
+        size = path.stat().st_size
+        while True:
+            head = f.read(9)
+            if len(head) < 9:
+                return out
+            op, length = head[0], int.from_bytes(head[1:], "little")
+            body = f.tell()
+            if body + length > size:
+                raise BagError(f"'{path}' is corrupt or truncated: a record at byte {body - 9} runs past the end")
+            if op == _OP_FOOTER:
+                return out
+            if op == _OP_CHUNK:
+                fixed = f.read(32)  # start time, end time, uncompressed size (u64 each), CRC (u32), compression len
+                t0, t1 = int.from_bytes(fixed[0:8], "little"), int.from_bytes(fixed[8:16], "little")
+                crc = int.from_bytes(fixed[24:28], "little")
+                n = int.from_bytes(fixed[28:32], "little")
+                compression = f.read(n).decode("utf-8", "replace")
+                rec_len = int.from_bytes(f.read(8), "little")
+                out.append(McapChunk(len(out), t0, t1, body + 24, crc, compression, f.tell(), rec_len))
+            f.seek(body + length)
+
+
+def bad_mcap_chunks(path: str | os.PathLike) -> list[str]:
+    """A line for every uncompressed chunk of an MCAP file whose stored CRC-32 (non-zero) does not match its
+    records: the chunk's number, byte range and message time range."""
+    chunks = mcap_chunks(path)
+    bad = []
+    with Path(path).open("rb") as f:
+        for c in chunks:
+            if c.crc == 0 or c.compression != "":
+                continue
+            f.seek(c.records_offset)
+            crc = zlib.crc32(f.read(c.records_length))
+            if crc != c.crc:
+                bad.append(
+                    f"{Path(path).name}: chunk {c.index + 1} of {len(chunks)} (bytes {c.records_offset}-"
+                    f"{c.records_offset + c.records_length}, messages stamped {c.start_ns}-{c.end_ns} ns) fails its "
+                    f"CRC-32 (stored {c.crc:08x}, computed {crc:08x})"
+                )
+    return bad
+
+
+def seal_mcap_chunks(path: str | os.PathLike) -> int:
+    """Write the CRC-32 of every uncompressed chunk whose CRC is 0 into the chunk record (a file this process has
+    just written and closed). Returns the number of chunks sealed."""
+    sealed = 0
+    chunks = [c for c in mcap_chunks(path) if c.crc == 0 and c.compression == ""]
+    with Path(path).open("r+b") as f:
+        for c in chunks:
+            f.seek(c.records_offset)
+            crc = zlib.crc32(f.read(c.records_length))
+            f.seek(c.crc_offset)
+            f.write(crc.to_bytes(4, "little"))
+            sealed += 1
+    return sealed
 
 
 @dataclass(frozen=True)
@@ -165,7 +258,13 @@ class BagWriter:
         self._writer.write(self._connections[topic], int(timestamp_ns), data)
 
     def close(self) -> None:
+        """Close the bag and seal its chunks' checksums (:func:`seal_mcap_chunks`)."""
+        if self._writer is None:
+            return
         self._writer.close()
+        self._writer = None
+        for mcap in sorted(self.path.glob("*.mcap")):
+            seal_mcap_chunks(mcap)
 
     def __enter__(self) -> BagWriter:
         return self
@@ -183,7 +282,11 @@ class TopicSummary:
 
 
 class BagReader:
-    """Read a rosbag2 directory; every failure (missing, truncated, unknown type) is a BagError."""
+    """Read a rosbag2 directory; every failure (missing, truncated, corrupt, unknown type) is a BagError.
+
+    Chunks with a CRC are verified as they are read (a mismatch is a BagError naming the bag); ``unverified_chunks``
+    counts the chunks of the bag's MCAP files that carry none (0 for bags written by :class:`BagWriter`).
+    """
 
     def __init__(self, path: str | os.PathLike, *, require_known_types: bool = True) -> None:
         self.path = Path(path)
@@ -194,6 +297,9 @@ class BagReader:
             raise BagError(f"cannot open bag '{self.path}': {err}") from err
         if require_known_types:
             check_recorded_definitions(self._reader.connections, self.path)
+        self.unverified_chunks = sum(
+            1 for mcap in sorted(self.path.glob("*.mcap")) for c in mcap_chunks(mcap) if c.crc == 0
+        )
 
     def topics(self) -> list[TopicSummary]:
         out = []
@@ -208,7 +314,11 @@ class BagReader:
             for conn, timestamp, data in self._reader.messages(connections=conns):
                 yield BagMessage(conn.topic, conn.msgtype, int(timestamp), bytes(data))
         except (ReaderError, OSError, ValueError, EOFError, KeyError) as err:
-            raise BagError(f"bag '{self.path}' is corrupt or truncated: {err}") from err
+            where = ""
+            if "checksum" in str(err):
+                bad = [line for mcap in sorted(self.path.glob("*.mcap")) for line in bad_mcap_chunks(mcap)]
+                where = f" ({'; '.join(bad)})" if bad else ""
+            raise BagError(f"bag '{self.path}' is corrupt or truncated: {err}{where}; the bag was not changed") from err
         except Exception as err:  # the mcap reader raises its own exception types on damaged records
             if type(err).__module__.startswith(("rosbags", "mcap", "zstandard", "lz4")):
                 raise BagError(f"bag '{self.path}' is corrupt or truncated: {err}") from err

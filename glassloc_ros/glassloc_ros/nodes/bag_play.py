@@ -4,7 +4,11 @@
 
 Publishers use the QoS recorded in the bag (so a transient-local light-field topic stays latched). The recorded
 spacing between messages is kept, divided by ``--rate``. Remap topics with the usual ``--ros-args -r``.
-Exit codes: 0 done, 2 the bag cannot be read (unknown type, truncated, missing).
+Every chunk's CRC-32 is checked as the bag is read, before anything is published: a bag with a damaged chunk is
+refused (exit 2, naming the bag and the chunk), never replayed in part; the bag file is only read. A bag whose
+chunks carry no CRC (written by another tool without checksums) is played with a warning that damage in it cannot
+be detected.
+Exit codes: 0 done, 2 the bag cannot be read (unknown type, truncated, a chunk failing its checksum, missing).
 """
 
 from __future__ import annotations
@@ -36,6 +40,11 @@ class BagPlayer(Node):
             qos = spec_to_qos(summary.qos[0]) if summary.qos else QoSProfile(depth=10)
             self._topic_publishers[summary.topic] = self.create_publisher(
                 message_class(summary.msgtype), summary.topic, qos
+            )
+        if self._reader.unverified_chunks:
+            self.get_logger().warning(
+                f"bag '{path}': {self._reader.unverified_chunks} chunk(s) carry no CRC (written without checksums): "
+                "damage inside them cannot be detected"
             )
         self.get_logger().info(f"playing {path}: {sorted(self._topic_publishers)}")
 

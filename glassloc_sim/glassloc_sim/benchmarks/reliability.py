@@ -1218,7 +1218,8 @@ def fault_joint_states_stop(graph: Graph, pick: PickClient) -> Scenario:
 
 def fault_corrupt_bag(graph: Graph, pick: PickClient, work: Path) -> Scenario:
     """Record the light-field topic, overwrite bytes of its largest chunk, replay it into the running graph: the
-    player must exit 0 or 2 with a reason, every node must live, and the next goal must work."""
+    player must refuse it (exit 2, naming the corruption and the chunk's failed CRC) having published nothing, the
+    file must be left as it was, every node must live, and the next goal must work."""
     t0 = time.monotonic()
     bag = work / "lf_bag"
     shutil.rmtree(bag, ignore_errors=True)
@@ -1242,6 +1243,7 @@ def fault_corrupt_bag(graph: Graph, pick: PickClient, work: Path) -> Scenario:
     start = len(data) // 3
     data[start : start + 4096] = bytes((b * 7 + 13) % 256 for b in range(4096))  # a chunk's bytes overwritten
     mcaps[0].write_bytes(bytes(data))
+    damaged = bytes(data)
     play = graph.h.start("glassloc_ros", "bag_play", name="bag_play", extra_args=[str(bag), "--linger", "0.5"],
                          oneshot=True)  # fmt: skip
     graph.wait(lambda: not play.alive(), 60.0)
@@ -1249,10 +1251,14 @@ def fault_corrupt_bag(graph: Graph, pick: PickClient, work: Path) -> Scenario:
     code = play.process.returncode
     graph.h.processes.remove(play)
     play.stop()
-    if code not in (0, 2):
-        problems.append(f"bag_play exit {code}: {log[-400:]!r}")
-    elif code == 2 and "corrupt" not in log.lower():
-        problems.append(f"bag_play failed without naming the corruption: {log[-300:]!r}")
+    if code != 2:
+        problems.append(f"bag_play exit {code} (2 expected: the damaged chunk refused): {log[-400:]!r}")
+    elif "corrupt" not in log.lower() or "crc" not in log.lower():
+        problems.append(f"bag_play failed without naming the corruption and the chunk: {log[-300:]!r}")
+    if "published" in log:
+        problems.append("bag_play published messages of the damaged bag")
+    if mcaps[0].read_bytes() != damaged:
+        problems.append("the bag file was changed by bag_play")
     dead = graph.check_crashes("corrupt bag replay")
     if dead:
         problems.append(f"node(s) died: {dead}")
