@@ -23,7 +23,6 @@ import numpy as np
 import pytest
 from action_msgs.msg import GoalStatus
 from rclpy.action import ActionClient
-from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
 from glassloc_msgs.action import Pick
@@ -31,6 +30,7 @@ from glassloc_msgs.srv import BuildVolume, DetectGrasps, MoveToViewpoint
 from glassloc_ros.dlv.synthetic import LambertianScene, Plane, SolidTexture, look_at, render_lambertian
 from glassloc_ros.grasp import FeatureConfig, GraspClassifier
 from glassloc_ros.lightfield import LightFieldCamera
+from glassloc_ros.nodes.qos import FEEDBACK_QOS
 from glassloc_ros.world import load_world
 
 pytestmark = [pytest.mark.graph, pytest.mark.timeout(300)]
@@ -72,7 +72,7 @@ def start(graph, tmp_path):
     for name, srv in (("/dlv_builder/build_volume", BuildVolume), ("/grasp_detector/detect_grasps", DetectGrasps),
                       ("/arm_executor/move_to_viewpoint", MoveToViewpoint)):  # fmt: skip
         graph.wait_for_service(name, srv, timeout=120)
-    client = ActionClient(graph.node, Pick, "/arm_executor/pick", feedback_sub_qos_profile=QoSProfile(depth=100))
+    client = ActionClient(graph.node, Pick, "/arm_executor/pick", feedback_sub_qos_profile=FEEDBACK_QOS)
     graph.spin_until(client.server_is_ready, 60, "the /arm_executor/pick action server")
     graph.wait_for_messages("/joint_states", JointState, count=1, timeout=30)
     return client
@@ -207,7 +207,7 @@ def test_missing_service_is_a_clear_failure_not_a_hang(graph):
     graph.start("glassloc_sim", "fetch_bridge", params={"real_time_factor": 3.0})
     graph.start("glassloc_ros", "arm_executor", params={"velocity_scale": 1.0, "service_wait_s": 1.0,
                                                         "capture_service": "/no_such_camera/capture"})  # fmt: skip
-    client = ActionClient(graph.node, Pick, "/arm_executor/pick", feedback_sub_qos_profile=QoSProfile(depth=100))
+    client = ActionClient(graph.node, Pick, "/arm_executor/pick", feedback_sub_qos_profile=FEEDBACK_QOS)
     graph.spin_until(client.server_is_ready, 60, "the /arm_executor/pick action server")
     graph.wait_for_messages("/joint_states", JointState, count=1, timeout=30)
     fb: list = []

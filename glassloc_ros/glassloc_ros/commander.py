@@ -43,13 +43,13 @@ from action_msgs.msg import GoalStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.action import ActionClient
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
 from std_srvs.srv import Trigger
 
 from glassloc_msgs.action import Pick
 from glassloc_msgs.msg import Grasp
 from glassloc_msgs.srv import ExecuteGrasp, MoveToViewpoint
 from glassloc_ros.nodes.conversions import matrix_to_pose
+from glassloc_ros.nodes.qos import FEEDBACK_QOS
 from glassloc_ros.pick import PickError
 
 
@@ -69,7 +69,7 @@ class GlassLocCommander:
         self._move = node.create_client(MoveToViewpoint, f"/{executor}/move_to_viewpoint")
         self._grasp = node.create_client(ExecuteGrasp, f"/{executor}/execute_grasp")
         self._stop = node.create_client(Trigger, f"/{executor}/stop")
-        self._pick = ActionClient(node, Pick, f"/{executor}/pick", feedback_sub_qos_profile=QoSProfile(depth=100))
+        self._pick = ActionClient(node, Pick, f"/{executor}/pick", feedback_sub_qos_profile=FEEDBACK_QOS)
         self._future = None
         self._cancelled = False
         self._goal_future = None  # pick: goal acceptance, then the result

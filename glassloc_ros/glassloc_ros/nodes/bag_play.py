@@ -20,11 +20,11 @@ import time
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
 from rclpy.utilities import remove_ros_args
 
 from glassloc_ros.bag.store import BagError, BagReader, playback_schedule
 from glassloc_ros.nodes.bag_common import message_class, spec_to_qos
+from glassloc_ros.nodes.qos import STREAM_QOS
 
 
 class BagPlayer(Node):
@@ -37,7 +37,7 @@ class BagPlayer(Node):
         for summary in self._reader.topics():
             if topics and summary.topic not in topics:
                 continue
-            qos = spec_to_qos(summary.qos[0]) if summary.qos else QoSProfile(depth=10)
+            qos = spec_to_qos(summary.qos[0]) if summary.qos else STREAM_QOS
             self._topic_publishers[summary.topic] = self.create_publisher(
                 message_class(summary.msgtype), summary.topic, qos
             )

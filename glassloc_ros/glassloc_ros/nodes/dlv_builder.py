@@ -22,7 +22,6 @@ import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
@@ -40,9 +39,7 @@ from glassloc_ros.lightfield import LightField
 from glassloc_ros.lightfield.lightfield import LightFieldFormatError
 from glassloc_ros.nodes import run_node
 from glassloc_ros.nodes.conversions import checked_pose_to_matrix, lightfield_from_msg, ns_to_stamp, volume_to_msg
-from glassloc_ros.nodes.lightfield_player import LIGHT_FIELD_QOS
-
-VOLUME_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+from glassloc_ros.nodes.qos import LIGHT_FIELD_QOS, VOLUME_QOS
 
 
 def mono8(img: np.ndarray, header: Header) -> Image:

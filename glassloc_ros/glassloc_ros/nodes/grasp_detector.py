@@ -33,7 +33,6 @@ from geometry_msgs.msg import Point
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -58,9 +57,8 @@ from glassloc_ros.grasp.gripper import box_corners
 from glassloc_ros.grasp.models import default_model_path, is_model_name, shipped_model_path, shipped_models
 from glassloc_ros.nodes import run_node
 from glassloc_ros.nodes.conversions import checked_pose_to_matrix, matrix_to_pose, volume_from_msg
+from glassloc_ros.nodes.qos import LATCHED_QOS, VOLUME_QOS
 
-VOLUME_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # The 12 edges of a box from its 8 corners in box_corners order (bit 2 = x, bit 1 = y, bit 0 = z).
 BOX_EDGES = [(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1]
 

@@ -14,7 +14,6 @@ from pathlib import Path
 
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from glassloc_msgs.msg import LightField as LightFieldMsg
 from glassloc_msgs.srv import Capture
@@ -22,13 +21,9 @@ from glassloc_ros.lightfield import LightField
 from glassloc_ros.lightfield.lightfield import LightFieldFormatError
 from glassloc_ros.nodes import run_node
 from glassloc_ros.nodes.conversions import lightfield_to_msg
+from glassloc_ros.nodes.qos import LIGHT_FIELD_QOS
 
 ENCODINGS = ("rgb8", "rgb16", "32FC3")
-
-# Light fields are large: keep the last few for late joiners (a recorder, the DLV builder), reliably.
-LIGHT_FIELD_QOS = QoSProfile(
-    depth=4, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-)
 
 
 class LightFieldPlayer(Node):

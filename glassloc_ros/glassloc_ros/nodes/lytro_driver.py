@@ -17,7 +17,6 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.event_handler import QoSMessageLostInfo, SubscriptionEventCallbacks
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from glassloc_msgs.msg import LightField as LightFieldMsg
@@ -27,10 +26,8 @@ from glassloc_ros.lytro import ClientConfig, LytroCapturer, LytroClient, PoseSta
 from glassloc_ros.nodes import run_node
 from glassloc_ros.nodes.conversions import lightfield_to_msg, stamp_to_ns
 from glassloc_ros.nodes.lightfield_player import ENCODINGS
+from glassloc_ros.nodes.qos import LIGHT_FIELD_QOS
 
-LIGHT_FIELD_QOS = QoSProfile(
-    depth=4, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-)
 IDENTITY_POSE = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
 # Parameters read at every capture; every other one is read once at start-up.
 RUNTIME_PARAMETERS = ("encoding", "publish_raw")

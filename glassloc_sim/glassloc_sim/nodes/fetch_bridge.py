@@ -29,6 +29,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from glassloc_ros.arm.description import FINGER_JOINTS
 from glassloc_ros.nodes import run_node
+from glassloc_ros.nodes.qos import STREAM_QOS
 from glassloc_ros.world import load_world
 from glassloc_sim.bridge.pick import object_name, object_obstacle
 from glassloc_sim.bridge.sim import FetchSim, SimInputError
@@ -77,11 +78,11 @@ class FetchBridge(Node):
         self.sim_stamps = bool(p("use_sim_time"))  # stamp with the physics' own time, not the node clock
         self._lock = threading.Lock()
         self._pending: list = []
-        self.js_pub = self.create_publisher(JointState, "/joint_states", 10)
-        self.obj_pub = self.create_publisher(MarkerArray, "sim/object_poses", 10)
-        self.clock_pub = self.create_publisher(Clock, "/clock", 10) if p("publish_clock") else None
-        self.create_subscription(JointTrajectory, "arm_controller/joint_trajectory", self._on_arm, 10)
-        self.create_subscription(JointTrajectory, "gripper_controller/command", self._on_gripper, 10)
+        self.js_pub = self.create_publisher(JointState, "/joint_states", STREAM_QOS)
+        self.obj_pub = self.create_publisher(MarkerArray, "sim/object_poses", STREAM_QOS)
+        self.clock_pub = self.create_publisher(Clock, "/clock", STREAM_QOS) if p("publish_clock") else None
+        self.create_subscription(JointTrajectory, "arm_controller/joint_trajectory", self._on_arm, STREAM_QOS)
+        self.create_subscription(JointTrajectory, "gripper_controller/command", self._on_gripper, STREAM_QOS)
         self._js_every = max(1, round(float(p("physics_hz")) / float(p("joint_state_rate_hz"))))
         self._obj_every = max(1, round(float(p("physics_hz")) / float(p("object_pose_rate_hz"))))
         self._clock_every = max(1, round(float(p("physics_hz")) / float(p("clock_rate_hz"))))
