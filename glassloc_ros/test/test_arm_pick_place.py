@@ -174,7 +174,7 @@ def test_plan_tray_pick_failures_are_values(planner):
 def test_markers_to_objects_reads_the_bridge_format():
     from visualization_msgs.msg import Marker, MarkerArray
 
-    from glassloc_ros.nodes.arm_executor import markers_to_objects
+    from glassloc_ros.nodes.arm_conversions import markers_to_objects
     from glassloc_ros.nodes.conversions import matrix_to_pose
 
     T_world_base = load_world().T_world_base

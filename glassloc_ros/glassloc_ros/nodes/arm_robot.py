@@ -1,0 +1,268 @@
+"""The arm executor's robot interface: joint states in, trajectories and gripper commands out, the bridge's object
+poses; who owns the arm.
+
+:class:`RosRobot` is the :class:`glassloc_ros.arm.execution.Robot` the core executes plans on, over topics
+(blocking waits: call it from a worker thread). :class:`ObjectPoses` holds the latest ``sim/object_poses`` of the
+simulation bridge (object shapes, the base pose). Every wait is measured on the node clock (sim time under
+``use_sim_time``).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+from rclpy.callback_groups import CallbackGroup
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
+from visualization_msgs.msg import MarkerArray
+
+from glassloc_ros.arm import ARM_JOINTS, FINGER_JOINTS, ArmInputError, Obstacle
+from glassloc_ros.arm.trajectory import JointTrajectory, TrajectoryLimits, plan_stop
+from glassloc_ros.nodes.arm_conversions import (
+    base_pose_from_markers,
+    gripper_command_msg,
+    markers_to_objects,
+    trajectory_to_msg,
+)
+
+#: Seconds (node clock) without joint states after which the robot counts as silent: a motion wait ends, the
+#: stop is a hold, and a request waits no longer for a state.
+JOINT_STATE_TIMEOUT_S = 1.0
+
+
+class ClockStalledError(RuntimeError):
+    """The node clock stopped advancing (e.g. ``use_sim_time`` and no ``/clock``): a wait cannot finish."""
+
+
+class RosRobot:
+    """:class:`glassloc_ros.arm.execution.Robot` over topics: ``joint_state_topic`` in, ``trajectory_topic`` and
+    ``gripper_topic`` (trajectory_msgs/JointTrajectory) out.
+
+    ``cancel`` stops a running motion wait (jerk-limited stop); ``motion_lock`` is held by whoever moves the arm
+    (:meth:`take_arm`). A clock that stops for ``clock_stall_s`` of wall time ends a wait as a failure.
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        limits: TrajectoryLimits,
+        *,
+        goal_tolerance: float,
+        trajectory_topic: str,
+        gripper_topic: str,
+        joint_state_topic: str,
+        callback_group: CallbackGroup | None = None,
+        clock_stall_s: float = 5.0,
+    ) -> None:
+        self.node = node
+        self.limits = limits
+        self.goal_tolerance = goal_tolerance
+        self._lock = threading.Lock()
+        self._js: dict[str, tuple[float, float]] = {}
+        self._stamp = -np.inf
+        self._sent: tuple[float, JointTrajectory] | None = None
+        self.cancel = threading.Event()
+        self.motion_lock = threading.Lock()
+        self.clock_stall_s = clock_stall_s
+        self.joint_state_timeout_s = JOINT_STATE_TIMEOUT_S
+        self.failure = ""  # why the last wait ended early ("" = it did not), for the request's message
+        self.traj_pub = node.create_publisher(JointTrajectoryMsg, trajectory_topic, 10)
+        self.gripper_pub = node.create_publisher(JointTrajectoryMsg, gripper_topic, 10)
+        node.create_subscription(JointState, joint_state_topic, self.on_joint_state, 50, callback_group=callback_group)
+
+    # ------------------------------------------------------------------------------------------- state
+    def now(self) -> float:
+        """Node-clock time in seconds."""
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def wait_until(self, done: Callable[[], bool], timeout_s: float, poll_s: float = 0.01) -> bool:
+        """Poll ``done()`` until it holds (True) or ``timeout_s`` of node-clock time passed (False).
+
+        Raises ClockStalledError if the node clock does not move for ``clock_stall_s`` of wall time."""
+        t0 = last = self.now()
+        last_wall = time.monotonic()
+        while True:
+            if done():
+                return True
+            t = self.now()
+            if t - t0 >= timeout_s:
+                return False
+            if t != last:
+                last, last_wall = t, time.monotonic()
+            elif time.monotonic() - last_wall > self.clock_stall_s:
+                raise ClockStalledError(f"the node clock stopped at {t:.3f} s (use_sim_time without /clock?)")
+            time.sleep(poll_s)
+
+    def sleep(self, duration_s: float) -> None:
+        """Sleep ``duration_s`` of node-clock time."""
+        self.wait_until(lambda: False, duration_s)
+
+    def on_joint_state(self, msg: JointState) -> None:
+        with self._lock:
+            vel = msg.velocity if len(msg.velocity) == len(msg.name) else [0.0] * len(msg.name)
+            for n, p, v in zip(msg.name, msg.position, vel, strict=False):
+                self._js[n] = (float(p), float(v))
+            self._stamp = self.now()
+
+    def have_state(self) -> bool:
+        with self._lock:
+            return all(n in self._js for n in ARM_JOINTS) and self.now() - self._stamp < self.joint_state_timeout_s
+
+    def state_age(self) -> float:
+        """Seconds (node clock) since the last joint state."""
+        with self._lock:
+            return self.now() - self._stamp
+
+    def joint_state(self, names) -> tuple[np.ndarray, np.ndarray]:
+        """(positions, velocities) of ``names``; ArmInputError if any has no state yet."""
+        with self._lock:
+            if not all(n in self._js for n in names):
+                raise ArmInputError(f"no joint state for {[n for n in names if n not in self._js]}")
+            return np.array([self._js[n][0] for n in names]), np.array([self._js[n][1] for n in names])
+
+    def arm_positions(self) -> np.ndarray:
+        return self.joint_state(ARM_JOINTS)[0]
+
+    def gripper_width(self) -> float:
+        """Sum of the finger joints (m); ArmInputError without a state."""
+        return float(np.sum(self.joint_state(FINGER_JOINTS)[0]))
+
+    def take_arm(self, wait_s: float = 5.0) -> bool:
+        """Stop whatever motion is running and hold ``motion_lock`` (the caller releases it). False (lock not
+        held) if no fresh joint state arrives within ``wait_s`` of wall time."""
+        self.cancel.set()
+        self.motion_lock.acquire()
+        self.cancel.clear()
+        deadline = time.monotonic() + wait_s
+        while not self.have_state() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if not self.have_state():
+            self.motion_lock.release()
+            return False
+        return True
+
+    # ----------------------------------------------------------------------------------------- motion
+    def send_trajectory(self, traj: JointTrajectory) -> None:
+        self._sent = (self.now(), traj)
+        self.traj_pub.publish(trajectory_to_msg(traj))
+
+    def wait_trajectory(self, timeout_s: float) -> bool:
+        t0, traj = self._sent
+        goal = traj.positions[-1]
+        stopped = []
+        self.failure = ""
+
+        def done() -> bool:
+            if self.cancel.is_set():
+                stopped.append(True)
+                return True
+            if (age := self.state_age()) > self.joint_state_timeout_s:  # the robot went silent: stop waiting
+                self.failure = f"no joint states from the robot for {age:.1f} s (the robot driver stopped?)"
+                return True
+            q, v = self.joint_state(ARM_JOINTS)
+            done_time = self.now() - t0 >= traj.duration
+            return bool(done_time and np.max(np.abs(q - goal)) < self.goal_tolerance and np.max(np.abs(v)) < 0.02)
+
+        try:
+            ok = self.wait_until(done, timeout_s - (self.now() - t0))
+        except ClockStalledError as err:  # under use_sim_time a stopped simulator stops /clock too
+            self.node.get_logger().error(str(err))
+            self.failure = str(err)
+            return False
+        if stopped:
+            self.stop()
+            return False
+        if self.failure:
+            self.node.get_logger().error(f"motion stopped: {self.failure}")
+            self.stop()
+            return False
+        return ok
+
+    def set_gripper(self, width_m: float, force_n: float) -> None:
+        self.gripper_pub.publish(gripper_command_msg(width_m, force_n))
+
+    def wait_gripper(self, timeout_s: float) -> float:
+        """Wait until the fingers have been still for 0.2 s (stalled on an object or at the target)."""
+        t0 = self.now()
+        still_since: list[float] = []
+
+        def settled() -> bool:
+            if self.now() - t0 < min(0.3, timeout_s):
+                return False
+            _p, v = self.joint_state(FINGER_JOINTS)
+            if np.max(np.abs(v)) >= 2e-3:
+                still_since.clear()
+                return False
+            if not still_since:
+                still_since.append(self.now())
+            return self.now() - still_since[0] > 0.2
+
+        try:
+            self.wait_until(settled, timeout_s, poll_s=0.02)
+        except ClockStalledError as err:
+            self.node.get_logger().error(str(err))
+        return self.gripper_width()
+
+    def stop(self) -> None:
+        """Jerk-limited stop from the measured state; an empty trajectory (hold) if that cannot be planned or the
+        measured state is stale."""
+        if self.state_age() > self.joint_state_timeout_s:
+            self.traj_pub.publish(JointTrajectoryMsg(joint_names=list(ARM_JOINTS)))
+            return
+        q, v = self.joint_state(ARM_JOINTS)
+        res = plan_stop(q, np.clip(v, -self.limits.velocity, self.limits.velocity), np.zeros(8), self.limits)
+        if res.success:
+            self.send_trajectory(res.trajectory)
+            try:
+                self.sleep(res.trajectory.duration)
+            except ClockStalledError as err:
+                self.node.get_logger().error(str(err))
+        else:
+            self.traj_pub.publish(JointTrajectoryMsg(joint_names=list(ARM_JOINTS)))
+
+
+class ObjectPoses:
+    """The simulation bridge's latest ``sim/object_poses`` (visualization_msgs/MarkerArray) on ``topic``: object
+    bounding shapes in ``base_frame`` and the base pose in ``world_frame``. Only fresh arrays (at most
+    ``max_age_s`` old, node clock) are used; a wait for one is up to ``max_age_s``."""
+
+    def __init__(
+        self,
+        robot: RosRobot,
+        topic: str,
+        *,
+        max_age_s: float,
+        base_frame: str,
+        world_frame: str,
+        callback_group: CallbackGroup | None = None,
+    ) -> None:
+        self.robot = robot
+        self.topic = topic
+        self.max_age_s = max_age_s
+        self.base_frame = base_frame
+        self.world_frame = world_frame
+        self._latest: tuple[float, MarkerArray] | None = None
+        robot.node.create_subscription(MarkerArray, topic, self._on_objects, 5, callback_group=callback_group)
+
+    def _on_objects(self, msg: MarkerArray) -> None:
+        self._latest = (self.robot.now(), msg)
+
+    def fresh(self) -> MarkerArray:
+        """The latest array, waiting for one at most ``max_age_s`` old; TimeoutError / ClockStalledError if none
+        comes."""
+        ok = lambda: self._latest is not None and self.robot.now() - self._latest[0] <= self.max_age_s  # noqa: E731
+        if not self.robot.wait_until(ok, self.max_age_s):
+            raise TimeoutError(f"no object poses on {self.topic} in the last {self.max_age_s} s")
+        return self._latest[1]
+
+    def objects(self) -> dict[str, Obstacle]:
+        """Every object's bounding shape (base_link) by key (:func:`markers_to_objects`)."""
+        return markers_to_objects(self.fresh(), self.base_frame)
+
+    def base_pose(self) -> np.ndarray:
+        """(4, 4) T_world_base from the bridge's base marker; ArmInputError if it has none."""
+        return base_pose_from_markers(self.fresh(), self.base_frame, self.world_frame, self.topic)
