@@ -1,4 +1,5 @@
-"""Fused CPU kernel for the ray differences (numba): interpolate, difference, accumulate in one pass.
+"""Fused CPU kernels (numba) of the cost stage: the ray differences (interpolate, difference, accumulate in one
+pass) and the per-ray normalisation of eq. 3.
 
 Why a compiled kernel: per viewpoint the ray difference touches 100 depths x 48 views x 3 channels x 322^2
 samples (1.5e9); in torch every elementwise step (difference, abs, channel mean, gradients, sums, squares) is a
@@ -6,13 +7,13 @@ separate pass over memory, which made the stage memory-bound. Here each (row blo
 from the view's node images into an L1/L2-sized buffer and reduced to ``S`` and ``Q`` at once.
 
 Numba is optional: :func:`available` says whether it imports; callers fall back to the torch path otherwise.
+The shift stage's kernels are in :mod:`glassloc_ros.dlv.shift_kernels`, the fusion stage's in
+:mod:`glassloc_ros.dlv.fusion_kernels`; their public functions are importable from here too.
 """
 
 from __future__ import annotations
 
 import numpy as np
-
-from glassloc_ros.dlv import chebyshev
 
 try:  # numba is a pinned dependency, but the torch path must keep working without it
     import numba
@@ -406,96 +407,6 @@ def ray_difference_scratch(H: int, W: int, rows_per_block: int = 16, depths_per_
 
 if numba is not None:
 
-    @njit(parallel=True, fastmath=False, cache=True)
-    def _fuse_view(F, Mx, m0, x0, ny, nz, cam, coef, inverse, acc, cnt):  # pragma: no cover
-        K, H, W = F.shape
-        fx, fy, cx, cy = cam[0], cam[1], cam[2], cam[3]
-        a, b = coef[0], coef[1]
-        for ix in prange(acc.shape[0]):
-            gx = x0 + ix
-            for iy in range(ny):
-                bx = m0[0] + Mx[0, 0] * gx + Mx[0, 1] * iy
-                by = m0[1] + Mx[1, 0] * gx + Mx[1, 1] * iy
-                bz = m0[2] + Mx[2, 0] * gx + Mx[2, 1] * iy
-                for iz in range(nz):
-                    Z = bz + Mx[2, 2] * iz
-                    if not Z > 1e-6:
-                        continue
-                    u = fx * (bx + Mx[0, 2] * iz) / Z + cx
-                    v = fy * (by + Mx[1, 2] * iz) / Z + cy
-                    k = a + b * (1.0 / Z if inverse else Z)
-                    if u < 0 or u > W - 1 or v < 0 or v > H - 1 or k < -1e-4 or k > K - 1 + 1e-4:
-                        continue
-                    kq = min(max(k, 0.0), K - 1.0)
-                    k0 = min(int(kq), max(K - 2, 0))
-                    v0 = min(int(v), max(H - 2, 0))
-                    u0 = min(int(u), max(W - 2, 0))
-                    k1, v1, u1 = min(k0 + 1, K - 1), min(v0 + 1, H - 1), min(u0 + 1, W - 1)
-                    fk, fv, fu = kq - k0, v - v0, u - u0
-                    c00 = F[k0, v0, u0] * (1 - fu) + F[k0, v0, u1] * fu
-                    c01 = F[k0, v1, u0] * (1 - fu) + F[k0, v1, u1] * fu
-                    c10 = F[k1, v0, u0] * (1 - fu) + F[k1, v0, u1] * fu
-                    c11 = F[k1, v1, u0] * (1 - fu) + F[k1, v1, u1] * fu
-                    c0 = c00 * (1 - fv) + c01 * fv
-                    c1 = c10 * (1 - fv) + c11 * fv
-                    acc[ix, iy, iz] += c0 * (1 - fk) + c1 * fk
-                    cnt[ix, iy, iz] += 1
-
-    @njit(parallel=True, cache=True)
-    def _near_mask(idx, Mx, m0, cam, W, H, mask, out):  # pragma: no cover
-        fx, fy, cx, cy = cam[0], cam[1], cam[2], cam[3]
-        for i in prange(idx.shape[0]):
-            p0, p1, p2 = idx[i, 0], idx[i, 1], idx[i, 2]
-            Z = m0[2] + Mx[2, 0] * p0 + Mx[2, 1] * p1 + Mx[2, 2] * p2
-            if not Z > 1e-6:
-                continue
-            u = fx * (m0[0] + Mx[0, 0] * p0 + Mx[0, 1] * p1 + Mx[0, 2] * p2) / Z + cx
-            v = fy * (m0[1] + Mx[1, 0] * p0 + Mx[1, 1] * p1 + Mx[1, 2] * p2) / Z + cy
-            ui = min(max(int(np.floor(u + 0.5)), 0), W - 1)
-            vi = min(max(int(np.floor(v + 0.5)), 0), H - 1)
-            if mask[vi, ui]:
-                out[i] = True
-
-
-if numba is not None:
-
-    @njit(parallel=True, fastmath=True, cache=True, boundscheck=False)
-    def _phase_products(X, view, ey, ex, out):  # pragma: no cover
-        b = ey.shape[0]
-        C, Hp, Wr = X.shape[1], X.shape[2], X.shape[3]
-        for q in prange(b * Hp):
-            j = q // Hp
-            y = q - j * Hp
-            e = ey[j, y]
-            for c in range(C):
-                xr = X[view[j], c, y]
-                orow = out[j, c, y]
-                for x in range(Wr):
-                    orow[x] = xr[x] * (e * ex[j, x])
-
-
-def phase_products(X: np.ndarray, view: np.ndarray, ey: np.ndarray, ex: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """``out[j] = X[view[j]] * ey[j][:, None] * ex[j][None, :]``: spectra times b separable phase ramps.
-
-    X (A, C, Hp, Wr), ey (b, Hp), ex (b, Wr) complex64, view (b,) int indices into X; out (>= b, C, Hp, Wr)
-    complex64 (the first b are written). One parallel pass instead of numpy's outer product and broadcast
-    multiply (single-threaded, with a temporary).
-    """
-    if numba is None:
-        raise RuntimeError("numba is not installed")
-    b = ey.shape[0]
-    if view.shape != (b,) or ex.shape[0] != b or ey.shape[1] != X.shape[2] or ex.shape[1] != X.shape[3]:
-        raise ValueError(f"ramps {ey.shape}, {ex.shape}, views {view.shape} do not match spectra {X.shape}")
-    if out.shape[0] < b or out.shape[1:] != X.shape[1:] or view.min(initial=0) < 0 or view.max(initial=0) >= len(X):
-        raise ValueError(f"out {out.shape} or view indices do not fit spectra {X.shape}")
-    _phase_products(
-        X, np.ascontiguousarray(view, dtype=np.int64), np.ascontiguousarray(ey), np.ascontiguousarray(ex), out[:b]
-    )
-    return out[:b]
-
-
-if numba is not None:
-
     @njit(parallel=True, fastmath=False, cache=True, boundscheck=False)
     def _normalise(S, per_ray, out):  # pragma: no cover
         K, H, W = S.shape
@@ -576,131 +487,9 @@ def normalise_rays(S: np.ndarray, per_ray: bool, ray_range: tuple[np.ndarray, np
     return out
 
 
-def index_to_camera(T_world_grid: np.ndarray, voxel_size_m: float, T_world_cam: np.ndarray):
-    """(3, 3) matrix and (3,) offset taking voxel indices to a camera's optical frame (float64)."""
-    T_cw = np.linalg.inv(T_world_cam)
-    M = T_cw[:3, :3] @ T_world_grid[:3, :3] * voxel_size_m
-    m0 = T_cw[:3, :3] @ T_world_grid[:3, 3] + T_cw[:3, 3]
-    return np.ascontiguousarray(M), np.ascontiguousarray(m0)
-
-
-def fuse_view(
-    F: np.ndarray,
-    index_to_cam: tuple[np.ndarray, np.ndarray],
-    x0: int,
-    shape: tuple[int, int, int],
-    camera: tuple[float, float, float, float],
-    index_coefficients: tuple[float, float, bool],
-    acc: np.ndarray,
-    cnt: np.ndarray,
-) -> None:
-    """Add one viewpoint's trilinear samples of ``F`` to ``acc`` and its visibility to ``cnt`` (in place).
-
-    Same rule as :func:`glassloc_ros.dlv.fusion.fuse` (frustum: in front, pixel centres within the image, depth
-    index within [-1e-4, K - 1 + 1e-4]; trilinear with the index clamped to the volume), computed per voxel in
-    float64 from the index-to-camera affine map instead of float32 world points.
-
-    Parameters
-    ----------
-    F : (K, H, W) float32
-        Along-ray likelihood of the viewpoint.
-    index_to_cam : (M (3, 3), m0 (3,))
-        :func:`index_to_camera` of the grid and viewpoint.
-    x0 : int
-        First x index of the slab that ``acc`` covers.
-    shape : (nx, ny, nz)
-        Grid shape (only ny, nz are used; the slab length is ``acc.shape[0]``).
-    camera : (fx, fy, cx, cy)
-    index_coefficients : (a, b, inverse)
-        ``DepthHypotheses.index_coefficients()``.
-    acc : (n, ny, nz) float32, cnt : (n, ny, nz) uint8
-    """
-    if numba is None:
-        raise RuntimeError("numba is not installed")
-    M, m0 = index_to_cam
-    a, b, inverse = index_coefficients
-    _fuse_view(
-        np.ascontiguousarray(F, dtype=np.float32),
-        M,
-        m0,
-        int(x0),
-        int(shape[1]),
-        int(shape[2]),
-        np.asarray(camera, dtype=np.float64),
-        np.array([a, b], dtype=np.float64),
-        bool(inverse),
-        acc,
-        cnt,
-    )
-
-
-def near_mask(
-    idx: np.ndarray, index_to_cam: tuple[np.ndarray, np.ndarray], camera, size: tuple[int, int], mask: np.ndarray
-) -> np.ndarray:
-    """(M,) bool: voxels ``idx`` (M, 3) whose nearest pixel (rounded projection, clamped) is True in ``mask``.
-
-    Voxels behind the camera are False. Used as a conservative pre-filter with a dilated mask.
-    """
-    if numba is None:
-        raise RuntimeError("numba is not installed")
-    M, m0 = index_to_cam
-    out = np.zeros(idx.shape[0], dtype=bool)
-    W, H = size
-    _near_mask(
-        np.ascontiguousarray(idx, dtype=np.float64), M, m0, np.asarray(camera, dtype=np.float64), W, H, mask, out
-    )
-    return out
-
-
-if numba is not None:
-
-    @njit(parallel=True, cache=True, boundscheck=False)
-    def _omega_histograms(X, rx, ry, ky, kx, bins, scale, hist, xmax):  # pragma: no cover
-        # Per view: |omega| / 2 of every coefficient, its bin (once for all channels), then |X| * scale per bin.
-        A, C, Hp, Wc = X.shape
-        for a in prange(A):
-            v = np.empty((Hp, Wc))
-            m = 0.0
-            for i in range(Hp):
-                for j in range(Wc):
-                    t = abs(np.pi * (kx[j] * rx[a] + ky[i] * ry[a]))
-                    v[i, j] = t
-                    if t > m:
-                        m = t
-            xmax[a] = m
-            if m == 0.0:
-                continue
-            which = np.empty((Hp, Wc), dtype=np.int64)
-            for i in range(Hp):
-                for j in range(Wc):
-                    which[i, j] = min(int(v[i, j] / m * bins), bins - 1)
-            for c in range(C):
-                h = hist[a, c]
-                for i in range(Hp):
-                    for j in range(Wc):
-                        z = X[a, c, i, j]
-                        h[which[i, j]] += np.sqrt(np.float64(z.real) ** 2 + np.float64(z.imag) ** 2) * scale[i, j]
-
-
-def omega_histograms(
-    X: np.ndarray, half_ranges: np.ndarray, full_size: tuple[int, int], bins: int | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Every view's :func:`glassloc_ros.dlv.chebyshev.omega_histogram` in one parallel pass over the spectra.
-
-    ``X``: (A, C, Hp, Wp // 2 + 1) complex64 spectra; ``half_ranges``: (A, 2) half-range shifts (pixels); ``bins``
-    None = ``chebyshev.HISTOGRAM_BINS``. Returns ``(hist (A, C, bins), xmax (A,))``. The per-view numpy version
-    computes |X| and a bincount per view and channel (45 ms for 48 views at 336^2 here).
-    """
-    bins = chebyshev.HISTOGRAM_BINS if bins is None else int(bins)
-    scale = chebyshev.rfft_multiplicity(*full_size)
-    Hp, Wp = full_size
-    X = np.ascontiguousarray(X)
-    hr = np.asarray(half_ranges, dtype=np.float64).reshape(-1, 2)
-    if X.ndim != 4 or X.shape[0] != len(hr) or X.shape[2:] != (Hp, Wp // 2 + 1) or X.dtype != np.complex64:
-        raise ValueError(f"X must be (A, C, {Hp}, {Wp // 2 + 1}) complex64 for {len(hr)} views, got {X.shape}")
-    hist = np.zeros((X.shape[0], X.shape[1], bins))
-    xmax = np.zeros(X.shape[0])
-    ky = np.fft.fftfreq(Hp)
-    kx = np.fft.rfftfreq(Wp)
-    _omega_histograms(X, hr[:, 0].copy(), hr[:, 1].copy(), ky, kx, bins, np.ascontiguousarray(scale), hist, xmax)
-    return hist, xmax
+# The fusion and shift stages' kernels live in their own modules; their public names stay importable from here.
+from glassloc_ros.dlv.fusion_kernels import fuse_view as fuse_view  # noqa: E402
+from glassloc_ros.dlv.fusion_kernels import index_to_camera as index_to_camera  # noqa: E402
+from glassloc_ros.dlv.fusion_kernels import near_mask as near_mask  # noqa: E402
+from glassloc_ros.dlv.shift_kernels import omega_histograms as omega_histograms  # noqa: E402
+from glassloc_ros.dlv.shift_kernels import phase_products as phase_products  # noqa: E402
