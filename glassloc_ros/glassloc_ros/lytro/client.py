@@ -7,6 +7,7 @@ content length is unchanged and resumes at the offset it had reached (up to ``re
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import socket
 import struct
@@ -60,7 +61,7 @@ class LytroClient:
 
     def __init__(self, config: ClientConfig | None = None, **overrides) -> None:
         base = config or ClientConfig()
-        self.config = ClientConfig(**{**base.__dict__, **overrides}) if overrides else base
+        self.config = dataclasses.replace(base, **overrides) if overrides else base
         self._sock: socket.socket | None = None
         self.reconnects = 0
 

@@ -7,337 +7,27 @@ same lens (no crosstalk) and skips the dark gaps between lenses; (4) slicing: ev
 sampled under every lens (bilinear, again only from pixels of that lens); (5) hexagonal-to-rectangular
 resampling (odd rows shifted half a pixel, rows resampled from 0.866 to 1 pixel spacing; bicubic); (6) keep
 the inner views and crop the margins. Everything that depends only on the white image is planned once
-(:class:`LensletDecoder`), so a capture costs a few array passes.
+(:class:`LensletDecoder`), so a capture costs a few array passes. Step 1 is :mod:`glassloc_ros.lytro.lens_grid`,
+steps 2 and 3 :mod:`glassloc_ros.lytro.demosaic`; ``LensGrid``, ``calibrate_white`` and ``lens_labels`` are
+importable from here too.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 import os
 import threading
-from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
+from glassloc_ros.lytro.demosaic import FastDemosaic, ReferenceDemosaic, run_tasks, split_ranges
 from glassloc_ros.lytro.errors import DecodeError
-from glassloc_ros.lytro.lenslet import BAYER_PATTERN, SQRT3_2, LensletGeometry
-
-
-@dataclass(frozen=True)
-class LensGrid:
-    """Calibrated lens grid: centre(i, j) = origin + (j + 0.5 (i mod 2)) col_vector + i row_vector (pixels)."""
-
-    origin: tuple[float, float]
-    col_vector: tuple[float, float]
-    row_vector: tuple[float, float]
-    lenses_used: int
-    rms_residual_px: float
-
-    def centres(self, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        a = j + 0.5 * (i & 1)
-        return (
-            self.origin[0] + a * self.col_vector[0] + i * self.row_vector[0],
-            self.origin[1] + a * self.col_vector[1] + i * self.row_vector[1],
-        )
-
-    @property
-    def rotation_rad(self) -> float:
-        return math.atan2(self.col_vector[1], self.col_vector[0])
-
-    def to_dict(self) -> dict:
-        return {
-            "origin": list(self.origin),
-            "col_vector": list(self.col_vector),
-            "row_vector": list(self.row_vector),
-            "lenses_used": self.lenses_used,
-            "rms_residual_px": self.rms_residual_px,
-        }
-
-
-def _peaks(white: np.ndarray, pitch: float) -> np.ndarray:
-    """(N, 2) sub-pixel (x, y) lens-centre estimates: local maxima of the smoothed white image."""
-    sm = ndimage.gaussian_filter(white, sigma=pitch / 5.0)
-    size = max(3, int(pitch * 0.6) | 1)
-    mx = ndimage.maximum_filter(sm, size=size)
-    ys, xs = np.nonzero((sm == mx) & (sm > 0.3 * float(sm.max())))
-    ok = (ys > 0) & (xs > 0) & (ys < sm.shape[0] - 1) & (xs < sm.shape[1] - 1)
-    ys, xs = ys[ok], xs[ok]
-    # Separable parabola through the 3x3 neighbourhood of each peak.
-    c = sm[ys, xs]
-    lft, r = sm[ys, xs - 1], sm[ys, xs + 1]
-    u, d = sm[ys - 1, xs], sm[ys + 1, xs]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ox = np.clip(0.5 * (lft - r) / (lft - 2 * c + r), -0.5, 0.5)
-        oy = np.clip(0.5 * (u - d) / (u - 2 * c + d), -0.5, 0.5)
-    return np.stack([xs + np.nan_to_num(ox), ys + np.nan_to_num(oy)], axis=1)
-
-
-def _fit(pts: np.ndarray, ij: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    i = ij[:, 0].astype(np.float64)
-    a = ij[:, 1] + 0.5 * (ij[:, 0] & 1)
-    A = np.stack([np.ones_like(i), a, i], axis=1)
-    coef, *_ = np.linalg.lstsq(A, pts, rcond=None)  # (3, 2): origin, col, row
-    return coef, pts - A @ coef
-
-
-def _assign(pts: np.ndarray, coef: np.ndarray) -> np.ndarray:
-    M = np.stack([coef[1], coef[2]], axis=1)  # columns: col vector, row vector
-    ab = np.linalg.solve(M, (pts - coef[0]).T).T
-    i = np.rint(ab[:, 1]).astype(np.int64)
-    j = np.rint(ab[:, 0] - 0.5 * (i & 1)).astype(np.int64)
-    return np.stack([i, j], axis=1)
-
-
-def calibrate_white(
-    white: np.ndarray,
-    *,
-    pitch_px: float,
-    rotation_rad: float = 0.0,
-    origin_hint: tuple[float, float] | None = None,
-) -> LensGrid:
-    """Fit the hexagonal lens grid to a white image.
-
-    Parameters
-    ----------
-    white : (H, W) array
-        White image (any scale), e.g. the raw values of a capture of a uniform white scene.
-    pitch_px, rotation_rad : float
-        Nominal lens pitch and rotation (camera metadata); refined by the fit.
-    origin_hint : (x, y), optional
-        Nominal position of lens (0, 0) (camera metadata); the detected lens nearest to it becomes (0, 0).
-        Default: the detected lens nearest to (pitch / 2, pitch / 2).
-
-    Raises
-    ------
-    DecodeError
-        Too few lenses found or the grid fit does not explain them.
-    """
-    white = np.asarray(white, dtype=np.float32)
-    if white.ndim != 2 or min(white.shape) < 4 * pitch_px:
-        raise DecodeError(f"white image must be 2-D and span several lenses, got shape {white.shape}")
-    if not np.isfinite(white).all() or float(white.max()) <= float(white.min()):
-        raise DecodeError("white image is constant or not finite")
-    pts = _peaks(white, pitch_px)
-    if len(pts) < 16:
-        raise DecodeError(f"only {len(pts)} lens centres found in the white image")
-    hint = np.asarray(origin_hint if origin_hint is not None else (pitch_px / 2, pitch_px / 2), np.float64)
-    ref = pts[np.argmin(np.sum((pts - hint) ** 2, axis=1))]
-    cr, sr = math.cos(rotation_rad), math.sin(rotation_rad)
-    coef = np.array([ref, [pitch_px * cr, pitch_px * sr], [-pitch_px * SQRT3_2 * sr, pitch_px * SQRT3_2 * cr]])
-    # Grow the fitted region so that a slightly wrong nominal pitch/rotation cannot mis-index far lenses.
-    for radius in (8 * pitch_px, 32 * pitch_px, 128 * pitch_px, np.inf):
-        near = np.sum((pts - ref) ** 2, axis=1) <= radius**2
-        ij = _assign(pts[near], coef)
-        coef, res = _fit(pts[near], ij)
-    ij = _assign(pts, coef)
-    coef, res = _fit(pts, ij)
-    err = np.sqrt(np.sum(res**2, axis=1))
-    keep = err < 0.5
-    if keep.sum() < 0.9 * len(pts):
-        raise DecodeError(f"hexagonal grid fit explains only {keep.sum()}/{len(pts)} lens centres")
-    coef, res = _fit(pts[keep], ij[keep])
-    rms = float(np.sqrt(np.mean(np.sum(res**2, axis=1))))
-    return LensGrid(tuple(coef[0]), tuple(coef[1]), tuple(coef[2]), int(keep.sum()), rms)
-
-
-_K_RB = np.array([[1, 2, 1], [2, 4, 2], [1, 2, 1]], np.float32) / 4
-_K_G = np.array([[0, 1, 0], [1, 4, 1], [0, 1, 0]], np.float32) / 4
-
-
-def lens_labels(grid: LensGrid, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Nearest lens (i, j) of every pixel of an (H, W) sensor, and a combined int64 label."""
-    H, W = shape
-    y, x = np.mgrid[0:H, 0:W].astype(np.float64)
-    M = np.array([[grid.col_vector[0], grid.row_vector[0]], [grid.col_vector[1], grid.row_vector[1]]])
-    Minv = np.linalg.inv(M)
-    rx, ry = x - grid.origin[0], y - grid.origin[1]
-    a = Minv[0, 0] * rx + Minv[0, 1] * ry
-    b = Minv[1, 0] * rx + Minv[1, 1] * ry
-    i0 = np.floor(b).astype(np.int64)
-    best = None
-    for di in (0, 1):
-        i = i0 + di
-        j = np.rint(a - 0.5 * (i & 1)).astype(np.int64)
-        cx, cy = grid.centres(i, j)
-        d = (x - cx) ** 2 + (y - cy) ** 2
-        if best is None:
-            best = [i, j, d]
-        else:
-            closer = d < best[2]
-            best = [np.where(closer, i, best[0]), np.where(closer, j, best[1]), np.where(closer, d, best[2])]
-    i, j = best[0], best[1]
-    return i, j, (i + 8) * 65536 + (j + 8)
-
-
-class _ReferenceDemosaic:
-    """Lens-aware bilinear demosaicing of a devignetted Bayer raw: the straightforward (slow) formulation.
-
-    Devignetting before demosaicing keeps the interpolation weights of neighbouring pixels (which are
-    neighbouring sub-apertures) symmetric; dividing afterwards would bias every view toward the brighter lens
-    centre, i.e. shift it by a fraction of its disparity. The bilinear kernel is applied as a normalised
-    convolution that only takes pixels under the same lens whose white response is above ``floor`` of the
-    maximum: a neighbouring lens's pixel sees another scene point (crosstalk), the gaps hold no signal.
-    :class:`_FastDemosaic` computes the same values from precomputed per-pixel weights; this one is kept as
-    the readable definition it is tested against.
-    """
-
-    _OFFSETS = tuple((dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1))
-
-    def __init__(self, white: np.ndarray, labels: np.ndarray, *, black_level: int, floor: float = 0.02) -> None:
-        w = white.astype(np.float32) - black_level
-        valid = w > floor * float(w.max())
-        self.black_level = black_level
-        self.inv_white = np.divide(1.0, w, out=np.zeros_like(w), where=valid)
-        H, W = w.shape
-        self.shape = (H, W)
-        lab = np.pad(labels, 1, mode="edge")
-        vpad = np.pad(valid, 1)
-        # usable[o]: the neighbour at offset o is a valid pixel of the same lens.
-        self.usable = []
-        for dy, dx in self._OFFSETS:
-            sl = (slice(1 + dy, H + 1 + dy), slice(1 + dx, W + 1 + dx))
-            self.usable.append(vpad[sl] & (lab[sl] == labels))
-        # Taps per output parity class (py, px) and channel: (offset index, kernel weight).
-        tile = [[BAYER_PATTERN[0], BAYER_PATTERN[1]], [BAYER_PATTERN[2], BAYER_PATTERN[3]]]
-        self.taps: dict[tuple[int, int, int], list[tuple[int, float]]] = {}
-        self.inv_den = np.zeros((H, W, 3), np.float32)
-        for py in (0, 1):
-            for px in (0, 1):
-                for c, name in enumerate("rgb"):
-                    k = _K_G if name == "g" else _K_RB
-                    taps = [
-                        (o, float(k[dy + 1, dx + 1]))
-                        for o, (dy, dx) in enumerate(self._OFFSETS)
-                        if k[dy + 1, dx + 1] and tile[(py + dy) % 2][(px + dx) % 2] == name
-                    ]
-                    self.taps[(py, px, c)] = taps
-                    den = sum(wk * self.usable[o][py::2, px::2] for o, wk in taps)
-                    den = np.asarray(den, np.float32)
-                    self.inv_den[py::2, px::2, c] = np.divide(1.0, den, out=np.zeros_like(den), where=den > 1e-3)
-
-    def __call__(self, raw: np.ndarray) -> np.ndarray:
-        """(H, W) uint16 raw -> (H, W, 3) float32 devignetted RGB (0 where no valid pixel is near)."""
-        H, W = self.shape
-        ratio = (raw.astype(np.float32) - self.black_level) * self.inv_white
-        rpad = np.pad(ratio, 1)
-        terms = [
-            rpad[1 + dy : H + 1 + dy, 1 + dx : W + 1 + dx] * self.usable[o] for o, (dy, dx) in enumerate(self._OFFSETS)
-        ]
-        out = np.empty((H, W, 3), np.float32)
-        for (py, px, c), taps in self.taps.items():
-            acc = np.zeros(((H - py + 1) // 2, (W - px + 1) // 2), np.float32)
-            for o, wk in taps:
-                acc += wk * terms[o][py::2, px::2]
-            out[py::2, px::2, c] = acc
-        out *= self.inv_den
-        return out
-
-
-class _FastDemosaic:
-    """The same lens-aware demosaicing as :class:`_ReferenceDemosaic`, planned for speed (profiled).
-
-    The raw is split once into its four Bayer parity planes (contiguous, zero-padded by one pixel). Each
-    output parity plane and channel is a sum of at most four shifted planes times a precomputed per-pixel
-    weight ``kernel weight x same-lens-and-valid x 1 / normaliser``, so a capture costs about 30 multiply-adds
-    over quarter-size planes and no full-size masks or temporaries. The result is stored parity-major,
-    ``(4, H/2, W/2, 3)`` (plane ``2 py + px`` holds pixels ``[py::2, px::2]``), which the slicing plan indexes
-    directly; a sensor of odd size is padded with an invalid row/column.
-    """
-
-    def __init__(self, ref: _ReferenceDemosaic) -> None:
-        H, W = ref.shape
-        self.shape = (H, W)
-        self.black_level = ref.black_level
-        He, We = H + H % 2, W + W % 2
-        self.Hq, self.Wq = Hq, Wq = He // 2, We // 2
-        inv_white = np.zeros((He, We), np.float32)
-        inv_white[:H, :W] = ref.inv_white
-        self.inv_white = [np.ascontiguousarray(inv_white[py::2, px::2]) for py in (0, 1) for px in (0, 1)]
-
-        def plane(a: np.ndarray, py: int, px: int) -> np.ndarray:
-            full = np.zeros((He, We), np.float32)
-            full[:H, :W] = a
-            return np.ascontiguousarray(full[py::2, px::2])
-
-        # taps[q][c]: list of (source plane, row start, col start, weight plane or None for a plain copy).
-        self.taps: list[list[list[tuple[int, int, int, np.ndarray | None]]]] = []
-        for py in (0, 1):
-            for px in (0, 1):
-                per_c = []
-                for c in range(3):
-                    inv_den = plane(ref.inv_den[:, :, c], py, px)
-                    taps = []
-                    for o, wk in ref.taps[(py, px, c)]:
-                        dy, dx = ref._OFFSETS[o]
-                        src = ((py + dy) % 2) * 2 + (px + dx) % 2
-                        wgt = wk * plane(ref.usable[o].astype(np.float32), py, px) * inv_den
-                        # The own-colour centre tap is 1 at valid pixels and 0 elsewhere, where the ratio is
-                        # 0 anyway: a copy.
-                        centre = (dy, dx) == (0, 0) and np.array_equal(wgt, (self.inv_white[src] > 0).astype(wgt.dtype))
-                        taps.append((src, 1 + (py + dy) // 2, 1 + (px + dx) // 2, None if centre else wgt))
-                    per_c.append(taps)
-                self.taps.append(per_c)
-        self._planes = np.zeros((4, Hq + 2, Wq + 2), np.float32)
-        self._scratch = [(np.empty((Hq, Wq), np.float32), np.empty((Hq, Wq), np.float32)) for _ in range(4)]
-
-    def __call__(self, raw: np.ndarray, *, pool: ThreadPoolExecutor | None = None) -> np.ndarray:
-        """(H, W) uint16 raw -> (4, H/2, W/2, 3) float32 devignetted RGB, parity-major.
-
-        ``pool``: threads to run the four parity planes on (numpy releases the GIL in these loops).
-        """
-        out = np.empty((4, self.Hq, self.Wq, 3), np.float32)
-        _run(pool, [lambda q=q: self._fill_plane(raw, q) for q in range(4)])
-        _run(pool, [lambda q=q: self._demosaic_plane(out, q) for q in range(4)])
-        return out
-
-    def _fill_plane(self, raw: np.ndarray, q: int) -> None:
-        py, px = divmod(q, 2)
-        sub = raw[py::2, px::2]
-        dst = self._planes[q, 1 : 1 + sub.shape[0], 1 : 1 + sub.shape[1]]
-        np.subtract(sub, np.float32(self.black_level), out=dst, dtype=np.float32)
-        np.multiply(dst, self.inv_white[q][: sub.shape[0], : sub.shape[1]], out=dst)
-
-    def _demosaic_plane(self, out: np.ndarray, q: int) -> None:
-        Hq, Wq = self.Hq, self.Wq
-        planes = self._planes
-        tmp, acc = self._scratch[q]
-        for c in range(3):
-            first = True
-            for src, r0, c0, wgt in self.taps[q][c]:
-                view = planes[src, r0 : r0 + Hq, c0 : c0 + Wq]
-                if wgt is None:
-                    if first:
-                        acc[...] = view
-                    else:
-                        np.add(acc, view, out=acc)
-                elif first:
-                    np.multiply(view, wgt, out=acc)
-                else:
-                    np.multiply(view, wgt, out=tmp)
-                    np.add(acc, tmp, out=acc)
-                first = False
-            out[q, :, :, c] = acc
-
-
-def _run(pool: ThreadPoolExecutor | None, tasks: list[Callable[[], None]]) -> None:
-    """Run ``tasks`` on ``pool`` (or here, in order) and re-raise the first error."""
-    if pool is None:
-        for task in tasks:
-            task()
-        return
-    for fut in [pool.submit(task) for task in tasks]:
-        fut.result()
-
-
-def _split(n: int, parts: int) -> list[tuple[int, int]]:
-    """``parts`` contiguous (start, stop) ranges covering range(n)."""
-    edges = np.linspace(0, n, max(1, min(parts, n)) + 1).round().astype(int)
-    return [(int(a), int(b)) for a, b in itertools.pairwise(edges) if b > a]
+from glassloc_ros.lytro.lens_grid import LensGrid as LensGrid
+from glassloc_ros.lytro.lens_grid import calibrate_white as calibrate_white
+from glassloc_ros.lytro.lens_grid import lens_labels as lens_labels
+from glassloc_ros.lytro.lenslet import SQRT3_2, LensletGeometry
 
 
 def _remap_rows(img: np.ndarray, xpos: np.ndarray) -> np.ndarray:
@@ -426,8 +116,8 @@ class LensletDecoder:
         self.extra = e
         _, _, self.labels = lens_labels(grid, shape)
         # The reference plan's full-size masks (about 0.25 GB at full size) are only kept by decode_reference.
-        self._demosaic = _FastDemosaic(_ReferenceDemosaic(white, self.labels, black_level=geom.black_level))
-        self._reference: _ReferenceDemosaic | None = None
+        self._demosaic = FastDemosaic(ReferenceDemosaic(white, self.labels, black_level=geom.black_level))
+        self._reference: ReferenceDemosaic | None = None
         # Slice plan: sub-aperture (s, t) of lens (i, j) lies at centre - R(th) ((t - a), (s - a)) * step.
         # Hexagonal rows are processed in blocks of _BLOCK rows: the samples are gathered block by block
         # (B, s, t, rows, C), so each pass over the 49 views reads only a few MB of the demosaiced image
@@ -505,7 +195,7 @@ class LensletDecoder:
                 tmp[a:b] *= w[a:b, None]
                 acc[a:b] += tmp[a:b]
 
-        _run(pool, [lambda a=a, b=b: part(a, b) for a, b in _split(n, 4 * self.workers)])
+        run_tasks(pool, [lambda a=a, b=b: part(a, b) for a, b in split_ranges(n, 4 * self.workers)])
         return acc
 
     def _horizontal(self, g: np.ndarray, pool: ThreadPoolExecutor | None = None) -> np.ndarray:
@@ -532,7 +222,7 @@ class LensletDecoder:
             dst += w[2] * odd[..., 1 : W9 + 1, :]
             dst += w[3] * odd[..., 2 : W9 + 2, :]
 
-        _run(pool, [lambda a=a, b=b: part(a, b) for a, b in _split(B, 2 * self.workers)])
+        run_tasks(pool, [lambda a=a, b=b: part(a, b) for a, b in split_ranges(B, 2 * self.workers)])
         return out.reshape(v, v, B * _BLOCK, W9, 3)
 
     def _vertical(self, horiz: np.ndarray, pool: ThreadPoolExecutor | None = None) -> np.ndarray:
@@ -551,7 +241,7 @@ class LensletDecoder:
                 if k:
                     out[a:b] += tmp
 
-        _run(pool, [lambda a=a, b=b: part(a, b) for a, b in _split(v * v, 2 * self.workers)])
+        run_tasks(pool, [lambda a=a, b=b: part(a, b) for a, b in split_ranges(v * v, 2 * self.workers)])
         return out.reshape(v, v, H9, W9, 3)
 
     def decode(self, raw: np.ndarray, *, progress=None) -> np.ndarray:
@@ -592,7 +282,7 @@ class LensletDecoder:
         """:meth:`decode` in its straightforward, slow formulation (full-size masks, per-column remaps); for tests."""
         raw = self._check_raw(raw)
         if self._reference is None:
-            self._reference = _ReferenceDemosaic(self.white, self.labels, black_level=self.geom.black_level)
+            self._reference = ReferenceDemosaic(self.white, self.labels, black_level=self.geom.black_level)
         W = self.white.shape[1]
         Hq, Wq = self._demosaic.Hq, self._demosaic.Wq
         ratio = self._reference(raw).reshape(-1, 3)
