@@ -53,13 +53,14 @@ from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.action import ActionClient
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
 from glassloc_msgs.action import Pick
 from glassloc_msgs.msg import ArmState, DepthLikelihoodVolume
 from glassloc_msgs.msg import LightField as LightFieldMsg
 from glassloc_msgs.srv import BuildVolume, Capture, DetectGrasps, ExecuteGrasp, MoveToViewpoint
+from glassloc_ros.nodes.qos import FEEDBACK_QOS
 from glassloc_ros.testing.graph import GraphHarness
 
 Progress = Callable[[str], None]
@@ -215,7 +216,7 @@ class GoalRun:
 class PickClient:
     def __init__(self, graph: Graph) -> None:
         self.g = graph
-        self.client = ActionClient(graph.node, Pick, f"{EXEC}/pick", feedback_sub_qos_profile=QoSProfile(depth=100))
+        self.client = ActionClient(graph.node, Pick, f"{EXEC}/pick", feedback_sub_qos_profile=FEEDBACK_QOS)
 
     def ready(self, timeout: float = 60.0) -> bool:
         return self.g.wait(self.client.server_is_ready, timeout)
@@ -1068,6 +1069,11 @@ def run_concurrency(graph: Graph, pick: PickClient, refs: Refs, progress: Progre
         out.append(rec)
         progress(f"concurrency: cancel while {stage}: {'ok' if rec['ok'] else 'FAILED'}: {rec['why'][:200]}")
 
+    # ~/stop during a service request's motion (no pick: the pick's own reset of ~/state does not apply).
+    rec = stop_during_move(graph)
+    out.append(rec)
+    progress(f"concurrency: stop during a viewpoint move: {'ok' if rec['ok'] else 'FAILED'}: {rec['why'][:200]}")
+
     # Two clients at once: both answered, both correct.
     for name, srv, make, check in (
         (DETECT, DetectGrasps, lambda: DetectGrasps.Request(volume=refs.volume),
@@ -1095,6 +1101,41 @@ def run_concurrency(graph: Graph, pick: PickClient, refs: Refs, progress: Progre
         out.append({"check": f"two clients of {name} at once", "ok": ok, "why": why})
         progress(f"concurrency: two clients of {name}: {ok}")
     return out
+
+
+def stop_during_move(graph: Graph) -> dict[str, Any]:
+    """``~/stop`` while a ``move_to_viewpoint`` request moves the arm: the request ends ABORTED, the arm still,
+    ``~/state`` not ERROR, and the next move succeeds."""
+    rec: dict[str, Any] = {"check": "stop during a viewpoint move", "ok": False, "why": ""}
+    graph.call(MoveToViewpoint, MOVE, MoveToViewpoint.Request(viewpoint_name="left"), 90.0)  # start from 'left'
+    states: list[Any] = []
+    sub = graph.node.create_subscription(ArmState, f"{EXEC}/state", states.append, 10)
+    try:
+        future = graph.client(MoveToViewpoint, MOVE).call_async(MoveToViewpoint.Request(viewpoint_name="right"))
+        moving = graph.wait(lambda: any(m.state == ArmState.MOVING for m in states), 60.0)
+    finally:
+        graph.node.destroy_subscription(sub)
+    stop, why = graph.call(Trigger, f"{EXEC}/stop", Trigger.Request(), 30.0)
+    answered = graph.wait(future.done, 60.0)
+    res = future.result() if answered else None
+    problems = []
+    if not moving:
+        problems.append("the arm never reported MOVING")
+    if stop is None or not stop.success:
+        problems.append(f"~/stop failed: {why or stop.message}")
+    if res is None or res.error_code != MoveToViewpoint.Response.ABORTED:
+        problems.append("no answer" if res is None else f"move ended {res.error_code}: {res.message!r}, not ABORTED")
+    speed = graph.joint_speed(3, 10.0)
+    if speed is None or speed > 0.05:
+        problems.append(f"arm not stopped: joint speed {speed}")
+    state = latest_arm_state(graph)
+    if state is None or state.state == ArmState.ERROR:
+        problems.append(f"~/state is {'missing' if state is None else 'ERROR: ' + state.last_error!r}")
+    nxt, why = graph.call(MoveToViewpoint, MOVE, MoveToViewpoint.Request(viewpoint_name="left"), 90.0)
+    if nxt is None or not nxt.success:
+        problems.append(f"the next move failed: {why or nxt.message}")
+    rec.update(ok=not problems, why="; ".join(problems) or f"ABORTED: {res.message}")
+    return rec
 
 
 def cancel_record(graph: Graph, run: GoalRun, stage: str) -> dict[str, Any]:
