@@ -1251,7 +1251,11 @@ def fault_joint_states_stop(graph: Graph, pick: PickClient) -> Scenario:
         problems.append(f"ended {run.result.error_code}: {run.result.message!r} (wanted a failure naming joint states)")
     elif stopped and run.seconds - (stopped[0] - t0) > 15.0:
         problems.append(f"the executor took {run.seconds - (stopped[0] - t0):.0f} s to notice")
-    graph.joint_speed(1, 30.0)
+    # After SIGCONT the bridge catches up on the physics it missed: the next goal starts once the arm is still (a
+    # goal planned from a moving arm is refused before it moves, "arm is not at the start").
+    settle = time.monotonic() + 30.0
+    while (speed := graph.joint_speed(3, 10.0)) is not None and speed > 0.05 and time.monotonic() < settle:
+        pass
     problems += restart_and_pick(graph, pick, None, Pick.Goal(viewpoint_names=["right"], max_attempts=1), 240.0)
     return Scenario("/joint_states stop (bridge SIGSTOP) while moving", not problems,
                     "; ".join(problems) or run.result.message, time.monotonic() - t0)  # fmt: skip
