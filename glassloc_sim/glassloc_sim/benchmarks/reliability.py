@@ -53,13 +53,14 @@ from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.action import ActionClient
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
 from glassloc_msgs.action import Pick
 from glassloc_msgs.msg import ArmState, DepthLikelihoodVolume
 from glassloc_msgs.msg import LightField as LightFieldMsg
 from glassloc_msgs.srv import BuildVolume, Capture, DetectGrasps, ExecuteGrasp, MoveToViewpoint
+from glassloc_ros.nodes.qos import FEEDBACK_QOS
 from glassloc_ros.testing.graph import GraphHarness
 
 Progress = Callable[[str], None]
@@ -215,7 +216,7 @@ class GoalRun:
 class PickClient:
     def __init__(self, graph: Graph) -> None:
         self.g = graph
-        self.client = ActionClient(graph.node, Pick, f"{EXEC}/pick", feedback_sub_qos_profile=QoSProfile(depth=100))
+        self.client = ActionClient(graph.node, Pick, f"{EXEC}/pick", feedback_sub_qos_profile=FEEDBACK_QOS)
 
     def ready(self, timeout: float = 60.0) -> bool:
         return self.g.wait(self.client.server_is_ready, timeout)
@@ -1068,6 +1069,11 @@ def run_concurrency(graph: Graph, pick: PickClient, refs: Refs, progress: Progre
         out.append(rec)
         progress(f"concurrency: cancel while {stage}: {'ok' if rec['ok'] else 'FAILED'}: {rec['why'][:200]}")
 
+    # ~/stop during a service request's motion (no pick: the pick's own reset of ~/state does not apply).
+    rec = stop_during_move(graph)
+    out.append(rec)
+    progress(f"concurrency: stop during a viewpoint move: {'ok' if rec['ok'] else 'FAILED'}: {rec['why'][:200]}")
+
     # Two clients at once: both answered, both correct.
     for name, srv, make, check in (
         (DETECT, DetectGrasps, lambda: DetectGrasps.Request(volume=refs.volume),
@@ -1095,6 +1101,41 @@ def run_concurrency(graph: Graph, pick: PickClient, refs: Refs, progress: Progre
         out.append({"check": f"two clients of {name} at once", "ok": ok, "why": why})
         progress(f"concurrency: two clients of {name}: {ok}")
     return out
+
+
+def stop_during_move(graph: Graph) -> dict[str, Any]:
+    """``~/stop`` while a ``move_to_viewpoint`` request moves the arm: the request ends ABORTED, the arm still,
+    ``~/state`` not ERROR, and the next move succeeds."""
+    rec: dict[str, Any] = {"check": "stop during a viewpoint move", "ok": False, "why": ""}
+    graph.call(MoveToViewpoint, MOVE, MoveToViewpoint.Request(viewpoint_name="left"), 90.0)  # start from 'left'
+    states: list[Any] = []
+    sub = graph.node.create_subscription(ArmState, f"{EXEC}/state", states.append, 10)
+    try:
+        future = graph.client(MoveToViewpoint, MOVE).call_async(MoveToViewpoint.Request(viewpoint_name="right"))
+        moving = graph.wait(lambda: any(m.state == ArmState.MOVING for m in states), 60.0)
+    finally:
+        graph.node.destroy_subscription(sub)
+    stop, why = graph.call(Trigger, f"{EXEC}/stop", Trigger.Request(), 30.0)
+    answered = graph.wait(future.done, 60.0)
+    res = future.result() if answered else None
+    problems = []
+    if not moving:
+        problems.append("the arm never reported MOVING")
+    if stop is None or not stop.success:
+        problems.append(f"~/stop failed: {why or stop.message}")
+    if res is None or res.error_code != MoveToViewpoint.Response.ABORTED:
+        problems.append("no answer" if res is None else f"move ended {res.error_code}: {res.message!r}, not ABORTED")
+    speed = graph.joint_speed(3, 10.0)
+    if speed is None or speed > 0.05:
+        problems.append(f"arm not stopped: joint speed {speed}")
+    state = latest_arm_state(graph)
+    if state is None or state.state == ArmState.ERROR:
+        problems.append(f"~/state is {'missing' if state is None else 'ERROR: ' + state.last_error!r}")
+    nxt, why = graph.call(MoveToViewpoint, MOVE, MoveToViewpoint.Request(viewpoint_name="left"), 90.0)
+    if nxt is None or not nxt.success:
+        problems.append(f"the next move failed: {why or nxt.message}")
+    rec.update(ok=not problems, why="; ".join(problems) or f"ABORTED: {res.message}")
+    return rec
 
 
 def cancel_record(graph: Graph, run: GoalRun, stage: str) -> dict[str, Any]:
@@ -1210,7 +1251,11 @@ def fault_joint_states_stop(graph: Graph, pick: PickClient) -> Scenario:
         problems.append(f"ended {run.result.error_code}: {run.result.message!r} (wanted a failure naming joint states)")
     elif stopped and run.seconds - (stopped[0] - t0) > 15.0:
         problems.append(f"the executor took {run.seconds - (stopped[0] - t0):.0f} s to notice")
-    graph.joint_speed(1, 30.0)
+    # After SIGCONT the bridge catches up on the physics it missed: the next goal starts once the arm is still (a
+    # goal planned from a moving arm is refused before it moves, "arm is not at the start").
+    settle = time.monotonic() + 30.0
+    while (speed := graph.joint_speed(3, 10.0)) is not None and speed > 0.05 and time.monotonic() < settle:
+        pass
     problems += restart_and_pick(graph, pick, None, Pick.Goal(viewpoint_names=["right"], max_attempts=1), 240.0)
     return Scenario("/joint_states stop (bridge SIGSTOP) while moving", not problems,
                     "; ".join(problems) or run.result.message, time.monotonic() - t0)  # fmt: skip
@@ -1218,7 +1263,8 @@ def fault_joint_states_stop(graph: Graph, pick: PickClient) -> Scenario:
 
 def fault_corrupt_bag(graph: Graph, pick: PickClient, work: Path) -> Scenario:
     """Record the light-field topic, overwrite bytes of its largest chunk, replay it into the running graph: the
-    player must exit 0 or 2 with a reason, every node must live, and the next goal must work."""
+    player must refuse it (exit 2, naming the corruption and the chunk's failed CRC) having published nothing, the
+    file must be left as it was, every node must live, and the next goal must work."""
     t0 = time.monotonic()
     bag = work / "lf_bag"
     shutil.rmtree(bag, ignore_errors=True)
@@ -1242,6 +1288,7 @@ def fault_corrupt_bag(graph: Graph, pick: PickClient, work: Path) -> Scenario:
     start = len(data) // 3
     data[start : start + 4096] = bytes((b * 7 + 13) % 256 for b in range(4096))  # a chunk's bytes overwritten
     mcaps[0].write_bytes(bytes(data))
+    damaged = bytes(data)
     play = graph.h.start("glassloc_ros", "bag_play", name="bag_play", extra_args=[str(bag), "--linger", "0.5"],
                          oneshot=True)  # fmt: skip
     graph.wait(lambda: not play.alive(), 60.0)
@@ -1249,10 +1296,14 @@ def fault_corrupt_bag(graph: Graph, pick: PickClient, work: Path) -> Scenario:
     code = play.process.returncode
     graph.h.processes.remove(play)
     play.stop()
-    if code not in (0, 2):
-        problems.append(f"bag_play exit {code}: {log[-400:]!r}")
-    elif code == 2 and "corrupt" not in log.lower():
-        problems.append(f"bag_play failed without naming the corruption: {log[-300:]!r}")
+    if code != 2:
+        problems.append(f"bag_play exit {code} (2 expected: the damaged chunk refused): {log[-400:]!r}")
+    elif "corrupt" not in log.lower() or "crc" not in log.lower():
+        problems.append(f"bag_play failed without naming the corruption and the chunk: {log[-300:]!r}")
+    if "published" in log:
+        problems.append("bag_play published messages of the damaged bag")
+    if mcaps[0].read_bytes() != damaged:
+        problems.append("the bag file was changed by bag_play")
     dead = graph.check_crashes("corrupt bag replay")
     if dead:
         problems.append(f"node(s) died: {dead}")
