@@ -72,6 +72,9 @@ PLAYER_CAPTURE, DRIVER_CAPTURE = "/lightfield_player/capture", "/lytro_driver/ca
 PICK = "pick"
 VIEWPOINTS = ("left", "right", "centre")  # config/viewpoints.yaml
 BASE_XYZ_YAW = (0.0, -0.72, -0.73, math.pi / 2)  # config/fetch_bridge.yaml: base_link in the scene frame
+#: The executor's wait for a stage's service in the benchmark's graph: long enough for a restarted node to be
+#: discovered on a loaded 2-core machine (2 s was not, once), short enough that a dead one fails the goal quickly.
+SERVICE_WAIT_S = 5.0
 STAGES = ("moving_to_viewpoint", "capturing", "building_volume", "detecting", "executing")
 
 # Time bounds. A refusal is a check of the request: seconds. A cancel ends a motion with a jerk-limited stop and
@@ -329,7 +332,7 @@ def start_light_graph(graph: Graph, work: Path) -> PickClient:
     })  # fmt: skip
     graph.start("arm_executor", "glassloc_ros", "arm_executor", params={
         "velocity_scale": 1.0, "object_poses_topic": "sim/object_poses",
-        "capture_service": PLAYER_CAPTURE, "service_wait_s": 2.0, "base_pose_source": "parameter",
+        "capture_service": PLAYER_CAPTURE, "service_wait_s": SERVICE_WAIT_S, "base_pose_source": "parameter",
         "T_world_base": [x, y, z, 0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)],
         "capture_timeout_s": 30.0, "build_timeout_s": 120.0, "detect_timeout_s": 120.0,
     })  # fmt: skip
@@ -945,7 +948,7 @@ class HostileRunner:
     def _good(self, target: str) -> tuple[bool, str]:
         if target in (MOVE, GRASP, PICK, f"{EXEC}/set_parameters"):
             if target == f"{EXEC}/set_parameters":
-                ok, why = self._params_unchanged("arm_executor", "service_wait_s", 2.0)
+                ok, why = self._params_unchanged("arm_executor", "service_wait_s", SERVICE_WAIT_S)
                 if not ok:
                     return ok, why
             self._vp += 1
