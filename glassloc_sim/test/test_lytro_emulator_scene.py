@@ -43,7 +43,7 @@ def test_capture_is_rendered_at_the_fk_pose_of_the_trigger(spec, tmp_path):
     source = SceneSource(spec, CAM, pose, spp=2, seed=7)
     emu = server.LytroEmulator(source, server.LensletGeometry.for_camera(CAM), clock=lambda: 1_550_000_000)
     with emu:
-        client = LytroClient(ClientConfig(host="127.0.0.1", port=emu.port, io_timeout_s=5.0))
+        client = LytroClient(ClientConfig(host="127.0.0.1", port=emu.port, io_timeout_s=60.0))  # renders meanwhile
         cap = LytroCapturer(client, tmp_path, clock=lambda: 1_550_000_000, stamper=stamper, pose_wait_s=0.0)
         res = cap.capture(label="left")
     assert res.success, res.reason
