@@ -76,10 +76,7 @@ VOLUMES = ("two_viewpoints", "one_viewpoint")
 
 def camera_for(width: int) -> LightFieldCamera:
     """The benchmark's camera at 320^2; other sizes scale the focal length (same field of view)."""
-    if width == 320:
-        return LightFieldCamera()
-    f = 440.0 * width / 320
-    return LightFieldCamera(width=width, height=width, cx=(width - 1) / 2, cy=(width - 1) / 2, fx=f, fy=f)
+    return LightFieldCamera.scaled(width)
 
 
 def cached_render(scene: str, width: int, i: int, cache: Path, progress=print):

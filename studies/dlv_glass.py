@@ -72,7 +72,7 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     spec = load_scene(args.scene)
     w = args.width
-    cam = LightFieldCamera(width=w, height=w, cx=(w - 1) / 2, cy=(w - 1) / 2, fx=440.0 * w / 320, fy=440.0 * w / 320)
+    cam = LightFieldCamera.scaled(w)
     t0 = time.perf_counter()
     lfs, gts = [], []
     for i, eye in enumerate(EYES):

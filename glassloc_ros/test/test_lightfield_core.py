@@ -48,6 +48,14 @@ def test_pixel_rays_hit_the_pixel_they_start_from():
     np.testing.assert_allclose(uv[..., 1], v, atol=1e-9)
 
 
+def test_scaled_camera_keeps_the_default_field_of_view():
+    assert LightFieldCamera.scaled(320) == LightFieldCamera()
+    cam = LightFieldCamera.scaled(96, grid=5)
+    assert (cam.width, cam.height, cam.grid) == (96, 96, 5)
+    assert cam.fx == cam.fy == 440.0 * 96 / 320 and cam.cx == cam.cy == 47.5
+    assert np.isclose(cam.width / cam.fx, LightFieldCamera().width / LightFieldCamera().fx)
+
+
 def test_camera_rejects_bad_parameters():
     with pytest.raises(ValueError, match="odd"):
         LightFieldCamera(grid=4)

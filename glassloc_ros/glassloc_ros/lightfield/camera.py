@@ -131,6 +131,14 @@ class LightFieldCamera:
         return asdict(self)
 
     @classmethod
+    def scaled(cls, width: int, grid: int = 7) -> LightFieldCamera:
+        """Square views of ``width`` px with the default camera's field of view (its focal length scaled by
+        ``width`` / 320, the principal point at the centre): the Lytro emulator's camera at ``--width``."""
+        f = cls.fx * width / cls.width
+        c = (width - 1) / 2
+        return cls(width=width, height=width, fx=f, fy=f, cx=c, cy=c, grid=grid)
+
+    @classmethod
     def from_dict(cls, data: dict) -> LightFieldCamera:
         known = {k: data[k] for k in cls.__dataclass_fields__ if k in data}
         return cls(**known)

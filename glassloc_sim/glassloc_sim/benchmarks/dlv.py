@@ -753,9 +753,7 @@ def deployed_settings() -> tuple[str, dict[str, tuple[str, ...]], DLVConfig, int
 
 def deployed_camera(width: int) -> LightFieldCamera:
     """The lytro_emulator's kept camera at ``width`` px (``--width``, ``--grid 7``): the default field of view."""
-    f = 440.0 * width / 320
-    c = (width - 1) / 2
-    return LightFieldCamera(width=width, height=width, fx=f, fy=f, cx=c, cy=c, grid=DEPLOYED_GRID)
+    return LightFieldCamera.scaled(width, DEPLOYED_GRID)
 
 
 def deployed_scene(name: str):

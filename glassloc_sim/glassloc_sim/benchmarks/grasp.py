@@ -169,8 +169,7 @@ def _demo_camera():
     from glassloc_ros.lightfield import LightFieldCamera
 
     emu = _demo_graph()["lytro_emulator"]
-    w, f = int(emu["width"]), 440.0 * int(emu["width"]) / 320.0  # the emulator's scene camera
-    return LightFieldCamera(width=w, height=w, fx=f, fy=f, cx=(w - 1) / 2, cy=(w - 1) / 2, grid=int(emu["grid"]))
+    return LightFieldCamera.scaled(int(emu["width"]), int(emu["grid"]))  # the emulator's scene camera
 
 
 def _demo_scene(progress: Callable[[str], None], search: SearchConfig) -> tuple[LikelihoodVolume, DetectorConfig]:

@@ -46,8 +46,7 @@ def _png(path: Path, rgb: np.ndarray) -> None:
 def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
     size = 128 if quick else 320
     captures = 2 if quick else 3
-    cam = LightFieldCamera(width=size, height=size, fx=440.0 * size / 320, fy=440.0 * size / 320,
-                           cx=(size - 1) / 2, cy=(size - 1) / 2)  # fmt: skip
+    cam = LightFieldCamera.scaled(size)
     geom = LensletGeometry.for_camera(cam)
     progress(f"rendering the analytic light field ({cam.grid + 2}x{cam.grid + 2} views of {size + 8} px)")
     rendered = plane_lightfield(extended_camera(cam), depth_m=DEPTH_M)

@@ -46,14 +46,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
-    # Same field of view as the Lytro-like default camera (440 px focal length at 320 px), scaled to --width.
-    f = 440.0 * a.width / 320.0
-    c = (a.width - 1) / 2.0
     try:
         config = DatasetConfig(
             scenes=a.scenes,
             first_seed=a.first_seed,
-            camera=LightFieldCamera(width=a.width, height=a.width, fx=f, fy=f, cx=c, cy=c, grid=a.grid),
+            camera=LightFieldCamera.scaled(a.width, a.grid),  # the default field of view at --width
             spp=a.spp,
             voxel_size_m=a.voxel,
             num_depths=a.num_depths,

@@ -387,10 +387,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def build(args: argparse.Namespace) -> tuple[LytroEmulator, Callable[[], None]]:
     """The emulator the options describe (not started) and a function that releases what it holds."""
     close: Callable[[], None] = lambda: None  # noqa: E731
-    w, g = args.width, args.grid
-    cam = LightFieldCamera(
-        width=w, height=w, fx=440.0 * w / 320, fy=440.0 * w / 320, cx=(w - 1) / 2, cy=(w - 1) / 2, grid=g
-    )
+    cam = LightFieldCamera.scaled(args.width, args.grid)
     if args.lightfield:
         cam = LightField.load(args.lightfield).camera
         source = file_source(args.lightfield)
