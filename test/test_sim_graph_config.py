@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from glassloc_ros.grasp.classifier import GraspClassifier
-from glassloc_ros.grasp.models import default_model_path, is_model_name, shipped_model_path, shipped_models
+from glassloc_ros.grasp.models import resolve_model_path, shipped_models
 from glassloc_ros.world import World, WorldConfigError, load_world
 from glassloc_sim.protocol.graph import NODES, deployed_perception, emulator_args, load_sim_graph
 
@@ -50,7 +50,7 @@ def test_no_ground_truth_reaches_perception_or_planning(graph):
 
 def graph_model(graph) -> GraspClassifier:
     name = params(graph, "grasp_detector").get("model_path", "")
-    path = shipped_model_path(name) if is_model_name(name) else (name or default_model_path())
+    path = resolve_model_path(name)
     assert path is not None, f"the launch file's model_path {name!r} is no shipped model ({shipped_models()})"
     return GraspClassifier.load(path)
 

@@ -1,6 +1,7 @@
 """In-process node test (own rclpy Context): grasp_detector parameter validation, model loading, bad requests."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -193,9 +194,17 @@ def test_shipped_default_model_loads_when_present(ros_context):
 def test_model_path_takes_a_shipped_model_by_name(ros_context):
     """A bare name loads that shipped checkpoint; an unknown name leaves the node without a model, saying which
     names there are."""
-    from glassloc_ros.grasp.models import is_model_name, shipped_model_path, shipped_models
+    from glassloc_ros.grasp.models import (
+        default_model_path,
+        is_model_name,
+        resolve_model_path,
+        shipped_model_path,
+        shipped_models,
+    )
 
     assert is_model_name("grasp_lenet_cue") and not is_model_name("models/a.pt") and not is_model_name("")
+    assert resolve_model_path("") == default_model_path() and resolve_model_path("no_such_model") is None
+    assert resolve_model_path("/data/m.pt") == Path("/data/m.pt")
     names = shipped_models()
     if not names:
         pytest.skip("no classifier shipped in glassloc_ros/grasp/models/")

@@ -55,7 +55,7 @@ from glassloc_ros.grasp import (
 from glassloc_ros.grasp.classifier import DLV_OPTION_DEFAULTS
 from glassloc_ros.grasp.detector import SAMPLERS
 from glassloc_ros.grasp.gripper import box_corners
-from glassloc_ros.grasp.models import default_model_path, is_model_name, shipped_model_path, shipped_models
+from glassloc_ros.grasp.models import resolve_model_path, shipped_models
 from glassloc_ros.nodes import run_node
 from glassloc_ros.nodes.conversions import checked_pose_to_matrix, matrix_to_pose, volume_from_msg
 from glassloc_ros.nodes.qos import LATCHED_QOS, VOLUME_QOS
@@ -154,18 +154,13 @@ class GraspDetectorNode(Node):
         path = self._param("model_path")
         if path == "none":
             return
-        if not path:
-            builtin = default_model_path()
-            if builtin is None:
-                return
-            path = str(builtin)
-        elif is_model_name(path):
-            shipped = shipped_model_path(path)
-            if shipped is None:
+        resolved = resolve_model_path(path)
+        if resolved is None:
+            if path:  # a name no shipped model has ("" with none shipped: no model, no error)
                 self._model_error = f"model not loaded: no shipped model '{path}' (shipped: {shipped_models()})"
                 self.get_logger().error(self._model_error)
-                return
-            path = str(shipped)
+            return
+        path = str(resolved)
         try:
             clf = GraspClassifier.load(path, device=self._param("device"))
             wanted = self._feature_config(clf.feature_config)

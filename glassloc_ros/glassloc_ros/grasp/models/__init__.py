@@ -33,3 +33,11 @@ def default_model_path() -> Path | None:
 def is_model_name(value: str) -> bool:
     """``value`` names a shipped model (no folder, no suffix) rather than giving a file path."""
     return bool(value) and "/" not in value and "\\" not in value and "." not in value
+
+
+def resolve_model_path(value: str) -> Path | None:
+    """The checkpoint a ``model_path`` parameter means: "" = the shipped default, a bare name = that shipped
+    model (None when the package carries none of either), anything else = that file, as given."""
+    if not value:
+        return default_model_path()
+    return shipped_model_path(value) if is_model_name(value) else Path(value)
