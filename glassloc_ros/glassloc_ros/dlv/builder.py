@@ -349,20 +349,24 @@ def fuse_cost_volumes(
     views = [
         ViewProjection(lf.camera, lf.T_world_cam, cv.hypotheses) for lf, cv in zip(light_fields, costs, strict=True)
     ]
-    if cue:  # the "no depth fits" cue instead of eqs. 1 and 3-6 (docs/studies/dlv_cue.md)
-        volume, seen = cue_volume(costs, views, grid, window_px=config.cost_window_px, kernel=config.kernel)
-        say(f"no-fit cue over {len(costs)} viewpoint(s)")
-        timings["fusion"] = time.perf_counter() - t1
+
+    def result(volume: np.ndarray, seen: np.ndarray, **extra) -> DLVResult:
         return DLVResult(
             volume=volume,
             grid=grid,
             seen=seen,
             capture_ids=[lf.capture_id for lf in light_fields],
             hypotheses=[v.hypotheses for v in views],
-            reflection_suppressed=False,
             tau=config.tau,
             timings_s=timings,
+            **extra,
         )
+
+    if cue:  # the "no depth fits" cue instead of eqs. 1 and 3-6 (docs/studies/dlv_cue.md)
+        volume, seen = cue_volume(costs, views, grid, window_px=config.cost_window_px, kernel=config.kernel)
+        say(f"no-fit cue over {len(costs)} viewpoint(s)")
+        timings["fusion"] = time.perf_counter() - t1
+        return result(volume, seen, reflection_suppressed=False)
     normalised = [cv.normalised(config.normalisation, config.cost_window_px) for cv in costs]
     volume, seen = fuse(
         normalised, views, grid, voxel_chunk=config.voxel_chunk, progress=say, mode=config.fusion, kernel=config.kernel
@@ -402,15 +406,10 @@ def fuse_cost_volumes(
             before = volume.view()
             before.flags.writeable = False
         timings["suppression"] = time.perf_counter() - t2
-    return DLVResult(
-        volume=volume,
-        grid=grid,
-        seen=seen,
-        capture_ids=[lf.capture_id for lf in light_fields],
-        hypotheses=[v.hypotheses for v in views],
+    return result(
+        volume,
+        seen,
         reflection_suppressed=config.suppress_reflections,
-        tau=config.tau,
         volume_before_suppression=before,
         suppression=supp,
-        timings_s=timings,
     )
