@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from glassloc_sim.benchmarks.dlv import DEPLOYED_SETS, RING, viewpoint_moves, viewpoint_poses_world
+from glassloc_sim.benchmarks.dlv import DEPLOYED_SETS, RING, deployed_settings, viewpoint_moves, viewpoint_poses_world
 
 
 def test_ring_viewpoints_look_at_the_box_centre_from_half_a_metre_45_degrees_down():
@@ -23,8 +23,9 @@ def test_ring_viewpoints_look_at_the_box_centre_from_half_a_metre_45_degrees_dow
 
 
 def test_every_viewpoint_set_is_reached_collision_free():
-    moves = viewpoint_moves()
-    assert set(moves) == set(DEPLOYED_SETS)
+    _, sets, _, _ = deployed_settings()  # the measured sets and the simulated graph's own
+    moves = viewpoint_moves(sets)
+    assert set(moves) == set(sets) >= set(DEPLOYED_SETS)
     for name, m in moves.items():
         assert m["all_reached"], (name, m["move_seconds"])
         assert 0 < m["total_move_seconds"] < 60

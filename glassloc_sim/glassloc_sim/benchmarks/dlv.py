@@ -774,7 +774,7 @@ def glass_auc_labels(grid: WorkspaceGrid, spec) -> tuple[np.ndarray, np.ndarray]
     return glass_auc_classes(grid, scene_glass_meshes(spec))
 
 
-def viewpoint_moves() -> dict:
+def viewpoint_moves(sets: dict[str, tuple[str, ...]]) -> dict:
     """Collision-free moves of the wrist camera through each viewpoint set, planned as arm_executor's
     move_to_viewpoint plans them (GraspPlanner.move_to of lf_camera_optical, the table and tray of
     config/arm_executor.yaml), from the bridge's initial arm state: per viewpoint the trajectory seconds or why
@@ -806,7 +806,7 @@ def viewpoint_moves() -> dict:
     planner = GraspPlanner(kin, limits)
     vps = load_viewpoints()
     out = {}
-    for set_name, names in DEPLOYED_SETS.items():
+    for set_name, names in sets.items():
         q, moves, total = q0, {}, 0.0
         for n in names:
             stage, q_end, fail = planner.move_to("viewpoint", q, vps[n], frame="lf_camera_optical", finger=0.05)
@@ -928,7 +928,7 @@ def _deployed(quick: bool, out_dir: Path, progress) -> tuple[dict, dict]:
             "headline": "mean over the scenes of the AUC over every box voxel above the table (unseen voxels hold 0)",
             "rows": rows,
             "seconds": seconds,
-            "viewpoint_moves": viewpoint_moves(),
+            "viewpoint_moves": viewpoint_moves(sets),
         }
     }
     return metrics, params

@@ -298,15 +298,12 @@ def volume_glass_auc(volume_msg, poses: dict[str, np.ndarray], state: dict[str, 
     from glassloc_ros.dlv.grid import WorkspaceGrid
     from glassloc_ros.nodes.conversions import volume_from_msg
     from glassloc_sim.bridge.pick import object_name
-    from glassloc_sim.glassware import make_object
+    from glassloc_sim.render.ground_truth import glass_world_mesh
 
     vol, T_world_grid, voxel = volume_from_msg(volume_msg)
     grid = WorkspaceGrid(T_world_grid, voxel, vol.shape)
-    meshes = []
-    for i, (key, T) in enumerate(sorted(poses.items())):
-        if key in state and state[key].on_table:
-            obj = make_object(object_name(key))
-            meshes.append((i, key, obj.vertices @ T[:3, :3].T + T[:3, 3], obj.faces))
+    meshes = [glass_world_mesh(i, object_name(key), T) for i, (key, T) in enumerate(sorted(poses.items()))
+              if key in state and state[key].on_table]  # fmt: skip
     return glass_voxel_auc(vol, grid, meshes) if meshes else float("nan")
 
 

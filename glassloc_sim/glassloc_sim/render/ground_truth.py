@@ -96,14 +96,15 @@ def gt_path_for(lightfield_path: str | os.PathLike) -> Path:
     return p.with_name(p.stem + ".gt.npz")
 
 
+def glass_world_mesh(obj_id: int, name: str, T_world_obj: np.ndarray) -> tuple[int, str, np.ndarray, np.ndarray]:
+    """The glassware ``name`` placed at ``T_world_obj``: (id, name, world vertices (V, 3), faces (F, 3))."""
+    obj = make_object(name)
+    return obj_id, name, obj.vertices @ T_world_obj[:3, :3].T + T_world_obj[:3, 3], obj.faces
+
+
 def scene_glass_meshes(spec: SceneSpec) -> list[tuple[int, str, np.ndarray, np.ndarray]]:
     """World-frame meshes of the glass objects of ``spec``: (id, name, vertices (V, 3), faces (F, 3))."""
-    out = []
-    for o in spec.objects:
-        obj = make_object(o.name)
-        T = o.pose.matrix()
-        out.append((o.id, o.name, obj.vertices @ T[:3, :3].T + T[:3, 3], obj.faces))
-    return out
+    return [glass_world_mesh(o.id, o.name, o.pose.matrix()) for o in spec.objects]
 
 
 def cast_ground_truth(
