@@ -32,7 +32,7 @@ from glassloc_ros.dlv.reference import reference_dlv
 from glassloc_ros.dlv.suppression import high_likelihood_threshold, saturated_voxel_mask
 from glassloc_ros.dlv.synthetic import Box, LambertianScene, Plane, SolidTexture, look_at, render_lambertian
 from glassloc_ros.lightfield import LightFieldCamera
-from glassloc_sim.grasp_data.viewpoints import RING
+from glassloc_sim.grasp_data.viewpoints import RING, WIDE
 from glassloc_sim.grasp_data.viewpoints import named_viewpoints_world as viewpoint_poses_world
 
 WORKSPACE = ([-0.3, -0.3, -0.02], [0.3, 0.3, 0.28])
@@ -725,7 +725,7 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
 # and the demo's DLV depth hypotheses (64, as the shipped grasp model's training volumes).
 DEPLOYED_VOXEL_M = 0.002
 # Viewpoint sets (names in config/viewpoints.yaml): the two the demo uses, two 120 deg apart, the six-view ring.
-DEPLOYED_SETS = {"two_current": ("left", "right"), "two_wide": ("ring_m60", "ring_p60"), "six_ring": RING}
+DEPLOYED_SETS = {"two_current": ("left", "right"), "two_wide": WIDE, "six_ring": RING}
 # The chosen build and viewpoint set are the simulated graph's (config/launch/sim_graph.yaml, read by
 # :func:`deployed_settings`): the "no depth fits" cue (DLVConfig.fusion "nofit") of the cost aggregated over
 # 3 x 3 px from the ring's two ends (docs/studies/dlv_cue.md).

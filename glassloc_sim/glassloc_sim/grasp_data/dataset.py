@@ -23,6 +23,7 @@ are in the label check), grasp dynamics (labels are geometric, see ``labels.py``
 
 from __future__ import annotations
 
+import functools
 import io
 import json
 import time
@@ -51,6 +52,7 @@ class GraspDataError(ValueError):
     """Bad dataset configuration or unreadable shards."""
 
 
+@functools.cache
 def _world_box() -> tuple[tuple[float, float, float], tuple[float, float, float]]:
     """The table-top workspace of config/world.yaml: the box the deployed DLV is built on."""
     from glassloc_ros.world import load_world
@@ -73,7 +75,8 @@ class DatasetConfig:
     negative_ratio : at most this many negatives per positive are kept (at least ``min_negatives``).
     surface_spacing_m : spacing of the ground-truth surface samples used for labels.
     viewpoints : capture viewpoints of the renders (:data:`.viewpoints.VIEWPOINT_SETS`: "default", the two of
-        ``render.cli.default_viewpoints``, or "ring", the six ring_* viewpoints of config/viewpoints.yaml).
+        ``render.cli.default_viewpoints``; "ring", the six ring_* viewpoints of config/viewpoints.yaml; "wide",
+        ring_m60 and ring_p60).
     dlv_fusion, dlv_cost_window_px : ``DLVConfig.fusion`` ("sum", eq. 1; "nofit", the "no depth fits" cue) and
         ``DLVConfig.cost_window_px`` of the volumes.
     These three are left out of :meth:`to_dict` (and so of the manifest) at their defaults, so data sets made

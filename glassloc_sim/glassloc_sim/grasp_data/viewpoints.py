@@ -14,7 +14,9 @@ import numpy as np
 
 RING = ("ring_m60", "ring_m36", "ring_m12", "ring_p12", "ring_p36", "ring_p60")
 WIDE = ("ring_m60", "ring_p60")
-VIEWPOINT_SETS = ("default", "ring", "wide")
+#: The sets of named viewpoints; "default" is the renderer's own pair.
+NAMED_SETS = {"ring": RING, "wide": WIDE}
+VIEWPOINT_SETS = ("default", *NAMED_SETS)
 
 
 def named_viewpoints_world(names) -> dict[str, np.ndarray]:
@@ -36,17 +38,12 @@ def training_viewpoint_names(which: str) -> tuple[str, ...]:
     pair, in the scene frame, not named poses of the arm)."""
     if which not in VIEWPOINT_SETS:
         raise ValueError(f"viewpoints must be one of {VIEWPOINT_SETS}, got {which!r}")
-    return {"default": (), "ring": RING, "wide": WIDE}[which]
+    return NAMED_SETS.get(which, ())
 
 
 def training_viewpoints(which: str) -> list[np.ndarray]:
     """T_world_cam of the viewpoint set ``which`` (one of :data:`VIEWPOINT_SETS`)."""
     from glassloc_sim.render.cli import default_viewpoints
 
-    if which == "default":
-        return default_viewpoints()
-    if which == "ring":
-        return list(named_viewpoints_world(RING).values())
-    if which == "wide":
-        return list(named_viewpoints_world(WIDE).values())
-    raise ValueError(f"viewpoints must be one of {VIEWPOINT_SETS}, got {which!r}")
+    names = training_viewpoint_names(which)
+    return list(named_viewpoints_world(names).values()) if names else default_viewpoints()
