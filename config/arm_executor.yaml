@@ -25,6 +25,9 @@ arm_executor:
     # carried). "" = parameter boxes only (a real robot). Objects older than object_poses_max_age_s: request fails.
     object_poses_topic: ""               # e.g. sim/object_poses
     object_poses_max_age_s: 2.0
+    # true: a request with no fresh array fails (the bridge's ground truth must be there); false: it plans against
+    # no objects (perceived objects: none before the first detection)
+    object_poses_required: true
     unknown_object_above_m: 0.02         # no object shape at the grasp: a cylinder of the grasp width, table to
                                          # this far above the grasp point, is carried
     gripper_force_n: 40.0

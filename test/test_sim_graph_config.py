@@ -42,10 +42,16 @@ def test_world_constants_are_the_ones_of_world_yaml(graph):
 
 def test_no_ground_truth_reaches_perception_or_planning(graph):
     ex = params(graph, "arm_executor")
-    assert ex["object_poses_topic"] == "" and ex["base_pose_source"] == "parameter"
+    # The executor's objects are none, or what the grasp detector perceived; never the bridge's sim/ topics.
+    perceived = params(graph, "grasp_detector").get("objects_topic", "perceived_objects")
+    assert ex["object_poses_topic"] in ("", perceived) and ex["base_pose_source"] == "parameter"
     for exe in ("lytro_driver", "dlv_builder", "grasp_detector", "arm_executor"):
-        text = repr(graph[exe])
-        assert "object_poses" not in text.replace("object_poses_topic': ''", ""), exe
+        assert "sim/" not in repr(graph[exe]), exe
+
+
+def test_the_columns_method_gets_a_glass_cue_volume(graph):
+    if params(graph, "grasp_detector").get("method", "lenet") == "columns":
+        assert params(graph, "dlv_builder")["fusion"] == "nofit"
 
 
 def graph_model(graph) -> GraspClassifier:

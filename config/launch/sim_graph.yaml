@@ -3,8 +3,9 @@
 #   . scripts/activate && glassloc_launch config/launch/sim_graph.yaml     # from the workspace root
 #
 # Nothing from the simulator's ground truth reaches perception or planning: the DLV and the grasp search use the
-# fixed table-top workspace of config/world.yaml, the executor plans against the table, the tray and the grasped
-# object's stand-in, and it places base_link in the world with T_world_base (config/world.yaml's base pose).
+# fixed table-top workspace of config/world.yaml, the executor plans against the table, the tray and the objects
+# the grasp detector perceived, and it places base_link in the world with T_world_base (config/world.yaml's base
+# pose).
 # Only the simulator itself (fetch_bridge publishing sim/object_poses, the emulator rendering what it shows)
 # knows where the objects are. Numbers repeated from config/world.yaml and from the shipped grasp model's
 # training settings are checked against those by the tests (test/test_sim_graph_config.py).
@@ -51,6 +52,10 @@ nodes:
     executable: grasp_detector
     params_files: [../grasp_detector.yaml]
     params:
+      # Side grasps of the glass columns the cue volume shows (docs/grasp.md "Glass columns"); the cylinders it
+      # perceived go to the executor on perceived_objects. method: lenet + model_path grasp_lenet_cue runs the
+      # paper's LeNet search on the same volumes.
+      method: columns
       model_path: grasp_lenet_cue  # shipped: trained on these volumes from these viewpoints
       particles: 50
       iterations: 20
@@ -75,7 +80,11 @@ nodes:
       # separates glass from free space where the views' rays cross; config/viewpoints.yaml).
       default_viewpoints: [ring_m60, ring_p60]
       velocity_scale: 1.0
-      object_poses_topic: ""
+      # What the grasp detector perceived (its glass columns, published with every detection); nothing from the
+      # simulator's ground truth.
+      object_poses_topic: perceived_objects
+      object_poses_max_age_s: 600.0
+      object_poses_required: false  # before the first detection: no objects known
       base_pose_source: parameter
       T_world_base: [0.0, -0.72, -0.73, 0.0, 0.0, 0.7071067811865475, 0.7071067811865476]
       capture_timeout_s: 300.0

@@ -196,9 +196,14 @@ def test_markers_to_objects_reads_the_bridge_format():
     assert objs["cup_1"].kind == "cylinder" and objs["cup_1"].size == pytest.approx((0.04, 0.1))
     np.testing.assert_allclose(objs["cup_1"].T_base_obj[:3, 3], [0.74, -0.03, 0.78], atol=1e-9)
     assert objs["spoon_2"].kind == "box" and objs["spoon_2"].size == pytest.approx((0.15, 0.04, 0.02))
-    del arr.markers[0]  # world-frame markers without the base pose cannot be placed
+    del arr.markers[0]  # world-frame markers without the base pose cannot be placed ...
     with pytest.raises(ArmInputError):
         markers_to_objects(arr, "base_link")
+    with pytest.raises(ArmInputError):  # ... nor in a frame other than the world the executor knows
+        markers_to_objects(arr, "base_link", world_frame="map", T_world_base=T_world_base)
+    # ... unless the executor knows where its base is (the detector's perceived_objects: world frame, no base)
+    objs = markers_to_objects(arr, "base_link", world_frame="world", T_world_base=T_world_base)
+    np.testing.assert_allclose(objs["cup_1"].T_base_obj[:3, 3], [0.74, -0.03, 0.78], atol=1e-9)
 
 
 def test_plan_tray_pick_stops_when_asked(planner):

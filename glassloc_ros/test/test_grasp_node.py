@@ -322,3 +322,57 @@ def test_no_grasp_then_grasp_answers_keep_the_node_alive(ros_context, tmp_path):
         assert all(a.message for a in answers)
     finally:
         node.destroy_node()
+
+
+def test_columns_method_answers_without_a_model_and_publishes_what_it_perceived(ros_context):
+    """method columns: no model needed; the glass columns' cylinders go out on objects_topic before the answer;
+    a volume that is no glass cue (fusion other than nofit) is refused and the node keeps serving."""
+    import sys
+
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    from glassloc_ros.nodes.conversions import volume_to_msg
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_grasp_columns import BASE_XY, cue_volume
+
+    node = GraspDetectorNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter("method", value="columns"),
+            Parameter("model_path", value="none"),
+            Parameter("table_height_m", value=0.0),
+            Parameter("approach_origin_xy", value=list(BASE_XY)),
+            Parameter("max_approach_azimuth_rad", value=1.0),
+        ],
+    )
+    got: list[MarkerArray] = []
+    node.create_subscription(MarkerArray, "perceived_objects", got.append, 5)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    try:
+        assert not node.set_parameters([Parameter("method", value="vgn")])[0].successful
+        v = cue_volume([(0.05, -0.02, 0.035, 0.12)])
+        msg = volume_to_msg(v.data, T_world_grid=v.T_world_grid, voxel_size_m=v.voxel_size_m, frame_id="world")
+        refused = node._on_detect(DetectGrasps.Request(volume=msg), DetectGrasps.Response())
+        assert refused.success  # fusion not stated: taken as a cue volume
+        msg.fusion = "sum"
+        refused = node._on_detect(DetectGrasps.Request(volume=msg), DetectGrasps.Response())
+        assert not refused.success and "nofit" in refused.message
+        msg.fusion = "nofit"
+        answer = node._on_detect(DetectGrasps.Request(volume=msg, max_grasps=5), DetectGrasps.Response())
+        assert answer.success and 0 < len(answer.grasps.grasps) <= 5, answer.message
+        assert "glass column" in answer.message
+        for _ in range(50):
+            executor.spin_once(timeout_sec=0.1)
+            if len(got) >= 2:
+                break
+        cylinders = [m for m in got[-1].markers if m.action == Marker.ADD]
+        assert got[-1].markers[0].action == Marker.DELETEALL and len(cylinders) == 1
+        c = cylinders[0]
+        assert c.type == Marker.CYLINDER and c.ns == "column_0" and c.id == 1 and c.header.frame_id == "world"
+        assert (c.pose.position.x, c.pose.position.y) == pytest.approx((0.05, -0.02), abs=0.006)
+        assert c.scale.z == pytest.approx(2 * c.pose.position.z)  # stands on the table
+    finally:
+        executor.shutdown()
+        node.destroy_node()

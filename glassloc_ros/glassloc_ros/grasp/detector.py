@@ -1,15 +1,18 @@
-"""GlassLoc Algorithm 1 steps 2-6 on a given DLV: sample candidates, score with the LeNet, particle search."""
+"""Grasp detection on one volume: GlassLoc Algorithm 1 steps 2-6 (sample candidates, score with the LeNet,
+particle search; ``method`` "lenet", the paper's), or side grasps of the glass columns found in a glass-cue
+volume (``method`` "columns", :mod:`glassloc_ros.grasp.columns`; no model)."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 
 import numpy as np
 import torch
 
 from glassloc_ros.grasp.classifier import GraspClassifier
+from glassloc_ros.grasp.columns import ColumnConfig, ColumnGraspConfig, GlassColumn, column_grasps, find_columns
 from glassloc_ros.grasp.errors import GraspInputError
 from glassloc_ros.grasp.features import BACKENDS, FeatureExtractor
 from glassloc_ros.grasp.gripper import GripperGeometry
@@ -18,6 +21,7 @@ from glassloc_ros.grasp.search import SearchConfig, SearchStatus, particle_searc
 from glassloc_ros.grasp.volume import LikelihoodVolume
 
 SAMPLERS = ("uniform", "seeded", "mixed")
+METHODS = ("lenet", "columns")
 
 
 @dataclass(frozen=True)
@@ -28,8 +32,13 @@ class DetectorConfig:
     = off; see ``Workspace``); ``approach_clearance_m`` (0 = off): the gripper must also clear the table that far
     back along the approach (the executor's pre-grasp). ``sampler``: uniform (paper), seeded (GPG-like) or mixed
     (half each). ``feature_backend``: ``FeatureExtractor``'s (``features.BACKENDS``; "auto" = the fused numba
-    kernel on CPU, grid_sample on other devices)."""
+    kernel on CPU, grid_sample on other devices). ``method``: "lenet" (the paper's search, needs a classifier) or
+    "columns" (``columns`` finds the objects, ``column_grasps`` shapes their grasps; needs ``approach_origin_xy``
+    and the table)."""
 
+    method: str = "lenet"
+    columns: ColumnConfig = field(default_factory=ColumnConfig)
+    column_grasps: ColumnGraspConfig = field(default_factory=ColumnGraspConfig)
     search: SearchConfig = field(default_factory=SearchConfig)
     gripper: GripperGeometry = field(default_factory=GripperGeometry)
     workspace_min: tuple[float, float, float] | None = None
@@ -45,6 +54,10 @@ class DetectorConfig:
     feature_backend: str = "auto"
 
     def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise GraspInputError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.method == "columns" and (self.approach_origin_xy is None or self.table_height_m is None):
+            raise GraspInputError("the columns method needs approach_origin_xy (the robot's base) and table_height_m")
         if self.sampler not in SAMPLERS:
             raise GraspInputError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
         if self.feature_backend not in BACKENDS:
@@ -96,6 +109,7 @@ class Detection:
     evaluations: int = 0
     iterations: int = 0  # search iterations run (fewer than configured when the search converged)
     scored: int = 0  # poses the LeNet scored (evaluations less invalid and unmoved particles)
+    objects: list[GlassColumn] = field(default_factory=list)  # what the columns method perceived (strongest first)
 
 
 def initial_candidates(
@@ -113,18 +127,22 @@ def initial_candidates(
 
 
 class GraspDetector:
-    """Holds the classifier and configuration; ``detect`` runs one search on a volume."""
+    """Holds the classifier (None for the columns method) and configuration; ``detect`` runs on one volume."""
 
-    def __init__(self, classifier: GraspClassifier, config: DetectorConfig | None = None) -> None:
-        self.classifier = classifier
+    def __init__(self, classifier: GraspClassifier | None, config: DetectorConfig | None = None) -> None:
         self.config = config or DetectorConfig()
+        if classifier is None and self.config.method == "lenet":
+            raise GraspInputError("the lenet method needs a grasp classifier")
+        self.classifier = classifier
 
     @property
     def device(self) -> torch.device:
-        return self.classifier.device
+        return self.classifier.device if self.classifier is not None else torch.device("cpu")
 
     def scorer(self, volume: LikelihoodVolume) -> Callable[[np.ndarray], np.ndarray]:
         """Pose -> features -> LeNet score, for one volume."""
+        if self.classifier is None:
+            raise GraspInputError("no grasp classifier")
         extractor = FeatureExtractor(
             volume,
             self.classifier.feature_config,
@@ -145,9 +163,11 @@ class GraspDetector:
 
         start = time.monotonic()
         cfg = self.config
+        if cfg.method == "columns":
+            return self._detect_columns(volume, max_grasps or cfg.search.max_grasps, start)
         search = cfg.search
         if max_grasps:
-            search = SearchConfig(**{**search.__dict__, "max_grasps": int(max_grasps)})
+            search = replace(search, max_grasps=int(max_grasps))
         rng = np.random.default_rng(cfg.seed)
         workspace = cfg.workspace(volume)
         init = initial_candidates(volume, cfg, workspace, rng)
@@ -170,4 +190,36 @@ class GraspDetector:
             res.evaluations,
             res.iterations_run,
             res.scored,
+        )
+
+    def _detect_columns(self, volume: LikelihoodVolume, max_grasps: int, start: float) -> Detection:
+        import time
+
+        cfg = self.config
+        columns = find_columns(volume, table_height_m=cfg.table_height_m, config=cfg.columns)  # type: ignore[arg-type]
+        poses, owner, widths = column_grasps(
+            columns,
+            approach_origin_xy=cfg.approach_origin_xy,  # type: ignore[arg-type]
+            table_height_m=cfg.table_height_m,  # type: ignore[arg-type]
+            gripper_opening_m=cfg.gripper.max_opening_m,
+            config=cfg.column_grasps,
+        )
+        valid = cfg.workspace(volume).valid(poses, cfg.gripper) if len(poses) else np.zeros(0, dtype=bool)
+        scores = np.array([columns[i].support for i in owner]) if len(owner) else np.zeros(0)
+        keep = np.flatnonzero(valid & (scores >= cfg.search.min_score))[:max_grasps]
+        seconds = time.monotonic() - start
+        if not columns:
+            return Detection(
+                DetectionStatus.NO_CANDIDATES, "no glass column in the volume", np.zeros((0, 4, 4)), np.zeros(0),
+                np.zeros(0), seconds, objects=columns,
+            )  # fmt: skip
+        if len(keep) == 0:
+            why = f"{len(columns)} glass column(s), none of their {len(poses)} grasps inside the workspace limits"
+            return Detection(
+                DetectionStatus.NO_GRASP, why, np.zeros((0, 4, 4)), np.zeros(0), np.zeros(0), seconds, objects=columns
+            )
+        used = len(set(owner[keep].tolist()))
+        why = f"{len(keep)} grasp(s) on {used} of {len(columns)} glass column(s), best support {scores[keep[0]]:.3f}"
+        return Detection(
+            DetectionStatus.OK, why, poses[keep], scores[keep], widths[keep], seconds, len(poses), 0, 0, columns
         )

@@ -56,17 +56,23 @@ def gripper_command_msg(width_m: float, force_n: float) -> JointTrajectoryMsg:
     return JointTrajectoryMsg(joint_names=list(FINGER_JOINTS), points=[pt])
 
 
-def markers_to_objects(msg: MarkerArray, base_frame: str) -> dict[str, Obstacle]:
-    """Bounding shapes (base_link) from the bridge's ``sim/object_poses``: per object key (``ns``) the marker
-    with id 1 (CYLINDER: scale (2 r, 2 r, h); CUBE: scale = size, pose at the shape's centre). The markers'
-    frame is ``base_frame`` or one that the array places base_link in (``ns`` = ``base_frame``, id 0)."""
+def markers_to_objects(
+    msg: MarkerArray, base_frame: str, *, world_frame: str = "", T_world_base: np.ndarray | None = None
+) -> dict[str, Obstacle]:
+    """Bounding shapes (base_link) from an object array (the bridge's ``sim/object_poses``, the grasp detector's
+    ``perceived_objects``): per object key (``ns``) the marker with id 1 (CYLINDER: scale (2 r, 2 r, h); CUBE:
+    scale = size, pose at the shape's centre). The markers' frame is ``base_frame``, one that the array places
+    base_link in (``ns`` = ``base_frame``, id 0), or ``world_frame`` when ``T_world_base`` is given."""
     T_f_base = np.eye(4)
     frames = {m.header.frame_id for m in msg.markers}
     if frames and frames != {base_frame}:
         base = [m for m in msg.markers if m.ns == base_frame and m.id == 0]
-        if len(frames) != 1 or not base:
+        if len(frames) == 1 and base:
+            T_f_base = pose_to_matrix(base[0].pose)
+        elif world_frame and frames == {world_frame} and T_world_base is not None:
+            T_f_base = np.asarray(T_world_base, dtype=np.float64)
+        else:
             raise ArmInputError(f"object markers in {sorted(frames)} without a '{base_frame}' pose marker")
-        T_f_base = pose_to_matrix(base[0].pose)
     T_base_f = np.linalg.inv(T_f_base)
     out = {}
     for m in msg.markers:

@@ -78,6 +78,7 @@ PARAMETERS: dict[str, Any] = {
     "place_order": "pack",
     "object_poses_topic": "",
     "object_poses_max_age_s": 2.0,
+    "object_poses_required": True,
     "unknown_object_above_m": 0.02,
     "gripper_force_n": 40.0,
     "goal_tolerance": 0.02,
@@ -138,6 +139,7 @@ class ArmExecutor(Node):
         if self.objects_topic:
             self.objects = ObjectPoses(
                 self.robot, self.objects_topic, max_age_s=float(g("object_poses_max_age_s")),
+                required=bool(g("object_poses_required")),
                 base_frame=self.base_frame, world_frame=self.world_frame, callback_group=cb,
             )  # fmt: skip
         self.base_pose_source = str(g("base_pose_source"))
@@ -160,7 +162,8 @@ class ArmExecutor(Node):
         """The collision scene for a grasp: table and tray from parameters, plus the latest object shapes when
         ``object_poses_topic`` is set (waits up to ``object_poses_max_age_s`` for a fresh message; raises
         ClockStalledError / TimeoutError if none comes)."""
-        objects: dict[str, Obstacle] = self.objects.objects() if self.objects is not None else {}
+        T_wb = self.T_world_base if self.base_pose_source == "parameter" else None
+        objects: dict[str, Obstacle] = self.objects.objects(T_wb) if self.objects is not None else {}
         return PickScene(list(self.static_obstacles), self.tray, self.table_top_z, objects)
 
     def world_in_base(self) -> np.ndarray:

@@ -283,9 +283,12 @@ class PickOps:
     def detect(self, max_grasps: int, cancel: threading.Event) -> Outcome:
         a, n = self.action, self.node
         req = DetectGrasps.Request(volume=self.volume, max_grasps=int(max_grasps))
+        asked = n.robot.now()
         res, why = a.call_service(a.detect_client, req, a.stage_timeouts["detect"], cancel)
         if res is None or not res.success:
             return Outcome(False, why if res is None else res.message)
+        if n.objects is not None:  # the detector publishes what it perceived before it answers: plan against that
+            n.objects.received_since(asked, 2.0)
         frame = res.grasps.header.frame_id
         try:
             if frame in ("", n.base_frame):

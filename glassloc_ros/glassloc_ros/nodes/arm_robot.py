@@ -226,9 +226,10 @@ class RosRobot:
 
 
 class ObjectPoses:
-    """The simulation bridge's latest ``sim/object_poses`` (visualization_msgs/MarkerArray) on ``topic``: object
-    bounding shapes in ``base_frame`` and the base pose in ``world_frame``. Only fresh arrays (at most
-    ``max_age_s`` old, node clock) are used; a wait for one is up to ``max_age_s``."""
+    """The latest object array (visualization_msgs/MarkerArray) on ``topic``: the simulation bridge's
+    ``sim/object_poses`` (object bounding shapes in ``base_frame`` and the base pose in ``world_frame``) or the grasp
+    detector's ``perceived_objects`` (world frame). Only fresh arrays (at most ``max_age_s`` old, node clock) are
+    used; a wait for one is up to ``max_age_s`` (at most 5 s), when they are ``required``."""
 
     def __init__(
         self,
@@ -238,11 +239,13 @@ class ObjectPoses:
         max_age_s: float,
         base_frame: str,
         world_frame: str,
+        required: bool = True,
         callback_group: CallbackGroup | None = None,
     ) -> None:
         self.robot = robot
         self.topic = topic
         self.max_age_s = max_age_s
+        self.required = required
         self.base_frame = base_frame
         self.world_frame = world_frame
         self._latest: tuple[float, MarkerArray] | None = None
@@ -252,16 +255,28 @@ class ObjectPoses:
         self._latest = (self.robot.now(), msg)
 
     def fresh(self) -> MarkerArray:
-        """The latest array, waiting for one at most ``max_age_s`` old; TimeoutError / ClockStalledError if none
-        comes."""
+        """The latest array, waiting (at most ``max_age_s``, and 5 s) for one at most ``max_age_s`` old;
+        TimeoutError / ClockStalledError if none comes."""
         ok = lambda: self._latest is not None and self.robot.now() - self._latest[0] <= self.max_age_s  # noqa: E731
-        if not self.robot.wait_until(ok, self.max_age_s):
+        if not self.robot.wait_until(ok, min(self.max_age_s, 5.0)):  # a request waits seconds, not the whole age
             raise TimeoutError(f"no object poses on {self.topic} in the last {self.max_age_s} s")
         return self._latest[1]
 
-    def objects(self) -> dict[str, Obstacle]:
-        """Every object's bounding shape (base_link) by key (:func:`markers_to_objects`)."""
-        return markers_to_objects(self.fresh(), self.base_frame)
+    def received_since(self, t: float, timeout_s: float) -> bool:
+        """Wait (node clock) until an array received at or after node-clock time ``t`` is here; False if none came."""
+        return self.robot.wait_until(lambda: self._latest is not None and self._latest[0] >= t, timeout_s)
+
+    def objects(self, T_world_base: np.ndarray | None = None) -> dict[str, Obstacle]:
+        """Every object's bounding shape (base_link) by key (:func:`markers_to_objects`; ``T_world_base`` places
+        arrays in the world frame that carry no base marker). Not ``required`` (perceived objects): none while no
+        array at most ``max_age_s`` old is here, without waiting."""
+        if self.required:
+            msg = self.fresh()
+        elif self._latest is not None and self.robot.now() - self._latest[0] <= self.max_age_s:
+            msg = self._latest[1]
+        else:
+            return {}
+        return markers_to_objects(msg, self.base_frame, world_frame=self.world_frame, T_world_base=T_world_base)
 
     def base_pose(self) -> np.ndarray:
         """(4, 4) T_world_base from the bridge's base marker; ArmInputError if it has none."""

@@ -53,7 +53,7 @@ from glassloc_ros.grasp import (
     kernels,
 )
 from glassloc_ros.grasp.classifier import DLV_OPTION_DEFAULTS
-from glassloc_ros.grasp.detector import SAMPLERS
+from glassloc_ros.grasp.detector import METHODS, SAMPLERS
 from glassloc_ros.grasp.gripper import box_corners
 from glassloc_ros.grasp.models import resolve_model_path, shipped_models
 from glassloc_ros.nodes import run_node
@@ -71,6 +71,8 @@ class GraspDetectorNode(Node):
         super().__init__("grasp_detector", **kwargs)
         p = self.declare_parameter
         p("model_path", "")
+        p("method", "lenet")  # lenet: the paper's LeNet + particle search; columns: glass columns (no model)
+        p("objects_topic", "perceived_objects")  # the columns' bounding cylinders after every detection
         p("device", "cpu")
         p("volume_topic", "depth_likelihood_volume")
         p("grasps_topic", "grasps")
@@ -125,11 +127,16 @@ class GraspDetectorNode(Node):
         self.create_subscription(DepthLikelihoodVolume, self._param("volume_topic"), self._on_volume, VOLUME_QOS)
         self._grasps_pub = self.create_publisher(GraspArray, self._param("grasps_topic"), LATCHED_QOS)
         self._markers_pub = self.create_publisher(MarkerArray, self._param("markers_topic"), LATCHED_QOS)
+        self._objects_pub = self.create_publisher(MarkerArray, self._param("objects_topic"), LATCHED_QOS)
         self.create_service(DetectGrasps, "~/detect_grasps", self._on_detect, callback_group=group)
         self.get_logger().info(
             f"listening on '{self._param('volume_topic')}', serving ~/detect_grasps "
-            f"({self._param('particles')} particles x {self._param('iterations')} iterations, "
-            f"model: {'loaded' if self._classifier else self._model_error})"
+            + (
+                "(method columns: glass columns, no model)"
+                if self._param("method") == "columns"
+                else f"({self._param('particles')} particles x {self._param('iterations')} iterations, "
+                f"model: {'loaded' if self._classifier else self._model_error})"
+            )
         )
 
     def _param(self, name: str):
@@ -210,6 +217,7 @@ class GraspDetectorNode(Node):
         origin, azimuth, _ = self._approach_azimuth()
         explicit = any(abs(a - b) > 0 for a, b in zip(lo, hi, strict=True))
         return DetectorConfig(
+            method=self._param("method"),
             search=SearchConfig(
                 particles=self._param("particles"),
                 iterations=self._param("iterations"),
@@ -253,8 +261,15 @@ class GraspDetectorNode(Node):
                 msg = self._latest
             if msg is None:
                 return self._fail(response, "the request has no volume and none has been received yet")
-        if self._classifier is None:
+        columns = self._param("method") == "columns"
+        if self._classifier is None and not columns:
             return self._fail(response, self._model_error)
+        if columns and msg.fusion and msg.fusion != "nofit":
+            return self._fail(
+                response,
+                f"the columns method needs a glass-cue volume (dlv_builder fusion 'nofit'), this one was built with "
+                f"fusion '{msg.fusion}'",
+            )
         try:
             checked_pose_to_matrix(msg.origin, "volume origin")
             data, T_world_grid, voxel = volume_from_msg(msg)
@@ -266,6 +281,8 @@ class GraspDetectorNode(Node):
             return self._fail(response, f"invalid volume or parameters: {err}")
         if float(volume.data.max()) <= 0.0:
             return self._fail(response, "the volume is empty (all likelihoods are 0)")
+        if columns:
+            return self._detect(request, response, msg, volume, config, "")
         if msg.normalisation and msg.normalisation != self._classifier.dlv_normalisation:
             return self._fail(
                 response,
@@ -286,6 +303,10 @@ class GraspDetectorNode(Node):
         for warning in (stated, built_otherwise, self._approach_azimuth()[2]):
             if warning:
                 self.get_logger().warn(warning)
+        return self._detect(request, response, msg, volume, config, built_otherwise)
+
+    def _detect(self, request, response, msg, volume: LikelihoodVolume, config: DetectorConfig, warning: str):
+        """Run the detector and answer (grasps, markers and perceived objects published)."""
         last = [-1]
 
         def progress(k: int, total: int, best: float) -> None:
@@ -307,11 +328,13 @@ class GraspDetectorNode(Node):
         ]
         self._grasps_pub.publish(out)
         self._markers_pub.publish(self._markers(header, det.poses, det.scores, config.gripper))
+        # Before the answer: a client that plans against the perceived objects finds them there.
+        self._objects_pub.publish(object_markers(header, det.objects, config.table_height_m or 0.0))
         response.grasps = out
         response.success = det.status is DetectionStatus.OK
         response.message = f"{det.status.value}: {det.reason} ({det.seconds:.1f} s)"
-        if built_otherwise:
-            response.message += f"; warning: {built_otherwise}"
+        if warning:
+            response.message += f"; warning: {warning}"
         # One call site per severity: rclpy refuses a call site whose severity changes between calls
         # ("Logger severity cannot be changed between calls") and the exception would end the node.
         if response.success:
@@ -338,6 +361,22 @@ class GraspDetectorNode(Node):
         return arr
 
 
+def object_markers(header: Header, columns, table_height_m: float) -> MarkerArray:
+    """The perceived objects as the executor's ``object_poses_topic`` reads them: a DELETEALL, then per upright
+    glass column a CYLINDER (ns ``column_<k>``, id 1, pose at its centre, scale (2 r, 2 r, h))."""
+    arr = MarkerArray(markers=[Marker(header=header, ns="columns", action=Marker.DELETEALL)])
+    for k, col in enumerate(c for c in columns if c.upright):
+        centre, radius, height = col.bounding_cylinder(table_height_m)
+        m = Marker(header=header, ns=f"column_{k}", id=1, type=Marker.CYLINDER, action=Marker.ADD)
+        m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in centre)
+        m.pose.orientation.w = 1.0
+        m.scale.x = m.scale.y = 2.0 * radius
+        m.scale.z = height
+        m.color = ColorRGBA(r=0.2, g=0.6, b=1.0, a=0.4)
+        arr.markers.append(m)
+    return arr
+
+
 _POSITIVE_INTS = {
     "particles": 1,
     "iterations": 0,
@@ -351,6 +390,8 @@ _POSITIVE_INTS = {
 
 def _invalid_reason(name: str, value) -> str:
     """Why ``value`` is not acceptable for parameter ``name`` ("" if it is)."""
+    if name == "method" and value not in METHODS:
+        return f"must be one of {METHODS}, got {value!r}"
     if name == "sampler" and value not in SAMPLERS:
         return f"must be one of {SAMPLERS}, got {value!r}"
     if name in _POSITIVE_INTS and value < _POSITIVE_INTS[name]:

@@ -39,7 +39,12 @@ MODES = ("dlv", "gt-grasps", "random")
 ORACLE_MODES = ("gt-grasps",)
 #: What an oracle mode takes from the ground truth besides its grasps: ``gt-grasps`` also plans against the
 #: objects' true shapes (perfect perception of the obstacles), so that it measures what execution alone allows.
-ORACLE_GRAPH_PARAMS = {"gt-grasps": {"arm_executor": {"object_poses_topic": "sim/object_poses"}}}
+ORACLE_GRAPH_PARAMS = {
+    "gt-grasps": {
+        "arm_executor": {"object_poses_topic": "sim/object_poses", "object_poses_max_age_s": 2.0,
+                         "object_poses_required": True},
+    },
+}  # fmt: skip
 
 
 @dataclass

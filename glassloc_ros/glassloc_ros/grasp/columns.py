@@ -1,0 +1,231 @@
+"""Glass columns: upright transparent objects located in a glass-cue volume, without a model of the objects.
+
+A volume whose voxels are high where every viewpoint's ray sees glass (the "no depth fits" cue, ``fusion:
+nofit``) is a soft visual hull: an upright object standing on the table shows as a column of high voxels
+above its footprint, while a ray that crosses glass in one view only (a streak behind the object) stays near
+the middle of the range. The finder counts, for every table cell, the share of voxels between ``z_min_m`` and
+``z_max_m`` above the table whose cue reaches ``glass_level`` (a footprint map), averages that share over a disc
+of ``radius_m`` (a matched filter for a cup's footprint), and takes the peaks greedily, each at least
+``separation_m`` from the ones before, while the disc's share is at least ``min_support``. Each peak's centre is
+refined by mean shift to the share-weighted centroid of the footprint within ``refine_radius_m``; its height
+is the top of the cue column above it (the highest slice where ``top_share`` of the disc is at glass level),
+and a column that reaches ``upright_height_m`` is an upright object. Lower ones are flat objects (the spoon) or
+the ghosts where rays through different objects cross; they are listed after the upright ones and get no
+grasps.
+
+This is a simplified, named model (upright objects on a horizontal table, seen from viewpoints whose rays
+cross); ``glassloc_sim``'s column study measures it against the simulator's true object positions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from glassloc_ros.grasp.errors import GraspInputError
+from glassloc_ros.grasp.volume import LikelihoodVolume
+
+
+@dataclass(frozen=True)
+class ColumnConfig:
+    """Parameters of :func:`find_columns` (metres above the table; shares in [0, 1])."""
+
+    glass_level: float = 0.8
+    z_min_m: float = 0.0
+    z_max_m: float = 0.02
+    radius_m: float = 0.024
+    refine_radius_m: float = 0.04
+    min_support: float = 0.8
+    separation_m: float = 0.07
+    max_columns: int = 8
+    top_share: float = 0.2
+    upright_height_m: float = 0.06
+    blur_m: float = 0.01
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.glass_level < 1.0:
+            raise GraspInputError(f"glass_level must be in (0, 1), got {self.glass_level}")
+        if not (np.isfinite(self.z_min_m) and np.isfinite(self.z_max_m) and self.z_min_m < self.z_max_m):
+            raise GraspInputError(f"need z_min_m < z_max_m, got {self.z_min_m}, {self.z_max_m}")
+        for key in ("radius_m", "refine_radius_m", "separation_m"):
+            value = getattr(self, key)
+            if not (np.isfinite(value) and value > 0):
+                raise GraspInputError(f"{key} must be positive, got {value}")
+        if not (0.0 < self.min_support <= 1.0 and 0.0 < self.top_share <= 1.0):
+            raise GraspInputError("min_support and top_share must be in (0, 1]")
+        if self.max_columns < 1:
+            raise GraspInputError(f"max_columns must be >= 1, got {self.max_columns}")
+
+
+@dataclass(frozen=True)
+class GlassColumn:
+    """One upright object as the finder sees it (world frame)."""
+
+    xy: tuple[float, float]  # centre of the footprint (metres)
+    support: float  # share of the disc's column voxels at glass level (the peak's height)
+    height_m: float  # top of the cue column above the table
+    radius_m: float  # radius of a disc of the footprint's area, less the cue's blur
+    upright: bool = True  # the cue column reaches ``upright_height_m``: an upright object (else flat, or a ghost)
+
+    def bounding_cylinder(
+        self,
+        table_height_m: float,
+        *,
+        min_radius_m: float = 0.025,
+        max_radius_m: float = 0.045,
+        margin_m: float = 0.005,
+        top_m: float = 0.02,
+    ) -> tuple[np.ndarray, float, float]:
+        """(centre (3,) world, radius, height) of an upright cylinder the arm must not enter: the footprint's
+        radius (clipped to ``min_radius_m``..``max_radius_m``, the test glassware's range) plus ``margin_m``, from
+        the table to ``top_m`` above the column's top (a glass rim the cue's column stops short of)."""
+        radius = float(np.clip(self.radius_m, min_radius_m, max_radius_m)) + margin_m
+        height = float(self.height_m) + top_m
+        return np.array([self.xy[0], self.xy[1], table_height_m + height / 2]), radius, height
+
+
+def _horizontal_grid(volume: LikelihoodVolume) -> None:
+    R = volume.T_world_grid[:3, :3]
+    if not np.allclose(R, np.eye(3), atol=1e-6):
+        raise GraspInputError("the column finder needs a grid whose axes are the world axes (z up)")
+
+
+def _disc(radius_vox: float) -> np.ndarray:
+    r = max(1, int(np.ceil(radius_vox)))
+    y, x = np.mgrid[-r : r + 1, -r : r + 1]
+    return (x * x + y * y <= radius_vox * radius_vox).astype(np.float64)
+
+
+def footprint_map(volume: LikelihoodVolume, table_height_m: float, config: ColumnConfig) -> np.ndarray:
+    """(X, Y) share of the voxels between ``z_min_m`` and ``z_max_m`` above the table at glass level."""
+    _horizontal_grid(volume)
+    z = volume.T_world_grid[2, 3] + volume.voxel_size_m * np.arange(volume.shape[2]) - table_height_m
+    sel = (z >= config.z_min_m) & (z <= config.z_max_m)
+    if not np.any(sel):
+        raise GraspInputError(
+            f"the volume holds no slice {config.z_min_m}-{config.z_max_m} m above the table at {table_height_m} m"
+        )
+    return (volume.data[:, :, sel] >= config.glass_level).mean(axis=2)
+
+
+def find_columns(
+    volume: LikelihoodVolume, *, table_height_m: float = 0.0, config: ColumnConfig | None = None
+) -> list[GlassColumn]:
+    """The glass columns of ``volume``, strongest first (see the module docstring)."""
+    config = config or ColumnConfig()
+    share = footprint_map(volume, table_height_m, config)
+    vs = volume.voxel_size_m
+    disc = _disc(config.radius_m / vs)
+    support = ndimage.convolve(share, disc / disc.sum(), mode="constant", cval=0.0)
+    ix, iy = np.meshgrid(np.arange(share.shape[0]), np.arange(share.shape[1]), indexing="ij")
+    z = volume.T_world_grid[2, 3] + vs * np.arange(volume.shape[2]) - table_height_m
+    high = volume.data >= config.glass_level
+    out: list[GlassColumn] = []
+    s = support.copy()
+    while len(out) < config.max_columns:
+        i, j = np.unravel_index(int(np.argmax(s)), s.shape)
+        peak = float(s[i, j])
+        if peak < config.min_support:
+            break
+        ci, cj = float(i), float(j)
+        for _ in range(20):  # mean shift: the share-weighted centroid within the refine radius, until it stays
+            near = (ix - ci) ** 2 + (iy - cj) ** 2 <= (config.refine_radius_m / vs) ** 2
+            w = share * near
+            if w.sum() <= 0:
+                break
+            ni, nj = float((w * ix).sum() / w.sum()), float((w * iy).sum() / w.sum())
+            moved = np.hypot(ni - ci, nj - cj)
+            ci, cj = ni, nj
+            if moved < 0.1:
+                break
+        s[(ix - i) ** 2 + (iy - j) ** 2 <= (config.separation_m / vs) ** 2] = 0.0
+        s[(ix - ci) ** 2 + (iy - cj) ** 2 <= (config.separation_m / vs) ** 2] = 0.0
+        xy = volume.index_to_world(np.array([ci, cj, 0.0]))[:2]
+        if any(np.hypot(*(xy - np.asarray(c.xy))) < config.separation_m for c in out):
+            continue  # the mean shift ran onto a column already found (a footprint wider than the separation)
+        near = (ix - ci) ** 2 + (iy - cj) ** 2 <= (config.radius_m / vs) ** 2
+        column_share = high[near].mean(axis=0)  # (Z,) share of the disc at glass level per slice
+        up = np.flatnonzero((column_share >= config.top_share) & (z >= config.z_min_m))
+        height = float(z[up].max() + vs / 2) if len(up) else float(config.z_max_m)
+        area = float((share * ((ix - ci) ** 2 + (iy - cj) ** 2 <= (config.separation_m / vs) ** 2) >= 0.5).sum())
+        radius = max(float(np.sqrt(area / np.pi) * vs) - config.blur_m, vs)
+        upright = height >= config.upright_height_m
+        out.append(GlassColumn((float(xy[0]), float(xy[1])), peak, height, radius, upright))
+    return sorted(out, key=lambda c: not c.upright)  # stable: upright columns first, each group by support
+
+
+@dataclass(frozen=True)
+class ColumnGraspConfig:
+    """Side grasps of a glass column, shaped as the simulator's ground-truth grasp of an upright object.
+
+    The approach comes from the robot's side (the heading from ``approach_origin_xy`` to the column), pitched
+    ``pitch_deg`` down, with the fingers closing horizontally, opened ``opening_margin_m`` wider than the column.
+    The pad centre is ``height_m`` above the table (lower for a column shorter than ``height_m + top_margin_m``)
+    and set back from the column's axis towards the robot so that the palm (``palm_setback_m`` behind the pad
+    centre) clears a wall ``setback_radius_m`` from the axis by ``palm_clearance_m`` (a glass widens towards its
+    rim, which the footprint does not show: the widest of the test glassware is 4.2 cm). Each column gives one
+    grasp per turn in ``turns_deg`` about its axis (a cup is the same from every side; a turned approach often
+    reaches where the straight one puts the elbow into the table).
+    """
+
+    height_m: float = 0.06
+    min_height_m: float = 0.03
+    top_margin_m: float = 0.015
+    pitch_deg: float = 15.0
+    palm_setback_m: float = 0.03
+    palm_clearance_m: float = 0.01
+    min_radius_m: float = 0.025
+    max_radius_m: float = 0.045
+    setback_radius_m: float = 0.04
+    opening_margin_m: float = 0.025
+    turns_deg: tuple[float, ...] = (0.0, 20.0, -20.0, 40.0, -40.0, 60.0, -60.0)
+
+    def __post_init__(self) -> None:
+        if not (0 < self.min_height_m <= self.height_m and 0 < self.min_radius_m <= self.max_radius_m
+                and self.setback_radius_m > 0):  # fmt: skip
+            raise GraspInputError("need 0 < min_height_m <= height_m and 0 < min_radius_m <= max_radius_m")
+        if not self.turns_deg:
+            raise GraspInputError("turns_deg must name at least one turn")
+
+
+def column_grasps(
+    columns: list[GlassColumn],
+    *,
+    approach_origin_xy: tuple[float, float],
+    table_height_m: float = 0.0,
+    gripper_opening_m: float = 0.10,
+    config: ColumnGraspConfig | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World-frame grasps (N, 4, 4), their columns' index (N,) and the finger openings (N,) of the upright
+    columns, column by column in the order given and, per column, turn by turn in ``config.turns_deg``'s order.
+    The opening is the column's diameter (its radius clipped to ``min_radius_m``..``max_radius_m``) plus
+    ``opening_margin_m``, at most ``gripper_opening_m``."""
+    config = config or ColumnGraspConfig()
+    origin = np.asarray(approach_origin_xy, dtype=np.float64)
+    pitch = np.radians(config.pitch_deg)
+    poses, owner, widths = [], [], []
+    for i, col in enumerate(columns):
+        if not col.upright:
+            continue
+        centre = np.asarray(col.xy, dtype=np.float64)
+        radius = float(np.clip(col.radius_m, config.min_radius_m, config.max_radius_m))
+        width = min(float(gripper_opening_m), 2 * radius + config.opening_margin_m)
+        setback = max(0.0, config.setback_radius_m + config.palm_clearance_m - config.palm_setback_m)
+        height = max(config.min_height_m, min(config.height_m, col.height_m - config.top_margin_m))
+        base_heading = np.arctan2(*(centre - origin)[::-1])
+        for turn in config.turns_deg:
+            h = base_heading + np.radians(turn)
+            horiz = np.array([np.cos(h), np.sin(h), 0.0])
+            T = np.eye(4)
+            T[:3, 0] = np.cos(pitch) * horiz + np.array([0.0, 0.0, -np.sin(pitch)])
+            T[:3, 2] = np.cross([0.0, 0.0, 1.0], horiz)
+            T[:3, 1] = np.cross(T[:3, 2], T[:3, 0])
+            T[:3, 3] = np.array([*centre, table_height_m + height]) - setback * horiz
+            poses.append(T)
+            owner.append(i)
+            widths.append(width)
+    if not poses:
+        return np.zeros((0, 4, 4)), np.zeros(0, dtype=np.int64), np.zeros(0)
+    return np.array(poses), np.array(owner, dtype=np.int64), np.array(widths)

@@ -1,0 +1,149 @@
+"""Glass columns: the finder on synthetic glass-cue volumes, the grasps it shapes, the detector's columns method."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from glassloc_ros.grasp import DetectionStatus, DetectorConfig, GraspDetector, GraspInputError, LikelihoodVolume
+from glassloc_ros.grasp.columns import ColumnConfig, ColumnGraspConfig, GlassColumn, column_grasps, find_columns
+from glassloc_ros.grasp.gripper import GripperGeometry
+
+VOXEL = 0.004
+LO = np.array([-0.2, -0.16, -0.01])
+SHAPE = (100, 80, 42)
+BASE_XY = (0.0, -0.72)
+
+
+def cue_volume(objects, *, seed=0, streaks=True) -> LikelihoodVolume:
+    """A cue volume: background in [0, 0.75), upright cylinders (x, y, r, h) at 0.95, and streaks (rays through
+    glass seen by one view only) at 0.6-0.75 that the finder must not take for objects."""
+    rng = np.random.default_rng(seed)
+    data = rng.uniform(0.0, 0.75, SHAPE).astype(np.float32)
+    ix, iy, iz = np.meshgrid(*(np.arange(n) for n in SHAPE), indexing="ij")
+    x, y, z = LO[0] + VOXEL * ix, LO[1] + VOXEL * iy, LO[2] + VOXEL * iz
+    for cx, cy, r, h in objects:
+        inside = ((x - cx) ** 2 + (y - cy) ** 2 <= r * r) & (z >= 0.0) & (z <= h)
+        data[inside] = 0.95
+        if streaks:  # the object's shadow in one view: a band behind it along +y
+            band = (np.abs(x - cx) <= r) & (y > cy + r) & (y < cy + r + 0.08) & (z >= 0.0)
+            data[band] = np.maximum(data[band], 0.7)
+    T = np.eye(4)
+    T[:3, 3] = LO
+    return LikelihoodVolume(data, T, VOXEL)
+
+
+def test_finds_each_upright_object_once_near_its_axis():
+    objects = [(0.05, -0.02, 0.035, 0.12), (-0.09, 0.06, 0.04, 0.085)]
+    cols = find_columns(cue_volume(objects), table_height_m=0.0)
+    assert len(cols) == 2
+    for cx, cy, _, _ in objects:
+        d = min(np.hypot(c.xy[0] - cx, c.xy[1] - cy) for c in cols)
+        assert d < 0.006
+    for c in cols:
+        assert c.support > 0.9
+        assert 0.02 < c.radius_m < 0.05
+
+
+def test_the_column_height_follows_the_object():
+    cols = find_columns(cue_volume([(0.0, 0.0, 0.035, 0.10)]), table_height_m=0.0)
+    assert len(cols) == 1 and cols[0].height_m == pytest.approx(0.10, abs=0.01)
+
+
+def test_an_empty_table_has_no_column():
+    assert find_columns(cue_volume([]), table_height_m=0.0) == []
+
+
+def test_a_table_below_the_volume_is_refused():
+    with pytest.raises(GraspInputError, match="no slice"):
+        find_columns(cue_volume([]), table_height_m=0.5)
+
+
+def test_a_tilted_grid_is_refused():
+    v = cue_volume([])
+    T = v.T_world_grid.copy()
+    c, s = np.cos(0.3), np.sin(0.3)
+    T[:3, :3] = [[c, 0, s], [0, 1, 0], [-s, 0, c]]
+    with pytest.raises(GraspInputError, match="world axes"):
+        find_columns(LikelihoodVolume(v.data, T, VOXEL))
+
+
+@pytest.mark.parametrize(
+    "kwargs", [{"glass_level": 1.0}, {"z_min_m": 0.05, "z_max_m": 0.02}, {"radius_m": 0.0}, {"min_support": 0.0}]
+)
+def test_bad_column_config_is_refused(kwargs):
+    with pytest.raises(GraspInputError):
+        ColumnConfig(**kwargs)
+
+
+def test_grasps_come_from_the_robot_side_close_horizontally_and_turn_about_the_axis():
+    col = GlassColumn((0.05, 0.0), 1.0, 0.12, 0.03)
+    cfg = ColumnGraspConfig()
+    T, owner, width = column_grasps([col], approach_origin_xy=BASE_XY, config=cfg)
+    assert T.shape == (len(cfg.turns_deg), 4, 4) and np.all(owner == 0)
+    assert np.all(width == pytest.approx(min(0.10, 2 * col.radius_m + cfg.opening_margin_m)))
+    for G in T:
+        R = G[:3, :3]
+        assert np.allclose(R @ R.T, np.eye(3), atol=1e-9) and np.linalg.det(R) > 0
+        assert abs(G[2, 2]) < 1e-9  # fingers close horizontally
+        assert G[2, 0] == pytest.approx(-np.sin(np.radians(cfg.pitch_deg)))  # pitched down
+        assert G[2, 3] == pytest.approx(cfg.height_m)
+        # the approach points at the axis: the axis lies ahead of the pad centre, set back for the palm
+        to_axis = np.array([*col.xy, G[2, 3]]) - G[:3, 3]
+        ahead = to_axis @ G[:3, 0] / np.cos(np.radians(cfg.pitch_deg))
+        assert ahead == pytest.approx(cfg.setback_radius_m + cfg.palm_clearance_m - cfg.palm_setback_m, abs=1e-6)
+    straight = T[0, :2, 0] / np.linalg.norm(T[0, :2, 0])
+    heading = np.subtract(col.xy, BASE_XY) / np.linalg.norm(np.subtract(col.xy, BASE_XY))
+    assert straight == pytest.approx(heading)
+
+
+def test_a_short_column_is_held_below_its_top():
+    T, _, _ = column_grasps([GlassColumn((0.0, 0.0), 1.0, 0.05, 0.03)], approach_origin_xy=BASE_XY)
+    assert np.all(T[:, 2, 3] == pytest.approx(0.05 - ColumnGraspConfig().top_margin_m))
+
+
+def test_the_bounding_cylinder_covers_the_column():
+    centre, radius, height = GlassColumn((0.1, 0.02), 1.0, 0.12, 0.01).bounding_cylinder(0.0)
+    assert centre == pytest.approx([0.1, 0.02, height / 2]) and radius == pytest.approx(0.03)
+    assert height == pytest.approx(0.14)
+
+
+def detector(**kw) -> GraspDetector:
+    cfg = dict(method="columns", table_height_m=0.0, approach_origin_xy=BASE_XY, max_approach_azimuth_rad=1.0)
+    cfg.update(kw)
+    return GraspDetector(None, DetectorConfig(**cfg))
+
+
+def test_the_columns_method_returns_grasps_on_the_objects_strongest_first():
+    objects = [(0.05, -0.02, 0.035, 0.12), (-0.09, 0.06, 0.04, 0.085)]
+    det = detector().detect(cue_volume(objects), max_grasps=20)
+    assert det.status is DetectionStatus.OK and len(det.objects) == 2
+    assert len(det.poses) <= 20 and np.all(np.diff(det.scores) <= 0)
+    assert np.all((det.widths_m > 0.05) & (det.widths_m <= GripperGeometry().max_opening_m))
+    for G in det.poses:  # every grasp's pads straddle one object's axis
+        d = [np.hypot(*(G[:2, 3] - np.array([cx, cy]))) for cx, cy, _, _ in objects]
+        assert min(d) < 0.03
+
+
+def test_the_columns_method_on_an_empty_table_says_so():
+    det = detector().detect(cue_volume([]))
+    assert det.status is DetectionStatus.NO_CANDIDATES and "no glass column" in det.reason
+
+
+def test_the_columns_method_needs_the_base_and_the_table():
+    with pytest.raises(GraspInputError, match="approach_origin_xy"):
+        DetectorConfig(method="columns", table_height_m=0.0)
+    with pytest.raises(GraspInputError, match="method"):
+        DetectorConfig(method="vgn")
+    with pytest.raises(GraspInputError, match="classifier"):
+        GraspDetector(None, DetectorConfig())
+
+
+def test_a_low_column_is_flat_gets_no_grasp_and_comes_after_the_upright_ones():
+    """A spoon's footprint (or a ghost where rays cross) does not reach upright_height_m: listed last, no grasp."""
+    objects = [(0.05, -0.02, 0.035, 0.12), (-0.09, 0.06, 0.04, 0.03)]
+    cols = find_columns(cue_volume(objects), table_height_m=0.0)
+    assert [c.upright for c in cols] == [True, False]
+    assert np.hypot(cols[1].xy[0] + 0.09, cols[1].xy[1] - 0.06) < 0.006
+    _, owner, _ = column_grasps(cols, approach_origin_xy=BASE_XY)
+    assert set(owner.tolist()) == {0}
