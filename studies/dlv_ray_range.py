@@ -22,6 +22,7 @@ fusions ~2.5 min. ``.venv/bin/python studies/dlv_ray_range.py [--out docs/studie
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import pickle
 import sys
@@ -115,7 +116,7 @@ def main() -> int:
         cfg = DLVConfig(normalisation=norm, cost_window_px=window)
         readings = {}
         for ray_range in ("viewpoint", "workspace"):
-            rcfg = DLVConfig(**{**cfg.__dict__, "ray_range": ray_range})
+            rcfg = dataclasses.replace(cfg, ray_range=ray_range)
             plane_costs = build_dlv(plane_lfs, grid, rcfg, keep_cost_volumes=True).cost_volumes
             glass_res = build_dlv(glass_lfs, grid, rcfg, keep_cost_volumes=True)
             readings[ray_range] = (plane_costs, glass_res.cost_volumes)

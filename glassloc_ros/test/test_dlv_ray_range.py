@@ -3,6 +3,8 @@ kernel skipping the others. Checked against the full computation, the per-point 
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -125,7 +127,7 @@ def test_workspace_build_is_the_full_cost_normalised_over_each_rays_range(light_
                     kernel=kernel)  # fmt: skip
     full = build_dlv(light_fields, GRID, cfg, keep_cost_volumes=True)
     ranged = build_dlv(
-        light_fields, GRID, DLVConfig(**{**cfg.__dict__, "ray_range": "workspace"}), keep_cost_volumes=True
+        light_fields, GRID, dataclasses.replace(cfg, ray_range="workspace"), keep_cost_volumes=True
     )
     expected = []
     for cv_f, cv_w in zip(full.cost_volumes, ranged.cost_volumes, strict=True):
@@ -164,10 +166,10 @@ def test_workspace_range_refuses_what_it_cannot_answer(light_fields):
     with pytest.raises(DLVInputError, match="workspace it was built for"):
         fuse_cost_volumes(costs, light_fields, other, cfg)
     with pytest.raises(DLVInputError, match="cost_window_px 11"):
-        fuse_cost_volumes(costs, light_fields, GRID, DLVConfig(**{**cfg.__dict__, "cost_window_px": 11}))
+        fuse_cost_volumes(costs, light_fields, GRID, dataclasses.replace(cfg, cost_window_px=11))
     with pytest.raises(ValueError, match="cost window 11"):
         costs[0].normalised("eq3", 11)
-    again = fuse_cost_volumes(costs, light_fields, GRID, DLVConfig(**{**cfg.__dict__, "cost_window_px": 9}))
+    again = fuse_cost_volumes(costs, light_fields, GRID, dataclasses.replace(cfg, cost_window_px=9))
     assert again.volume.max() > 0
     F = normalise(costs[0].S, "eq3", costs[0].ray_range)
     assert not F[~torch.from_numpy(in_range_mask(costs[0].ray_range, 24))].any()

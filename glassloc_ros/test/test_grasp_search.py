@@ -1,6 +1,8 @@
 """Particle search (Algorithm 1): convergence to an analytically known high-score set, determinism, NMS; the
 approach-azimuth constraint (grasps pointing away from the robot) in the workspace, the samplers and the search."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -209,13 +211,13 @@ def test_search_output_respects_the_approach_azimuth():
     cfg = SearchConfig(particles=60, iterations=15, min_score=0.0, max_grasps=60, nms_translation_m=0.0)
     stepped = diffuse(init, cfg.sigma_t2, 0.5, np.random.default_rng(5))
     assert not ws.approach_azimuth_ok(stepped).all()
-    res = particle_search(score, init, ws, config=SearchConfig(**{**cfg.__dict__, "sigma_r2": 0.5}), rng=rng)
+    res = particle_search(score, init, ws, config=dataclasses.replace(cfg, sigma_r2=0.5), rng=rng)
     assert res.status is SearchStatus.OK and ws.approach_azimuth_ok(res.final_particles).all()
     assert ws.valid(res.poses, GripperGeometry()).all()
     # Started from unconstrained candidates (some pointing back, scored 0), none of those is returned.
     init = sample_uniform(60, free, rng=rng)
     assert not ws.approach_azimuth_ok(init).all()
-    res = particle_search(score, init, ws, config=SearchConfig(**{**cfg.__dict__, "iterations": 0}), rng=rng)
+    res = particle_search(score, init, ws, config=dataclasses.replace(cfg, iterations=0), rng=rng)
     assert 0 < len(res.poses) < 60 and ws.valid(res.poses, GripperGeometry()).all()
     # With the paper's diffusion the best grasp is still the analytic optimum's side grasp, from the robot's side.
     res = particle_search(score, sample_uniform(60, ws, rng=rng), ws, config=cfg, rng=rng)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
@@ -147,7 +148,7 @@ class GraspDetector:
         cfg = self.config
         search = cfg.search
         if max_grasps:
-            search = SearchConfig(**{**search.__dict__, "max_grasps": int(max_grasps)})
+            search = dataclasses.replace(search, max_grasps=int(max_grasps))
         rng = np.random.default_rng(cfg.seed)
         workspace = cfg.workspace(volume)
         init = initial_candidates(volume, cfg, workspace, rng)

@@ -184,7 +184,7 @@ def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
     params["timing_saturated_centre_pixels"] = _saturated_pixels(lfs, cfg)
     params["timing_squares_pixel_fraction"] = _squares_fraction(two.cost_volumes)
     params["timing_shift_nodes_per_viewpoint"] = [int(cv.shift_nodes.sum()) for cv in two.cost_volumes]
-    vcfg = DLVConfig(**{**cfg.__dict__, "ray_range": "viewpoint"})
+    vcfg = dataclasses.replace(cfg, ray_range="viewpoint")
     _, wall_v, cpu_v, walls_v = _warm(lambda: build_dlv(lfs[:1], grid, vcfg))
     params["seconds_per_viewpoint_ray_range_viewpoint"] = round(wall_v, 3)
     params["seconds_per_viewpoint_ray_range_viewpoint_runs"] = walls_v
@@ -196,7 +196,7 @@ def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
     params["cpu_seconds_two_viewpoints"] = round(cpu2, 2)
     by_tol = {}
     for tol in TOLERANCE_SWEEP:
-        tcfg = DLVConfig(**{**cfg.__dict__, "shift_tolerance": tol})
+        tcfg = dataclasses.replace(cfg, shift_tolerance=tol)
         by_tol[f"{tol:g}"] = round(_warm(lambda c=tcfg: build_dlv(lfs[:1], grid, c))[1], 3)
     params["seconds_per_viewpoint_by_shift_tolerance"] = {
         f"{cfg.shift_tolerance:g}": round(metrics["seconds_per_viewpoint"], 3),
@@ -214,8 +214,8 @@ def _timing(cam, cfg, progress, quick) -> tuple[dict, dict, list]:
         params["timings_two_viewpoints_1mm"] = {k: round(v, 3) for k, v in fine.timings_s.items()}
         del fine
     # The options re-fuse the same ray differences.
-    mean = fuse_cost_volumes(two.cost_volumes, lfs, grid, DLVConfig(**{**cfg.__dict__, "fusion": "mean"}))
-    alt = fuse_cost_volumes(two.cost_volumes, lfs, grid, DLVConfig(**{**cfg.__dict__, "normalisation": ALT_NORM}))
+    mean = fuse_cost_volumes(two.cost_volumes, lfs, grid, dataclasses.replace(cfg, fusion="mean"))
+    alt = fuse_cost_volumes(two.cost_volumes, lfs, grid, dataclasses.replace(cfg, normalisation=ALT_NORM))
     two.cost_volumes = []
     metrics["peak_rss_mb"] = _rss_mb()
     res_m = cam.depth_resolution(0.5)
@@ -276,13 +276,13 @@ def _plane_simulator(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     out = {"spp": spp, "render_noise": round(noise, 4), "textured_pixel_fraction": round(float(textured.mean()), 4)}
     metrics = {}
     # One set of ray differences per ray range, re-fused under the variants; eq. 3 (ALT_NORM) over the whole range.
-    costs = {r: build_dlv(lfs, grid, DLVConfig(**{**cfg.__dict__, "ray_range": r}), keep_cost_volumes=True).cost_volumes
+    costs = {r: build_dlv(lfs, grid, dataclasses.replace(cfg, ray_range=r), keep_cost_volumes=True).cost_volumes
              for r in dict.fromkeys((cfg.ray_range, "viewpoint"))}  # fmt: skip
     variants = [(cfg.normalisation, cfg.cost_window_px, cfg.ray_range), (cfg.normalisation, 1, cfg.ray_range),
                 (cfg.normalisation, cfg.cost_window_px, "viewpoint"), (cfg.normalisation, 1, "viewpoint"),
                 (ALT_NORM, 1, "viewpoint"), (ALT_NORM, cfg.cost_window_px, "viewpoint")]  # fmt: skip
     for norm, window, ray_range in dict.fromkeys(variants):
-        ncfg = DLVConfig(**{**cfg.__dict__, "normalisation": norm, "cost_window_px": window})
+        ncfg = dataclasses.replace(cfg, normalisation=norm, cost_window_px=window)
         two = fuse_cost_volumes(costs[ray_range], lfs, grid, ncfg)
         one = fuse_cost_volumes(costs[ray_range][:1], lfs[:1], grid, ncfg)
         row = {
@@ -331,7 +331,7 @@ def _speedup(progress) -> tuple[float, dict]:
     t_ref = time.perf_counter() - t
     err = float(np.abs(ref - fast.volume.reshape(-1)).max())
     # The default shift tolerance interpolates; with a float-level one the fast path equals the reference.
-    tight = build_dlv(lfs, grid, DLVConfig(**{**cfg.__dict__, "shift_tolerance": 1e-7}))
+    tight = build_dlv(lfs, grid, dataclasses.replace(cfg, shift_tolerance=1e-7))
     err_tight = float(np.abs(ref - tight.volume.reshape(-1)).max())
     progress(
         f"reference {t_ref:.2f} s vs fast {t_fast:.4f} s on {grid.shape}, max |diff| {err:.2e} "
@@ -505,7 +505,7 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     ours = _glass_scores(res, labels, lfs[0], gts[0], glass_rays)
     single = _glass_scores(fuse_cost_volumes(cvs[:1], lfs[:1], grid, cfg), labels, lfs[0], gts[0], glass_rays)
     # The viewpoint's whole ray range (the core's default): the headline's options on it, and eq. 3 as printed.
-    vcfg = DLVConfig(**{**cfg.__dict__, "ray_range": "viewpoint"})
+    vcfg = dataclasses.replace(cfg, ray_range="viewpoint")
     seen = res.seen > 0
     pos, neg = labels.positive & seen, labels.negative & seen
     views = [ViewProjection(lf.camera, lf.T_world_cam, h) for lf, h in zip(lfs, res.hypotheses, strict=True)]
@@ -516,23 +516,21 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     highlights = {}
     for ray_range, built, costs in ((cfg.ray_range, res, cvs), ("viewpoint", res_v, res_v.cost_volumes)):
         for q in dict.fromkeys((cfg.high_likelihood_quantile, 1.0)):
-            qcfg = DLVConfig(**{**cfg.__dict__, "ray_range": ray_range, "high_likelihood_quantile": q})
+            qcfg = dataclasses.replace(cfg, ray_range=ray_range, high_likelihood_quantile=q)
             r = built if q == cfg.high_likelihood_quantile else fuse_cost_volumes(costs, lfs, grid, qcfg)
             highlights[f"{ray_range}_{'max' if q >= 1 else 'quantile'}"] = _highlights(r, neg, at_hl, qcfg, grid)
             del r
     cvs_v = res_v.cost_volumes
     res_v.cost_volumes = []
     del res_v
-    alt_cfg = DLVConfig(**{**vcfg.__dict__, "normalisation": ALT_NORM, "cost_window_px": 1})  # eq. 3 as printed
+    alt_cfg = dataclasses.replace(vcfg, normalisation=ALT_NORM, cost_window_px=1)  # eq. 3 as printed
     alt_res = fuse_cost_volumes(cvs_v, lfs, grid, alt_cfg)
     alt = _glass_scores(alt_res, labels, lfs[0], gts[0], glass_rays)
     alt1 = _glass_scores(fuse_cost_volumes(cvs_v[:1], lfs[:1], grid, alt_cfg), labels, lfs[0], gts[0], glass_rays)
     del cvs_v
-    no_window_cfg = DLVConfig(**{**cfg.__dict__, "cost_window_px": 1})
+    no_window_cfg = dataclasses.replace(cfg, cost_window_px=1)
     no_window = _glass_scores(fuse_cost_volumes(cvs, lfs, grid, no_window_cfg), labels, lfs[0], gts[0], glass_rays)
-    crude_cfg = DLVConfig(
-        **{**vcfg.__dict__, "integer_shifts": True, "suppress_reflections": False, "cost_window_px": 1}
-    )
+    crude_cfg = dataclasses.replace(vcfg, integer_shifts=True, suppress_reflections=False, cost_window_px=1)
     crude = _glass_scores(build_dlv(lfs[:1], grid, crude_cfg, progress=progress), labels, lfs[0], gts[0], glass_rays)
     m = {
         "glass_rmse_m": ours["rmse_m"],
@@ -560,7 +558,7 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     cand_var = res.suppression.variance if res.suppression is not None else np.zeros(0)
     taus = [cfg.tau] + ([float(q) for q in np.quantile(cand_var, [0.25, 0.5, 0.75, 0.95])] if len(cand_var) else [])
     for tau in taus:  # the configured tau is the headline build itself
-        r = res if tau == cfg.tau else fuse_cost_volumes(cvs, lfs, grid, DLVConfig(**{**cfg.__dict__, "tau": tau}))
+        r = res if tau == cfg.tau else fuse_cost_volumes(cvs, lfs, grid, dataclasses.replace(cfg, tau=tau))
         r_seen = r.seen > 0
         tau_sweep.append({
             "tau": round(tau, 6), "excluded_rays": r.suppression.excluded_rays,
@@ -577,7 +575,7 @@ def _glass(cam, cfg, quick, out_dir, progress) -> tuple[dict, dict]:
     # The same renders under tighter shift tolerances: how much the default's interpolation moves things.
     by_tol = {}
     for tol in TOLERANCE_SWEEP:
-        r = build_dlv(lfs, grid, DLVConfig(**{**cfg.__dict__, "shift_tolerance": tol}))
+        r = build_dlv(lfs, grid, dataclasses.replace(cfg, shift_tolerance=tol))
         change = float(np.abs(r.volume - res.volume).max() / max(float(res.volume.max()), 1e-30))
         by_tol[f"{tol:g}"] = {
             **brief(_glass_scores(r, labels, lfs[0], gts[0], glass_rays)),
