@@ -17,16 +17,20 @@ Metric keys (see docs/grasp.md):
 - synthetic_train_samples, synthetic_heldout_accuracy, synthetic_heldout_positive_rate: a LeNet trained on
   geometric labels of synthetic cup scenes (small features) and tested on unseen scenes.
 
-Detection (``GraspDetector.detect`` with the shipped model; rendered volumes cached under
-``$GLASSLOC_BENCH_CACHE/grasp`` (default ``out/bench_cache/grasp``), keyed by their parameters, rebuilt when absent):
+Detection (``GraspDetector.detect``; rendered volumes cached under ``$GLASSLOC_BENCH_CACHE/grasp`` (default
+``out/bench_cache/grasp``), keyed by their parameters, rebuilt when absent). Two chains (``_chains()``; JSON
+``params.chains``, and ``params.metric_chains`` names each row's): the *protocol* figures run on the deployed
+simulated graph's (config/launch/sim_graph.yaml through ``protocol.graph.deployed_perception``: the executor's
+``default_viewpoints`` ring_m60/ring_p60, the dlv_builder's ``fusion: nofit`` with ``cost_window_px: 3``, the
+detector's ``model_path`` grasp_lenet_cue); the *paper* figures on the nodes' defaults (their params files without
+the launch file's changes: left/right, eq. 3 with ``fusion: sum``, grasp_lenet). Both use the launch file's scene,
+camera (7 x 7 views of 96^2, spp 4), box, voxel, depths and detector options (over config/grasp_detector.yaml).
 - detect_s_protocol / detect_cpu_s_protocol: median wall / process CPU seconds of 5 detections at the protocol's
-  setting (``_protocol_search()``: the demo's 50 particles x 20 iterations, with the convergence criterion of
-  config/grasp_detector.yaml) on the demo's scene: scene_a rendered from the demo's two viewpoints
-  (config/viewpoints.yaml left/right, config/world.yaml's base pose) with the demo's camera (7 x 7 views of 96^2,
-  spp 4),
-  its DLV over the fixed table-top box, and the demo's detector options: all from config/launch/sim_graph.yaml
-  (the graph the demo and the protocol launch) and config/grasp_detector.yaml.
-- detect_s_paper / detect_cpu_s_paper: one detection at the paper's 100 x 100 (fixed count, no convergence stop).
+  setting (``_protocol_search()``: the graph's 50 particles x 20 iterations, with the convergence criterion of
+  config/grasp_detector.yaml) on the demo's scene: scene_a rendered from the chain's viewpoints (placed with
+  config/world.yaml's base pose) and built with the chain's DLV options.
+- detect_s_paper / detect_cpu_s_paper: one detection at the paper's 100 x 100 (fixed count, no convergence stop),
+  the paper's chain on the same scene.
 - detect_s_protocol_reference, detect_speedup_vs_reference: the protocol's detections with the previous path
   (``feature_backend="torch"``: ``grid_sample`` of the whole cuboid, then the projections), in the same run;
   the ratio reference / current of the medians.
@@ -36,11 +40,13 @@ Detection (``GraspDetector.detect`` with the shipped model; rendered volumes cac
   directory: the feature kernel is compiled) and with the cache that run left (the kernel is loaded from disk).
 - geometric_success_protocol / geometric_success_paper: share of the returned grasps (up to 10 per scene after
   NMS, ``min_score`` 0) that the ground-truth labeller (``labels.label_grasps``, table at z = 0) accepts, pooled
-  over held-out rendered scenes (``random_clutter`` seeds 13 on, which the shipped model never saw: it was
-  trained on seeds 0-12) rendered and built like its training data (7 x 7 views of 96^2, spp 4, 64 depths, 2 mm),
-  at each setting. The detector options there are the grasp-data mining tool's: the data set's box, the table
-  check, mixed sampler; search seed 10000 + scene seed. ``convergence_sweep`` (params) gives the same share,
-  evaluations and time at 50 x 20 for other ``converge_patience`` values (0 = off): how the default was chosen.
+  over held-out rendered scenes: the same ``random_clutter`` seeds for both chains, the first after both models'
+  data sets (``_first_unseen_seed``), each rendered and built like its chain's model's training data (its
+  ``info.training_data`` viewpoints and DLV options), 2 scenes with --quick, 6 without. The detector options there
+  are the grasp-data mining tool's: the data set's box, the table check, mixed sampler; search seed 10000 + scene
+  seed. ``params.geometric_success.paper_chain_protocol_search``: the paper's chain at the protocol's search.
+  ``convergence_sweep`` (params) gives the protocol chain's share, evaluations and time at 50 x 20 for other
+  ``converge_patience`` values (0 = off): how the default was chosen.
 """
 
 from __future__ import annotations
@@ -86,45 +92,93 @@ def _config_dir() -> Path:
     return _scene_a_path().parents[1]
 
 
-def _yaml(path: Path) -> dict:
-    import yaml
+def _graph_params() -> dict[str, dict]:
+    """The simulated graph's node parameters (config/launch/sim_graph.yaml): executable -> what the launch entry
+    starts the node with (:func:`glassloc_sim.protocol.graph.node_parameters`)."""
+    from glassloc_sim.protocol.graph import load_sim_graph, node_parameters
 
-    return yaml.safe_load(path.read_text())
-
-
-def _deployed_convergence() -> dict:
-    """converge_patience and converge_eps of config/grasp_detector.yaml (the node's deployed values)."""
-    p = _yaml(_config_dir() / "grasp_detector.yaml")["grasp_detector"]["ros__parameters"]
-    return {"converge_patience": int(p["converge_patience"]), "converge_eps": float(p["converge_eps"])}
+    return {exe: node_parameters(entry) for exe, entry in load_sim_graph().items()}
 
 
-def _demo_graph() -> dict[str, dict]:
-    """The demo's and the protocol's node settings (config/launch/sim_graph.yaml): executable -> params (args for
-    the emulator, as a dict of its options)."""
-    nodes = _yaml(_config_dir() / "launch" / "sim_graph.yaml")["nodes"]
-    out = {n["executable"]: dict(n.get("params", {})) for n in nodes}
-    emu = next(n for n in nodes if n["executable"] == "lytro_emulator")["args"]
-    out["lytro_emulator"] = {emu[i].lstrip("-"): emu[i + 1] for i in range(0, len(emu) - 1) if emu[i].startswith("--")}
-    return out
+#: The DLV builder options that make a chain; the box, voxel and depths are the launch file's for both chains.
+CHAIN_DLV_OPTIONS = ("normalisation", "ray_range", "cost_window_px", "fusion")
+
+
+@dataclasses.dataclass(frozen=True)
+class Chain:
+    """A perception chain the detection figures run on: capture viewpoints (config/viewpoints.yaml names), the DLV
+    builder's options (:data:`CHAIN_DLV_OPTIONS`) and the detector's ``model_path``."""
+
+    source: str
+    viewpoints: tuple[str, ...]
+    dlv: dict
+    model_path: str
+
+    def to_dict(self) -> dict:
+        return {**dataclasses.asdict(self), "viewpoints": list(self.viewpoints), "model": self.model().stem}
+
+    def model(self) -> Path:
+        from glassloc_ros.grasp.models import resolve_model_path
+
+        path = resolve_model_path(self.model_path)
+        if path is None:
+            raise FileNotFoundError(f"no grasp model for model_path {self.model_path!r}")
+        return path
+
+
+def _chains() -> dict[str, Chain]:
+    """The chains of the "protocol" and the "paper" figures. ``protocol``: what the deployed simulated graph runs
+    (:func:`glassloc_sim.protocol.graph.deployed_perception`: the executor's ``default_viewpoints``, the
+    dlv_builder's options, the detector's ``model_path``). ``paper``: the nodes' own defaults (their params files
+    without the launch file's changes: the ``left``/``right`` viewpoints, eq. 3, the default model)."""
+    from glassloc_sim.protocol.graph import deployed_perception, load_sim_graph, node_parameters
+
+    graph = load_sim_graph()
+    default = {exe: node_parameters({"params_files": e.get("params_files", [])}) for exe, e in graph.items()}
+    deployed = deployed_perception()
+    return {
+        "protocol": Chain(
+            "config/launch/sim_graph.yaml (the deployed graph)",
+            tuple(deployed["viewpoints"]),
+            {k: deployed["dlv"][k] for k in CHAIN_DLV_OPTIONS},
+            str(deployed["model_path"]),
+        ),
+        "paper": Chain(
+            "the nodes' defaults (config/arm_executor.yaml, dlv_builder.yaml, grasp_detector.yaml)",
+            tuple(default["arm_executor"]["default_viewpoints"]),
+            {k: default["dlv_builder"][k] for k in CHAIN_DLV_OPTIONS},
+            str(default["grasp_detector"].get("model_path", "")),
+        ),
+    }
 
 
 def _protocol_search() -> SearchConfig:
-    """The protocol's search: the demo's 50 x 20 (config/launch/sim_graph.yaml), stopped by the deployed convergence
-    criterion (config/grasp_detector.yaml)."""
-    det = _demo_graph()["grasp_detector"]
+    """The protocol's search: the graph's 50 x 20 (config/launch/sim_graph.yaml), stopped by the deployed
+    convergence criterion (config/grasp_detector.yaml, which the launch file leaves as it is)."""
+    det = _graph_params()["grasp_detector"]
     return SearchConfig(
         particles=int(det["particles"]),
         iterations=int(det["iterations"]),
         min_score=float(det["min_score"]),
         max_grasps=int(det["max_grasps"]),
-        **_deployed_convergence(),
+        converge_patience=int(det["converge_patience"]),
+        converge_eps=float(det["converge_eps"]),
     )
 
 
 #: The paper's search: 100 x 100, every iteration.
 PAPER_SEARCH = SearchConfig(particles=100, iterations=100, min_score=0.0, converge_patience=0)
-HELD_OUT_FIRST_SEED = 13  # the shipped model's data set: seeds 0-12 trained, 13-15 held out
 SEARCH_SEED = 10_000  # + scene seed, as glassloc_sim.grasp_data.mining
+
+
+def _first_unseen_seed(chains: dict[str, Chain]) -> int:
+    """The first ``random_clutter`` seed after every chain model's data set (its ``.report.json``: the trainer
+    holds out the data set's last scenes), so the held-out scenes are new to both models."""
+    last = []
+    for chain in chains.values():
+        report = chain.model().with_suffix(".report.json")
+        last.append(max(json.loads(report.read_text())["held_out_scene_seeds"]))
+    return max(last) + 1
 
 
 def _rate(fn: Callable[[], object], n: int) -> float:
@@ -165,34 +219,39 @@ def _cached_volume(name: str, params: dict, build: Callable[[], LikelihoodVolume
     return vol
 
 
+def _emulated_camera() -> dict:
+    """The emulator's ``--width``, ``--grid`` and ``--spp`` of the launch file."""
+    from glassloc_sim.protocol.graph import deployed_perception
+
+    return deployed_perception()["camera"]
+
+
 def _demo_camera():
     from glassloc_ros.lightfield import LightFieldCamera
 
-    emu = _demo_graph()["lytro_emulator"]
+    emu = _emulated_camera()
     return LightFieldCamera.scaled(int(emu["width"]), int(emu["grid"]))  # the emulator's scene camera
 
 
-def _demo_scene(progress: Callable[[str], None], search: SearchConfig) -> tuple[LikelihoodVolume, DetectorConfig]:
-    """The demo's scene volume (rendered directly, without the emulator's lenslet round trip) and detector options,
-    all from config/launch/sim_graph.yaml (+ config/grasp_detector.yaml for what it leaves at the defaults)."""
-    from glassloc_ros.arm.viewpoints import load_viewpoints
+def _demo_scene(
+    progress: Callable[[str], None], search: SearchConfig, chain: Chain
+) -> tuple[LikelihoodVolume, DetectorConfig]:
+    """The demo's scene volume as ``chain`` builds it (rendered directly from the chain's viewpoints, without the
+    emulator's lenslet round trip; the launch file's scene, camera, spp, box, voxel and depths) and the graph's
+    detector options (config/launch/sim_graph.yaml over config/grasp_detector.yaml)."""
     from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv
-    from glassloc_ros.world import load_world
-    from glassloc_sim.lytro_emulator.scene_source import base_pose
+    from glassloc_sim.grasp_data.viewpoints import named_viewpoints_world
     from glassloc_sim.render import render_lightfield
     from glassloc_sim.scenes.spec import load_scene
 
-    graph = _demo_graph()
-    dlv_p, det_p, emu = graph["dlv_builder"], graph["grasp_detector"], graph["lytro_emulator"]
-    deployed = _yaml(_config_dir() / "grasp_detector.yaml")["grasp_detector"]["ros__parameters"]
+    graph = _graph_params()
+    dlv_p, det_p = graph["dlv_builder"], graph["grasp_detector"]
     scene_path = _config_dir().parent / graph["fetch_bridge"]["scene_file"]
     spec = load_scene(scene_path)
-    views = load_viewpoints(_config_dir() / "viewpoints.yaml")
-    T_world_base = base_pose(load_world().base_xyz_yaw)
-    poses = [T_world_base @ views[name] for name in ("left", "right")]
-    dlv_opts = {k: dlv_p[k] for k in ("num_depths", "normalisation", "ray_range", "cost_window_px", "fusion")}
+    poses = list(named_viewpoints_world(chain.viewpoints).values())
+    dlv_opts = {"num_depths": int(dlv_p["num_depths"]), **chain.dlv}
     lo, hi, voxel = dlv_p["workspace_min"], dlv_p["workspace_max"], float(dlv_p["voxel_size_m"])
-    spp = int(emu["spp"])
+    spp = int(_emulated_camera()["spp"])
     params = {
         "scene": scene_path.read_text(),
         "poses": np.round(poses, 9).tolist(),
@@ -206,7 +265,7 @@ def _demo_scene(progress: Callable[[str], None], search: SearchConfig) -> tuple[
         cam = _demo_camera()
         lfs = []
         for i, T in enumerate(poses):
-            progress(f"rendering the demo's scene from viewpoint {i + 1}/2 (cached afterwards)")
+            progress(f"rendering the demo's scene from {chain.viewpoints[i]} (cached afterwards)")
             lfs.append(render_lightfield(spec, cam, T, spp=spp, seed=i, ground_truth=False)[0])
         grid = WorkspaceGrid.from_box(lo, hi, voxel)
         dlv = build_dlv(lfs, grid, DLVConfig(**dlv_opts))
@@ -220,35 +279,52 @@ def _demo_scene(progress: Callable[[str], None], search: SearchConfig) -> tuple[
         table_height_m=float(det_p["table_height_m"]),
         approach_origin_xy=tuple(det_p["approach_origin_xy"]),
         max_approach_azimuth_rad=float(det_p["max_approach_azimuth_rad"]),
-        approach_clearance_m=float(deployed["approach_clearance_m"]),
-        sampler=str(deployed["sampler"]),
-        chunk=int(deployed["chunk"]),
+        approach_clearance_m=float(det_p["approach_clearance_m"]),
+        sampler=str(det_p["sampler"]),
+        chunk=int(det_p["chunk"]),
     )
     return vol, cfg
 
 
-def _held_out_scenes(
-    n: int, progress: Callable[[str], None]
-) -> tuple[list[tuple[int, LikelihoodVolume, tuple]], object]:
-    """(seed, DLV, (surface points, normals)) of ``n`` held-out clutter scenes, rendered like the training data."""
-    from glassloc_sim.grasp_data.dataset import DatasetConfig, generate_scene, scene_surface
+def _held_out_config(clf: GraspClassifier):
+    """The DatasetConfig (one scene) that renders and builds scenes as ``clf``'s training data was: its capture
+    (``info.training_data.viewpoints``; "default" for a model from before that record) and DLV options, the
+    launch file's camera, spp and depths."""
+    from glassloc_ros.dlv import DLVConfig
+    from glassloc_sim.grasp_data.dataset import DatasetConfig
+
+    opts = {k: clf.dlv_options.get(k, getattr(DLVConfig(), k)) for k in CHAIN_DLV_OPTIONS if k != "normalisation"}
+    if opts["ray_range"] != DLVConfig().ray_range or clf.dlv_normalisation != DLVConfig().normalisation:
+        raise ValueError(f"the data-set generator builds eq. 3 viewpoint-range volumes only, not {clf.dlv_options}")
+    return DatasetConfig(
+        scenes=1,
+        camera=_demo_camera(),
+        spp=int(_emulated_camera()["spp"]),
+        num_depths=int(_graph_params()["dlv_builder"]["num_depths"]),
+        previews=False,
+        viewpoints=str(clf.info.get("training_data", {}).get("viewpoints", "default")),
+        dlv_fusion=str(opts["fusion"]),
+        dlv_cost_window_px=int(opts["cost_window_px"]),
+    )
+
+
+def _held_out_scenes(seeds: range, base, progress: Callable[[str], None]) -> list[tuple[int, LikelihoodVolume, tuple]]:
+    """(seed, DLV, (surface points, normals)) of held-out clutter scenes, rendered and built as ``base`` says."""
+    from glassloc_sim.grasp_data.dataset import generate_scene, scene_surface
     from glassloc_sim.render import scene_glass_meshes
     from glassloc_sim.scenes import random_clutter
 
-    emu = _demo_graph()["lytro_emulator"]
-    num_depths = int(_demo_graph()["dlv_builder"]["num_depths"])
-    base = DatasetConfig(scenes=1, camera=_demo_camera(), spp=int(emu["spp"]), num_depths=num_depths, previews=False)
     out = []
-    for seed in range(HELD_OUT_FIRST_SEED, HELD_OUT_FIRST_SEED + n):
+    for seed in seeds:
         cfg = dataclasses.replace(base, first_seed=seed, candidates=1, min_negatives=0)
         params = {k: v for k, v in cfg.to_dict().items() if k not in ("candidates", "min_negatives", "previews")}
-        say = lambda m, seed=seed: progress(f"held-out scene seed {seed}: {m}")  # noqa: E731
+        say = lambda m, seed=seed: progress(f"held-out scene seed {seed} ({base.viewpoints}): {m}")  # noqa: E731
         vol = _cached_volume(
             f"heldout_{seed}", params, lambda cfg=cfg, say=say: generate_scene(0, cfg, progress=say).volume
         )
         surface = scene_surface(scene_glass_meshes(random_clutter(seed)), spacing_m=cfg.surface_spacing_m, seed=seed)
         out.append((seed, vol, surface))
-    return out, base
+    return out
 
 
 def _shown(timed: dict) -> dict:
@@ -276,13 +352,12 @@ def _timed_detections(detector: GraspDetector, volume: LikelihoodVolume, runs: i
 
 
 def first_detection_main() -> None:
-    """Child process of :func:`_first_detections`: time the first protocol detection of this process and print
-    it as JSON (one line)."""
-    from glassloc_ros.grasp.models import default_model_path
-
+    """Child process of :func:`_first_detections`: time the first protocol detection of this process (the deployed
+    chain) and print it as JSON (one line)."""
+    chain = _chains()["protocol"]
     t0 = time.perf_counter()
-    clf = GraspClassifier.load(default_model_path())
-    volume, cfg = _demo_scene(lambda _m: None, _protocol_search())
+    clf = GraspClassifier.load(chain.model())
+    volume, cfg = _demo_scene(lambda _m: None, _protocol_search(), chain)
     t1 = time.perf_counter()
     det = GraspDetector(clf, cfg).detect(volume)
     t2 = time.perf_counter()
@@ -356,12 +431,15 @@ def _geometric_success(clf: GraspClassifier, scenes, base, search: SearchConfig)
 
 
 def _detection(quick: bool, progress: Callable[[str], None], out_dir: Path | None = None) -> tuple[dict, dict]:
-    """The detection keys (see the module docstring)."""
-    from glassloc_ros.grasp.models import default_model_path
-
-    clf = GraspClassifier.load(default_model_path())
-    protocol_search = _protocol_search()
-    volume, demo_cfg = _demo_scene(progress, protocol_search)
+    """The detection keys (see the module docstring): the protocol figures on the deployed chain, the paper figures
+    on the paper's (:func:`_chains`)."""
+    chains = _chains()
+    models = {name: GraspClassifier.load(chain.model()) for name, chain in chains.items()}
+    searches = {"protocol": _protocol_search(), "paper": PAPER_SEARCH}
+    protocol_search = searches["protocol"]
+    demo = {name: _demo_scene(progress, searches[name], chain) for name, chain in chains.items()}
+    volume, demo_cfg = demo["protocol"]
+    clf = models["protocol"]
     progress(f"demo scene volume {volume.shape}; warming up (numba kernel compile or cache load)")
     t0 = time.perf_counter()
     GraspDetector(clf, dataclasses.replace(demo_cfg, search=dataclasses.replace(protocol_search, iterations=1))).detect(
@@ -372,33 +450,43 @@ def _detection(quick: bool, progress: Callable[[str], None], out_dir: Path | Non
     load_before = os.getloadavg()[0]
     protocol = _timed_detections(GraspDetector(clf, demo_cfg), volume, runs)
     load_protocol = [load_before, os.getloadavg()[0]]
-    progress(f"protocol detection (50 x 20, converging): {_shown(protocol)}")
+    progress(f"protocol detection (deployed chain, 50 x 20, converging): {_shown(protocol)}")
     ref_cfg = dataclasses.replace(demo_cfg, feature_backend="torch")
     reference = _timed_detections(GraspDetector(clf, ref_cfg), volume, runs)
     progress(f"protocol detection, reference features (grid_sample): {_shown(reference)}")
-    paper = _timed_detections(GraspDetector(clf, dataclasses.replace(demo_cfg, search=PAPER_SEARCH)), volume, 1)
-    progress(f"paper detection (100 x 100): {_shown(paper)}")
+    paper_volume, paper_cfg = demo["paper"]
+    paper = _timed_detections(GraspDetector(models["paper"], paper_cfg), paper_volume, 1)
+    progress(f"paper detection (paper's chain, 100 x 100): {_shown(paper)}")
     first = _first_detections(progress)
 
-    scenes, base = _held_out_scenes(2 if quick else 6, progress)
-    success_protocol = _geometric_success(clf, scenes, base, protocol_search)
-    progress(f"geometric success, protocol setting: {success_protocol}")
-    success_paper = _geometric_success(clf, scenes, base, PAPER_SEARCH)
-    progress(f"geometric success, paper setting: {success_paper}")
+    first_seed = _first_unseen_seed(chains)
+    seeds = range(first_seed, first_seed + (2 if quick else 6))
+    bases = {name: _held_out_config(models[name]) for name in chains}
+    scenes = {name: _held_out_scenes(seeds, bases[name], progress) for name in chains}
+    success = {}
+    for name in chains:
+        success[name] = _geometric_success(models[name], scenes[name], bases[name], searches[name])
+        progress(f"geometric success, {name} chain and search: {success[name]}")
+    # The paper's chain at the protocol's search: how much of the difference is the chain, how much the search.
+    success["paper_chain_protocol_search"] = _geometric_success(
+        models["paper"], scenes["paper"], bases["paper"], protocol_search
+    )
+    progress(f"geometric success, paper chain at the protocol's search: {success['paper_chain_protocol_search']}")
     sweep = {}
     for patience in (0, 3, 5, 10):
         if patience == protocol_search.converge_patience:
-            sweep[patience] = success_protocol
+            sweep[patience] = success["protocol"]
             continue
         sweep[patience] = _geometric_success(
-            clf, scenes, base, dataclasses.replace(protocol_search, converge_patience=patience)
+            clf, scenes["protocol"], bases["protocol"], dataclasses.replace(protocol_search, converge_patience=patience)
         )
         progress(f"50 x 20 with converge_patience {patience}: {sweep[patience]}")
     if out_dir is not None:
         for name, timed in (("protocol", protocol), ("paper", paper)):
             det = timed["detection"]
             write_png(
-                out_dir / f"detect_{name}_grasps_on_demo_dlv.png", grasps_on_volume(volume, det.poses, det.scores)
+                out_dir / f"detect_{name}_grasps_on_demo_dlv.png",
+                grasps_on_volume(demo[name][0], det.poses, det.scores),
             )
     for timed in (protocol, reference, paper):
         del timed["detection"]
@@ -413,10 +501,20 @@ def _detection(quick: bool, progress: Callable[[str], None], out_dir: Path | Non
         "detect_iterations_protocol": protocol["iterations"],
         "first_detect_s_cold": first["cold"]["first_detect_s"],
         "first_detect_s_cached": first["cached"]["first_detect_s"],
-        "geometric_success_protocol": success_protocol["success"],
-        "geometric_success_paper": success_paper["success"],
+        "geometric_success_protocol": success["protocol"]["success"],
+        "geometric_success_paper": success["paper"]["success"],
     }
+    metric_chains = {k: ("paper" if k.endswith("_paper") else "protocol") for k in metrics}
     params = {
+        "chains": {
+            name: {
+                **chain.to_dict(),
+                "held_out_viewpoints": bases[name].viewpoints,
+                "held_out_dlv": {"fusion": bases[name].dlv_fusion, "cost_window_px": bases[name].dlv_cost_window_px},
+            }
+            for name, chain in chains.items()
+        },
+        "metric_chains": metric_chains,  # which chain each detection row ran on
         "protocol_search": dataclasses.asdict(protocol_search),
         "paper_search": dataclasses.asdict(PAPER_SEARCH),
         "demo_volume_shape": list(volume.shape),
@@ -424,8 +522,8 @@ def _detection(quick: bool, progress: Callable[[str], None], out_dir: Path | Non
         "load_average_protocol_detections": load_protocol,  # 1-minute load before and after them
         "detections": {"protocol": protocol, "reference": reference, "paper": paper},
         "first_detections": first,
-        "held_out_seeds": [s for s, _, _ in scenes],
-        "geometric_success": {"protocol": success_protocol, "paper": success_paper},
+        "held_out_seeds": list(seeds),
+        "geometric_success": success,
         "convergence_sweep": {str(p): {k: v for k, v in r.items() if k != "per_scene"} for p, r in sweep.items()},
     }
     return metrics, params
