@@ -8,6 +8,10 @@ grasp_detector:
     # <stem>.pt (+ .json) from GraspClassifier.save; "" = the shipped default (grasp_lenet); a bare name = that
     # shipped model (grasp_lenet, grasp_lenet_cue); "none" = no model
     model_path: ""
+    # lenet: the paper's LeNet + particle search (needs the model); columns: side grasps of the glass columns of a
+    # "no depth fits" cue volume (dlv_builder fusion nofit), no model; needs table_height_m and approach_origin_xy
+    method: lenet
+    objects_topic: perceived_objects # columns: their bounding cylinders (MarkerArray, world) after each detection
     device: cpu                    # torch device for features and the LeNet (cpu, cuda, cuda:0, ...)
     volume_topic: depth_likelihood_volume
     grasps_topic: grasps

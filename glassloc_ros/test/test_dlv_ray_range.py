@@ -126,9 +126,7 @@ def test_workspace_build_is_the_full_cost_normalised_over_each_rays_range(light_
     cfg = DLVConfig(num_depths=40, normalisation=normalisation, cost_window_px=window, suppress_reflections=False,
                     kernel=kernel)  # fmt: skip
     full = build_dlv(light_fields, GRID, cfg, keep_cost_volumes=True)
-    ranged = build_dlv(
-        light_fields, GRID, dataclasses.replace(cfg, ray_range="workspace"), keep_cost_volumes=True
-    )
+    ranged = build_dlv(light_fields, GRID, dataclasses.replace(cfg, ray_range="workspace"), keep_cost_volumes=True)
     expected = []
     for cv_f, cv_w in zip(full.cost_volumes, ranged.cost_volumes, strict=True):
         inside = torch.from_numpy(in_range_mask(cv_w.ray_range, cv_w.hypotheses.count))

@@ -104,8 +104,15 @@ def test_a_short_column_is_held_below_its_top():
 
 def test_the_bounding_cylinder_covers_the_column():
     centre, radius, height = GlassColumn((0.1, 0.02), 1.0, 0.12, 0.01).bounding_cylinder(0.0)
-    assert centre == pytest.approx([0.1, 0.02, height / 2]) and radius == pytest.approx(0.03)
+    assert centre == pytest.approx([0.1, 0.02, height / 2]) and radius == pytest.approx(0.04)
     assert height == pytest.approx(0.14)
+    _, _, height = GlassColumn((0.1, 0.02), 1.0, 0.16, 0.04, open_top=True).bounding_cylinder(0.0)
+    assert height == pytest.approx(0.22)  # the column left the volume: the glass may be taller
+
+
+def test_a_column_through_the_volume_top_is_open():
+    cols = find_columns(cue_volume([(0.0, 0.0, 0.035, 0.5), (0.1, 0.05, 0.035, 0.1)]), table_height_m=0.0)
+    assert [c.open_top for c in sorted(cols, key=lambda c: c.xy[0])] == [True, False]
 
 
 def detector(**kw) -> GraspDetector:

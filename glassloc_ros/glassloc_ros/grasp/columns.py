@@ -68,21 +68,24 @@ class GlassColumn:
     height_m: float  # top of the cue column above the table
     radius_m: float  # radius of a disc of the footprint's area, less the cue's blur
     upright: bool = True  # the cue column reaches ``upright_height_m``: an upright object (else flat, or a ghost)
+    open_top: bool = False  # the column reaches the volume's top: the object may be taller
 
     def bounding_cylinder(
         self,
         table_height_m: float,
         *,
-        min_radius_m: float = 0.025,
+        min_radius_m: float = 0.035,
         max_radius_m: float = 0.045,
         margin_m: float = 0.005,
         top_m: float = 0.02,
+        open_top_m: float = 0.06,
     ) -> tuple[np.ndarray, float, float]:
         """(centre (3,) world, radius, height) of an upright cylinder the arm must not enter: the footprint's
-        radius (clipped to ``min_radius_m``..``max_radius_m``, the test glassware's range) plus ``margin_m``, from
-        the table to ``top_m`` above the column's top (a glass rim the cue's column stops short of)."""
+        radius (clipped to ``min_radius_m``..``max_radius_m``: a glass widens towards its rim, which the footprint
+        does not show) plus ``margin_m``, from the table to ``top_m`` above the column's top (a rim the cue's
+        column stops short of), ``open_top_m`` when the column leaves the volume (a wine glass is 19 cm tall)."""
         radius = float(np.clip(self.radius_m, min_radius_m, max_radius_m)) + margin_m
-        height = float(self.height_m) + top_m
+        height = float(self.height_m) + (open_top_m if self.open_top else top_m)
         return np.array([self.xy[0], self.xy[1], table_height_m + height / 2]), radius, height
 
 
@@ -151,8 +154,8 @@ def find_columns(
         height = float(z[up].max() + vs / 2) if len(up) else float(config.z_max_m)
         area = float((share * ((ix - ci) ** 2 + (iy - cj) ** 2 <= (config.separation_m / vs) ** 2) >= 0.5).sum())
         radius = max(float(np.sqrt(area / np.pi) * vs) - config.blur_m, vs)
-        upright = height >= config.upright_height_m
-        out.append(GlassColumn((float(xy[0]), float(xy[1])), peak, height, radius, upright))
+        upright, open_top = height >= config.upright_height_m, bool(len(up)) and up.max() == len(z) - 1
+        out.append(GlassColumn((float(xy[0]), float(xy[1])), peak, height, radius, upright, open_top))
     return sorted(out, key=lambda c: not c.upright)  # stable: upright columns first, each group by support
 
 
