@@ -109,3 +109,15 @@ def test_random_clutter_is_settled_separated_and_deterministic():
         for j in range(i + 1, 3):
             if "spoon" not in (a.objects[i].name, a.objects[j].name):
                 assert np.linalg.norm(xy[i] - xy[j]) > 0.8 * (r[i] + r[j]) - 0.01
+
+
+def test_the_scenes_cli_writes_settled_specs_with_the_asked_table_and_light(tmp_path):
+    from glassloc_sim.scenes.__main__ import main
+
+    assert main(["--out", str(tmp_path), "--seeds", "7", "--objects", "2", "--texture", "noise",
+                 "--environment", "0.9", "--light-position", "-0.3", "-0.2", "1.3"]) == 0  # fmt: skip
+    spec = load_scene(tmp_path / "clutter_7.yaml")
+    assert len(spec.objects) == 2 and spec.table.texture == "noise"
+    assert spec.lighting.environment == 0.9 and tuple(spec.lighting.area_light_position) == (-0.3, -0.2, 1.3)
+    assert spec.lighting.area_light_radiance == 6.0  # not asked: the default
+    assert main(["--out", str(tmp_path), "--seeds", "7", "--objects", "9"]) == 2  # a bad request: an error, no file
