@@ -28,6 +28,9 @@ arm_executor:
     # true: a request with no fresh array fails (the bridge's ground truth must be there); false: it plans against
     # no objects (perceived objects: none before the first detection)
     object_poses_required: true
+    # World-frame box [x_min, y_min, z_min, x_max, y_max, z_max] the arm stays out of while moving between
+    # viewpoints (the table top where glassware stands; uses T_world_base); all equal = off
+    viewpoint_keepout: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     unknown_object_above_m: 0.02         # no object shape at the grasp: a cylinder of the grasp width, table to
                                          # this far above the grasp point, is carried
     gripper_force_n: 40.0

@@ -38,6 +38,9 @@ def test_world_constants_are_the_ones_of_world_yaml(graph):
     assert det["approach_origin_xy"] == pytest.approx(w.base_xyz_yaw[:2])
     for exe in ("lytro_driver", "arm_executor"):
         assert params(graph, exe)["T_world_base"] == pytest.approx(w.T_world_base_list), exe
+    keepout = params(graph, "arm_executor")["viewpoint_keepout"]
+    assert keepout[:2] == pytest.approx(w.workspace_min[:2]) and keepout[3:5] == pytest.approx(w.workspace_max[:2])
+    assert keepout[2] == 0.0 and keepout[5] > 0.19  # the table top up to above the tallest glass (wine cup, 18.6 cm)
 
 
 def test_no_ground_truth_reaches_perception_or_planning(graph):

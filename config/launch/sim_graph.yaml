@@ -79,6 +79,9 @@ nodes:
       # What a pick goal naming no viewpoints captures from: the ring's two ends, 120 degrees apart (the cue
       # separates glass from free space where the views' rays cross; config/viewpoints.yaml).
       default_viewpoints: [ring_m60, ring_p60]
+      # Moves between viewpoints keep the arm out of the workspace up to 20 cm above the table (the tallest test
+      # glass is 19 cm): the direct path from one ring end to the other sweeps the glassware over.
+      viewpoint_keepout: [-0.20, -0.17, 0.0, 0.20, 0.17, 0.20]
       velocity_scale: 1.0
       # What the grasp detector perceived (its glass columns, published with every detection); nothing from the
       # simulator's ground truth.

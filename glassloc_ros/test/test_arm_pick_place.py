@@ -1,6 +1,8 @@
 """The shared pick-and-place planning path (arm.pick_place) and the executor's marker conversion (ROS-free core;
 the conversion uses only message classes, no middleware)."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -233,3 +235,17 @@ def test_plan_tray_pick_stops_when_asked(planner):
     with pytest.raises(PlanningCanceledError):
         planner.move_to("viewpoint", q0, _side_grasp(0.6, 0.1, 1.0), frame="grasp_link", finger=0.05,
                         should_stop=lambda: True)  # fmt: skip
+
+
+def test_box_obstacle_places_a_world_box_in_base_link_or_is_off():
+    from glassloc_ros.nodes.arm_conversions import box_obstacle
+
+    T_world_base = load_world().T_world_base
+    box = box_obstacle("keepout", [-0.2, -0.17, 0.0, 0.2, 0.17, 0.2], T_world_base)
+    assert box.kind == "box" and box.size == pytest.approx((0.4, 0.34, 0.2))
+    centre_world = T_world_base @ box.T_base_obj @ np.array([0.0, 0.0, 0.0, 1.0])
+    np.testing.assert_allclose(centre_world[:3], [0.0, 0.0, 0.1], atol=1e-9)
+    assert box_obstacle("keepout", [0.0] * 6, T_world_base) is None
+    for bad in ([0.0] * 5, [0.1, 0, 0, 0.0, 1, 1], [math.nan, 0, 0, 1, 1, 1]):
+        with pytest.raises(ArmInputError):
+            box_obstacle("keepout", bad, T_world_base)

@@ -97,3 +97,19 @@ def base_pose_from_markers(msg: MarkerArray, base_frame: str, world_frame: str, 
                 )
             return pose_to_matrix(m.pose)
     raise ArmInputError(f"{topic} carries no '{base_frame}' pose marker (ns '{base_frame}', id 0)")
+
+
+def box_obstacle(name: str, min_max: list[float], T_world_base: np.ndarray) -> Obstacle | None:
+    """The world-frame box ``[x_min, y_min, z_min, x_max, y_max, z_max]`` as a base_link obstacle; None when the
+    box is empty (all six equal: off). ArmInputError for any other malformed box."""
+    v = np.asarray(min_max, dtype=np.float64)
+    if v.shape != (6,) or not np.all(np.isfinite(v)):
+        raise ArmInputError(f"{name} must be six finite numbers (min xyz, max xyz), got {list(min_max)}")
+    if np.all(v == v[0]):
+        return None
+    lo, hi = v[:3], v[3:]
+    if np.any(hi <= lo):
+        raise ArmInputError(f"{name}: every max must exceed its min, got {list(min_max)}")
+    T = np.eye(4)
+    T[:3, 3] = (lo + hi) / 2
+    return Obstacle(name, "box", tuple(float(d) for d in hi - lo), np.linalg.inv(T_world_base) @ T)

@@ -10,14 +10,13 @@ converts (:mod:`glassloc_ros.nodes.arm_conversions`) and waits.
 Grasps are planned by :func:`glassloc_ros.arm.pick_place.plan_tray_pick`, the code path of the simulator's pick
 core: the carried object is attached to the collision model from the lift to the release, release poses are
 reachable tray candidates, free moves use the via-point fallbacks. The collision scene is the table and tray
-from parameters (a real robot) plus, when ``object_poses_topic`` is set (simulation), every object's
-ground-truth bounding shape from the bridge (``sim/object_poses``): the other objects are obstacles and the
-grasped one is carried. A new request while the arm moves or plans stops the running one first (a jerk-limited
-stop; a planning ends at its next check and the request answers ABORTED). All waits use the node clock, so
-``use_sim_time:=true`` with the bridge's ``/clock`` works.
-
-The detector's world-frame grasps and world-frame request poses are converted to base_link with ``T_world_base``,
-or the bridge's ``base_link`` marker with ``base_pose_source: object_poses``.
+from parameters plus, when ``object_poses_topic`` is set, every object's bounding shape from it (the detector's
+``perceived_objects``, or the bridge's ground truth ``sim/object_poses`` for an oracle): the other objects are
+obstacles and the grasped one is carried. Viewpoint moves also avoid ``viewpoint_keepout`` (world box). A new
+request while the arm moves or plans stops the running one first (a jerk-limited stop; a planning ends at its
+next check and the request answers ABORTED). All waits use the node clock (``use_sim_time:=true`` works).
+World-frame grasps and request poses are converted to base_link with ``T_world_base``, or the bridge's
+``base_link`` marker with ``base_pose_source: object_poses``.
 """
 
 from __future__ import annotations
@@ -46,7 +45,7 @@ from glassloc_ros.arm.trajectory import TrajectoryLimits
 from glassloc_ros.arm.viewpoints import load_viewpoints
 from glassloc_ros.geometry import transform_from_pose_list
 from glassloc_ros.nodes import run_node
-from glassloc_ros.nodes.arm_conversions import request_pose
+from glassloc_ros.nodes.arm_conversions import box_obstacle, request_pose
 from glassloc_ros.nodes.arm_pick import PickAction
 from glassloc_ros.nodes.arm_robot import ClockStalledError, ObjectPoses, RosRobot
 from glassloc_ros.nodes.conversions import matrix_to_pose
@@ -87,6 +86,7 @@ PARAMETERS: dict[str, Any] = {
     "world_frame": "world",
     "base_pose_source": "parameter",
     "T_world_base": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+    "viewpoint_keepout": [0.0] * 6,
 }
 
 
@@ -94,9 +94,7 @@ def refuse_runtime_changes(params: Sequence[Any]) -> SetParametersResult:
     """``add_on_set_parameters_callback`` of a node that reads its parameters only at start-up: a change is
     refused with that reason (rather than accepted and ignored)."""
     names = ", ".join(p.name for p in params)
-    return SetParametersResult(
-        successful=False, reason=f"{names}: read once at start-up; restart the node with the new value"
-    )
+    return SetParametersResult(successful=False, reason=f"{names}: read once at start-up; restart the node with it")
 
 
 class ArmExecutor(Node):
@@ -124,7 +122,9 @@ class ArmExecutor(Node):
         T_tray[:3, 3] = g("tray_center_xyz")
         self.tray = TrayModel(T_tray, tuple(float(v) for v in g("tray_size_xyz")), float(g("tray_wall_m")))
         self.static_obstacles = [table]
-        self.kin.set_obstacles([table, *self.tray.boxes()])  # viewpoint moves: the fixed scene
+        self.T_world_base = transform_from_pose_list(list(g("T_world_base")), "T_world_base")
+        keepout = box_obstacle("viewpoint_keepout", list(g("viewpoint_keepout")), self.T_world_base)
+        self.kin.set_obstacles([table, *self.tray.boxes(), *filter(None, [keepout])])  # viewpoint moves: fixed scene
         self.planner = GraspPlanner(self.kin, self.limits, GraspPlanConfig(gripper_force_n=float(g("gripper_force_n"))))
         self.viewpoints = load_viewpoints(g("viewpoints_file") or None)
         self._state = ArmState(state=ArmState.IDLE, activity="idle")
@@ -147,7 +147,6 @@ class ArmExecutor(Node):
             raise ValueError(f"base_pose_source must be 'parameter' or 'object_poses', got '{self.base_pose_source}'")
         if self.base_pose_source == "object_poses" and not self.objects_topic:
             raise ValueError("base_pose_source 'object_poses' needs object_poses_topic (the bridge's sim/object_poses)")
-        self.T_world_base = transform_from_pose_list(list(g("T_world_base")), "T_world_base")
         self.create_service(MoveToViewpoint, "~/move_to_viewpoint", self._on_move, callback_group=cb)
         self.create_service(ExecuteGrasp, "~/execute_grasp", self._on_grasp, callback_group=cb)
         self.create_service(Trigger, "~/stop", self._on_stop, callback_group=cb)
@@ -254,7 +253,10 @@ class ArmExecutor(Node):
             self.set_state(ArmState.ERROR, "idle", res.message)
             return res
         fixed = list(self.kin.obstacles)
-        self.kin.set_obstacles([*fixed, *scene.objects.values()])
+        # Perceived objects (not required) may be stale or ghosts around where the last pick left the arm: a
+        # viewpoint move plans against the fixed scene only. The simulator's true shapes stay obstacles.
+        perceived = self.objects is not None and not self.objects.required
+        self.kin.set_obstacles([*fixed, *([] if perceived else scene.objects.values())])
         try:
             stage, _, fail = self.planner.move_to(
                 "viewpoint", self.robot.arm_positions(), T, frame="lf_camera_optical", finger=0.05,

@@ -200,8 +200,8 @@ def run_scene(
             while len(rec.trials) < n_objects and any(st.on_table for st in state.values()) and idle < max_idle:
                 k = len(rec.trials) + 1
                 t0 = time.monotonic()
+                n_volumes = len(volumes)
                 if mode == "dlv":
-                    n_volumes = len(volumes)
                     out = _pick(h, pick_client, viewpoints or [], max_attempts, pick_timeout_s, world)
                     if len(volumes) > n_volumes:
                         auc = volume_glass_auc(volumes[-1], current, state)
@@ -216,6 +216,8 @@ def run_scene(
                 if out.get("perception_s") is not None:
                     rec.perception_s.append(round(out["perception_s"], 3))
                     rec.camera_s.append(round(out["camera_s"], 3))
+                if not (out["executed"] and out["success"]) and len(volumes) > n_volumes:
+                    _save_volume(out_dir / f"pick{len(rec.trials) + rec.idle_picks + 1}_volume.npz", volumes[-1])
                 if not out["executed"]:
                     idle += 1
                     rec.idle_picks += 1
@@ -310,6 +312,15 @@ def volume_glass_auc(volume_msg, poses: dict[str, np.ndarray], state: dict[str, 
     meshes = [glass_world_mesh(i, object_name(key), T) for i, (key, T) in enumerate(sorted(poses.items()))
               if key in state and state[key].on_table]  # fmt: skip
     return glass_voxel_auc(vol, grid, meshes) if meshes else float("nan")
+
+
+def _save_volume(path: Path, volume_msg) -> None:
+    """The volume the detector received for a pick that did not place an object (``np.load``: data,
+    T_world_grid, voxel_size_m), for a reader who wants to look at what perception saw."""
+    from glassloc_ros.nodes.conversions import volume_from_msg
+
+    data, T, voxel = volume_from_msg(volume_msg)
+    np.savez_compressed(path, data=data.astype(np.float16), T_world_grid=T, voxel_size_m=voxel)
 
 
 def _failure_picture(path: Path, volume_msg, out: dict, poses: dict[str, np.ndarray], world: World) -> str:
