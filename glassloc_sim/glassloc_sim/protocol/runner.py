@@ -32,7 +32,7 @@ import numpy as np
 from glassloc_ros.world import World, load_world
 from glassloc_sim.protocol.grasps import SourceGrasp, ground_truth_grasps, random_grasps
 from glassloc_sim.protocol.scenes import perturb, run_seed
-from glassloc_sim.protocol.table import ObjectState, table_state
+from glassloc_sim.protocol.table import ObjectState, score_trial, table_state
 from glassloc_sim.scenes.spec import load_scene, save_scene
 
 MODES = ("dlv", "gt-grasps", "random")
@@ -117,27 +117,6 @@ def _settle(graph, poses: _Poses, seconds: float) -> dict[str, np.ndarray]:
     n = poses.count
     graph.spin_until(lambda: poses.count > n, 30, "fresh object poses")
     return poses.poses()
-
-
-def _score(before: dict[str, ObjectState], after: dict[str, ObjectState], grasp_xyz: np.ndarray):
-    """(success, key, reason) of one trial from the table before and after it."""
-    placed = [k for k, s in after.items() if s.on_tray and before[k].on_table]
-    broke = [k for k, s in after.items() if before[k].on_table and (s.fallen or (s.knocked_over and not s.on_tray))
-             and not (before[k].knocked_over and not s.fallen)]  # fmt: skip
-    if placed:
-        key = placed[0]
-    else:  # scored on the object nearest the grasp (within 10 cm on the table), else on none
-        near = sorted((float(np.linalg.norm(np.array(s.position[:2]) - grasp_xyz[:2])), k)
-                      for k, s in before.items() if s.on_table)  # fmt: skip
-        key = near[0][1] if near and near[0][0] < 0.10 else ""
-    if placed and not broke:
-        return True, key, "on the tray"
-    why = []
-    if not placed:
-        why.append("no object reached the tray")
-    if broke:
-        why.append("knocked over or off the table: " + ", ".join(broke))
-    return False, key, "; ".join(why)
 
 
 def run_scene(
@@ -229,7 +208,7 @@ def run_scene(
                 after_poses = _settle(h, poses, 1.5)
                 after = table_state(after_poses, spec)
                 gxyz = np.asarray(out["grasp_world"][:3]) if out["grasp_world"] else np.full(3, np.nan)
-                ok, key, why = _score(state, after, gxyz)
+                ok, key, why = score_trial(state, after, gxyz)
                 reason = why if ok else f"{why} ({out['message'][:200]})"
                 trial = Trial(k, after[key].name if key else "", key, ok, reason,
                               round(seconds, 1), out.get("perception_s"), out["refused"],

@@ -61,3 +61,24 @@ def table_state(poses: dict[str, np.ndarray], spec: SceneSpec) -> dict[str, Obje
         knocked = not _flat(name) and tilt > KNOCKED_TILT_DEG
         out[key] = ObjectState(key, name, tuple(map(float, p)), on_tray, fallen, knocked)
     return out
+
+
+def score_trial(before: dict[str, ObjectState], after: dict[str, ObjectState], grasp_xyz: np.ndarray):
+    """(success, key, reason) of one trial from the table before and after it."""
+    placed = [k for k, s in after.items() if s.on_tray and before[k].on_table]
+    broke = [k for k, s in after.items() if before[k].on_table and (s.fallen or (s.knocked_over and not s.on_tray))
+             and not (before[k].knocked_over and not s.fallen)]  # fmt: skip
+    if placed:
+        key = placed[0]
+    else:  # scored on the object nearest the grasp (within 10 cm on the table), else on none
+        near = sorted((float(np.linalg.norm(np.array(s.position[:2]) - grasp_xyz[:2])), k)
+                      for k, s in before.items() if s.on_table)  # fmt: skip
+        key = near[0][1] if near and near[0][0] < 0.10 else ""
+    if placed and not broke:
+        return True, key, "on the tray"
+    why = []
+    if not placed:
+        why.append("no object reached the tray")
+    if broke:
+        why.append("knocked over or off the table: " + ", ".join(broke))
+    return False, key, "; ".join(why)

@@ -1,0 +1,133 @@
+"""One ``dlv`` trial of the protocol without the ROS graph: for tuning, and for a CI-sized check of the chain.
+
+The same core code the nodes run, in one process, on the simulated graph's settings (config/launch/sim_graph.yaml):
+the scene rendered from the executor's ``default_viewpoints`` with the emulator's camera, the DLV with the
+dlv_builder's options, the grasp detector's method and limits, its perceived objects as the executor's obstacles,
+:func:`glassloc_ros.arm.pick_place.plan_tray_pick` on each ranked grasp until one plans, the plan executed in
+pybullet, and the table scored as the protocol scores it (:func:`glassloc_sim.protocol.table.score_trial`).
+No ground truth reaches perception or planning; it scores the outcome.
+
+Differences from the graph (so the protocol stays the measurement): the light fields are rendered directly
+(the graph decodes the emulator's Lytro raw images), the camera sits exactly at the named viewpoints, and the arm
+starts at the last viewpoint, placed there directly (the graph moves it there past ``viewpoint_keepout``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from glassloc_ros.grasp import DetectorConfig, GraspDetector, LikelihoodVolume
+from glassloc_ros.world import World, load_world
+
+
+@dataclass
+class OfflineTrial:
+    """What :func:`first_trial` did: the columns it saw, how many grasps were refused, and the protocol's score."""
+
+    success: bool
+    executed: bool
+    object: str  # the object the trial is scored on ("" = none)
+    reason: str
+    refused: int
+    columns: list[Any] = field(default_factory=list)
+
+
+def deployed_volume(spec, *, seed: int = 0, path=None) -> LikelihoodVolume:
+    """``spec`` rendered from the launch file's capture viewpoints and camera, built into its DLV."""
+    from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv
+    from glassloc_ros.lightfield import LightFieldCamera
+    from glassloc_sim.grasp_data.viewpoints import named_viewpoints_world
+    from glassloc_sim.protocol.graph import deployed_perception
+    from glassloc_sim.render import render_lightfield
+
+    d = deployed_perception(path)
+    cam = LightFieldCamera.scaled(d["camera"]["width"], d["camera"]["grid"])
+    poses = named_viewpoints_world(d["viewpoints"])
+    lfs = [
+        render_lightfield(spec, cam, T, spp=d["camera"]["spp"], seed=seed + i, ground_truth=False)[0]
+        for i, T in enumerate(poses.values())
+    ]
+    p = d["dlv"]
+    grid = WorkspaceGrid.from_box(tuple(p["workspace_min"]), tuple(p["workspace_max"]), float(p["voxel_size_m"]))
+    cfg = DLVConfig(num_depths=int(p["num_depths"]), normalisation=p["normalisation"], ray_range=p["ray_range"],
+                    cost_window_px=int(p["cost_window_px"]), fusion=p["fusion"])  # fmt: skip
+    dlv = build_dlv(lfs, grid, cfg)
+    return LikelihoodVolume(dlv.volume, grid.T_world_grid, grid.voxel_size_m, grid.frame_id)
+
+
+def deployed_detector_config(path=None) -> DetectorConfig:
+    """The grasp detector's method and limits as the launch file starts it (the parameters a columns search uses)."""
+    from glassloc_sim.protocol.graph import load_sim_graph, node_parameters
+
+    p = node_parameters(load_sim_graph(path)["grasp_detector"])
+    return DetectorConfig(
+        method=p.get("method", "lenet"),
+        workspace_min=tuple(p["workspace_min"]),
+        workspace_max=tuple(p["workspace_max"]),
+        table_height_m=float(p["table_height_m"]),
+        approach_origin_xy=tuple(p["approach_origin_xy"]),
+        max_approach_azimuth_rad=float(p["max_approach_azimuth_rad"]),
+        approach_clearance_m=float(p["approach_clearance_m"]),
+    )
+
+
+def first_trial(
+    spec, volume: LikelihoodVolume, *, max_attempts: int = 20, world: World | None = None, path=None
+) -> OfflineTrial:
+    """Detect on ``volume`` with the launch file's columns method, then plan and execute its grasps on ``spec``
+    in pybullet until one plans (at most ``max_attempts``), and score the table."""
+    from std_msgs.msg import Header
+
+    from glassloc_ros.arm.execution import execute_plan
+    from glassloc_ros.arm.grasp_plan import GraspPlanConfig, GraspPlanner
+    from glassloc_ros.arm.kinematics import FetchKinematics
+    from glassloc_ros.arm.pick_place import PickScene, plan_tray_pick
+    from glassloc_ros.arm.trajectory import TrajectoryLimits
+    from glassloc_ros.arm.viewpoints import load_viewpoints
+    from glassloc_ros.nodes.arm_conversions import markers_to_objects
+    from glassloc_ros.nodes.grasp_detector import object_markers
+    from glassloc_sim.bridge.pick import pick_scene
+    from glassloc_sim.bridge.robot import SimRobot
+    from glassloc_sim.bridge.sim import FetchSim
+    from glassloc_sim.protocol.graph import deployed_perception, load_sim_graph, node_parameters
+    from glassloc_sim.protocol.table import score_trial, table_state
+
+    world = world or load_world()
+    cfg = deployed_detector_config(path)
+    det = GraspDetector(None, cfg).detect(volume, max_grasps=max_attempts)
+    arr = object_markers(Header(frame_id=world.frame_id), det.objects, float(cfg.table_height_m or 0.0))
+    objects = markers_to_objects(arr, "base_link", world_frame=world.frame_id, T_world_base=world.T_world_base)
+    kin, limits = FetchKinematics(), TrajectoryLimits.fetch()
+    planner = GraspPlanner(kin, limits, GraspPlanConfig())
+    T_bw = np.linalg.inv(world.T_world_base)
+    with FetchSim(spec, T_world_base=world.T_world_base) as sim:
+        full = pick_scene(sim)
+        scene = PickScene(full.static, full.tray, full.table_top_z, objects)
+        kin.set_obstacles([*full.static, *(full.tray.boxes() if full.tray else [])])
+        bridge = node_parameters(load_sim_graph(path)["fetch_bridge"])
+        sim.set_arm_positions(np.asarray(bridge["initial_positions"], dtype=np.float64))  # where the bridge starts
+        last = load_viewpoints()[deployed_perception(path)["viewpoints"][-1]]
+        _, q, fail = planner.move_to("viewpoint", sim.arm_positions(), last, frame="lf_camera_optical", finger=0.05)
+        if q is None:
+            raise RuntimeError(f"the last capture viewpoint is not reachable: {fail.reason if fail else ''}")
+        sim.set_arm_positions(q)
+        sim.step(int(0.5 / sim.dt))
+        before = table_state(sim.object_poses(), spec)
+        refused = 0
+        for T, width in zip(det.poses, det.widths_m, strict=True):
+            pp = plan_tray_pick(planner, sim.arm_positions(), T_bw @ T, float(width), scene)
+            if not pp.success:
+                refused += 1
+                continue
+            res = execute_plan(pp.plan, SimRobot(sim), limits)
+            sim.step(int(1.0 / sim.dt))
+            after = table_state(sim.object_poses(), spec)
+            ok, key, why = score_trial(before, after, T[:3, 3])
+            if not res.success:
+                why += f" ({res.reason})"
+            return OfflineTrial(ok, True, after[key].name if key else "", why, refused, det.objects)
+    reason = det.reason if len(det.poses) == 0 else f"all {len(det.poses)} grasp(s) refused in planning"
+    return OfflineTrial(False, False, "", reason, refused, det.objects)
