@@ -48,6 +48,7 @@ dlv_builder:
     # viewpoints of config/viewpoints.yaml; a grasp model trained on sum volumes does not read it;
     # docs/studies/dlv_cue.md).
     fusion: sum
+    cue_min_views: 1         # nofit: voxels fewer viewpoints see are 0 (1 = all seen voxels)
     # Horizontal slices published as mono8 images on <volume_topic>/slice_xy_<i> (world heights, metres).
     slice_heights_m: [0.02, 0.06, 0.10, 0.14]
     light_field_topic: light_field

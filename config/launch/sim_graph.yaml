@@ -47,6 +47,8 @@ nodes:
       # high on glass, where eq. 3's volume keeps the refracted background. The grasp model is trained on it.
       cost_window_px: 3
       fusion: nofit
+      # Only where both viewpoints see: a far corner one view alone sees shows its rays through glass as columns.
+      cue_min_views: 2
       slice_heights_m: [0.02, 0.06, 0.10]
   - package: glassloc_ros
     executable: grasp_detector

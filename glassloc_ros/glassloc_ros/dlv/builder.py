@@ -47,7 +47,9 @@ class DLVConfig:
     each voxel (an option, not the paper: it removes the step at the edge of a second viewpoint's frustum);
     "nofit" (an option, not the paper) replaces the DLV by the "no depth fits" cue: per viewpoint the smallest
     cost over each pixel's hypotheses, ranked within the view, back-projected and averaged over the viewpoints
-    that see each voxel (:mod:`glassloc_ros.dlv.cue`; no eq. 3 and no reflection suppression on it).
+    that see each voxel (:mod:`glassloc_ros.dlv.cue`; no eq. 3 and no reflection suppression on it);
+    ``cue_min_views`` (nofit only; 1 = every seen voxel) sets to 0 the voxels fewer viewpoints see: where one view
+    alone sees the table, a ray through glass marks every voxel along it and no second view contradicts it.
     ``normalisation``: "eq3" is eq. 3 as printed (default); "ray_distribution" makes each ray's likelihoods sum
     to 1 (an option; see :func:`glassloc_ros.dlv.cost.normalise`).
     ``cost_window_px`` (odd; 1 = none, the paper) averages each depth slice of the per-pixel cost over that square
@@ -84,6 +86,7 @@ class DLVConfig:
     shift_tolerance: float = 1.0e-3
     kernel: str = "auto"
     ray_range: str = "viewpoint"
+    cue_min_views: int = 1
 
     def validate(self) -> None:
         """Raise :class:`DLVInputError` on an unusable configuration."""
@@ -105,6 +108,8 @@ class DLVConfig:
             raise DLVInputError(f"ray_range must be one of {RAY_RANGES}, got {self.ray_range!r}")
         if self.fusion not in BUILD_FUSIONS:
             raise DLVInputError(f"fusion must be one of {BUILD_FUSIONS}, got {self.fusion!r}")
+        if isinstance(self.cue_min_views, bool) or not isinstance(self.cue_min_views, int) or self.cue_min_views < 1:
+            raise DLVInputError(f"cue_min_views must be an integer >= 1, got {self.cue_min_views!r}")
         if self.shift_method not in SHIFT_METHODS:
             raise DLVInputError(f"shift_method must be one of {SHIFT_METHODS}, got {self.shift_method!r}")
         if not (np.isfinite(self.shift_tolerance) and self.shift_tolerance > 0):
@@ -364,6 +369,8 @@ def fuse_cost_volumes(
 
     if cue:  # the "no depth fits" cue instead of eqs. 1 and 3-6 (docs/studies/dlv_cue.md)
         volume, seen = cue_volume(costs, views, grid, window_px=config.cost_window_px, kernel=config.kernel)
+        if config.cue_min_views > 1:  # a voxel one viewpoint alone sees carries that view's ray, not an object
+            volume[seen < config.cue_min_views] = 0.0
         say(f"no-fit cue over {len(costs)} viewpoint(s)")
         timings["fusion"] = time.perf_counter() - t1
         return result(volume, seen, reflection_suppressed=False)

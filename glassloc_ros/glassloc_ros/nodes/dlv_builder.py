@@ -83,6 +83,7 @@ class DLVBuilder(Node):
         self.declare_parameter("volume_topic", "depth_likelihood_volume")
         self.declare_parameter("slice_heights_m", [0.02, 0.06, 0.10, 0.14])
         self.declare_parameter("fusion", defaults.fusion)
+        self.declare_parameter("cue_min_views", defaults.cue_min_views)
         self.declare_parameter("normalisation", defaults.normalisation)
         self.declare_parameter("cost_window_px", defaults.cost_window_px)
         self.declare_parameter("shift_method", defaults.shift_method)
@@ -178,6 +179,7 @@ class DLVBuilder(Node):
             shift_tolerance=float(g("shift_tolerance").value),
             kernel=str(g("kernel").value),
             ray_range=str(g("ray_range").value),
+            cue_min_views=int(g("cue_min_views").value),
         )
 
     def _grid(self, changed: dict | None = None) -> WorkspaceGrid:

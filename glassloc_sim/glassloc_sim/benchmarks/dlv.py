@@ -745,7 +745,8 @@ def deployed_settings() -> tuple[str, dict[str, tuple[str, ...]], DLVConfig, int
     sets.setdefault(name, members)
     p = d["dlv"]
     cfg = DLVConfig(num_depths=int(p["num_depths"]), normalisation=p["normalisation"], ray_range=p["ray_range"],
-                    cost_window_px=int(p["cost_window_px"]), fusion=p["fusion"])  # fmt: skip
+                    cost_window_px=int(p["cost_window_px"]), fusion=p["fusion"],
+                    cue_min_views=int(p.get("cue_min_views", 1)))  # fmt: skip
     return name, sets, cfg, int(d["camera"]["width"])
 
 

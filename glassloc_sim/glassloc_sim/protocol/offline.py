@@ -53,7 +53,8 @@ def deployed_volume(spec, *, seed: int = 0, path=None) -> LikelihoodVolume:
     p = d["dlv"]
     grid = WorkspaceGrid.from_box(tuple(p["workspace_min"]), tuple(p["workspace_max"]), float(p["voxel_size_m"]))
     cfg = DLVConfig(num_depths=int(p["num_depths"]), normalisation=p["normalisation"], ray_range=p["ray_range"],
-                    cost_window_px=int(p["cost_window_px"]), fusion=p["fusion"])  # fmt: skip
+                    cost_window_px=int(p["cost_window_px"]), fusion=p["fusion"],
+                    cue_min_views=int(p.get("cue_min_views", 1)))  # fmt: skip
     dlv = build_dlv(lfs, grid, cfg)
     return LikelihoodVolume(dlv.volume, grid.T_world_grid, grid.voxel_size_m, grid.frame_id)
 
