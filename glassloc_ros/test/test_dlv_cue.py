@@ -135,3 +135,17 @@ def test_fusion_option_is_validated_and_recorded_like_the_others():
         DLVConfig(fusion="nofit_product").validate()
     DLVConfig(fusion="nofit").validate()
     assert check_dlv_options({"fusion": "nofit"})["fusion"] == "nofit"  # a model trained on it can say so
+
+
+def test_cue_min_views_zeroes_what_fewer_viewpoints_see():
+    lfs = _plane_views(glass_patch=True)
+    grid = WorkspaceGrid.from_box([-0.09, -0.09, -0.001], [0.09, 0.09, 0.001], 0.002)
+    one = build_dlv(lfs, grid, DLVConfig(num_depths=12, fusion="nofit"))
+    two = build_dlv(lfs, grid, DLVConfig(num_depths=12, fusion="nofit", cue_min_views=2))
+    single = one.seen == 1
+    assert single.any() and (one.volume[single] > 0).any()  # one view alone gives these voxels its rank
+    assert np.all(two.volume[single] == 0.0)
+    np.testing.assert_array_equal(two.volume[one.seen == 2], one.volume[one.seen == 2])
+    for bad in (0, 1.5, True):
+        with pytest.raises(DLVInputError, match="cue_min_views"):
+            DLVConfig(fusion="nofit", cue_min_views=bad).validate()
