@@ -54,7 +54,7 @@ def add_arguments(p: argparse._ArgumentGroup) -> None:
     p.add_argument("--perception", nargs="+", default=list(MODES), choices=MODES, help="modes to run")
     p.add_argument("--work", type=Path, default=Path("out/protocol"), help="run records (resume) and logs")
     p.add_argument("--fresh", action="store_true", help="ignore the records of earlier runs")
-    p.add_argument("--max-attempts", type=int, default=10, help="ranked grasps tried per pick while refused")
+    p.add_argument("--max-attempts", type=int, default=20, help="ranked grasps tried per pick while refused")
     p.add_argument("--max-idle", type=int, default=2, help="picks in a row without a trial that end a run")
     p.add_argument("--keep-logs", action="store_true", help="keep each run's node logs and captures")
     p.add_argument(
@@ -84,7 +84,7 @@ def _graph_params(items: list[str]) -> dict[str, dict]:
 def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None], options=None) -> dict:
     opts = options or argparse.Namespace(
         scenes=None, runs=10, seed=0, perception=list(MODES), work=Path("out/protocol"), fresh=False,
-        max_attempts=10, max_idle=2, keep_logs=False, param=[], report_only=False,
+        max_attempts=20, max_idle=2, keep_logs=False, param=[], report_only=False,
     )  # fmt: skip
     scenes = scene_files(opts.scenes or [config_dir() / "scenes"])
     runs = 1 if quick else int(opts.runs)

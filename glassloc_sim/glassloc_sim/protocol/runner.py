@@ -129,7 +129,7 @@ def run_scene(
     progress: Callable[[str], None],
     graph_params: dict[str, dict[str, Any]] | None = None,
     viewpoints: list[str] | None = None,
-    max_attempts: int = 10,
+    max_attempts: int = 20,
     max_idle: int = 2,
     pick_timeout_s: float = 900.0,
     world: World | None = None,
