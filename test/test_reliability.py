@@ -4,8 +4,9 @@ fetch_bridge + lightfield_player + dlv_builder + grasp_detector (untrained tiny 
 on a private loopback domain, driven by the benchmark's own code: every listed bad request (services, the pick
 action, parameter sets) and a few generated ones must be refused with a reason while the nodes stay up and answer
 good requests correctly (the detector alternating no-grasp and grasp answers among them); a second goal is
-rejected, a cancel at each stage ends CANCELED with the arm stopped and ``~/state`` not ERROR, two clients at once
-both get answers; the detector killed mid-detection fails the goal at once with a reason and a restart of it alone
+rejected, a cancel at each stage ends CANCELED with the arm stopped and ``~/state`` not ERROR, a ``~/stop`` during a
+viewpoint move ends it ABORTED with the arm at rest and no joint above its velocity limit, two clients at once both
+get answers; the detector killed mid-detection fails the goal at once with a reason and a restart of it alone
 brings the next goal through; silent joint states stop a motion with a reason.
 """
 

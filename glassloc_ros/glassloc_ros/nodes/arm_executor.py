@@ -12,8 +12,10 @@ core: the carried object is attached to the collision model from the lift to the
 reachable tray candidates, free moves use the via-point fallbacks. The collision scene is the table and tray
 from parameters (a real robot) plus, when ``object_poses_topic`` is set (simulation), every object's
 ground-truth bounding shape from the bridge (``sim/object_poses``): the other objects are obstacles and the
-grasped one is carried. A new request while the arm moves or plans stops the running one first (a jerk-limited
-stop; a planning ends at its next check and the request answers ABORTED). All waits use the node clock, so
+grasped one is carried. A new request while the arm moves or plans stops the running one first; so do ``~/stop``
+and a cancel of the pick. A motion is stopped by the controller (an empty trajectory: the bridge's jerk-limited stop
+from its measured state, :meth:`~glassloc_ros.nodes.arm_robot.RosRobot.stop`), and the request answers ABORTED once
+the joint states show the arm still; a planning ends at its next check. All waits use the node clock, so
 ``use_sim_time:=true`` with the bridge's ``/clock`` works.
 
 The detector's world-frame grasps and world-frame request poses are converted to base_link with ``T_world_base``,

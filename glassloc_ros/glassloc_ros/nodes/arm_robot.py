@@ -21,7 +21,7 @@ from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 from visualization_msgs.msg import MarkerArray
 
 from glassloc_ros.arm import ARM_JOINTS, FINGER_JOINTS, ArmInputError, Obstacle
-from glassloc_ros.arm.trajectory import JointTrajectory, TrajectoryLimits, plan_stop
+from glassloc_ros.arm.trajectory import JointTrajectory, TrajectoryLimits
 from glassloc_ros.nodes.arm_conversions import (
     base_pose_from_markers,
     gripper_command_msg,
@@ -29,9 +29,16 @@ from glassloc_ros.nodes.arm_conversions import (
     trajectory_to_msg,
 )
 
-#: Seconds (node clock) without joint states after which the robot counts as silent: a motion wait ends, the
-#: stop is a hold, and a request waits no longer for a state.
+#: Seconds (node clock) without joint states after which the robot counts as silent: a motion wait ends, a stop
+#: waits no longer for the arm to come to rest, and a request waits no longer for a state.
 JOINT_STATE_TIMEOUT_S = 1.0
+#: The arm is still when every arm joint moves slower than this (rad/s; m/s for the torso): a motion is done, a
+#: stop has ended.
+STILL_SPEED = 0.02
+#: A stop has ended when the arm has been still for this long (node clock) in joint states received after it.
+STILL_FOR_S = 0.1
+#: Seconds (node clock) a stop may take to bring the arm to rest; a stop from full speed takes under 2 s.
+STOP_TIMEOUT_S = 5.0
 
 
 class ClockStalledError(RuntimeError):
@@ -42,8 +49,9 @@ class RosRobot:
     """:class:`glassloc_ros.arm.execution.Robot` over topics: ``joint_state_topic`` in, ``trajectory_topic`` and
     ``gripper_topic`` (trajectory_msgs/JointTrajectory) out.
 
-    ``cancel`` stops a running motion wait (jerk-limited stop); ``motion_lock`` is held by whoever moves the arm
-    (:meth:`take_arm`). A clock that stops for ``clock_stall_s`` of wall time ends a wait as a failure.
+    ``cancel`` ends a running motion wait (the caller then stops the arm, :meth:`stop`); ``motion_lock`` is held
+    by whoever moves the arm (:meth:`take_arm`). A clock that stops for ``clock_stall_s`` of wall time ends a wait
+    as a failure.
     """
 
     def __init__(
@@ -151,21 +159,22 @@ class RosRobot:
         self.traj_pub.publish(trajectory_to_msg(traj))
 
     def wait_trajectory(self, timeout_s: float) -> bool:
+        """Wait until the sent trajectory is done (its duration passed, the arm at its end and still): True; False
+        on a cancel, a silent robot or a stalled clock (``failure`` says which but a cancel) or the timeout. The
+        arm is not stopped here: the caller stops it once (:func:`glassloc_ros.arm.execution.execute_plan`)."""
         t0, traj = self._sent
         goal = traj.positions[-1]
-        stopped = []
         self.failure = ""
 
         def done() -> bool:
             if self.cancel.is_set():
-                stopped.append(True)
                 return True
             if (age := self.state_age()) > self.joint_state_timeout_s:  # the robot went silent: stop waiting
                 self.failure = f"no joint states from the robot for {age:.1f} s (the robot driver stopped?)"
                 return True
             q, v = self.joint_state(ARM_JOINTS)
             done_time = self.now() - t0 >= traj.duration
-            return bool(done_time and np.max(np.abs(q - goal)) < self.goal_tolerance and np.max(np.abs(v)) < 0.02)
+            return bool(done_time and np.max(np.abs(q - goal)) < self.goal_tolerance and self._still(v))
 
         try:
             ok = self.wait_until(done, timeout_s - (self.now() - t0))
@@ -173,14 +182,14 @@ class RosRobot:
             self.node.get_logger().error(str(err))
             self.failure = str(err)
             return False
-        if stopped:
-            self.stop()
-            return False
         if self.failure:
             self.node.get_logger().error(f"motion stopped: {self.failure}")
-            self.stop()
             return False
-        return ok
+        return ok and not self.cancel.is_set()
+
+    @staticmethod
+    def _still(v: np.ndarray) -> bool:
+        return bool(np.max(np.abs(v)) < STILL_SPEED)
 
     def set_gripper(self, width_m: float, force_n: float) -> None:
         self.gripper_pub.publish(gripper_command_msg(width_m, force_n))
@@ -208,21 +217,42 @@ class RosRobot:
         return self.gripper_width()
 
     def stop(self) -> None:
-        """Jerk-limited stop from the measured state; an empty trajectory (hold) if that cannot be planned or the
-        measured state is stale."""
+        """Stop the arm: an empty trajectory (the controller's stop and hold; the bridge's is a jerk-limited stop
+        from its measured state), then wait until joint states received after it show the arm still for
+        ``STILL_FOR_S``, so the caller answers with the arm at rest. A silent robot gets the empty trajectory and
+        no wait; an arm still moving after ``STOP_TIMEOUT_S`` sets ``failure``.
+
+        The stop is not planned here: planned from the last joint state, it would start where the arm was a
+        message latency earlier, and the controller would pull the arm back there at several rad/s."""
+        t_sent = self.now()
+        self.traj_pub.publish(JointTrajectoryMsg(joint_names=list(ARM_JOINTS)))
         if self.state_age() > self.joint_state_timeout_s:
-            self.traj_pub.publish(JointTrajectoryMsg(joint_names=list(ARM_JOINTS)))
             return
-        q, v = self.joint_state(ARM_JOINTS)
-        res = plan_stop(q, np.clip(v, -self.limits.velocity, self.limits.velocity), np.zeros(8), self.limits)
-        if res.success:
-            self.send_trajectory(res.trajectory)
-            try:
-                self.sleep(res.trajectory.duration)
-            except ClockStalledError as err:
-                self.node.get_logger().error(str(err))
-        else:
-            self.traj_pub.publish(JointTrajectoryMsg(joint_names=list(ARM_JOINTS)))
+        still_since: list[float] = []
+
+        def at_rest() -> bool:
+            if self.state_age() > self.joint_state_timeout_s:  # the robot went silent: nothing to wait for
+                return True
+            with self._lock:
+                if self._stamp <= t_sent:  # no joint state since the stop was sent
+                    return False
+            if not self._still(self.joint_state(ARM_JOINTS)[1]):
+                still_since.clear()
+                return False
+            if not still_since:
+                still_since.append(self.now())
+            return self.now() - still_since[0] >= STILL_FOR_S
+
+        try:
+            rested = self.wait_until(at_rest, STOP_TIMEOUT_S)
+        except ClockStalledError as err:
+            self.node.get_logger().error(str(err))
+            self.failure = self.failure or str(err)
+            return
+        if not rested:
+            speed = float(np.max(np.abs(self.joint_state(ARM_JOINTS)[1])))
+            self.failure = self.failure or f"the arm still moved at {speed:.2f} rad/s {STOP_TIMEOUT_S:g} s after a stop"
+            self.node.get_logger().error(self.failure)
 
 
 class ObjectPoses:

@@ -60,6 +60,8 @@ from glassloc_msgs.action import Pick
 from glassloc_msgs.msg import ArmState, DepthLikelihoodVolume
 from glassloc_msgs.msg import LightField as LightFieldMsg
 from glassloc_msgs.srv import BuildVolume, Capture, DetectGrasps, ExecuteGrasp, MoveToViewpoint
+from glassloc_ros.arm import ARM_JOINTS
+from glassloc_ros.arm.trajectory import TrajectoryLimits
 from glassloc_ros.nodes.qos import FEEDBACK_QOS
 from glassloc_ros.testing.graph import GraphHarness
 
@@ -82,6 +84,8 @@ STAGES = ("moving_to_viewpoint", "capturing", "building_volume", "detecting", "e
 REFUSAL_S = 20.0
 CANCEL_S = 10.0
 DEAD_SERVER_S = 45.0
+#: The arm joints' velocity limits (the URDF's): a stop never drives a joint faster.
+ARM_SPEED_LIMITS = TrajectoryLimits.fetch(velocity_scale=1.0).velocity
 GOOD_EVERY = 25  # a good request after this many bad ones to the same target
 WHY_CHARS = 500  # of each answer kept in records.json (one case names a 5000-character viewpoint)
 
@@ -195,7 +199,7 @@ class Graph:
         """Largest arm joint speed over the next ``count`` joint states (None: none came)."""
         got: list[float] = []
         sub = self.node.create_subscription(
-            JointState, "/joint_states", lambda m: got.append(max((abs(v) for v in m.velocity[:8]), default=0.0)), 10
+            JointState, "/joint_states", lambda m: got.append(float(np.max(np.abs(arm_velocities(m))))), 10
         )
         try:
             self.wait(lambda: len(got) >= count, timeout)
@@ -1106,9 +1110,16 @@ def run_concurrency(graph: Graph, pick: PickClient, refs: Refs, progress: Progre
     return out
 
 
+def arm_velocities(msg: JointState) -> np.ndarray:
+    """(8,) arm joint velocities of a joint state, by name (0 where a joint or its velocity is missing)."""
+    vel = dict(zip(msg.name, msg.velocity, strict=False))
+    return np.array([float(vel.get(n, 0.0)) for n in ARM_JOINTS])
+
+
 def stop_during_move(graph: Graph) -> dict[str, Any]:
-    """``~/stop`` while a ``move_to_viewpoint`` request moves the arm: the request ends ABORTED, the arm still,
-    ``~/state`` not ERROR, and the next move succeeds."""
+    """``~/stop`` while a ``move_to_viewpoint`` request moves the arm: no arm joint faster than its velocity limit
+    from the stop to the answer, the request ends ABORTED, the arm still, ``~/state`` not ERROR, and the next move
+    succeeds."""
     rec: dict[str, Any] = {"check": "stop during a viewpoint move", "ok": False, "why": ""}
     graph.call(MoveToViewpoint, MOVE, MoveToViewpoint.Request(viewpoint_name="left"), 90.0)  # start from 'left'
     states: list[Any] = []
@@ -1118,10 +1129,18 @@ def stop_during_move(graph: Graph) -> dict[str, Any]:
         moving = graph.wait(lambda: any(m.state == ArmState.MOVING for m in states), 60.0)
     finally:
         graph.node.destroy_subscription(sub)
-    stop, why = graph.call(Trigger, f"{EXEC}/stop", Trigger.Request(), 30.0)
-    answered = graph.wait(future.done, 60.0)
+    braking: list[np.ndarray] = []
+    sub = graph.node.create_subscription(JointState, "/joint_states", lambda m: braking.append(arm_velocities(m)), 50)
+    try:
+        stop, why = graph.call(Trigger, f"{EXEC}/stop", Trigger.Request(), 30.0)
+        answered = graph.wait(future.done, 60.0)
+    finally:
+        graph.node.destroy_subscription(sub)
     res = future.result() if answered else None
     problems = []
+    over = (np.abs(np.array(braking)) / ARM_SPEED_LIMITS).max(initial=0.0)
+    if over > 1.05:
+        problems.append(f"a joint at {over:.1f} x its velocity limit during the stop")
     if not moving:
         problems.append("the arm never reported MOVING")
     if stop is None or not stop.success:

@@ -35,4 +35,6 @@ class SimRobot:
         return self.sim.settle_gripper(timeout_s).width_m
 
     def stop(self) -> None:
+        """The simulator's jerk-limited stop, stepped until the arm holds."""
         self.sim.stop()
+        self.sim.run_until_idle(5.0)

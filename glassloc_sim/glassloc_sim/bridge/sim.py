@@ -17,6 +17,7 @@ import numpy as np
 import pybullet as p
 
 from glassloc_ros.arm.description import ARM_JOINTS, FINGER_JOINTS, FINGER_MAX_M, JOINTS, HandEye, fetch_urdf
+from glassloc_ros.arm.trajectory import TrajectoryLimits, plan_stop
 from glassloc_ros.world import load_world
 from glassloc_sim.glassware import Table, Tray, make_object
 
@@ -126,6 +127,8 @@ class FetchSim:
         self.time_s = 0.0
         self._traj: _ActiveTrajectory | None = None
         self._hold = np.zeros(len(ARM_JOINTS))
+        # A stop's limits: the URDF's velocities, the default accelerations and jerks (config/arm_executor.yaml).
+        self.stop_limits = TrajectoryLimits.fetch(velocity_scale=1.0)
         self.gripper_force_n = 40.0
         self._gripper_target = FINGER_MAX_M
         self.objects: dict[str, int] = {}
@@ -253,9 +256,26 @@ class FetchSim:
         self._traj = _ActiveTrajectory(self.time_s, t, P, V, self._arm_idx)
 
     def stop(self) -> None:
-        """Hold the current measured position (an emergency hold; smooth stops are planned by the executor)."""
-        self._hold = self.arm_positions()
-        self._traj = None
+        """Stop as a joint trajectory controller does on an empty trajectory: a jerk-limited stop
+        (:func:`~glassloc_ros.arm.trajectory.plan_stop`, :attr:`stop_limits`) from the state measured now, then
+        hold where it ends. An arm that is not following a trajectory keeps its hold.
+
+        The stop is planned here, where the state is current: it starts at the arm's position with the arm's
+        velocity. A stop planned from an older state starts where the arm was then, and the position control
+        (``positionGains`` 0.5 per step: 120 rad/s per rad of error at 240 Hz) pulls the arm back there at several
+        rad/s (35 mrad of lag: 4.2 rad/s)."""
+        if self._traj is None:
+            return
+        _, q, v, _ = self.joint_state()
+        q, v = q[: len(ARM_JOINTS)], v[: len(ARM_JOINTS)]
+        lim = self.stop_limits
+        res = plan_stop(q, np.clip(v, -lim.velocity, lim.velocity), np.zeros(len(ARM_JOINTS)), lim)
+        if not res.success or res.trajectory.duration < self.dt:  # at rest already (or no plan): hold here
+            self._hold = q.copy()
+            self._traj = None
+            return
+        st = res.trajectory
+        self._traj = _ActiveTrajectory(self.time_s, st.times, st.positions, st.velocities, self._arm_idx)
 
     @property
     def moving(self) -> bool:

@@ -1,14 +1,15 @@
 """``fetch_bridge``: the pybullet Fetch standing in for the robot.
 
-Subscribes ``arm_controller/joint_trajectory`` (trajectory_msgs/JointTrajectory; a new one replaces the running
-one, an empty one stops and holds) and ``gripper_controller/command`` (JointTrajectory naming the finger joints:
-positions = finger positions in metres, effort = force limit per finger in newtons). Publishes ``/joint_states``
-at ``joint_state_rate_hz`` and ground-truth object poses on ``sim/object_poses`` (visualization_msgs/MarkerArray
-in ``world_frame``: per object ``ns`` = object key, id 0 an ARROW at the object's frame (the ground truth for
-evaluation), id 1 its bounding shape (CYLINDER or CUBE at the shape's centre, ``scale`` = its size; the executor's
-collision objects); plus ``ns`` = ``base_link``, id 0, the robot base's pose). Physics runs in its own thread at
-``physics_hz`` x ``real_time_factor``; with ``publish_clock`` it publishes ``/clock`` (rosgraph_msgs/Clock, sim
-time from 0) at ``clock_rate_hz``, and with the standard ``use_sim_time`` it stamps every message with sim time.
+Subscribes ``arm_controller/joint_trajectory`` (trajectory_msgs/JointTrajectory; a new one replaces the running one; an
+empty one stops: a jerk-limited stop from the measured state, then a hold,
+:meth:`glassloc_sim.bridge.sim.FetchSim.stop`) and ``gripper_controller/command`` (JointTrajectory naming the finger
+joints: positions = finger positions in metres, effort = force limit per finger in newtons). Publishes ``/joint_states``
+at ``joint_state_rate_hz`` and ground-truth object poses on ``sim/object_poses`` (visualization_msgs/MarkerArray in
+``world_frame``: per object ``ns`` = object key, id 0 an ARROW at the object's frame (the ground truth for evaluation),
+id 1 its bounding shape (CYLINDER or CUBE at the shape's centre, ``scale`` = its size; the executor's collision
+objects); plus ``ns`` = ``base_link``, id 0, the robot base's pose). Physics runs in its own thread at ``physics_hz`` x
+``real_time_factor``; with ``publish_clock`` it publishes ``/clock`` (rosgraph_msgs/Clock, sim time from 0) at
+``clock_rate_hz``, and with the standard ``use_sim_time`` it stamps every message with sim time.
 """
 
 from __future__ import annotations
@@ -107,7 +108,7 @@ class FetchBridge(Node):
             if kind == "arm":
                 if not msg.points:
                     self.sim.stop()
-                    self.get_logger().info("empty trajectory: stop and hold")
+                    self.get_logger().info("empty trajectory: jerk-limited stop from the measured state, then hold")
                     return
                 t = np.array([pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9 for pt in msg.points])
                 P = np.array([pt.positions for pt in msg.points], dtype=np.float64)
