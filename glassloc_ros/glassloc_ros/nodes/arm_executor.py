@@ -13,10 +13,10 @@ reachable tray candidates, free moves use the via-point fallbacks. The collision
 from parameters plus, when ``object_poses_topic`` is set, every object's bounding shape from it (the detector's
 ``perceived_objects``, or the bridge's ground truth ``sim/object_poses`` for an oracle): the other objects are
 obstacles and the grasped one is carried. Viewpoint moves also avoid ``viewpoint_keepout`` (world box). A new
-request while the arm moves or plans stops the running one first (a jerk-limited stop; a planning ends at its
-next check and the request answers ABORTED). All waits use the node clock (``use_sim_time:=true`` works).
-World-frame grasps and request poses are converted to base_link with ``T_world_base``, or the bridge's
-``base_link`` marker with ``base_pose_source: object_poses``.
+request, ``~/stop`` or a pick's cancel stops the running motion (an empty trajectory: the controller's stop,
+:meth:`~glassloc_ros.nodes.arm_robot.RosRobot.stop`; ABORTED once the joint states show the arm still) or ends a
+planning at its next check. All waits use the node clock (``use_sim_time:=true`` works). World-frame poses go to
+base_link with ``T_world_base``, or the bridge's ``base_link`` marker (``base_pose_source: object_poses``).
 """
 
 from __future__ import annotations
