@@ -103,6 +103,15 @@ def test_plan_tray_pick_carries_the_target_and_avoids_the_others(planner):
     T_rel = planner.kin.frame_pose(place)
     assert _scene().tray.contains(T_rel[:3, 3], above_floor_m=0.1)
     assert T_rel[2, 3] == pytest.approx(TABLE_TOP + 0.006 + 0.01 + 0.06, abs=0.005)
+    # where it was released: the cup's shape carried there, standing in the tray; a second cup goes elsewhere
+    (placed,) = pp.released(planner.kin, G, "placed_0")
+    assert placed.kind == "cylinder" and placed.size == cup.size
+    assert _scene().tray.contains(placed.T_base_obj[:3, 3], above_floor_m=0.1) and placed.T_base_obj[2, 2] > 0.99
+    again = plan_tray_pick(planner, q0, G, 0.07, _scene({"cup": cup, "placed_0": placed}))
+    assert again.success and again.target_key == "cup", again.plan.reason
+    (second,) = again.released(planner.kin, G, "placed_1")
+    gap = np.linalg.norm(second.T_base_obj[:2, 3] - placed.T_base_obj[:2, 3])
+    assert gap >= 2 * cup.size[0] - 1e-6, gap  # not onto the first
     # a shelf 6 cm above the grasp, over the whole reach: no lift can clear it, and the failure names it
     shelf_T = np.eye(4)
     shelf_T[:3, 3] = [0.72, 0.0, TABLE_TOP + 0.13]

@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from glassloc_ros.grasp import DetectionStatus, DetectorConfig, GraspDetector, GraspInputError, LikelihoodVolume
-from glassloc_ros.grasp.columns import ColumnConfig, ColumnGraspConfig, GlassColumn, column_grasps, find_columns
+from glassloc_ros.grasp.columns import (
+    ColumnConfig,
+    ColumnGraspConfig,
+    GlassColumn,
+    column_grasps,
+    find_columns,
+    obstacle_cylinders,
+)
 from glassloc_ros.grasp.gripper import GripperGeometry
 
 VOXEL = 0.004
@@ -154,3 +161,16 @@ def test_a_low_column_is_flat_gets_no_grasp_and_comes_after_the_upright_ones():
     assert np.hypot(cols[1].xy[0] + 0.09, cols[1].xy[1] - 0.06) < 0.006
     _, owner, _ = column_grasps(cols, approach_origin_xy=BASE_XY)
     assert set(owner.tolist()) == {0}
+
+
+def test_obstacle_cylinders_of_neighbours_do_not_overlap():
+    cols = [
+        GlassColumn((0.0, 0.0), 1.0, 0.12, 0.04),
+        GlassColumn((0.06, 0.0), 1.0, 0.12, 0.04),
+        GlassColumn((0.0, 0.15), 1.0, 0.12, 0.04),
+        GlassColumn((0.1, 0.1), 1.0, 0.03, 0.04, upright=False),
+    ]
+    cyl = obstacle_cylinders(cols, 0.0)
+    assert len(cyl) == 3  # the flat one is no obstacle
+    assert cyl[0][1] == pytest.approx(0.03) and cyl[1][1] == pytest.approx(0.03)  # half their 6 cm
+    assert cyl[2][1] == pytest.approx(cols[2].bounding_cylinder(0.0)[1])  # far from both: its own radius

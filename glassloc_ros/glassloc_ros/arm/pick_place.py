@@ -124,6 +124,17 @@ class PickPlan:
     def success(self) -> bool:
         return self.plan.success
 
+    def released(self, kin, T_base_grasp: np.ndarray, name: str) -> list[Obstacle]:
+        """The held object's shape (``target``) where this plan releases it, as a one-item list: moved with the
+        grasp from ``T_base_grasp`` to the grasp frame at the end of the ``place`` stage (``kin``'s forward
+        kinematics); [] without a target or a place stage. What a later pick must not release onto."""
+        place = [s for s in self.plan.stages if s.name == "place" and s.trajectory is not None]
+        if self.target is None or not place:
+            return []
+        G = kin.frame_pose(place[-1].trajectory.positions[-1], "grasp_link")
+        T = G @ np.linalg.inv(T_base_grasp) @ self.target.T_base_obj
+        return [Obstacle(name, self.target.kind, self.target.size, T)]
+
 
 def shape_points(ob: Obstacle, *, n: int = 16) -> np.ndarray:
     """(N, 3) points on the surface of an obstacle's shape (base_link): the two end circles of a cylinder

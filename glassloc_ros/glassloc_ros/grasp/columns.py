@@ -232,3 +232,20 @@ def column_grasps(
     if not poses:
         return np.zeros((0, 4, 4)), np.zeros(0, dtype=np.int64), np.zeros(0)
     return np.array(poses), np.array(owner, dtype=np.int64), np.array(widths)
+
+
+def obstacle_cylinders(
+    columns: list[GlassColumn], table_height_m: float, *, min_radius_m: float = 0.015
+) -> list[tuple[np.ndarray, float, float]]:
+    """The upright columns' :meth:`GlassColumn.bounding_cylinder`, each radius at most half the distance to the
+    nearest other upright column (two glasses cannot overlap; cylinders that did would block every lift of the
+    one held), but at least ``min_radius_m``."""
+    up = [c for c in columns if c.upright]
+    out = []
+    for k, col in enumerate(up):
+        centre, radius, height = col.bounding_cylinder(table_height_m)
+        gaps = [np.hypot(*(np.subtract(col.xy, o.xy))) for i, o in enumerate(up) if i != k]
+        if gaps:
+            radius = max(min_radius_m, min(radius, 0.5 * min(gaps)))
+        out.append((centre, radius, height))
+    return out

@@ -121,7 +121,7 @@ class ArmExecutor(Node):
         T_tray[:3, :3] = Rotation.from_euler("z", float(g("tray_yaw"))).as_matrix()
         T_tray[:3, 3] = g("tray_center_xyz")
         self.tray = TrayModel(T_tray, tuple(float(v) for v in g("tray_size_xyz")), float(g("tray_wall_m")))
-        self.static_obstacles = [table]
+        self.static_obstacles, self.placed = [table], []
         self.T_world_base = transform_from_pose_list(list(g("T_world_base")), "T_world_base")
         keepout = box_obstacle("viewpoint_keepout", list(g("viewpoint_keepout")), self.T_world_base)
         self.kin.set_obstacles([table, *self.tray.boxes(), *filter(None, [keepout])])  # viewpoint moves: fixed scene
@@ -158,11 +158,13 @@ class ArmExecutor(Node):
         self.get_logger().info(f"arm executor ready; viewpoints: {', '.join(self.viewpoints)}; scene: {src}")
 
     def pick_scene(self) -> PickScene:
-        """The collision scene for a grasp: table and tray from parameters, plus the latest object shapes when
-        ``object_poses_topic`` is set (waits up to ``object_poses_max_age_s`` for a fresh message; raises
-        ClockStalledError / TimeoutError if none comes)."""
+        """The collision scene for a grasp: table and tray from parameters, the latest object shapes when
+        ``object_poses_topic`` is set (required ones: waits up to ``object_poses_max_age_s``; ClockStalledError /
+        TimeoutError if none comes) and, unless they are the ground truth, what this node released in the tray."""
         T_wb = self.T_world_base if self.base_pose_source == "parameter" else None
         objects: dict[str, Obstacle] = self.objects.objects(T_wb) if self.objects is not None else {}
+        if self.objects is None or not self.objects.required:
+            objects.update({o.name: o for o in self.placed})
         return PickScene(list(self.static_obstacles), self.tray, self.table_top_z, objects)
 
     def world_in_base(self) -> np.ndarray:
@@ -173,7 +175,6 @@ class ArmExecutor(Node):
             return np.linalg.inv(self.T_world_base)
         return np.linalg.inv(self.objects.base_pose())
 
-    # ------------------------------------------------------------------------------------------------ state
     def set_state(self, state: int, activity: str, error: str | None = None) -> None:
         self._state.state = state
         self._state.activity = activity
@@ -207,7 +208,6 @@ class ArmExecutor(Node):
                 raise ArmInputError(f"{what} is in {self.world_frame}, but the base pose is unknown: {err}") from err
         return T
 
-    # --------------------------------------------------------------------------------------------- services
     def _on_move(self, req: MoveToViewpoint.Request, res: MoveToViewpoint.Response) -> MoveToViewpoint.Response:
         E = MoveToViewpoint.Response  # error-code constants
         try:
@@ -352,6 +352,7 @@ class ArmExecutor(Node):
         codes = {ExecStatus.SUCCESS: E.NONE, ExecStatus.TIMEOUT: E.TIMEOUT, ExecStatus.ABORTED: E.ABORTED,
                  ExecStatus.GRIPPER_EMPTY: E.GRIPPER_EMPTY}  # fmt: skip
         res.success, res.error_code = out.success, codes.get(out.status, E.LIMITS)
+        self.placed += pp.released(self.kin, T_grasp, f"placed_{len(self.placed)}") if out.success else []
         res.message = f"placed {what} ({pp.plan.reason})" if out.success else f"{out.stage}: {out.reason}"
         if not out.success and self.robot.failure:
             res.message += f": {self.robot.failure}"
@@ -362,9 +363,8 @@ class ArmExecutor(Node):
     def _on_grasp(self, req: ExecuteGrasp.Request, res: ExecuteGrasp.Response) -> ExecuteGrasp.Response:
         E = ExecuteGrasp.Response  # error-code constants
         try:
-            T_grasp = self._matrix_in_base(
-                req.grasp_frame.frame_id, request_pose(req.grasp.pose, "grasp pose"), "grasp pose"
-            )
+            pose = request_pose(req.grasp.pose, "grasp pose")
+            T_grasp = self._matrix_in_base(req.grasp_frame.frame_id, pose, "grasp pose")
             if not (np.isfinite(req.grasp.width_m) and 0 < req.grasp.width_m <= 2 * FINGER_MAX_M):
                 raise ArmInputError(f"grasp width must be in (0, {2 * FINGER_MAX_M}] m, got {req.grasp.width_m}")
             T_place = self.pose_in_base(req.place_pose, "place_pose") if req.place_pose.header.frame_id else None

@@ -53,6 +53,7 @@ from glassloc_ros.grasp import (
     kernels,
 )
 from glassloc_ros.grasp.classifier import DLV_OPTION_DEFAULTS
+from glassloc_ros.grasp.columns import obstacle_cylinders
 from glassloc_ros.grasp.detector import METHODS, SAMPLERS
 from glassloc_ros.grasp.gripper import box_corners
 from glassloc_ros.grasp.models import resolve_model_path, shipped_models
@@ -363,10 +364,10 @@ class GraspDetectorNode(Node):
 
 def object_markers(header: Header, columns, table_height_m: float) -> MarkerArray:
     """The perceived objects as the executor's ``object_poses_topic`` reads them: a DELETEALL, then per upright
-    glass column a CYLINDER (ns ``column_<k>``, id 1, pose at its centre, scale (2 r, 2 r, h))."""
+    glass column (:func:`~glassloc_ros.grasp.columns.obstacle_cylinders`) a CYLINDER (ns ``column_<k>``, id 1,
+    pose at its centre, scale (2 r, 2 r, h))."""
     arr = MarkerArray(markers=[Marker(header=header, ns="columns", action=Marker.DELETEALL)])
-    for k, col in enumerate(c for c in columns if c.upright):
-        centre, radius, height = col.bounding_cylinder(table_height_m)
+    for k, (centre, radius, height) in enumerate(obstacle_cylinders(columns, table_height_m)):
         m = Marker(header=header, ns=f"column_{k}", id=1, type=Marker.CYLINDER, action=Marker.ADD)
         m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in centre)
         m.pose.orientation.w = 1.0
