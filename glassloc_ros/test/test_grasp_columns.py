@@ -172,5 +172,5 @@ def test_obstacle_cylinders_of_neighbours_do_not_overlap():
     ]
     cyl = obstacle_cylinders(cols, 0.0)
     assert len(cyl) == 3  # the flat one is no obstacle
-    assert cyl[0][1] == pytest.approx(0.03) and cyl[1][1] == pytest.approx(0.03)  # half their 6 cm
+    assert cyl[0][1] == pytest.approx(0.027) and cyl[1][1] == pytest.approx(0.027)  # 45 % of their 6 cm
     assert cyl[2][1] == pytest.approx(cols[2].bounding_cylinder(0.0)[1])  # far from both: its own radius

@@ -37,7 +37,7 @@ class ColumnConfig:
     z_max_m: float = 0.02
     radius_m: float = 0.024
     refine_radius_m: float = 0.04
-    min_support: float = 0.8
+    min_support: float = 0.9
     separation_m: float = 0.07
     max_columns: int = 8
     top_share: float = 0.2
@@ -237,15 +237,15 @@ def column_grasps(
 def obstacle_cylinders(
     columns: list[GlassColumn], table_height_m: float, *, min_radius_m: float = 0.015
 ) -> list[tuple[np.ndarray, float, float]]:
-    """The upright columns' :meth:`GlassColumn.bounding_cylinder`, each radius at most half the distance to the
-    nearest other upright column (two glasses cannot overlap; cylinders that did would block every lift of the
-    one held), but at least ``min_radius_m``."""
+    """The upright columns' :meth:`GlassColumn.bounding_cylinder`, each radius at most 45 % of the distance to the
+    nearest other upright column (two glasses cannot overlap; cylinders that touched would block every lift of
+    the one held), but at least ``min_radius_m``."""
     up = [c for c in columns if c.upright]
     out = []
     for k, col in enumerate(up):
         centre, radius, height = col.bounding_cylinder(table_height_m)
         gaps = [np.hypot(*(np.subtract(col.xy, o.xy))) for i, o in enumerate(up) if i != k]
         if gaps:
-            radius = max(min_radius_m, min(radius, 0.5 * min(gaps)))
+            radius = max(min_radius_m, min(radius, 0.45 * min(gaps)))
         out.append((centre, radius, height))
     return out
