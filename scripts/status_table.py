@@ -207,6 +207,8 @@ def _mode_records(stem: str, record: dict, row: Row) -> list[tuple[str, dict]]:
             prefix = mode.replace("-", "_") + "_"
             m = {k.removeprefix(prefix): v for k, v in record.get("metrics", {}).items() if k.startswith(prefix)}
             label = f"{mode}, oracle" if mode in oracles else ("the system" if mode == "dlv" else mode)
+            if suffix := stem.removeprefix(row.benchmark).lstrip("_"):  # protocol_unseen: other scenes
+                label += f", {suffix} scenes"
             out.append((f"{row.capability} ({label})", {**record, "metrics": m}))
         return out
     mode = params.get("mode") or stem.removeprefix(row.benchmark).lstrip("_")
