@@ -14,8 +14,9 @@ from glassloc_ros.world import load_world
 from glassloc_sim.benchmarks.protocol import mode_metrics, tables
 from glassloc_sim.lytro_emulator.scene_source import LiveObjects
 from glassloc_sim.protocol.grasps import ORACLE_TURNS_DEG, ground_truth_grasps, random_grasps
-from glassloc_sim.protocol.runner import RunRecord, Trial, _score
+from glassloc_sim.protocol.runner import RunRecord, Trial
 from glassloc_sim.protocol.scenes import perturb, run_seed, scene_files
+from glassloc_sim.protocol.table import score_trial as _score
 from glassloc_sim.protocol.table import table_state
 from glassloc_sim.scenes.spec import load_scene
 
