@@ -146,7 +146,6 @@ ROWS = (
             F("declutter_rate", lambda v: f"declutter {pct(v)}"),
             F("trials", lambda v: f"{v:.0f} trials"),
             F("runs", lambda v: f"{v:.0f} runs"),
-            F("planning_refusals", lambda v: f"{v:.0f} planning refusals"),
             F("median_perception_s", lambda v: f"perception {v:.1f} s"),
             F("deployed_voxel_auc", lambda v: f"received volumes' glass AUC {v:.2f}"),
         ),
