@@ -253,11 +253,11 @@ class ArmExecutor(Node):
             self.set_state(ArmState.ERROR, "idle", res.message)
             return res
         fixed = list(self.kin.obstacles)
-        # Not perceived objects (stale ghosts where the last pick left the arm); an arm in the keepout may leave it.
+        # Not perceived objects (stale ghosts); an arm inside a shape (keepout, a glass it missed) may leave it.
         obstacles = [*fixed, *(scene.objects.values() if self.objects is None or self.objects.required else [])]
         self.kin.set_obstacles(obstacles)
-        if any(b.endswith("viewpoint_keepout") for _, b in self.kin.collisions(self.robot.arm_positions())):
-            self.kin.set_obstacles([o for o in obstacles if o.name != "viewpoint_keepout"])
+        inside = {b.removeprefix("obstacle:") for _, b in self.kin.collisions(self.robot.arm_positions())}
+        self.kin.set_obstacles([o for o in obstacles if o.name not in inside])
         try:
             stage, _, fail = self.planner.move_to(
                 "viewpoint", self.robot.arm_positions(), T, frame="lf_camera_optical", finger=0.05,
