@@ -4,6 +4,7 @@ volume (``method`` "columns", :mod:`glassloc_ros.grasp.columns`; no model)."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from enum import Enum
@@ -159,8 +160,6 @@ class GraspDetector:
         max_grasps: int | None = None,
         progress: Callable[[int, int, float], None] | None = None,
     ) -> Detection:
-        import time
-
         start = time.monotonic()
         cfg = self.config
         if cfg.method == "columns":
@@ -193,8 +192,6 @@ class GraspDetector:
         )
 
     def _detect_columns(self, volume: LikelihoodVolume, max_grasps: int, start: float) -> Detection:
-        import time
-
         cfg = self.config
         columns = find_columns(volume, table_height_m=cfg.table_height_m, config=cfg.columns)  # type: ignore[arg-type]
         poses, owner, widths = column_grasps(

@@ -736,18 +736,14 @@ DEPLOYED_WIDTHS, DEPLOYED_SPP, DEPLOYED_GRID = (96, 160), 4, 7
 def deployed_settings() -> tuple[str, dict[str, tuple[str, ...]], DLVConfig, int]:
     """(the graph's viewpoint set name, the sets measured, its DLVConfig, its camera width) from
     config/launch/sim_graph.yaml: the volume the detector receives in the protocol's ``dlv`` mode."""
-    from glassloc_sim.protocol.graph import deployed_perception
+    from glassloc_sim.protocol.graph import deployed_perception, dlv_config
 
     d = deployed_perception()
     members = tuple(d["viewpoints"])
     sets = dict(DEPLOYED_SETS)
     name = next((k for k, v in sets.items() if v == members), "sim_graph")
     sets.setdefault(name, members)
-    p = d["dlv"]
-    cfg = DLVConfig(num_depths=int(p["num_depths"]), normalisation=p["normalisation"], ray_range=p["ray_range"],
-                    cost_window_px=int(p["cost_window_px"]), fusion=p["fusion"],
-                    cue_min_views=int(p.get("cue_min_views", 1)))  # fmt: skip
-    return name, sets, cfg, int(d["camera"]["width"])
+    return name, sets, dlv_config(d["dlv"]), int(d["camera"]["width"])
 
 
 def deployed_camera(width: int) -> LightFieldCamera:

@@ -272,16 +272,11 @@ def _demo_scene(
         return LikelihoodVolume(dlv.volume, grid.T_world_grid, grid.voxel_size_m)
 
     vol = _cached_volume("demo_scene_a", params, build)
-    cfg = DetectorConfig(
-        search=search,
-        workspace_min=tuple(det_p["workspace_min"]),
-        workspace_max=tuple(det_p["workspace_max"]),
-        table_height_m=float(det_p["table_height_m"]),
-        approach_origin_xy=tuple(det_p["approach_origin_xy"]),
-        max_approach_azimuth_rad=float(det_p["max_approach_azimuth_rad"]),
-        approach_clearance_m=float(det_p["approach_clearance_m"]),
-        sampler=str(det_p["sampler"]),
-        chunk=int(det_p["chunk"]),
+    from glassloc_sim.protocol.graph import detector_config
+
+    # The LeNet search on the graph's limits (the launch file's method may be another).
+    cfg = detector_config(
+        {**det_p, "method": "lenet"}, search=search, sampler=str(det_p["sampler"]), chunk=int(det_p["chunk"])
     )
     return vol, cfg
 

@@ -73,6 +73,37 @@ def deployed_perception(path: str | Path | None = None) -> dict[str, Any]:
     }
 
 
+def dlv_config(params: Mapping[str, Any]):
+    """The DLVConfig of dlv_builder parameters ``params`` (``node_parameters``): the options a build reads."""
+    from glassloc_ros.dlv import DLVConfig
+
+    return DLVConfig(
+        num_depths=int(params["num_depths"]),
+        normalisation=params["normalisation"],
+        ray_range=params["ray_range"],
+        cost_window_px=int(params["cost_window_px"]),
+        fusion=params["fusion"],
+        cue_min_views=int(params.get("cue_min_views", 1)),
+    )
+
+
+def detector_config(params: Mapping[str, Any], **extra):
+    """The DetectorConfig of grasp_detector parameters ``params`` (``node_parameters``): its method, workspace,
+    table and approach limits, plus ``extra`` fields (a search, a sampler, ...)."""
+    from glassloc_ros.grasp import DetectorConfig
+
+    return DetectorConfig(
+        method=params.get("method", "lenet"),
+        workspace_min=tuple(params["workspace_min"]),
+        workspace_max=tuple(params["workspace_max"]),
+        table_height_m=float(params["table_height_m"]),
+        approach_origin_xy=tuple(params["approach_origin_xy"]),
+        max_approach_azimuth_rad=float(params["max_approach_azimuth_rad"]),
+        approach_clearance_m=float(params["approach_clearance_m"]),
+        **extra,
+    )
+
+
 def emulator_args(args: list[str], **changes: Any) -> list[str]:
     """The emulator's argument list with ``--<name> value`` replaced or added for each change (``scene``,
     ``port``, ...; ``None`` removes the option)."""

@@ -37,10 +37,10 @@ class OfflineTrial:
 
 def deployed_volume(spec, *, seed: int = 0, path=None) -> LikelihoodVolume:
     """``spec`` rendered from the launch file's capture viewpoints and camera, built into its DLV."""
-    from glassloc_ros.dlv import DLVConfig, WorkspaceGrid, build_dlv
+    from glassloc_ros.dlv import WorkspaceGrid, build_dlv
     from glassloc_ros.lightfield import LightFieldCamera
     from glassloc_sim.grasp_data.viewpoints import named_viewpoints_world
-    from glassloc_sim.protocol.graph import deployed_perception
+    from glassloc_sim.protocol.graph import deployed_perception, dlv_config
     from glassloc_sim.render import render_lightfield
 
     d = deployed_perception(path)
@@ -52,27 +52,15 @@ def deployed_volume(spec, *, seed: int = 0, path=None) -> LikelihoodVolume:
     ]
     p = d["dlv"]
     grid = WorkspaceGrid.from_box(tuple(p["workspace_min"]), tuple(p["workspace_max"]), float(p["voxel_size_m"]))
-    cfg = DLVConfig(num_depths=int(p["num_depths"]), normalisation=p["normalisation"], ray_range=p["ray_range"],
-                    cost_window_px=int(p["cost_window_px"]), fusion=p["fusion"],
-                    cue_min_views=int(p.get("cue_min_views", 1)))  # fmt: skip
-    dlv = build_dlv(lfs, grid, cfg)
+    dlv = build_dlv(lfs, grid, dlv_config(p))
     return LikelihoodVolume(dlv.volume, grid.T_world_grid, grid.voxel_size_m, grid.frame_id)
 
 
 def deployed_detector_config(path=None) -> DetectorConfig:
     """The grasp detector's method and limits as the launch file starts it (the parameters a columns search uses)."""
-    from glassloc_sim.protocol.graph import load_sim_graph, node_parameters
+    from glassloc_sim.protocol.graph import detector_config, load_sim_graph, node_parameters
 
-    p = node_parameters(load_sim_graph(path)["grasp_detector"])
-    return DetectorConfig(
-        method=p.get("method", "lenet"),
-        workspace_min=tuple(p["workspace_min"]),
-        workspace_max=tuple(p["workspace_max"]),
-        table_height_m=float(p["table_height_m"]),
-        approach_origin_xy=tuple(p["approach_origin_xy"]),
-        max_approach_azimuth_rad=float(p["max_approach_azimuth_rad"]),
-        approach_clearance_m=float(p["approach_clearance_m"]),
-    )
+    return detector_config(node_parameters(load_sim_graph(path)["grasp_detector"]))
 
 
 def first_trial(
