@@ -12,6 +12,7 @@ from glassloc_ros.grasp.columns import (
     GlassColumn,
     column_grasps,
     find_columns,
+    flat_boxes,
     obstacle_cylinders,
 )
 from glassloc_ros.grasp.gripper import GripperGeometry
@@ -153,14 +154,87 @@ def test_the_columns_method_needs_the_base_and_the_table():
         GraspDetector(None, DetectorConfig())
 
 
-def test_a_low_column_is_flat_gets_no_grasp_and_comes_after_the_upright_ones():
-    """A spoon's footprint (or a ghost where rays cross) does not reach upright_height_m: listed last, no grasp."""
+def test_a_low_round_column_gets_no_grasp_and_comes_after_the_upright_ones():
+    """A low footprint that is not long and narrow (a ghost where rays cross): not upright, not flat, no grasp."""
     objects = [(0.05, -0.02, 0.035, 0.12), (-0.09, 0.06, 0.04, 0.03)]
     cols = find_columns(cue_volume(objects), table_height_m=0.0)
-    assert [c.upright for c in cols] == [True, False]
+    assert [(c.upright, c.flat) for c in cols] == [(True, False), (False, False)]
     assert np.hypot(cols[1].xy[0] + 0.09, cols[1].xy[1] - 0.06) < 0.006
     _, owner, _ = column_grasps(cols, approach_origin_xy=BASE_XY)
     assert set(owner.tolist()) == {0}
+
+
+def spoon_volume(heading_deg: float, *, hull_top_m: float = 0.14, cup=True) -> LikelihoodVolume:
+    """A spoon's cue, turned ``heading_deg``: its footprint (0-2 cm up, blurred as a cue volume shows it), a bowl
+    7 x 5.4 cm centred at (0.05, 0.02) and a 2.4 cm handle 12 cm long, with the thin hull two viewpoints' rays
+    make above the bowl (1.3 cm radius, up to ``hull_top_m``); and a cup."""
+    v = cue_volume([(-0.09, -0.04, 0.035, 0.12)] if cup else [], streaks=False)
+    ix, iy, iz = np.meshgrid(*(np.arange(n) for n in SHAPE), indexing="ij")
+    x, y, z = LO[0] + VOXEL * ix - 0.05, LO[1] + VOXEL * iy - 0.02, LO[2] + VOXEL * iz
+    a = np.radians(heading_deg)
+    u, w = np.cos(a) * x + np.sin(a) * y, -np.sin(a) * x + np.cos(a) * y
+    data = v.data.copy()
+    foot = ((u / 0.035) ** 2 + (w / 0.027) ** 2 <= 1.0) | ((u < 0.0) & (u > -0.12) & (np.abs(w) < 0.012))
+    data[foot & (z >= 0.0) & (z <= 0.02)] = 0.95
+    data[(x * x + y * y <= 0.013**2) & (z >= 0.0) & (z <= hull_top_m)] = 0.95
+    return LikelihoodVolume(data, v.T_world_grid, VOXEL)
+
+
+@pytest.mark.parametrize("heading_deg", [0.0, 35.0, -70.0])
+def test_a_long_narrow_wall_less_column_is_flat_however_tall_its_hull(heading_deg):
+    """The spoon: a long, narrow footprint without walls is flat even where the rays' hull above it is taller
+    than upright_height_m; its long axis, length and width follow the footprint."""
+    cols = find_columns(spoon_volume(heading_deg), table_height_m=0.0)
+    assert [(c.upright, c.flat) for c in cols] == [(True, False), (False, True)]
+    spoon = cols[1]
+    assert spoon.height_m > ColumnConfig().upright_height_m  # height alone would call it upright
+    assert np.hypot(spoon.xy[0] - 0.05, spoon.xy[1] - 0.02) < 0.01
+    off = (np.degrees(spoon.axis_rad) - heading_deg + 90.0) % 180.0 - 90.0
+    assert abs(off) < 5.0
+    assert 0.09 < spoon.length_m < 0.15 and 0.03 < spoon.width_m < 0.07
+
+
+def test_walls_make_a_column_upright_whatever_its_footprint():
+    cols = find_columns(cue_volume([(0.0, 0.0, 0.035, 0.10)]), table_height_m=0.0)
+    assert cols[0].upright and not cols[0].flat
+
+
+def test_a_flat_column_is_held_from_above_across_its_long_axis():
+    col = GlassColumn((0.05, 0.02), 1.0, 0.04, 0.02, upright=False, flat=True, axis_rad=np.radians(30.0),
+                      length_m=0.12, width_m=0.04)  # fmt: skip
+    cfg = ColumnGraspConfig()
+    T, owner, width = column_grasps([col], approach_origin_xy=BASE_XY, config=cfg)
+    assert T.shape == (1, 4, 4) and owner.tolist() == [0]
+    G = T[0]
+    assert np.allclose(G[:3, :3] @ G[:3, :3].T, np.eye(3), atol=1e-9) and np.linalg.det(G[:3, :3]) > 0
+    assert G[:3, 0] == pytest.approx([0.0, 0.0, -1.0])  # straight down
+    assert abs(G[:2, 2] @ [np.cos(np.radians(30.0)), np.sin(np.radians(30.0))]) < 1e-9  # closes across the axis
+    assert G[:3, 3] == pytest.approx([0.05, 0.02, cfg.palm_setback_m + cfg.flat_tip_clearance_m])
+    assert width[0] == pytest.approx(max(cfg.flat_min_opening_m, 0.04 + cfg.opening_margin_m))
+    (centre, heading, size), = flat_boxes([col], 0.0)  # fmt: skip
+    assert heading == pytest.approx(np.radians(30.0)) and size[2] < 0.03 and centre[2] == pytest.approx(size[2] / 2)
+
+
+def test_a_flat_box_stops_short_of_an_upright_neighbour():
+    """A spoon's handle under a glass's rim: the box keeps the side with the grasp and ends at the cylinder."""
+    cup = GlassColumn((0.10, 0.0), 1.0, 0.12, 0.035)
+    spoon = GlassColumn((0.0, 0.0), 1.0, 0.04, 0.02, upright=False, flat=True, axis_rad=0.0, length_m=0.16,
+                        width_m=0.04, centroid_xy=(0.03, 0.0))  # fmt: skip
+    (c_cup, r_cup, _), = obstacle_cylinders([cup, spoon], 0.0)  # fmt: skip
+    (centre, _, size), = flat_boxes([cup, spoon], 0.0)  # fmt: skip
+    assert centre[0] + size[0] / 2 == pytest.approx(c_cup[0] - r_cup)  # ends where the cup's cylinder starts
+    assert centre[0] - size[0] / 2 == pytest.approx(0.03 - (0.16 + 0.01) / 2)  # the far end stays
+    (centre, _, size), = flat_boxes([spoon], 0.0)  # fmt: skip
+    assert centre[0] == pytest.approx(0.03) and size[0] == pytest.approx(0.17)
+
+
+def test_the_columns_method_keeps_a_flat_grasp_after_the_upright_ones_within_max_grasps():
+    """A flat object's grasp (from above, so outside the side grasps' approach limits) is always in the answer,
+    after the upright columns' grasps, even when those alone would fill max_grasps."""
+    det = detector(max_approach_elevation_rad=0.5).detect(spoon_volume(20.0), max_grasps=3)
+    assert det.status is DetectionStatus.OK and len(det.poses) == 3
+    assert [G[2, 0] for G in det.poses][-1] == pytest.approx(-1.0)  # the last one comes from above
+    assert np.all(np.abs(det.poses[:2, 2, 0]) < 0.5)  # the others are the cup's side grasps
 
 
 def test_obstacle_cylinders_of_neighbours_do_not_overlap():

@@ -376,3 +376,42 @@ def test_columns_method_answers_without_a_model_and_publishes_what_it_perceived(
     finally:
         executor.shutdown()
         node.destroy_node()
+
+
+def test_object_markers_give_the_executor_a_flat_box_for_a_flat_column():
+    """A flat column goes out as a CUBE turned to its long axis, low enough that the executor's pick plans it as
+    a flat object (held from above, released tilted); an upright one as a CYLINDER standing on the table."""
+    from std_msgs.msg import Header
+    from visualization_msgs.msg import Marker
+
+    from glassloc_ros.arm.pick_place import FLAT_HEIGHT_M, vertical_extent
+    from glassloc_ros.grasp.columns import GlassColumn
+    from glassloc_ros.nodes.arm_conversions import markers_to_objects
+    from glassloc_ros.nodes.grasp_detector import object_markers
+
+    cols = [
+        GlassColumn((0.05, -0.02), 1.0, 0.12, 0.03),
+        GlassColumn(
+            (-0.06, 0.04),
+            0.95,
+            0.05,
+            0.02,
+            upright=False,
+            flat=True,
+            axis_rad=math.radians(40.0),
+            length_m=0.12,
+            width_m=0.04,
+            centroid_xy=(-0.07, 0.035),
+        ),
+    ]
+    arr = object_markers(Header(frame_id="world"), cols, 0.0)
+    kinds = {m.ns: m.type for m in arr.markers if m.action == Marker.ADD}
+    assert kinds == {"column_0": Marker.CYLINDER, "flat_0": Marker.CUBE}
+    objs = markers_to_objects(arr, "base_link", world_frame="world", T_world_base=np.eye(4))
+    box = objs["flat_0"]
+    assert box.kind == "box" and box.T_base_obj[:2, 3] == pytest.approx([-0.07, 0.035])
+    assert math.degrees(math.atan2(box.T_base_obj[1, 0], box.T_base_obj[0, 0])) == pytest.approx(40.0)
+    lo, hi = vertical_extent(box)
+    assert lo == pytest.approx(0.0, abs=1e-9) and hi - lo < FLAT_HEIGHT_M
+    lo, hi = vertical_extent(objs["column_0"])
+    assert lo == pytest.approx(0.0, abs=1e-9) and hi > 0.12

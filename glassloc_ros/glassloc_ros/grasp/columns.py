@@ -10,7 +10,15 @@ of ``radius_m`` (a matched filter for a cup's footprint), and takes the peaks gr
 refined by mean shift to the share-weighted centroid of the footprint within ``refine_radius_m``; its height
 is the top of the cue column above it (the highest slice where ``top_share`` of the disc is at glass level),
 and a column that reaches ``upright_height_m`` is an upright object. Lower ones are flat objects (the spoon) or
-the ghosts where rays through different objects cross; they are listed after the upright ones and get no
+the ghosts where rays through different objects cross.
+
+A flat object's cue also rises above it (the two viewpoints' rays through a 17 cm spoon cross well above the
+table), so height alone calls about half the spoons upright. A column is ``flat`` when it lacks the walls an
+upright object shows (the disc's share at glass level below ``wall_shares`` in the 2-4 and 4-6 cm bands, and
+no wine-glass bowl: below ``bowl_share`` in ``bowl_band_m``) and its footprint (the cells at ``shape_level``
+connected to its centre, within ``shape_radius_m``) is long and narrow (the share-weighted second moments: at
+most ``flat_max_width_m`` across, elongation at least ``flat_min_elongation``). Flat columns get one top-down
+grasp across the footprint's long axis and come after the upright ones; columns that are neither get no
 grasps.
 
 This is a simplified, named model (upright objects on a horizontal table, seen from viewpoints whose rays
@@ -43,6 +51,14 @@ class ColumnConfig:
     top_share: float = 0.2
     upright_height_m: float = 0.06
     blur_m: float = 0.01
+    wall_bands_m: tuple[tuple[float, float], ...] = ((0.02, 0.04), (0.04, 0.06))
+    wall_shares: tuple[float, ...] = (0.7, 0.4)
+    bowl_band_m: tuple[float, float] = (0.08, 0.16)
+    bowl_share: float = 0.5
+    shape_radius_m: float = 0.10
+    shape_level: float = 0.7
+    flat_max_width_m: float = 0.08
+    flat_min_elongation: float = 1.5
 
     def __post_init__(self) -> None:
         if not 0.0 < self.glass_level < 1.0:
@@ -57,6 +73,13 @@ class ColumnConfig:
             raise GraspInputError("min_support and top_share must be in (0, 1]")
         if self.max_columns < 1:
             raise GraspInputError(f"max_columns must be >= 1, got {self.max_columns}")
+        if len(self.wall_bands_m) != len(self.wall_shares):
+            raise GraspInputError("wall_bands_m and wall_shares need one share per band")
+        for lo, hi in (*self.wall_bands_m, self.bowl_band_m):
+            if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 <= lo < hi):
+                raise GraspInputError(f"a band needs 0 <= low < high, got ({lo}, {hi})")
+        if not (self.shape_radius_m > 0 and self.flat_max_width_m > 0 and self.flat_min_elongation >= 1.0):
+            raise GraspInputError("need shape_radius_m > 0, flat_max_width_m > 0 and flat_min_elongation >= 1")
 
 
 @dataclass(frozen=True)
@@ -69,6 +92,11 @@ class GlassColumn:
     radius_m: float  # radius of a disc of the footprint's area, less the cue's blur
     upright: bool = True  # the cue column reaches ``upright_height_m``: an upright object (else flat, or a ghost)
     open_top: bool = False  # the column reaches the volume's top: the object may be taller
+    flat: bool = False  # no walls, a long narrow footprint: an object lying on the table (never also upright)
+    axis_rad: float = 0.0  # heading of the footprint's long axis (world, radians)
+    length_m: float = 0.0  # the footprint's extent along (4 sigma) and across its long axis, less the blur
+    width_m: float = 0.0
+    centroid_xy: tuple[float, float] = (0.0, 0.0)  # the footprint's share-weighted centre within shape_radius_m
 
     def bounding_cylinder(
         self,
@@ -154,9 +182,74 @@ def find_columns(
         height = float(z[up].max() + vs / 2) if len(up) else float(config.z_max_m)
         area = float((share * ((ix - ci) ** 2 + (iy - cj) ** 2 <= (config.separation_m / vs) ** 2) >= 0.5).sum())
         radius = max(float(np.sqrt(area / np.pi) * vs) - config.blur_m, vs)
-        upright, open_top = height >= config.upright_height_m, bool(len(up)) and up.max() == len(z) - 1
-        out.append(GlassColumn((float(xy[0]), float(xy[1])), peak, height, radius, upright, open_top))
-    return sorted(out, key=lambda c: not c.upright)  # stable: upright columns first, each group by support
+        open_top = bool(len(up)) and up.max() == len(z) - 1
+        shape = _footprint_shape(volume, share, (ci, cj), config)
+        walls = all(
+            _band(column_share, z, b) >= t for b, t in zip(config.wall_bands_m, config.wall_shares, strict=True)
+        )
+        flat = (
+            not (walls or _band(column_share, z, config.bowl_band_m) >= config.bowl_share)
+            and shape["width"] <= config.flat_max_width_m
+            and shape["elongation"] >= config.flat_min_elongation
+        )
+        upright = height >= config.upright_height_m and not flat
+        out.append(
+            GlassColumn(
+                (float(xy[0]), float(xy[1])),
+                peak,
+                height,
+                radius,
+                upright,
+                open_top,
+                flat,
+                shape["axis"],
+                max(shape["length"] - config.blur_m, vs),
+                max(shape["width"] - config.blur_m, vs),
+                shape["centroid"],
+            )
+        )
+    return sorted(out, key=lambda c: (not c.upright, not c.flat))  # stable: upright, flat, others; each by support
+
+
+def _band(column_share: np.ndarray, z: np.ndarray, band: tuple[float, float]) -> float:
+    """Mean of a column's per-slice share over the slices in ``band`` (metres above the table); 0 if none."""
+    sel = (z >= band[0]) & (z < band[1])
+    return float(column_share[sel].mean()) if np.any(sel) else 0.0
+
+
+def _footprint_shape(volume: LikelihoodVolume, share: np.ndarray, centre_ij, config: ColumnConfig) -> dict:
+    """Second moments of a column's footprint: the cells at ``shape_level`` or more connected to its centre
+    (a neighbour's footprint that touches it stays apart at that level), within ``shape_radius_m``; long-axis
+    heading (world), 4-sigma length and width, elongation (sigma ratio), share-weighted centre."""
+    vs = volume.voxel_size_m
+    r = int(np.ceil(config.shape_radius_m / vs))
+    i0, j0 = (round(c) for c in centre_ij)
+    lo_i, lo_j = max(0, i0 - r), max(0, j0 - r)
+    win = share[lo_i : i0 + r + 1, lo_j : j0 + r + 1]
+    ii, jj = np.mgrid[lo_i : lo_i + win.shape[0], lo_j : lo_j + win.shape[1]]
+    inside = ((ii - centre_ij[0]) ** 2 + (jj - centre_ij[1]) ** 2) * vs * vs <= config.shape_radius_m**2
+    labels, _ = ndimage.label((win >= config.shape_level) & inside)
+    near = labels[max(0, i0 - lo_i - 2) : i0 - lo_i + 3, max(0, j0 - lo_j - 2) : j0 - lo_j + 3]
+    xy = volume.index_to_world(np.array([centre_ij[0], centre_ij[1], 0.0]))[:2]
+    none = {"axis": 0.0, "length": 0.0, "width": 0.0, "elongation": 1.0, "centroid": (float(xy[0]), float(xy[1]))}
+    if not np.any(near > 0):
+        return none
+    sel = labels == np.bincount(near[near > 0]).argmax()  # the component at the centre (most cells near it)
+    if np.count_nonzero(sel) < 4:
+        return none
+    w = win[sel]
+    pts = np.stack([ii[sel], jj[sel]], axis=1).astype(np.float64) * vs
+    ev, evec = np.linalg.eigh(np.cov(pts.T, aweights=w))
+    ev = np.maximum(ev, 1e-12)
+    mean_ij = (pts * w[:, None]).sum(axis=0) / w.sum() / vs
+    c = volume.index_to_world(np.array([mean_ij[0], mean_ij[1], 0.0]))[:2]
+    return {
+        "axis": float(np.arctan2(evec[1, 1], evec[0, 1])),
+        "length": float(4.0 * np.sqrt(ev[1])),
+        "width": float(4.0 * np.sqrt(ev[0])),
+        "elongation": float(np.sqrt(ev[1] / ev[0])),
+        "centroid": (float(c[0]), float(c[1])),
+    }
 
 
 @dataclass(frozen=True)
@@ -171,6 +264,11 @@ class ColumnGraspConfig:
     rim, which the footprint does not show: the widest of the test glassware is 4.2 cm). Each column gives one
     grasp per turn in ``turns_deg`` about its axis (a cup is the same from every side; a turned approach often
     reaches where the straight one puts the elbow into the table).
+
+    A flat column gets one grasp from above (the simulator's ground-truth grasp of the spoon): the fingers close
+    across the footprint's long axis at the column's centre (the widest part, where the disc's share peaks),
+    the pad tips ``flat_tip_clearance_m`` above the table, opened the footprint's width plus
+    ``opening_margin_m`` (at least ``flat_min_opening_m``).
     """
 
     height_m: float = 0.06
@@ -184,6 +282,8 @@ class ColumnGraspConfig:
     setback_radius_m: float = 0.04
     opening_margin_m: float = 0.025
     turns_deg: tuple[float, ...] = (0.0, 20.0, -20.0, 40.0, -40.0, 60.0, -60.0)
+    flat_tip_clearance_m: float = 0.002
+    flat_min_opening_m: float = 0.06
 
     def __post_init__(self) -> None:
         if not (0 < self.min_height_m <= self.height_m and 0 < self.min_radius_m <= self.max_radius_m
@@ -201,15 +301,21 @@ def column_grasps(
     gripper_opening_m: float = 0.10,
     config: ColumnGraspConfig | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """World-frame grasps (N, 4, 4), their columns' index (N,) and the finger openings (N,) of the upright
-    columns, column by column in the order given and, per column, turn by turn in ``config.turns_deg``'s order.
-    The opening is the column's diameter (its radius clipped to ``min_radius_m``..``max_radius_m``) plus
-    ``opening_margin_m``, at most ``gripper_opening_m``."""
+    """World-frame grasps (N, 4, 4), their columns' index (N,) and the finger openings (N,) of the upright and
+    flat columns, column by column in the order given and, per upright column, turn by turn in
+    ``config.turns_deg``'s order. An upright column's opening is its diameter (its radius clipped to
+    ``min_radius_m``..``max_radius_m``) plus ``opening_margin_m``, at most ``gripper_opening_m``."""
     config = config or ColumnGraspConfig()
     origin = np.asarray(approach_origin_xy, dtype=np.float64)
     pitch = np.radians(config.pitch_deg)
     poses, owner, widths = [], [], []
     for i, col in enumerate(columns):
+        if col.flat:
+            poses.append(flat_grasp(col, table_height_m, config))
+            owner.append(i)
+            width = max(config.flat_min_opening_m, col.width_m + config.opening_margin_m)
+            widths.append(min(float(gripper_opening_m), width))
+            continue
         if not col.upright:
             continue
         centre = np.asarray(col.xy, dtype=np.float64)
@@ -232,6 +338,54 @@ def column_grasps(
     if not poses:
         return np.zeros((0, 4, 4)), np.zeros(0, dtype=np.int64), np.zeros(0)
     return np.array(poses), np.array(owner, dtype=np.int64), np.array(widths)
+
+
+def flat_grasp(col: GlassColumn, table_height_m: float, config: ColumnGraspConfig) -> np.ndarray:
+    """(4, 4) world grasp of a flat column from above: approach straight down (x), fingers closing (z) across
+    the footprint's long axis, the grasp point ``palm_setback_m`` + ``flat_tip_clearance_m`` above the table."""
+    a = float(col.axis_rad)
+    T = np.eye(4)
+    T[:3, 0] = [0.0, 0.0, -1.0]
+    T[:3, 2] = [-np.sin(a), np.cos(a), 0.0]
+    T[:3, 1] = np.cross(T[:3, 2], T[:3, 0])
+    T[:3, 3] = [col.xy[0], col.xy[1], table_height_m + config.palm_setback_m + config.flat_tip_clearance_m]
+    return T
+
+
+def flat_boxes(
+    columns: list[GlassColumn], table_height_m: float, *, height_m: float = 0.02, margin_m: float = 0.01
+) -> list[tuple[np.ndarray, float, tuple[float, float, float]]]:
+    """(centre (3,) world, heading rad, size (x, y, z)) of a box around each flat column's footprint: its length
+    and width plus ``margin_m``, ``height_m`` tall from the table (lower than an executor's flat-object limit, so
+    a grasp on it is planned as on a flat object: held from above, released tilted if needed). Along its long
+    axis the box stops short of the upright columns' :func:`obstacle_cylinders` (a spoon's handle reaches
+    under a glass's rim; shapes that overlapped would block every lift of either), keeping the side that holds
+    the flat column's centre."""
+    cylinders = obstacle_cylinders(columns, table_height_m)
+    out = []
+    for col in columns:
+        if not col.flat:
+            continue
+        axis = np.array([np.cos(col.axis_rad), np.sin(col.axis_rad)])
+        across = np.array([-axis[1], axis[0]])
+        origin = np.asarray(col.centroid_xy, dtype=np.float64)
+        half_l, half_w = (col.length_m + margin_m) / 2, (col.width_m + margin_m) / 2
+        lo, hi = -half_l, half_l
+        grip = float((np.asarray(col.xy) - origin) @ axis)  # the flat column's centre, along the axis
+        for centre, radius, _ in cylinders:
+            d = centre[:2] - origin
+            if abs(d @ across) >= half_w + radius:
+                continue
+            u0, u1 = d @ axis - radius, d @ axis + radius
+            if u1 <= grip:
+                lo = max(lo, u1)
+            elif u0 >= grip:
+                hi = min(hi, u0)
+        mid = (lo + hi) / 2 if hi > lo else grip
+        length = max(hi - lo, margin_m)
+        centre = np.array([*(origin + mid * axis), table_height_m + height_m / 2])
+        out.append((centre, float(col.axis_rad), (float(length), col.width_m + margin_m, height_m)))
+    return out
 
 
 def obstacle_cylinders(

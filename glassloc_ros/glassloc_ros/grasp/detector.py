@@ -201,9 +201,16 @@ class GraspDetector:
             gripper_opening_m=cfg.gripper.max_opening_m,
             config=cfg.column_grasps,
         )
-        valid = cfg.workspace(volume).valid(poses, cfg.gripper) if len(poses) else np.zeros(0, dtype=bool)
+        workspace = cfg.workspace(volume)
+        flat = np.array([columns[i].flat for i in owner], dtype=bool)
+        valid = np.zeros(len(poses), dtype=bool)
+        if len(poses):  # a flat column's grasp comes from above, down to the table by design: only its centre
+            valid[~flat] = workspace.valid(poses[~flat], cfg.gripper)  # is checked, not the approach limits
+            valid[flat] = workspace.contains(poses[flat, :3, 3])
         scores = np.array([columns[i].support for i in owner]) if len(owner) else np.zeros(0)
-        keep = np.flatnonzero(valid & (scores >= cfg.search.min_score))[:max_grasps]
+        ok = valid & (scores >= cfg.search.min_score)
+        flat_keep = np.flatnonzero(ok & flat)[:max_grasps]  # after the upright ones, but always in the list
+        keep = np.concatenate([np.flatnonzero(ok & ~flat)[: max_grasps - len(flat_keep)], flat_keep])
         seconds = time.monotonic() - start
         if not columns:
             return Detection(

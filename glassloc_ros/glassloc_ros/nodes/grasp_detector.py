@@ -53,7 +53,7 @@ from glassloc_ros.grasp import (
     kernels,
 )
 from glassloc_ros.grasp.classifier import DLV_OPTION_DEFAULTS
-from glassloc_ros.grasp.columns import obstacle_cylinders
+from glassloc_ros.grasp.columns import flat_boxes, obstacle_cylinders
 from glassloc_ros.grasp.detector import METHODS, SAMPLERS
 from glassloc_ros.grasp.gripper import box_corners
 from glassloc_ros.grasp.models import resolve_model_path, shipped_models
@@ -365,14 +365,19 @@ class GraspDetectorNode(Node):
 def object_markers(header: Header, columns, table_height_m: float) -> MarkerArray:
     """The perceived objects as the executor's ``object_poses_topic`` reads them: a DELETEALL, then per upright
     glass column (:func:`~glassloc_ros.grasp.columns.obstacle_cylinders`) a CYLINDER (ns ``column_<k>``, id 1,
-    pose at its centre, scale (2 r, 2 r, h))."""
+    pose at its centre, scale (2 r, 2 r, h)) and per flat column (:func:`~glassloc_ros.grasp.columns.flat_boxes`)
+    a CUBE (ns ``flat_<k>``, id 1, pose at its centre turned to the footprint's long axis, scale = size)."""
     arr = MarkerArray(markers=[Marker(header=header, ns="columns", action=Marker.DELETEALL)])
-    for k, (centre, radius, height) in enumerate(obstacle_cylinders(columns, table_height_m)):
-        m = Marker(header=header, ns=f"column_{k}", id=1, type=Marker.CYLINDER, action=Marker.ADD)
+    shapes = [(f"column_{k}", Marker.CYLINDER, c, 0.0, (2.0 * r, 2.0 * r, h))
+              for k, (c, r, h) in enumerate(obstacle_cylinders(columns, table_height_m))]  # fmt: skip
+    shapes += [
+        (f"flat_{k}", Marker.CUBE, c, a, size) for k, (c, a, size) in enumerate(flat_boxes(columns, table_height_m))
+    ]
+    for ns, kind, centre, heading, size in shapes:
+        m = Marker(header=header, ns=ns, id=1, type=kind, action=Marker.ADD)
         m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in centre)
-        m.pose.orientation.w = 1.0
-        m.scale.x = m.scale.y = 2.0 * radius
-        m.scale.z = height
+        m.pose.orientation.z, m.pose.orientation.w = float(np.sin(heading / 2)), float(np.cos(heading / 2))
+        m.scale.x, m.scale.y, m.scale.z = (float(v) for v in size)
         m.color = ColorRGBA(r=0.2, g=0.6, b=1.0, a=0.4)
         arr.markers.append(m)
     return arr
