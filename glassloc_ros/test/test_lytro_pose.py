@@ -75,6 +75,26 @@ def test_wait_for_after_wakes_up():
     assert not buf.wait_for_after(10, timeout_s=0.05)
 
 
+def test_wait_for_start_needs_a_sample_at_or_before_the_clock():
+    """Before a trigger: an empty buffer (a subscription not yet matched) is waited for; so is a clock behind
+    the oldest stamp (sim time not started: 0), which is polled, not only read at each new sample."""
+    import threading
+    import time
+
+    buf = JointStateBuffer()
+    now = [5_000]
+    assert not buf.wait_for_start(lambda: now[0], timeout_s=0.05)  # nothing received
+    t0 = time.monotonic()
+    threading.Timer(0.1, lambda: buf.add(4_000, ["a"], [0.0])).start()
+    assert buf.wait_for_start(lambda: now[0], timeout_s=2.0)
+    assert time.monotonic() - t0 >= 0.09
+    later = JointStateBuffer()
+    later.add(6_000, ["a"], [0.0])  # only stamps after the clock's now: a trigger now would be TOO_EARLY
+    assert not later.wait_for_start(lambda: now[0], timeout_s=0.1)
+    threading.Timer(0.1, lambda: now.__setitem__(0, 6_000)).start()  # the clock catches up, no new sample
+    assert later.wait_for_start(lambda: now[0], timeout_s=2.0)
+
+
 def test_failure_reasons_say_what_the_buffer_held():
     """A pose failure tells a stalled stream (a large gap) from a late one (a span ending before the trigger)."""
     buf = JointStateBuffer()

@@ -157,3 +157,47 @@ def test_captures_on_disk_decode_offline_into_the_published_light_fields(tmp_pat
     np.testing.assert_allclose(replayed.views, lf.views, atol=1e-6)
     np.testing.assert_array_equal(replayed.T_world_cam, lf.T_world_cam)
     assert replayed.stamp_ns == lf.stamp_ns and replayed.capture_id == lf.capture_id
+
+
+def test_a_trigger_waits_for_the_first_joint_states_of_a_just_started_driver(tmp_path):
+    """A driver just started (its /joint_states subscription matched a moment later) holds no joint state when the
+    first capture comes: the trigger waits (up to pose_wait_s) for one stamped before it, instead of preceding the
+    buffer ("trigger time is before the oldest buffered joint state"). With no joint states at all the capture
+    fails saying so, and its picture stays on disk."""
+    import threading
+    import time
+
+    from glassloc_ros.arm import ARM_JOINTS, camera_pose
+    from glassloc_ros.lytro import PoseStamper
+
+    q = [0.3085, -0.3106, -0.5091, 2.1142, 1.5202, -1.4959, 2.16, 1.6646]
+    stamper = PoseStamper(camera_pose, list(ARM_JOINTS))
+    stop = threading.Event()
+
+    def joint_states(delay_s: float) -> None:  # 100 Hz from delay_s on, stamped when published (the clock's ns)
+        if not stop.wait(delay_s):
+            while not stop.wait(0.01):
+                stamper.buffer.add(time.time_ns(), list(ARM_JOINTS), q)
+
+    with LytroEmulator(_source, GEOM) as emu:
+        cap = _capturer(emu, tmp_path)
+        assert cap.capture().success  # calibrated (fixed pose): the next capture starts with the trigger
+        cap.stamper, cap.pose_wait_s = stamper, 0.2
+        alone = cap.capture(label="no joint states")
+        assert alone.status is CaptureStatus.POSE_UNAVAILABLE
+        assert "pose_wait_s = 0.2 s" in alone.reason and "no joint states received" in alone.reason, alone.reason
+        assert Path(alone.lfp_path).read_bytes() == emu.pictures[Path(alone.lfp_path).stem]
+
+        cap.pose_wait_s = 2.0
+        publisher = threading.Thread(target=joint_states, args=(0.3,))
+        publisher.start()
+        try:
+            res = cap.capture(label="first after start")
+        finally:
+            stop.set()
+            publisher.join()
+    assert res.success, res.reason
+    assert 0.2 < res.timings["joint_states_wait_s"] < 2.0, res.timings
+    np.testing.assert_allclose(res.light_field.T_world_cam, camera_pose(list(ARM_JOINTS), q), atol=1e-9)
+    with pytest.raises(ValueError, match="pose_wait_s"):
+        LytroCapturer(cap.client, tmp_path, pose_wait_s=float("nan"))

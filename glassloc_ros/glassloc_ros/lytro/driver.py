@@ -1,13 +1,14 @@
 """The capture pipeline of the Lytro driver (ROS-free): trigger, download, save, decode, stamp.
 
-Order matters: the trigger time is taken just before the shutter command; every downloaded .lfp is written
-to disk atomically (temporary file + rename) before it is parsed, so nothing captured is lost and no reader
-ever sees a half-written file; a file whose sha1 does not verify is kept as ``<id>.rejected-<n>.lfp`` and the
-picture is downloaded again (``integrity_retries`` times). Once the pose is known (or known to be missing), a
-sidecar ``<id>.json`` beside the .lfp records the trigger time, the frames and ``T_world_cam`` (or why there is
-none), so a capture on disk can be decoded into a posed light field offline (:mod:`glassloc_ros.lytro.offline`).
-Every failure is a :class:`CaptureResult` with a status and a reason; the caller (the node) reports it and keeps
-serving.
+Order matters: with a joint-state pose source the trigger first waits (up to ``pose_wait_s``) until the buffered
+joint states reach back to the clock's now, so the trigger is never before the oldest of them; the trigger time is
+taken just before the shutter command; every downloaded .lfp is written to disk atomically (temporary file +
+rename) before it is parsed, so nothing captured is lost and no reader ever sees a half-written file; a file whose
+sha1 does not verify is kept as ``<id>.rejected-<n>.lfp`` and the picture is downloaded again
+(``integrity_retries`` times). Once the pose is known (or known to be missing), a sidecar ``<id>.json`` beside the
+.lfp records the trigger time, the frames and ``T_world_cam`` (or why there is none), so a capture on disk can be
+decoded into a posed light field offline (:mod:`glassloc_ros.lytro.offline`). Every failure is a
+:class:`CaptureResult` with a status and a reason; the caller (the node) reports it and keeps serving.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import enum
 import json
 import logging
+import math
 import os
 import re
 import time
@@ -86,6 +88,9 @@ class LytroCapturer:
         Camera pose from joint states; without one, ``fixed_T_world_cam`` is used.
     camera : LightFieldCamera, optional
         Intrinsics of the kept views; default: those in each capture's metadata.
+    pose_wait_s : float
+        The longest each of a capture's two joint-state waits takes: before the trigger, until the buffer reaches
+        back to the clock's now; after the download, until it holds a sample after the trigger time.
     """
 
     def __init__(
@@ -112,7 +117,9 @@ class LytroCapturer:
         self.frame_id = frame_id
         self.world_frame_id = world_frame_id
         self.integrity_retries = integrity_retries
-        self.pose_wait_s = pose_wait_s
+        if not (math.isfinite(pose_wait_s) and pose_wait_s >= 0):
+            raise ValueError(f"pose_wait_s must be a finite number of seconds >= 0, got {pose_wait_s}")
+        self.pose_wait_s = float(pose_wait_s)
         self.progress = progress or (lambda msg: _log.info("%s", msg))
         self.calibration: LytroCalibration | None = None
 
@@ -133,6 +140,7 @@ class LytroCapturer:
         t0 = time.perf_counter()
         try:
             self._calibrate()
+            unstarted = self._wait_for_joint_states(timings)
             before = {r.picture_id for r in self.client.picture_list()}
             trigger_ns = int(self.clock())
             self.progress("triggering the camera")
@@ -155,7 +163,7 @@ class LytroCapturer:
             return result
         lf = result.light_field
         assert lf is not None
-        pose = self._pose(trigger_ns)
+        pose = self._pose(trigger_ns, unstarted)
         failed = isinstance(pose, CaptureResult)
         self._write_sidecar(
             Path(result.lfp_path), pid, label, trigger_ns,
@@ -210,14 +218,29 @@ class LytroCapturer:
             CaptureStatus.CORRUPT_FILE, f"{self.integrity_retries + 1} downloads failed the sha1 check: {reason}"
         )
 
-    def _pose(self, trigger_ns: int) -> tuple[np.ndarray, dict[str, float] | None] | CaptureResult:
+    def _wait_for_joint_states(self, timings: dict) -> str:
+        """Before the trigger: wait up to ``pose_wait_s`` until the joint-state buffer reaches back to the clock's
+        now, so the trigger is not before its oldest sample (a driver just started, its subscription not yet
+        matched, holds none). "" once it does, else what was missing (the camera is triggered all the same: the
+        picture is kept on disk, its sidecar says why it has no pose)."""
+        if self.stamper is None:
+            return ""
+        t = time.perf_counter()
+        started = self.stamper.buffer.wait_for_start(self.clock, self.pose_wait_s)
+        timings["joint_states_wait_s"] = time.perf_counter() - t
+        if started:
+            return ""
+        return f"no joint state stamped before the trigger had arrived in pose_wait_s = {self.pose_wait_s:g} s"
+
+    def _pose(self, trigger_ns: int, unstarted: str = "") -> tuple[np.ndarray, dict[str, float] | None] | CaptureResult:
         """(T_world_cam, the interpolated joint positions or None for a fixed pose), or why there is none."""
         if self.stamper is None:
             return self.fixed_T_world_cam, None
         self.stamper.buffer.wait_for_after(trigger_ns, self.pose_wait_s)
         res = self.stamper.pose_at(trigger_ns)
         if not res.success:
-            return CaptureResult(CaptureStatus.POSE_UNAVAILABLE, res.reason)
+            reason = f"{res.reason}; {unstarted}" if unstarted else res.reason
+            return CaptureResult(CaptureStatus.POSE_UNAVAILABLE, reason)
         assert res.T_world_cam is not None
         return res.T_world_cam, res.positions
 

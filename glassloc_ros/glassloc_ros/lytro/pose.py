@@ -68,6 +68,22 @@ class JointStateBuffer:
         with self._new:
             return self._new.wait_for(lambda: bool(self._t) and self._t[-1] > stamp_ns, timeout=timeout_s)
 
+    def wait_for_start(self, clock: Callable[[], int], timeout_s: float) -> bool:
+        """Block until the oldest sample is stamped at or before ``clock()`` (True) or ``timeout_s`` passed (False).
+
+        A trigger stamped with ``clock()`` after True is not before the buffer (TOO_EARLY). A subscription that has
+        just started (a restarted driver, its publisher not yet matched) holds nothing, then only samples published
+        after it matched; ``clock`` is polled too, so a sim-time clock that has not started yet (0) is waited for.
+        """
+        deadline = time.monotonic() + timeout_s
+        with self._new:
+            while not (self._t and self._t[0] <= clock()):
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._new.wait(min(left, 0.05))
+            return True
+
     def add(self, stamp_ns: int, names: Sequence[str], positions: Sequence[float]) -> None:
         """Add one sample; out-of-order or non-finite samples are dropped (they would break interpolation)."""
         usable = len(names) == len(positions) and bool(np.all(np.isfinite(positions)))
