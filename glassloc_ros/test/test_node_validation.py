@@ -165,6 +165,46 @@ def test_a_stop_during_a_motion_leaves_the_arm_idle_and_a_silent_robot_is_named(
             n.destroy_node()
 
 
+def test_a_viewpoint_move_may_leave_a_shape_it_starts_in_but_not_enter_one(ros_context):
+    """An arm that starts inside an obstacle's shape (the keepout after a place, a glass a failed grasp closed
+    around; here a "table" box around the hand) plans its viewpoint move without that shape, so it can leave it;
+    the shapes it starts outside of still count (a goal inside the keepout is refused)."""
+    kin = FetchKinematics()
+    viewpoints = load_viewpoints()
+    q_left = kin.solve_ik(viewpoints["left"], frame="lf_camera_optical", q_seed=np.zeros(8)).q
+    q_m60 = kin.solve_ik(viewpoints["ring_m60"], frame="lf_camera_optical", q_seed=q_left).q
+    hand_left, hand_m60 = (kin.frame_pose(q, "gripper_link")[:3, 3] for q in (q_left, q_m60))
+    robot = StillRobot(ros_context, q_left)
+    node = ArmExecutor(context=ros_context, parameter_overrides=[
+        Parameter("table_center_xyz", value=hand_left.tolist()), Parameter("table_size_xyz", value=[0.1] * 3),
+        Parameter("viewpoint_keepout", value=[*(hand_m60 - 0.05), *(hand_m60 + 0.05)]),
+    ])  # fmt: skip
+    planner = Node("planner", context=ros_context)
+    states: list[ArmState] = []
+    planner.create_subscription(ArmState, "/arm_executor/state", states.append, 50)
+    spin = Spinner(ros_context, robot, node, planner)
+    try:
+        move = planner.create_client(MoveToViewpoint, "/arm_executor/move_to_viewpoint")
+        stop = planner.create_client(Trigger, "/arm_executor/stop")
+        assert move.wait_for_service(timeout_sec=10) and stop.wait_for_service(timeout_sec=10)
+        wait_for(lambda: states, 30, "the executor's state")
+        assert [b for _, b in node.kin.collisions(q_left)] == ["obstacle:table"] * 3  # gripper and fingers in it
+
+        res = result_of(move.call_async(MoveToViewpoint.Request(viewpoint_name="ring_m60")), 60)
+        assert not res.success and "viewpoint_keepout" in res.message, res.message
+
+        moving = move.call_async(MoveToViewpoint.Request(viewpoint_name="right"))
+        wait_for(lambda: moving.done() or states[-1].state == ArmState.MOVING, 60, "a plan out of the table box")
+        assert not moving.done(), moving.result().message  # refused: "collision at t = 0.00 s: ...-obstacle:table"
+        assert result_of(stop.call_async(Trigger.Request())).success
+        assert result_of(moving).error_code == MoveToViewpoint.Response.ABORTED
+        assert {"table", "viewpoint_keepout"} <= {o.name for o in node.kin.obstacles}  # the fixed scene is back
+    finally:
+        spin.close()
+        for n in (planner, node, robot):
+            n.destroy_node()
+
+
 def test_builder_checks_parameters_and_request_light_fields_as_a_build_would(ros_context):
     node = DLVBuilder(context=ros_context)
     try:
