@@ -23,4 +23,4 @@ lytro_driver:
     T_fk_cam: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]       # extra hand-eye if the FK ends at the flange
     fixed_T_world_cam: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
     max_joint_gap_s: 0.2
-    pose_wait_s: 1.0
+    pose_wait_s: 5.0         # longest wait for joint states before the trigger and after the download

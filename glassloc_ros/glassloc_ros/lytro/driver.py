@@ -70,6 +70,10 @@ class CaptureResult:
 
 _SAFE = re.compile(r"[^A-Za-z0-9_.-]")
 
+#: Default ``pose_wait_s`` (s). A driver restarted on the shared 2-core test machine got its first joint state 1.6 s
+#: into its first capture (discovery of the publisher); an answer from a running driver does not wait at all.
+POSE_WAIT_S = 5.0
+
 #: ``format`` of the capture sidecars (``<id>.json`` beside ``<id>.lfp``).
 CAPTURE_SIDECAR_FORMAT = "glassloc-lytro-capture/1"
 
@@ -105,7 +109,7 @@ class LytroCapturer:
         frame_id: str = "lf_camera_optical",
         world_frame_id: str = "world",
         integrity_retries: int = 2,
-        pose_wait_s: float = 1.0,
+        pose_wait_s: float = POSE_WAIT_S,
         progress: Callable[[str], None] | None = None,
     ) -> None:
         self.client = client

@@ -23,6 +23,7 @@ from glassloc_msgs.msg import LightField as LightFieldMsg
 from glassloc_msgs.srv import Capture
 from glassloc_ros.geometry import transform_from_pose_list
 from glassloc_ros.lytro import ClientConfig, LytroCapturer, LytroClient, PoseStamper
+from glassloc_ros.lytro.driver import POSE_WAIT_S
 from glassloc_ros.nodes import run_node
 from glassloc_ros.nodes.conversions import lightfield_to_msg, stamp_to_ns
 from glassloc_ros.nodes.lightfield_player import ENCODINGS
@@ -66,7 +67,7 @@ class LytroDriver(Node):
         d("T_fk_cam", IDENTITY_POSE)
         d("fixed_T_world_cam", IDENTITY_POSE)
         d("max_joint_gap_s", 0.2)
-        d("pose_wait_s", 1.0)
+        d("pose_wait_s", POSE_WAIT_S)
         g = self.get_parameter
         config = ClientConfig(
             host=g("host").value, port=g("port").value, connect_timeout_s=g("connect_timeout_s").value,
