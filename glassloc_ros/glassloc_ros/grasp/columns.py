@@ -1,4 +1,4 @@
-"""Glass columns: upright transparent objects located in a glass-cue volume, without a model of the objects.
+"""Glass columns: transparent objects, upright or lying flat, located in a glass-cue volume without a model of them.
 
 A volume whose voxels are high where every viewpoint's ray sees glass (the "no depth fits" cue, ``fusion:
 nofit``) is a soft visual hull: an upright object standing on the table shows as a column of high voxels
