@@ -295,3 +295,21 @@ def test_perception_times_add_up_and_reach_the_feedback():
 def test_refusals_only_are_no_trial():
     res, _ = run(FakeCell(refuse={7, 3, 5}), max_attempts=3)
     assert res.error is PickError.EXECUTION_FAILED and not res.executed and res.refused == 3 and res.grasp is None
+
+
+def test_an_execute_grasp_answer_refused_in_planning_lets_the_pick_try_the_next_grasp():
+    """The executor's answer says whether the arm moved: a plan refused over a limit (LIMITS, nothing moved,
+    duration_s 0) is a refusal like UNREACHABLE or COLLISION; LIMITS, TIMEOUT or GRIPPER_EMPTY after the arm
+    moved end the pick (another grasp from the new state would be blind)."""
+    from glassloc_msgs.srv import ExecuteGrasp
+    from glassloc_ros.nodes.arm_pick import refused_before_moving
+
+    E = ExecuteGrasp.Response
+    assert refused_before_moving(E(success=False, error_code=E.LIMITS, duration_s=0.0))
+    assert refused_before_moving(E(success=False, error_code=E.COLLISION, duration_s=0.0))
+    assert refused_before_moving(E(success=False, error_code=E.UNREACHABLE))
+    assert refused_before_moving(E(success=False, error_code=E.INVALID_REQUEST))
+    assert not refused_before_moving(E(success=False, error_code=E.LIMITS, duration_s=2.5))
+    assert not refused_before_moving(E(success=False, error_code=E.GRIPPER_EMPTY, duration_s=4.0))
+    assert not refused_before_moving(E(success=False, error_code=E.TIMEOUT, duration_s=0.0))
+    assert not refused_before_moving(E(success=True, error_code=E.NONE, duration_s=9.0))

@@ -236,11 +236,20 @@ class PickAction:
             robot.motion_lock.release()
 
 
+def refused_before_moving(res: ExecuteGrasp.Response) -> bool:
+    """Whether a failed ``execute_grasp`` answer left the arm where it was, so the pick may try its next grasp:
+    refused as unreachable, in collision or invalid, or over a limit in planning (LIMITS with ``duration_s`` 0:
+    a plan whose straight line deviates too far, for one; LIMITS after a motion started carries its time)."""
+    E = ExecuteGrasp.Response
+    if res.success:
+        return False
+    return res.error_code in (E.UNREACHABLE, E.COLLISION, E.INVALID_REQUEST) or (
+        res.error_code == E.LIMITS and res.duration_s <= 0.0
+    )
+
+
 class PickOps:
     """The pick's stage operations (:class:`glassloc_ros.pick.StageOps`) of one goal on a :class:`PickAction`."""
-
-    REJECTIONS = (ExecuteGrasp.Response.UNREACHABLE, ExecuteGrasp.Response.COLLISION,
-                  ExecuteGrasp.Response.INVALID_REQUEST)  # fmt: skip
 
     def __init__(self, action: PickAction, T_place: np.ndarray | None) -> None:
         self.action = action
@@ -323,4 +332,4 @@ class PickOps:
             return Outcome(False, "no joint states from the robot")
         names = {getattr(E, k): k for k in dir(E) if k.isupper() and isinstance(getattr(E, k), int)}
         msg = res.message if res.success else f"{names.get(res.error_code, res.error_code)}: {res.message}"
-        return Outcome(bool(res.success), msg, rejected=not res.success and res.error_code in self.REJECTIONS)
+        return Outcome(bool(res.success), msg, rejected=refused_before_moving(res))
