@@ -77,7 +77,16 @@ def test_a_tilted_grid_is_refused():
 
 
 @pytest.mark.parametrize(
-    "kwargs", [{"glass_level": 1.0}, {"z_min_m": 0.05, "z_max_m": 0.02}, {"radius_m": 0.0}, {"min_support": 0.0}]
+    "kwargs",
+    [
+        {"glass_level": 1.0},
+        {"z_min_m": 0.05, "z_max_m": 0.02},
+        {"radius_m": 0.0},
+        {"min_support": 0.0},
+        {"bowl_min_support": 0.0},
+        {"wall_shares": (0.7,)},
+        {"flat_min_elongation": 0.5},
+    ],
 )
 def test_bad_column_config_is_refused(kwargs):
     with pytest.raises(GraspInputError):
@@ -116,6 +125,23 @@ def test_the_bounding_cylinder_covers_the_column():
     assert height == pytest.approx(0.14)
     _, _, height = GlassColumn((0.1, 0.02), 1.0, 0.16, 0.04, open_top=True).bounding_cylinder(0.0)
     assert height == pytest.approx(0.22)  # the column left the volume: the glass may be taller
+
+
+def test_a_glass_whose_thin_foot_the_footprint_misses_is_found_by_its_bowl():
+    """A wine glass whose foot shows faintly (one slice of the 0-2 cm band) and whose bowl (8-16 cm) shows fully:
+    the second pass finds it as an upright column under the bowl; with that pass off it is lost."""
+    v = cue_volume([(-0.09, -0.04, 0.035, 0.12)])
+    ix, iy, iz = np.meshgrid(*(np.arange(n) for n in SHAPE), indexing="ij")
+    x, y, z = LO[0] + VOXEL * ix - 0.06, LO[1] + VOXEL * iy - 0.03, LO[2] + VOXEL * iz
+    data = v.data.copy()
+    data[(x * x + y * y <= 0.04**2) & (z >= 0.08)] = 0.95  # the bowl
+    data[(x * x + y * y <= 0.006**2) & (z >= 0.0) & (z < 0.08)] = 0.95  # the stem
+    data[(x * x + y * y <= 0.035**2) & (z >= 0.0) & (z < 0.004)] = 0.95  # the foot, faint in the footprint
+    vol = LikelihoodVolume(data, v.T_world_grid, VOXEL)
+    cols = find_columns(vol, table_height_m=0.0)
+    assert len(cols) == 2 and all(c.upright for c in cols)
+    assert np.hypot(cols[1].xy[0] - 0.06, cols[1].xy[1] - 0.03) < 0.006 and cols[1].height_m > 0.12
+    assert len(find_columns(vol, table_height_m=0.0, config=ColumnConfig(bowl_min_support=1.5))) == 1
 
 
 def test_a_column_through_the_volume_top_is_open():

@@ -7,7 +7,10 @@ the middle of the range. The finder counts, for every table cell, the share of v
 ``z_max_m`` above the table whose cue reaches ``glass_level`` (a footprint map), averages that share over a disc
 of ``radius_m`` (a matched filter for a cup's footprint), and takes the peaks greedily, each at least
 ``separation_m`` from the ones before, while the disc's share is at least ``min_support``. Each peak's centre is
-refined by mean shift to the share-weighted centroid of the footprint within ``refine_radius_m``; its height
+refined by mean shift to the share-weighted centroid of the footprint within ``refine_radius_m``. A second pass
+takes the same peaks of the share at glass level in ``bowl_band_m`` (a wine glass's bowl, at least
+``bowl_min_support``; above 1 turns it off) away from the columns found, for a glass whose thin foot the
+footprint misses, refined on that share. A column's height
 is the top of the cue column above it (the highest slice where ``top_share`` of the disc is at glass level),
 and a column that reaches ``upright_height_m`` is an upright object. Lower ones are flat objects (the spoon) or
 the ghosts where rays through different objects cross.
@@ -55,6 +58,7 @@ class ColumnConfig:
     wall_shares: tuple[float, ...] = (0.7, 0.4)
     bowl_band_m: tuple[float, float] = (0.08, 0.16)
     bowl_share: float = 0.5
+    bowl_min_support: float = 0.9
     shape_radius_m: float = 0.10
     shape_level: float = 0.7
     flat_max_width_m: float = 0.08
@@ -69,6 +73,8 @@ class ColumnConfig:
             value = getattr(self, key)
             if not (np.isfinite(value) and value > 0):
                 raise GraspInputError(f"{key} must be positive, got {value}")
+        if not (self.bowl_min_support > 0.0 and np.isfinite(self.bowl_min_support)):
+            raise GraspInputError(f"bowl_min_support must be positive (above 1: off), got {self.bowl_min_support}")
         if not (0.0 < self.min_support <= 1.0 and 0.0 < self.top_share <= 1.0):
             raise GraspInputError("min_support and top_share must be in (0, 1]")
         if self.max_columns < 1:
@@ -153,17 +159,37 @@ def find_columns(
     ix, iy = np.meshgrid(np.arange(share.shape[0]), np.arange(share.shape[1]), indexing="ij")
     z = volume.T_world_grid[2, 3] + vs * np.arange(volume.shape[2]) - table_height_m
     high = volume.data >= config.glass_level
+    passes = [(share, support, config.min_support)]
+    in_bowl = (z >= config.bowl_band_m[0]) & (z < config.bowl_band_m[1])
+    if config.bowl_min_support <= 1.0 and np.any(in_bowl):  # then glasses whose foot the footprint misses
+        bowl = high[:, :, in_bowl].mean(axis=2)
+        passes.append(
+            (bowl, ndimage.convolve(bowl, disc / disc.sum(), mode="constant", cval=0.0), config.bowl_min_support)
+        )
     out: list[GlassColumn] = []
-    s = support.copy()
+    for refine_map, s, threshold in passes:
+        s = s.copy()
+        for c in out:  # a bowl above a column already found is that column
+            ij = (np.asarray(c.xy) - volume.T_world_grid[:2, 3]) / vs
+            s[(ix - ij[0]) ** 2 + (iy - ij[1]) ** 2 <= (config.separation_m / vs) ** 2] = 0.0
+        _peaks(volume, share, refine_map, s, threshold, high, z, config, out)
+    return sorted(out, key=lambda c: (not c.upright, not c.flat))  # stable: upright, flat, others; each by support
+
+
+def _peaks(volume, share, refine_map, s, threshold, high, z, config: ColumnConfig, out: list[GlassColumn]) -> None:
+    """Greedy peaks of ``s`` (a disc-averaged share map) down to ``threshold``, refined on ``refine_map``;
+    appends each new column to ``out``."""
+    vs = volume.voxel_size_m
+    ix, iy = np.meshgrid(np.arange(share.shape[0]), np.arange(share.shape[1]), indexing="ij")
     while len(out) < config.max_columns:
         i, j = np.unravel_index(int(np.argmax(s)), s.shape)
         peak = float(s[i, j])
-        if peak < config.min_support:
+        if peak < threshold:
             break
         ci, cj = float(i), float(j)
         for _ in range(20):  # mean shift: the share-weighted centroid within the refine radius, until it stays
             near = (ix - ci) ** 2 + (iy - cj) ** 2 <= (config.refine_radius_m / vs) ** 2
-            w = share * near
+            w = refine_map * near
             if w.sum() <= 0:
                 break
             ni, nj = float((w * ix).sum() / w.sum()), float((w * iy).sum() / w.sum())
@@ -208,7 +234,6 @@ def find_columns(
                 shape["centroid"],
             )
         )
-    return sorted(out, key=lambda c: (not c.upright, not c.flat))  # stable: upright, flat, others; each by support
 
 
 def _band(column_share: np.ndarray, z: np.ndarray, band: tuple[float, float]) -> float:
