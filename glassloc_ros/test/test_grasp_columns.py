@@ -220,6 +220,23 @@ def test_a_long_narrow_wall_less_column_is_flat_however_tall_its_hull(heading_de
     assert 0.09 < spoon.length_m < 0.15 and 0.03 < spoon.width_m < 0.07
 
 
+def test_a_footprint_narrower_than_any_glass_is_flat_even_with_walls():
+    """A spoon alone on the table: its rays' hull rises like walls (2-6 cm) but its footprint is narrower than any
+    upright glass's and over three times as long as wide: flat."""
+    v = cue_volume([], streaks=False)
+    ix, iy, iz = np.meshgrid(*(np.arange(n) for n in SHAPE), indexing="ij")
+    x, y, z = LO[0] + VOXEL * ix - 0.05, LO[1] + VOXEL * iy - 0.02, LO[2] + VOXEL * iz
+    data = v.data.copy()
+    foot = ((x / 0.035) ** 2 + (y / 0.025) ** 2 <= 1.0) | ((x < 0.0) & (x > -0.12) & (np.abs(y) < 0.008))
+    data[foot & (z >= 0.0) & (z <= 0.02)] = 0.95
+    data[(x * x + y * y <= 0.024**2) & (z >= 0.0) & (z <= 0.07)] = 0.95  # the hull: walls, no bowl
+    (col,) = find_columns(LikelihoodVolume(data, v.T_world_grid, VOXEL), table_height_m=0.0)
+    assert col.flat and not col.upright
+    wide = ColumnConfig(narrow_width_m=0.01)  # without the narrow-footprint rule its walls make it upright
+    (col,) = find_columns(LikelihoodVolume(data, v.T_world_grid, VOXEL), table_height_m=0.0, config=wide)
+    assert col.upright and not col.flat
+
+
 def test_walls_make_a_column_upright_whatever_its_footprint():
     cols = find_columns(cue_volume([(0.0, 0.0, 0.035, 0.10)]), table_height_m=0.0)
     assert cols[0].upright and not cols[0].flat

@@ -20,7 +20,9 @@ table), so height alone calls about half the spoons upright. A column is ``flat`
 upright object shows (the disc's share at glass level below ``wall_shares`` in the 2-4 and 4-6 cm bands, and
 no wine-glass bowl: below ``bowl_share`` in ``bowl_band_m``) and its footprint (the cells at ``shape_level``
 connected to its centre, within ``shape_radius_m``) is long and narrow (the share-weighted second moments: at
-most ``flat_max_width_m`` across, elongation at least ``flat_min_elongation``). Flat columns get one top-down
+most ``flat_max_width_m`` across, elongation at least ``flat_min_elongation``), or, walls or not, narrower than
+any upright glass's footprint (at most ``narrow_width_m``) and ``narrow_elongation`` times as long as wide (a
+spoon left alone on the table: its rays' hull then shows walls). Flat columns get one top-down
 grasp across the footprint's long axis and come after the upright ones; columns that are neither get no
 grasps.
 
@@ -63,6 +65,8 @@ class ColumnConfig:
     shape_level: float = 0.7
     flat_max_width_m: float = 0.08
     flat_min_elongation: float = 1.5
+    narrow_width_m: float = 0.05
+    narrow_elongation: float = 3.0
 
     def __post_init__(self) -> None:
         if not 0.0 < self.glass_level < 1.0:
@@ -213,10 +217,14 @@ def _peaks(volume, share, refine_map, s, threshold, high, z, config: ColumnConfi
         walls = all(
             _band(column_share, z, b) >= t for b, t in zip(config.wall_bands_m, config.wall_shares, strict=True)
         )
-        flat = (
-            not (walls or _band(column_share, z, config.bowl_band_m) >= config.bowl_share)
-            and shape["width"] <= config.flat_max_width_m
-            and shape["elongation"] >= config.flat_min_elongation
+        bowl = _band(column_share, z, config.bowl_band_m) >= config.bowl_share
+        flat = not bowl and (
+            (
+                not walls
+                and shape["width"] <= config.flat_max_width_m
+                and shape["elongation"] >= config.flat_min_elongation
+            )
+            or (shape["width"] <= config.narrow_width_m and shape["elongation"] >= config.narrow_elongation)
         )
         upright = height >= config.upright_height_m and not flat
         out.append(
