@@ -176,15 +176,17 @@ def find_columns(
         for c in out:  # a bowl above a column already found is that column
             ij = (np.asarray(c.xy) - volume.T_world_grid[:2, 3]) / vs
             s[(ix - ij[0]) ** 2 + (iy - ij[1]) ** 2 <= (config.separation_m / vs) ** 2] = 0.0
-        _peaks(volume, share, refine_map, s, threshold, high, z, config, out)
+        _peaks(volume, share, (ix, iy), refine_map, s, threshold, high, z, config, out)
     return sorted(out, key=lambda c: (not c.upright, not c.flat))  # stable: upright, flat, others; each by support
 
 
-def _peaks(volume, share, refine_map, s, threshold, high, z, config: ColumnConfig, out: list[GlassColumn]) -> None:
+def _peaks(
+    volume, share, grid, refine_map, s, threshold, high, z, config: ColumnConfig, out: list[GlassColumn]
+) -> None:
     """Greedy peaks of ``s`` (a disc-averaged share map) down to ``threshold``, refined on ``refine_map``;
-    appends each new column to ``out``."""
+    appends each new column to ``out``. ``grid``: the (X, Y) cell index arrays of ``share``."""
     vs = volume.voxel_size_m
-    ix, iy = np.meshgrid(np.arange(share.shape[0]), np.arange(share.shape[1]), indexing="ij")
+    ix, iy = grid
     while len(out) < config.max_columns:
         i, j = np.unravel_index(int(np.argmax(s)), s.shape)
         peak = float(s[i, j])
