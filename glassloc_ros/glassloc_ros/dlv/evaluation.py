@@ -72,6 +72,26 @@ def _box_distance(p: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.linalg.norm(d, axis=-1)
 
 
+_DISTANCE_CAP_M = 0.05  # distance_glass_m is capped here
+
+
+def _glass_distance(centres: np.ndarray, mask: np.ndarray, glass_meshes: Sequence[tuple], reach: float) -> np.ndarray:
+    """Distance (metres, capped at 5 cm; exact up to ``reach``, "at least ``reach``" beyond) of each of the
+    (M, 3) ``centres`` where ``mask`` holds to the glass surfaces; the cap elsewhere."""
+    d_glass = np.full(len(centres), _DISTANCE_CAP_M)
+    pts = surface_points(glass_meshes)
+    if len(pts):
+        # Only voxels near an object's bounding box can be within ``reach`` of its surface (keeps queries few).
+        near = np.zeros(len(centres), dtype=bool)
+        for mesh in glass_meshes:
+            v = np.asarray(mesh[-2], dtype=np.float64)
+            near |= np.all((centres >= v.min(axis=0) - reach) & (centres <= v.max(axis=0) + reach), axis=1)
+        q = np.flatnonzero(mask & near)
+        d = cKDTree(pts).query(centres[q], distance_upper_bound=reach, workers=-1)[0]
+        d_glass[q] = np.minimum(d, _DISTANCE_CAP_M)
+    return d_glass
+
+
 def voxel_labels(
     grid: WorkspaceGrid,
     seen: np.ndarray,
@@ -97,19 +117,7 @@ def voxel_labels(
     """
     centres = grid.voxel_centres().reshape(-1, 3)
     seen_f = np.asarray(seen).reshape(-1) > 0
-    cap = 0.05
-    d_glass = np.full(len(centres), cap)
-    pts = surface_points(glass_meshes)
-    reach = max(pos_m, neg_m) + 1e-3
-    if len(pts):
-        # Only voxels near an object's bounding box can be within ``reach`` of its surface (keeps queries few).
-        near = np.zeros(len(centres), dtype=bool)
-        for mesh in glass_meshes:
-            v = np.asarray(mesh[-2], dtype=np.float64)
-            near |= np.all((centres >= v.min(axis=0) - reach) & (centres <= v.max(axis=0) + reach), axis=1)
-        q = np.flatnonzero(seen_f & near)
-        d = cKDTree(pts).query(centres[q], distance_upper_bound=reach)[0]
-        d_glass[q] = np.minimum(d, cap)
+    d_glass = _glass_distance(centres, seen_f, glass_meshes, max(pos_m, neg_m) + 1e-3)
     d_other = centres[:, 2] - table_z  # signed: negative below the table
     for lo, hi in opaque_boxes:
         d_other = np.minimum(d_other, _box_distance(centres, np.asarray(lo, float), np.asarray(hi, float)))
@@ -266,9 +274,10 @@ def glass_auc_classes(
     least ``neg_m`` (2 cm) from every glass surface, both above the table (z > ``table_z``; the grid's frame is
     z up). Unlike :func:`voxel_labels` every voxel counts, seen or not, and negatives may lie near the table, the
     tray or inside a cup: every voxel the grasp detector could put a grasp in. Boolean (nx, ny, nz) each."""
-    d = voxel_labels(grid, np.ones(grid.shape, np.uint8), glass_meshes, table_z=table_z).distance_glass_m
-    above = grid.voxel_centres()[..., 2] > table_z
-    return (d <= pos_m) & above, (d >= neg_m) & above
+    centres = grid.voxel_centres().reshape(-1, 3)
+    above = centres[:, 2] > table_z
+    d = _glass_distance(centres, above, glass_meshes, max(pos_m, neg_m) + 1e-3)
+    return ((d <= pos_m) & above).reshape(grid.shape), ((d >= neg_m) & above).reshape(grid.shape)
 
 
 def glass_voxel_auc(volume: np.ndarray, grid: WorkspaceGrid, glass_meshes: Sequence[tuple], **kw) -> float:
