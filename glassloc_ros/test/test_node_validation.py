@@ -7,6 +7,7 @@ robot that falls silent mid-motion (the publisher stops).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -79,6 +80,27 @@ class StillRobot(Node):
             self.pub.publish(msg)
 
 
+@contextlib.contextmanager
+def still_arm_graph(context, q: np.ndarray, overrides: list[Parameter] | None = None):
+    """A :class:`StillRobot` at ``q``, an executor and a planner node spun together; yields
+    ``(robot, executor, move client, stop client, the executor's ~/state messages)`` with both services up."""
+    robot = StillRobot(context, q)
+    node = ArmExecutor(context=context, parameter_overrides=overrides or [])
+    planner = Node("planner", context=context)
+    states: list[ArmState] = []
+    planner.create_subscription(ArmState, "/arm_executor/state", states.append, 50)
+    spin = Spinner(context, robot, node, planner)
+    try:
+        move = planner.create_client(MoveToViewpoint, "/arm_executor/move_to_viewpoint")
+        stop = planner.create_client(Trigger, "/arm_executor/stop")
+        assert move.wait_for_service(timeout_sec=10) and stop.wait_for_service(timeout_sec=10)
+        yield robot, node, move, stop, states
+    finally:
+        spin.close()
+        for n in (planner, node, robot):
+            n.destroy_node()
+
+
 def test_executor_refuses_parameter_changes_it_would_ignore(ros_context):
     node = ArmExecutor(context=ros_context)
     try:
@@ -127,17 +149,7 @@ def test_a_stop_during_a_motion_leaves_the_arm_idle_and_a_silent_robot_is_named(
     motion's timeout."""
     kin = FetchKinematics()
     q_left = kin.solve_ik(load_viewpoints()["left"], frame="lf_camera_optical", q_seed=np.zeros(8)).q
-    robot = StillRobot(ros_context, q_left)
-    node = ArmExecutor(context=ros_context)
-    planner = Node("planner", context=ros_context)
-    states: list[ArmState] = []
-    planner.create_subscription(ArmState, "/arm_executor/state", states.append, 50)
-    spin = Spinner(ros_context, robot, node, planner)
-    try:
-        move = planner.create_client(MoveToViewpoint, "/arm_executor/move_to_viewpoint")
-        stop = planner.create_client(Trigger, "/arm_executor/stop")
-        assert move.wait_for_service(timeout_sec=10) and stop.wait_for_service(timeout_sec=10)
-
+    with still_arm_graph(ros_context, q_left) as (robot, _node, move, stop, states):
         # The viewpoint the arm is at: nothing to move (a zero-length move does not pass the trajectory check).
         res = result_of(move.call_async(MoveToViewpoint.Request(viewpoint_name="left")), 60)
         assert res.success and res.message.startswith("already there"), res.message
@@ -159,10 +171,6 @@ def test_a_stop_during_a_motion_leaves_the_arm_idle_and_a_silent_robot_is_named(
         assert time.monotonic() - t0 < 5.0
         assert not res.success and "no joint states from the robot" in res.message, res.message
         assert states[-1].state == ArmState.ERROR and "joint states" in states[-1].last_error
-    finally:
-        spin.close()
-        for n in (planner, node, robot):
-            n.destroy_node()
 
 
 def test_a_viewpoint_move_may_leave_a_shape_it_starts_in_but_not_enter_one(ros_context):
@@ -174,19 +182,11 @@ def test_a_viewpoint_move_may_leave_a_shape_it_starts_in_but_not_enter_one(ros_c
     q_left = kin.solve_ik(viewpoints["left"], frame="lf_camera_optical", q_seed=np.zeros(8)).q
     q_m60 = kin.solve_ik(viewpoints["ring_m60"], frame="lf_camera_optical", q_seed=q_left).q
     hand_left, hand_m60 = (kin.frame_pose(q, "gripper_link")[:3, 3] for q in (q_left, q_m60))
-    robot = StillRobot(ros_context, q_left)
-    node = ArmExecutor(context=ros_context, parameter_overrides=[
+    overrides = [
         Parameter("table_center_xyz", value=hand_left.tolist()), Parameter("table_size_xyz", value=[0.1] * 3),
         Parameter("viewpoint_keepout", value=[*(hand_m60 - 0.05), *(hand_m60 + 0.05)]),
-    ])  # fmt: skip
-    planner = Node("planner", context=ros_context)
-    states: list[ArmState] = []
-    planner.create_subscription(ArmState, "/arm_executor/state", states.append, 50)
-    spin = Spinner(ros_context, robot, node, planner)
-    try:
-        move = planner.create_client(MoveToViewpoint, "/arm_executor/move_to_viewpoint")
-        stop = planner.create_client(Trigger, "/arm_executor/stop")
-        assert move.wait_for_service(timeout_sec=10) and stop.wait_for_service(timeout_sec=10)
+    ]  # fmt: skip
+    with still_arm_graph(ros_context, q_left, overrides) as (_robot, node, move, stop, states):
         wait_for(lambda: states, 30, "the executor's state")
         assert [b for _, b in node.kin.collisions(q_left)] == ["obstacle:table"] * 3  # gripper and fingers in it
 
@@ -199,10 +199,6 @@ def test_a_viewpoint_move_may_leave_a_shape_it_starts_in_but_not_enter_one(ros_c
         assert result_of(stop.call_async(Trigger.Request())).success
         assert result_of(moving).error_code == MoveToViewpoint.Response.ABORTED
         assert {"table", "viewpoint_keepout"} <= {o.name for o in node.kin.obstacles}  # the fixed scene is back
-    finally:
-        spin.close()
-        for n in (planner, node, robot):
-            n.destroy_node()
 
 
 def test_builder_checks_parameters_and_request_light_fields_as_a_build_would(ros_context):
