@@ -176,3 +176,29 @@ def test_the_received_volume_is_scored_against_the_objects_on_the_table():
     assert volume_glass_auc(msg(1.0 - truth), poses, state) == pytest.approx(0.0)
     assert volume_glass_auc(msg(np.full(grid.shape, 0.3)), poses, state) == pytest.approx(0.5)
     assert math.isnan(volume_glass_auc(msg(truth), {"tall_cup_3": poses["tall_cup_3"]}, state))
+
+
+def test_the_deployed_auc_classes_are_the_exact_distance_classes():
+    """The distance-transform classes equal those of exact distances to every surface point (a k-d tree over all
+    of them), also on a turned grid and for a cup that reaches past the grid's edge."""
+    from scipy.spatial import cKDTree
+
+    from glassloc_ros.dlv.evaluation import glass_auc_classes, surface_points
+    from glassloc_ros.dlv.grid import WorkspaceGrid
+    from glassloc_sim.glassware import make_object
+
+    meshes = []
+    for i, (name, x, y) in enumerate((("wine_cup", -0.05, 0.0), ("short_cup", 0.09, 0.06))):
+        ob, T = make_object(name), pose(x, y)
+        meshes.append((i, name, ob.vertices @ T[:3, :3].T + T[:3, 3], ob.faces))
+    T_grid = np.eye(4)
+    T_grid[:3, :3] = Rotation.from_euler("z", 0.3).as_matrix()
+    T_grid[:3, 3] = [-0.12, -0.10, -0.01]
+    for grid in (WorkspaceGrid.from_box((-0.12, -0.1, -0.01), (0.1, 0.08, 0.12), 0.004),
+                 WorkspaceGrid(T_grid, 0.004, (52, 45, 30))):  # fmt: skip
+        pos, neg = glass_auc_classes(grid, meshes)
+        centres = grid.voxel_centres()
+        d = cKDTree(surface_points(meshes)).query(centres.reshape(-1, 3))[0].reshape(grid.shape)
+        above = centres[..., 2] > 0.0
+        assert pos.sum() > 100 and neg.sum() > 1000
+        assert np.array_equal(pos, (d <= 0.01) & above) and np.array_equal(neg, (d >= 0.02) & above)

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import ndimage
 from scipy.spatial import ConvexHull, cKDTree
 from scipy.stats import rankdata
 
@@ -40,6 +41,12 @@ def surface_points(meshes: Sequence[tuple], spacing_m: float = 0.001, seed: int 
     ``meshes``: items ``(..., vertices (V, 3), faces (F, 3))`` (as ``GroundTruth.world_meshes()`` gives).
     Returns (P, 3) float64 world points.
     """
+    pts = surface_points_per_mesh(meshes, spacing_m, seed)
+    return np.concatenate(pts) if pts else np.zeros((0, 3))
+
+
+def surface_points_per_mesh(meshes: Sequence[tuple], spacing_m: float = 0.001, seed: int = 1234) -> list[np.ndarray]:
+    """:func:`surface_points`, one (P_i, 3) array per mesh (the same points)."""
     rng = np.random.default_rng(seed)
     pts = []
     for mesh in meshes:
@@ -53,7 +60,7 @@ def surface_points(meshes: Sequence[tuple], spacing_m: float = 0.001, seed: int 
         a[flip], b[flip] = 1 - a[flip], 1 - b[flip]
         t = tri[idx]
         pts.append(t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0]))
-    return np.concatenate(pts) if pts else np.zeros((0, 3))
+    return pts
 
 
 @dataclass
@@ -274,10 +281,39 @@ def glass_auc_classes(
     least ``neg_m`` (2 cm) from every glass surface, both above the table (z > ``table_z``; the grid's frame is
     z up). Unlike :func:`voxel_labels` every voxel counts, seen or not, and negatives may lie near the table, the
     tray or inside a cup: every voxel the grasp detector could put a grasp in. Boolean (nx, ny, nz) each."""
-    centres = grid.voxel_centres().reshape(-1, 3)
-    above = centres[:, 2] > table_z
-    d = _glass_distance(centres, above, glass_meshes, max(pos_m, neg_m) + 1e-3)
-    return ((d <= pos_m) & above).reshape(grid.shape), ((d >= neg_m) & above).reshape(grid.shape)
+    d = np.full(grid.shape, np.inf)
+    vs = grid.voxel_size_m
+    slack = 0.5 * np.sqrt(3.0) * vs  # a surface point lies within half a voxel diagonal of its voxel's centre
+    reach = max(pos_m, neg_m) + slack + vs
+    for pts in surface_points_per_mesh(glass_meshes):
+        if not len(pts):
+            continue
+        # On the grid's lattice around the mesh (beyond the grid where the mesh is): the distance to the nearest
+        # voxel holding a surface point (a Euclidean distance transform), within ``slack`` of the distance to the
+        # points; the voxels within ``slack`` of a class boundary get the exact distance (a k-d tree query).
+        idx = grid.world_to_index(pts)
+        lo = np.floor(idx.min(axis=0) - reach / vs).astype(int)
+        hi = np.ceil(idx.max(axis=0) + reach / vs).astype(int) + 1
+        g_lo, g_hi = np.maximum(lo, 0), np.minimum(hi, grid.shape)
+        if np.any(g_hi <= g_lo):
+            continue
+        occupied = np.zeros(hi - lo, dtype=bool)
+        cell = np.rint(idx).astype(int) - lo
+        occupied[cell[:, 0], cell[:, 1], cell[:, 2]] = True
+        dist = ndimage.distance_transform_edt(~occupied)[
+            tuple(slice(a - o, c - o) for a, o, c in zip(g_lo, lo, g_hi, strict=True))
+        ]
+        dist *= vs
+        unsure = (np.abs(dist - pos_m) <= slack) | (np.abs(dist - neg_m) <= slack)
+        if np.any(unsure):
+            centres = grid.index_to_world(np.argwhere(unsure) + g_lo)
+            dist[unsure] = cKDTree(pts).query(centres, distance_upper_bound=neg_m + slack)[0]
+        box = tuple(slice(a, c) for a, c in zip(g_lo, g_hi, strict=True))
+        d[box] = np.minimum(d[box], dist)
+    i, j, k = np.ogrid[: grid.shape[0], : grid.shape[1], : grid.shape[2]]
+    R, t = grid.T_world_grid[:3, :3], grid.T_world_grid[:3, 3]
+    above = vs * (R[2, 0] * i + R[2, 1] * j + R[2, 2] * k) + t[2] > table_z  # voxel centres above the table
+    return (d <= pos_m) & above, (d >= neg_m) & above
 
 
 def glass_voxel_auc(volume: np.ndarray, grid: WorkspaceGrid, glass_meshes: Sequence[tuple], **kw) -> float:
