@@ -86,6 +86,8 @@ def test_a_tilted_grid_is_refused():
         {"bowl_min_support": 0.0},
         {"wall_shares": (0.7,)},
         {"flat_min_elongation": 0.5},
+        {"min_coverage": 0.0},
+        {"min_coverage": 1.5},
     ],
 )
 def test_bad_column_config_is_refused(kwargs):
@@ -291,3 +293,29 @@ def test_obstacle_cylinders_of_neighbours_do_not_overlap():
     assert len(cyl) == 3  # the flat one is no obstacle
     assert cyl[0][1] == pytest.approx(0.027) and cyl[1][1] == pytest.approx(0.027)  # 45 % of their 6 cm
     assert cyl[2][1] == pytest.approx(cols[2].bounding_cylinder(0.0)[1])  # far from both: its own radius
+
+
+def test_a_cup_at_the_edge_of_what_both_viewpoints_see_is_found_on_its_seen_voxels():
+    """A cup cut by the region the builder marks unseen (0: fewer than ``cue_min_views`` viewpoints see it), with
+    40 % of its footprint left: the edge pass finds it, upright, near the seen part; with ``min_coverage`` 1 (the
+    unseen voxels count as no glass) it is lost. A sliver (a quarter of the disc seen) stays unfound, and a
+    volume without unseen voxels gives the same columns either way."""
+    cx, cy, r = 0.10, 0.0, 0.035
+    v = cue_volume([(cx, cy, r, 0.10), (-0.08, 0.02, 0.035, 0.12)])
+    ix = np.arange(SHAPE[0])[:, None, None]
+    x = LO[0] + VOXEL * ix
+
+    def cut(x_edge):
+        data = v.data.copy()
+        data[np.broadcast_to(x > x_edge, SHAPE)] = 0.0
+        return LikelihoodVolume(data, v.T_world_grid, VOXEL)
+
+    edge = cut(cx - 0.2 * r)
+    off = find_columns(edge, table_height_m=0.0, config=ColumnConfig(min_coverage=1.0))
+    on = find_columns(edge, table_height_m=0.0)
+    assert len(off) == 1 and len(on) == 2
+    found = [c for c in on if c.xy[0] > 0.0]
+    assert len(found) == 1 and found[0].upright and abs(found[0].xy[1] - cy) < 0.006 and cx - found[0].xy[0] < 0.03
+    assert len(find_columns(cut(cx - 0.6 * r), table_height_m=0.0)) == 1
+    full = (find_columns(v, table_height_m=0.0, config=ColumnConfig(min_coverage=c)) for c in (1.0, 0.5))
+    assert [c.xy for c in next(full)] == [c.xy for c in next(full)]

@@ -10,7 +10,10 @@ of ``radius_m`` (a matched filter for a cup's footprint), and takes the peaks gr
 refined by mean shift to the share-weighted centroid of the footprint within ``refine_radius_m``. A second pass
 takes the same peaks of the share at glass level in ``bowl_band_m`` (a wine glass's bowl, at least
 ``bowl_min_support``; above 1 turns it off) away from the columns found, for a glass whose thin foot the
-footprint misses, refined on that share. A column's height
+footprint misses, refined on that share. A third pass (``min_coverage`` below 1) takes an object at the edge
+of what the viewpoints see together: voxels the builder marks unseen (0, ``cue_min_views``) count as unknown,
+not as free, so the disc's share is taken over its seen cells where at least ``min_coverage`` of it is seen,
+and the column's walls over its seen voxels; its centre leans towards the seen part. A column's height
 is the top of the cue column above it (the highest slice where ``top_share`` of the disc is at glass level),
 and a column that reaches ``upright_height_m`` is an upright object. Lower ones are flat objects (the spoon) or
 the ghosts where rays through different objects cross.
@@ -67,6 +70,7 @@ class ColumnConfig:
     flat_min_elongation: float = 1.5
     narrow_width_m: float = 0.05
     narrow_elongation: float = 3.0
+    min_coverage: float = 0.5
 
     def __post_init__(self) -> None:
         if not 0.0 < self.glass_level < 1.0:
@@ -88,6 +92,8 @@ class ColumnConfig:
         for lo, hi in (*self.wall_bands_m, self.bowl_band_m):
             if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 <= lo < hi):
                 raise GraspInputError(f"a band needs 0 <= low < high, got ({lo}, {hi})")
+        if not 0.0 < self.min_coverage <= 1.0:
+            raise GraspInputError(f"min_coverage must be in (0, 1], got {self.min_coverage}")
         if not (self.shape_radius_m > 0 and self.flat_max_width_m > 0 and self.flat_min_elongation >= 1.0):
             raise GraspInputError("need shape_radius_m > 0, flat_max_width_m > 0 and flat_min_elongation >= 1")
 
@@ -141,6 +147,13 @@ def _disc(radius_vox: float) -> np.ndarray:
 
 def footprint_map(volume: LikelihoodVolume, table_height_m: float, config: ColumnConfig) -> np.ndarray:
     """(X, Y) share of the voxels between ``z_min_m`` and ``z_max_m`` above the table at glass level."""
+    return _footprint(volume, table_height_m, config)[0]
+
+
+def _footprint(volume: LikelihoodVolume, table_height_m: float, config: ColumnConfig) -> tuple[np.ndarray, ...]:
+    """(share, seen share, share among the seen voxels) of each (X, Y) cell's voxels between ``z_min_m`` and
+    ``z_max_m`` above the table; a voxel is seen when its value is above 0 (the builder's mark of a voxel too
+    few viewpoints see, ``cue_min_views``)."""
     _horizontal_grid(volume)
     z = volume.T_world_grid[2, 3] + volume.voxel_size_m * np.arange(volume.shape[2]) - table_height_m
     sel = (z >= config.z_min_m) & (z <= config.z_max_m)
@@ -148,7 +161,21 @@ def footprint_map(volume: LikelihoodVolume, table_height_m: float, config: Colum
         raise GraspInputError(
             f"the volume holds no slice {config.z_min_m}-{config.z_max_m} m above the table at {table_height_m} m"
         )
-    return (volume.data[:, :, sel] >= config.glass_level).mean(axis=2)
+    band = volume.data[:, :, sel]
+    share = (band >= config.glass_level).mean(axis=2)
+    seen = (band > 0).mean(axis=2)
+    return share, seen, np.divide(share, seen, out=np.zeros_like(share), where=seen > 0)
+
+
+def _disc_support(share: np.ndarray, seen: np.ndarray, disc: np.ndarray, min_coverage: float) -> np.ndarray:
+    """The disc-averaged ``share`` over the disc's seen cells (``seen``: each cell's seen share), where the disc
+    is at least ``min_coverage`` seen (0 elsewhere); with every cell seen, the plain disc average."""
+    k = disc / disc.sum()
+    support = ndimage.convolve(share, k, mode="constant", cval=0.0)
+    if min_coverage >= 1.0:
+        return support
+    cover = ndimage.convolve(seen, k, mode="constant", cval=0.0)
+    return np.where(cover >= min_coverage, support / np.maximum(cover, 1e-9), 0.0)
 
 
 def find_columns(
@@ -156,37 +183,38 @@ def find_columns(
 ) -> list[GlassColumn]:
     """The glass columns of ``volume``, strongest first (see the module docstring)."""
     config = config or ColumnConfig()
-    share = footprint_map(volume, table_height_m, config)
+    share, seen, seen_share = _footprint(volume, table_height_m, config)
     vs = volume.voxel_size_m
     disc = _disc(config.radius_m / vs)
-    support = ndimage.convolve(share, disc / disc.sum(), mode="constant", cval=0.0)
     ix, iy = np.meshgrid(np.arange(share.shape[0]), np.arange(share.shape[1]), indexing="ij")
     z = volume.T_world_grid[2, 3] + vs * np.arange(volume.shape[2]) - table_height_m
     high = volume.data >= config.glass_level
-    passes = [(share, support, config.min_support)]
+    every = (share, high, None)  # unseen voxels count as no glass
+    passes = [(share, _disc_support(share, seen, disc, 1.0), config.min_support, every)]
     in_bowl = (z >= config.bowl_band_m[0]) & (z < config.bowl_band_m[1])
     if config.bowl_min_support <= 1.0 and np.any(in_bowl):  # then glasses whose foot the footprint misses
         bowl = high[:, :, in_bowl].mean(axis=2)
-        passes.append(
-            (bowl, ndimage.convolve(bowl, disc / disc.sum(), mode="constant", cval=0.0), config.bowl_min_support)
-        )
+        passes.append((bowl, _disc_support(bowl, seen, disc, 1.0), config.bowl_min_support, every))
+    if config.min_coverage < 1.0:  # then objects at the edge of what the viewpoints see, on their seen voxels
+        support = _disc_support(share, seen, disc, config.min_coverage)
+        passes.append((seen_share, support, config.min_support, (seen_share, high, volume.data > 0)))
     out: list[GlassColumn] = []
-    for refine_map, s, threshold in passes:
+    for refine_map, s, threshold, voxels in passes:
         s = s.copy()
-        for c in out:  # a bowl above a column already found is that column
+        for c in out:  # a bowl or an edge above a column already found is that column
             ij = (np.asarray(c.xy) - volume.T_world_grid[:2, 3]) / vs
             s[(ix - ij[0]) ** 2 + (iy - ij[1]) ** 2 <= (config.separation_m / vs) ** 2] = 0.0
-        _peaks(volume, share, (ix, iy), refine_map, s, threshold, high, z, config, out)
+        _peaks(volume, (ix, iy), refine_map, s, threshold, voxels, z, config, out)
     return sorted(out, key=lambda c: (not c.upright, not c.flat))  # stable: upright, flat, others; each by support
 
 
-def _peaks(
-    volume, share, grid, refine_map, s, threshold, high, z, config: ColumnConfig, out: list[GlassColumn]
-) -> None:
+def _peaks(volume, grid, refine_map, s, threshold, maps, z, config: ColumnConfig, out: list[GlassColumn]) -> None:
     """Greedy peaks of ``s`` (a disc-averaged share map) down to ``threshold``, refined on ``refine_map``;
-    appends each new column to ``out``. ``grid``: the (X, Y) cell index arrays of ``share``."""
+    appends each new column to ``out``. ``grid``: the (X, Y) cell index arrays; ``maps``: the footprint share,
+    the volume's voxels at glass level and its seen voxels (None: every voxel counts as seen)."""
     vs = volume.voxel_size_m
     ix, iy = grid
+    share, high, seen = maps
     while len(out) < config.max_columns:
         i, j = np.unravel_index(int(np.argmax(s)), s.shape)
         peak = float(s[i, j])
@@ -209,7 +237,11 @@ def _peaks(
         if any(np.hypot(*(xy - np.asarray(c.xy))) < config.separation_m for c in out):
             continue  # the mean shift ran onto a column already found (a footprint wider than the separation)
         near = (ix - ci) ** 2 + (iy - cj) ** 2 <= (config.radius_m / vs) ** 2
-        column_share = high[near].mean(axis=0)  # (Z,) share of the disc at glass level per slice
+        if seen is None:
+            column_share = high[near].mean(axis=0)  # (Z,) share of the disc at glass level per slice
+        else:  # among the disc's seen voxels per slice
+            n_seen = seen[near].sum(axis=0)
+            column_share = np.divide(high[near].sum(axis=0), n_seen, out=np.zeros(len(z)), where=n_seen > 0)
         up = np.flatnonzero((column_share >= config.top_share) & (z >= config.z_min_m))
         height = float(z[up].max() + vs / 2) if len(up) else float(config.z_max_m)
         area = float((share * ((ix - ci) ** 2 + (iy - cj) ** 2 <= (config.separation_m / vs) ** 2) >= 0.5).sum())
