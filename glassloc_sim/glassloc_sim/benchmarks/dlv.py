@@ -909,10 +909,7 @@ def _deployed(quick: bool, out_dir: Path, progress) -> tuple[dict, dict]:
             "widths_px": list(widths),
             "scenes": list(scenes),
             "viewpoint_sets": {k: list(v) for k, v in sets.items()},
-            "builds": {
-                name: {k: getattr(cfg, k) for k in ("normalisation", "fusion", "cost_window_px", "ray_range")}
-                for name, cfg in builds.items()
-            },
+            "builds": {name: {k: getattr(cfg, k) for k in BUILD_KEYS} for name, cfg in builds.items()},
             "chosen": {
                 "build": "chosen",
                 "viewpoints": deployed_set,
@@ -929,6 +926,8 @@ def _deployed(quick: bool, out_dir: Path, progress) -> tuple[dict, dict]:
     return metrics, params
 
 
+#: The DLVConfig fields a deployed build is told apart by (recorded in the JSON).
+BUILD_KEYS = ("normalisation", "fusion", "cost_window_px", "ray_range", "cue_min_views")
 DEPLOYED_ORDER = ("deployed_voxel_auc", "deployed_voxel_auc_min_scene", "deployed_voxel_auc_node_default")
 
 
