@@ -47,8 +47,6 @@ from glassloc_msgs.action import Pick
 from glassloc_msgs.msg import DepthLikelihoodVolume, GraspArray, LightField
 from glassloc_ros.dlv.cost import NORMALISATIONS
 from glassloc_ros.dlv.pictures import projections, to_u8
-from glassloc_ros.grasp.classifier import GraspClassifier
-from glassloc_ros.grasp.models import default_model_path
 from glassloc_ros.grasp.pictures import grasps_on_volume, write_png
 from glassloc_ros.grasp.volume import LikelihoodVolume
 from glassloc_ros.nodes.conversions import lightfield_from_msg, pose_to_matrix, volume_from_msg
@@ -89,18 +87,18 @@ def default_viewpoints() -> list[str]:
 
 
 def graph_changes(args: argparse.Namespace) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]:
-    """The demo's command-line changes to the launch file: node parameters and emulator options (only those
-    given; the DLV options always follow the shipped model)."""
+    """The demo's command-line changes to the launch file: node parameters and emulator options, only those
+    given (the launch file's DLV options are the ones its grasp detector was set up for; test_sim_graph_config
+    checks them against its model)."""
 
     def given(**kw: Any) -> dict[str, Any]:
         return {k: v for k, v in kw.items() if v is not None}
 
     params: dict[str, dict[str, Any]] = {
         "fetch_bridge": given(real_time_factor=args.rtf),
-        "dlv_builder": {**given(voxel_size_m=args.voxel, num_depths=args.depths),
-                        "normalisation": args.normalisation, **args.dlv_options},
-        "grasp_detector": {**given(particles=args.particles, iterations=args.iterations, max_grasps=args.max_grasps),
-                           "dlv_normalisation": args.normalisation},
+        "dlv_builder": given(voxel_size_m=args.voxel, num_depths=args.depths, normalisation=args.normalisation),
+        "grasp_detector": given(particles=args.particles, iterations=args.iterations, max_grasps=args.max_grasps,
+                                dlv_normalisation=args.normalisation),
     }  # fmt: skip
     return params, given(grid=args.grid, width=args.width, spp=args.spp)
 
@@ -356,7 +354,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "--normalisation",
         choices=NORMALISATIONS,
         default=None,
-        help="DLV normalisation f(s); default: the one the shipped grasp model was trained on",
+        help=f"DLV normalisation f(s), for the builder and the detector's check ({launch})",
     )
     p.add_argument("--particles", type=int, default=None, help=f"grasp search particles ({launch})")
     p.add_argument("--iterations", type=int, default=None, help=f"grasp search iterations ({launch})")
@@ -366,11 +364,6 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     args = p.parse_args(argv)
     args.out = args.out.resolve()
     args.scene = args.scene.resolve()
-    # The classifier only understands volumes like the ones it was trained on: build them the same way.
-    model = GraspClassifier.load(default_model_path())
-    if args.normalisation is None:
-        args.normalisation = model.dlv_normalisation
-    args.dlv_options = model.dlv_options
     return args
 
 

@@ -100,3 +100,23 @@ def test_world_file_is_validated(tmp_path):
         load_world(bad)
     with pytest.raises(WorldConfigError, match="below"):
         World((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (1.0, -1.0, 1.0))
+
+
+def test_the_demo_runs_the_launch_file_as_it_is_unless_told_otherwise():
+    """``scripts/demo`` without options changes no node parameter and no camera option of the launch file (a demo
+    that rebuilt the volume for another model fed the columns detector a volume it refuses); an option given
+    reaches its node."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "demo_sim.py"
+    spec = importlib.util.spec_from_file_location("demo_sim", path)
+    demo = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(demo)
+    params, camera = demo.graph_changes(demo.parse_args([]))
+    assert all(not changes for changes in params.values()) and not camera, (params, camera)
+    params, camera = demo.graph_changes(demo.parse_args(["--normalisation", "eq3", "--width", "64"]))
+    assert params["dlv_builder"] == {"normalisation": "eq3"} and params["grasp_detector"] == {
+        "dlv_normalisation": "eq3"
+    }
+    assert camera == {"width": 64}
