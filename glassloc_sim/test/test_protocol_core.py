@@ -202,3 +202,45 @@ def test_the_deployed_auc_classes_are_the_exact_distance_classes():
         above = centres[..., 2] > 0.0
         assert pos.sum() > 100 and neg.sum() > 1000
         assert np.array_equal(pos, (d <= 0.01) & above) and np.array_equal(neg, (d >= 0.02) & above)
+
+
+def test_the_ground_truth_volume_shows_the_objects_on_the_table_and_the_detector_finds_them():
+    """``gt-volume``: glass level inside each table object's visual hull from the capture viewpoints (a cup's
+    inside too), not for the object already on the tray; the columns detector with the launch file's settings
+    finds the upright objects within 1 cm and gives the flat spoon no side grasp (its exact hull, 1.7 cm tall, is
+    below the footprint's support: the detector relies on the real cue's rays crossing above a flat object)."""
+    from glassloc_ros.dlv.grid import WorkspaceGrid
+    from glassloc_ros.grasp import GraspDetector, LikelihoodVolume
+    from glassloc_ros.lightfield import LightFieldCamera
+    from glassloc_sim.grasp_data.viewpoints import named_viewpoints_world
+    from glassloc_sim.protocol.graph import deployed_perception
+    from glassloc_sim.protocol.offline import deployed_detector_config
+    from glassloc_sim.protocol.volume import FREE_VALUE, GLASS_VALUE, ground_truth_volume
+
+    spec = load_scene(SCENES / "scene_h.yaml")
+    poses = {"spoon_1": pose(0.08, 0.06, yaw_deg=30.0), "wine_cup_2": pose(-0.06, -0.04),
+             "tall_cup_3": pose(0.05, 0.30), "short_cup_4": pose(0.07, -0.09)}  # fmt: skip
+    state = table_state(poses, spec)
+    assert not state["tall_cup_3"].on_table
+    w = load_world()
+    grid = WorkspaceGrid.from_box(w.workspace_min, w.workspace_max, 0.004)
+    d = deployed_perception()
+    views = list(named_viewpoints_world(d["viewpoints"]).values())
+    camera = LightFieldCamera.scaled(d["camera"]["width"], d["camera"]["grid"])
+    vol = ground_truth_volume(grid, poses, state, camera, views)
+    assert set(np.unique(vol)) == {np.float32(0.0), np.float32(FREE_VALUE), np.float32(GLASS_VALUE)}
+
+    def at(x, y, z):
+        return vol[tuple(np.round(grid.world_to_index(np.array([x, y, z]))).astype(int))]
+
+    assert at(-0.06, -0.04, 0.15) == GLASS_VALUE and at(0.07, -0.09, 0.04) == GLASS_VALUE  # the bowl, inside the cup
+    assert at(-0.06, 0.08, 0.05) == FREE_VALUE and at(0.07, -0.09, 0.11) == FREE_VALUE  # beside them, above the cup
+    cfg = deployed_detector_config()
+    det = GraspDetector(None, cfg).detect(
+        LikelihoodVolume(vol, grid.T_world_grid, grid.voxel_size_m, grid.frame_id), max_grasps=20
+    )
+    found = {name: min(np.hypot(c.xy[0] - poses[name][0, 3], c.xy[1] - poses[name][1, 3]) for c in det.objects)
+             for name in ("wine_cup_2", "short_cup_4")}  # fmt: skip
+    assert max(found.values()) < 0.01, found
+    assert not any(c.upright and np.hypot(c.xy[0] - 0.08, c.xy[1] - 0.06) < 0.05 for c in det.objects)
+    assert len(det.poses) > 0

@@ -6,6 +6,8 @@ set up again with a seeded perturbation and picked until clear or until the tria
 
 - ``dlv``: the system (captures, DLV, LeNet + particle search, the ``pick`` action); no ground truth in the loop;
 - ``gt-grasps``: grasps from the ground-truth meshes (an oracle: the ceiling that execution sets);
+- ``gt-volume``: a glass-cue volume made from the ground-truth shapes, through the same detector and executor
+  (an oracle: the ceiling that perception's volume sets);
 - ``random``: random valid grasps in the workspace (the floor).
 
 Metrics (per mode ``<mode>_<key>`` with ``-`` written ``_``; the unprefixed keys are the ``dlv`` mode's, the
@@ -199,7 +201,9 @@ def tables(records: dict[str, list[RunRecord]]) -> str:
     overall = [f"{m[mode]['success_rate']:.2f} ({m[mode]['trials']})" for mode in modes]
     lines.append(f"| **overall** | {PAPER_OVERALL[1]:.2f} ({PAPER_OVERALL[0]}) | " + " | ".join(overall) + " |")
     lines += ["", "Modes: `dlv` is the system (no ground truth in the loop); `gt-grasps` is an oracle (grasps from "
-              "the ground-truth meshes: the ceiling execution sets); `random` is the floor."]  # fmt: skip
+              "the ground-truth meshes: the ceiling execution sets); `gt-volume` is an oracle (a volume made from "
+              "the ground-truth shapes through the same detector: the ceiling the volume sets); `random` is the "
+              "floor."]  # fmt: skip
     return "\n".join(lines)
 
 

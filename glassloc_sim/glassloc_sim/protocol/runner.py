@@ -7,6 +7,11 @@ rule). Every trial perceives again.
 
 - ``dlv`` (the system): each trial is one goal of the executor's ``pick`` action (viewpoints, captures, DLV,
   detection, the ranked grasps tried until one plans). Nothing of the ground truth reaches perception or planning.
+- ``gt-volume`` (oracle, the ceiling perception's volume sets): no capture; the ideal glass cue made from the
+  ground truth (:func:`.volume.ground_truth_volume`: the glass's visual hull from the capture viewpoints) goes to
+  the grasp detector's ``detect_grasps`` service, and its
+  ranked grasps to ``execute_grasp`` one by one until one plans; the executor plans against the objects the
+  detector perceived in it, as in ``dlv``.
 - ``gt-grasps`` (oracle, the execution ceiling) and ``random`` (the floor): the grasps come from
   :mod:`.grasps` and go to the executor's ``execute_grasp`` service one by one until one plans, the same rule as
   the action's. No capture is made. ``gt-grasps`` also gives the executor the objects' true shapes
@@ -35,8 +40,8 @@ from glassloc_sim.protocol.scenes import perturb, run_seed
 from glassloc_sim.protocol.table import ObjectState, score_trial, table_state
 from glassloc_sim.scenes.spec import load_scene, save_scene
 
-MODES = ("dlv", "gt-grasps", "random")
-ORACLE_MODES = ("gt-grasps",)
+MODES = ("dlv", "gt-grasps", "gt-volume", "random")
+ORACLE_MODES = ("gt-grasps", "gt-volume")
 #: What an oracle mode takes from the ground truth besides its grasps: ``gt-grasps`` also plans against the
 #: objects' true shapes (perfect perception of the obstacles), so that it measures what execution alone allows.
 ORACLE_GRAPH_PARAMS = {
@@ -187,6 +192,11 @@ def run_scene(
                         auc = volume_glass_auc(volumes[-1], current, state)
                         if np.isfinite(auc):
                             rec.volume_auc.append(round(auc, 4))
+                elif mode == "gt-volume":
+                    msg = _ground_truth_volume_msg(graph, current, state, world)
+                    volumes.append(msg)
+                    out = _detect_and_execute(h, msg, max_attempts, world)
+                    seconds = time.monotonic() - t0
                 else:
                     grasps = (ground_truth_grasps(current, state, world) if mode == "gt-grasps"
                               else random_grasps(rng, world, max_attempts))  # fmt: skip
@@ -276,6 +286,48 @@ def _execute_ranked(graph, grasps: list[SourceGrasp], world: World) -> dict[str,
                 "grasp_world": [*map(float, g.T_world_grasp[:3, 3])]}  # fmt: skip
     return {"executed": False, "success": False, "refused": refused, "grasp_world": [],
             "message": f"all {len(grasps)} grasp(s) refused: " + "; ".join(messages[:3])}  # fmt: skip
+
+
+def _ground_truth_volume_msg(graph, poses: dict[str, np.ndarray], state: dict[str, ObjectState], world: World):
+    """The ``gt-volume`` oracle's volume (:func:`.volume.ground_truth_volume`) on the dlv_builder's grid, from the
+    executor's capture viewpoints and the emulator's camera, stated as a cue of the builder's options."""
+    from glassloc_ros.dlv.grid import WorkspaceGrid
+    from glassloc_ros.lightfield import LightFieldCamera
+    from glassloc_ros.nodes.conversions import volume_to_msg
+    from glassloc_sim.grasp_data.viewpoints import named_viewpoints_world
+    from glassloc_sim.protocol.graph import deployed_perception, node_parameters
+    from glassloc_sim.protocol.volume import ground_truth_volume
+
+    p = node_parameters(graph.entries["dlv_builder"]).__getitem__  # its params files, then the run's changes
+    names = node_parameters(graph.entries["arm_executor"])["default_viewpoints"]
+    cam = deployed_perception()["camera"]
+    grid = WorkspaceGrid.from_box(p("workspace_min"), p("workspace_max"), float(p("voxel_size_m")),
+                                  frame_id=world.frame_id)  # fmt: skip
+    views = list(named_viewpoints_world(names).values())
+    camera = LightFieldCamera.scaled(cam["width"], cam["grid"])
+    vol = ground_truth_volume(grid, poses, state, camera, views, min_views=int(p("cue_min_views")))
+    return volume_to_msg(vol, T_world_grid=grid.T_world_grid, voxel_size_m=grid.voxel_size_m, frame_id=grid.frame_id,
+                         normalisation=p("normalisation"), ray_range=p("ray_range"),
+                         cost_window_px=int(p("cost_window_px")), fusion=p("fusion"))  # fmt: skip
+
+
+def _detect_and_execute(graph, volume_msg, max_attempts: int, world: World) -> dict[str, Any]:
+    """``detect_grasps`` on ``volume_msg`` (the detector publishes what it perceived before it answers), then
+    :func:`_execute_ranked` on its grasps."""
+    from glassloc_msgs.srv import DetectGrasps
+    from glassloc_ros.nodes.conversions import pose_to_matrix
+
+    res = graph.call(DetectGrasps, "/grasp_detector/detect_grasps",
+                     DetectGrasps.Request(volume=volume_msg, max_grasps=max_attempts), timeout=120.0)  # fmt: skip
+    if not res.success or not res.grasps.grasps:
+        return {"executed": False, "success": False, "refused": 0, "grasp_world": [],
+                "message": f"grasp detection failed: {res.message}"}  # fmt: skip
+    frame = res.grasps.header.frame_id
+    if frame not in (world.frame_id, "base_link"):
+        raise ValueError(f"detect_grasps answered in frame {frame!r}")
+    T = world.T_world_base if frame == "base_link" else np.eye(4)
+    grasps = [SourceGrasp(T @ pose_to_matrix(g.pose), float(g.width_m), float(g.score)) for g in res.grasps.grasps]
+    return _execute_ranked(graph, grasps, world)
 
 
 def volume_glass_auc(volume_msg, poses: dict[str, np.ndarray], state: dict[str, ObjectState]) -> float:
