@@ -13,7 +13,8 @@ takes the same peaks of the share at glass level in ``bowl_band_m`` (a wine glas
 footprint misses, refined on that share. A third pass (``min_coverage`` below 1) takes an object at the edge
 of what the viewpoints see together: voxels the builder marks unseen (0, ``cue_min_views``) count as unknown,
 not as free, so the disc's share is taken over its seen cells where at least ``min_coverage`` of it is seen,
-and the column's walls over its seen voxels; its centre leans towards the seen part. A column's height
+and the column's walls over its seen voxels; its centre leans towards the seen part, and it is never called flat
+(a footprint the edge cuts is no shape to judge). A column's height
 is the top of the cue column above it (the highest slice where ``top_share`` of the disc is at glass level),
 and a column that reaches ``upright_height_m`` is an upright object. Lower ones are flat objects (the spoon) or
 the ghosts where rays through different objects cross.
@@ -252,13 +253,19 @@ def _peaks(volume, grid, refine_map, s, threshold, maps, z, config: ColumnConfig
             _band(column_share, z, b) >= t for b, t in zip(config.wall_bands_m, config.wall_shares, strict=True)
         )
         bowl = _band(column_share, z, config.bowl_band_m) >= config.bowl_share
-        flat = not bowl and (
-            (
-                not walls
-                and shape["width"] <= config.flat_max_width_m
-                and shape["elongation"] >= config.flat_min_elongation
+        # A footprint the edge of the seen region cuts is no shape to judge (half a cup is long and narrow).
+        whole = seen is None or bool(np.all(seen[near][:, (z >= config.z_min_m) & (z <= config.z_max_m)]))
+        flat = (
+            whole
+            and not bowl
+            and (
+                (
+                    not walls
+                    and shape["width"] <= config.flat_max_width_m
+                    and shape["elongation"] >= config.flat_min_elongation
+                )
+                or (shape["width"] <= config.narrow_width_m and shape["elongation"] >= config.narrow_elongation)
             )
-            or (shape["width"] <= config.narrow_width_m and shape["elongation"] >= config.narrow_elongation)
         )
         upright = height >= config.upright_height_m and not flat
         out.append(
