@@ -168,14 +168,15 @@ def _footprint(volume: LikelihoodVolume, table_height_m: float, config: ColumnCo
     return share, seen, np.divide(share, seen, out=np.zeros_like(share), where=seen > 0)
 
 
-def _disc_support(share: np.ndarray, seen: np.ndarray, disc: np.ndarray, min_coverage: float) -> np.ndarray:
-    """The disc-averaged ``share`` over the disc's seen cells (``seen``: each cell's seen share), where the disc
-    is at least ``min_coverage`` seen (0 elsewhere); with every cell seen, the plain disc average."""
-    k = disc / disc.sum()
-    support = ndimage.convolve(share, k, mode="constant", cval=0.0)
-    if min_coverage >= 1.0:
-        return support
-    cover = ndimage.convolve(seen, k, mode="constant", cval=0.0)
+def _disc_mean(values: np.ndarray, disc: np.ndarray) -> np.ndarray:
+    """``values`` averaged over ``disc`` around each cell (outside the map counts as 0)."""
+    return ndimage.convolve(values, disc / disc.sum(), mode="constant", cval=0.0)
+
+
+def _seen_support(support: np.ndarray, seen: np.ndarray, disc: np.ndarray, min_coverage: float) -> np.ndarray:
+    """A disc-averaged share (``support``, :func:`_disc_mean`) taken over the disc's seen cells only (``seen``:
+    each cell's seen share), where the disc is at least ``min_coverage`` seen; 0 elsewhere."""
+    cover = _disc_mean(seen, disc)
     return np.where(cover >= min_coverage, support / np.maximum(cover, 1e-9), 0.0)
 
 
@@ -191,14 +192,15 @@ def find_columns(
     z = volume.T_world_grid[2, 3] + vs * np.arange(volume.shape[2]) - table_height_m
     high = volume.data >= config.glass_level
     every = (share, high, None)  # unseen voxels count as no glass
-    passes = [(share, _disc_support(share, seen, disc, 1.0), config.min_support, every)]
+    support = _disc_mean(share, disc)
+    passes = [(share, support, config.min_support, every)]
     in_bowl = (z >= config.bowl_band_m[0]) & (z < config.bowl_band_m[1])
     if config.bowl_min_support <= 1.0 and np.any(in_bowl):  # then glasses whose foot the footprint misses
         bowl = high[:, :, in_bowl].mean(axis=2)
-        passes.append((bowl, _disc_support(bowl, seen, disc, 1.0), config.bowl_min_support, every))
+        passes.append((bowl, _disc_mean(bowl, disc), config.bowl_min_support, every))
     if config.min_coverage < 1.0:  # then objects at the edge of what the viewpoints see, on their seen voxels
-        support = _disc_support(share, seen, disc, config.min_coverage)
-        passes.append((seen_share, support, config.min_support, (seen_share, high, volume.data > 0)))
+        edge = _seen_support(support, seen, disc, config.min_coverage)
+        passes.append((seen_share, edge, config.min_support, (seen_share, high, volume.data > 0)))
     out: list[GlassColumn] = []
     for refine_map, s, threshold, voxels in passes:
         s = s.copy()

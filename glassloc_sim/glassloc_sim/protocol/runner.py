@@ -187,21 +187,19 @@ def run_scene(
                 n_volumes = len(volumes)
                 if mode == "dlv":
                     out = _pick(h, pick_client, viewpoints or [], max_attempts, pick_timeout_s, world)
-                    seconds = time.monotonic() - t0  # the trial, not its scoring
-                    if len(volumes) > n_volumes:
-                        auc = volume_glass_auc(volumes[-1], current, state)
-                        if np.isfinite(auc):
-                            rec.volume_auc.append(round(auc, 4))
                 elif mode == "gt-volume":
                     msg = _ground_truth_volume_msg(graph, current, state, world)
                     volumes.append(msg)
                     out = _detect_and_execute(h, msg, max_attempts, world)
-                    seconds = time.monotonic() - t0
                 else:
                     grasps = (ground_truth_grasps(current, state, world) if mode == "gt-grasps"
                               else random_grasps(rng, world, max_attempts))  # fmt: skip
                     out = _execute_ranked(h, grasps[:max_attempts] if mode == "random" else grasps, world)
-                    seconds = time.monotonic() - t0
+                seconds = time.monotonic() - t0  # the trial, not its scoring
+                if mode == "dlv" and len(volumes) > n_volumes:
+                    auc = volume_glass_auc(volumes[-1], current, state)
+                    if np.isfinite(auc):
+                        rec.volume_auc.append(round(auc, 4))
                 rec.planning_refusals += out["refused"]
                 if out.get("perception_s") is not None:
                     rec.perception_s.append(round(out["perception_s"], 3))

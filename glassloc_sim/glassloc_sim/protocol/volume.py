@@ -27,23 +27,29 @@ GLASS_VALUE, FREE_VALUE = 0.95, 0.3
 SILHOUETTE_SCALE = 4
 
 
+def _pixels(camera: LightFieldCamera, T_world_cam: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """((N, 2) centre-view pixel coordinates at :data:`SILHOUETTE_SCALE`, (N,) in front of the camera) of (N, 3)
+    world points; the coordinates of points behind it are NaN."""
+    T_cam_world = np.linalg.inv(np.asarray(T_world_cam, dtype=np.float64))
+    pc = np.asarray(points, dtype=np.float64) @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
+    front = pc[:, 2] > 1e-3
+    uv = np.full((len(pc), 2), np.nan)
+    uv[front] = (camera.project(pc[front]) + 0.5) * SILHOUETTE_SCALE
+    return uv, front
+
+
 def silhouette(camera: LightFieldCamera, T_world_cam: np.ndarray, meshes: Sequence[tuple]) -> np.ndarray:
     """(H * s, W * s) bool mask of the meshes ``(..., vertices (V, 3) world, faces (F, 3))`` in the camera's
-    centre view at :data:`SILHOUETTE_SCALE` ``s``; vertices behind the camera are left out."""
+    centre view at :data:`SILHOUETTE_SCALE` ``s``; triangles with a vertex behind the camera are left out."""
     import cv2
 
     s = SILHOUETTE_SCALE
     mask = np.zeros((camera.height * s, camera.width * s), dtype=np.uint8)
-    T_cam_world = np.linalg.inv(np.asarray(T_world_cam, dtype=np.float64))
     for mesh in meshes:
-        v, f = np.asarray(mesh[-2], dtype=np.float64), np.asarray(mesh[-1])
-        pc = v @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
-        front = pc[:, 2] > 1e-3
-        uv = np.stack([camera.fx * pc[:, 0] / np.where(front, pc[:, 2], 1.0) + camera.cx,
-                       camera.fy * pc[:, 1] / np.where(front, pc[:, 2], 1.0) + camera.cy], axis=-1)  # fmt: skip
+        uv, front = _pixels(camera, T_world_cam, mesh[-2])
+        f = np.asarray(mesh[-1])
         tri = f[np.all(front[f], axis=1)]
-        pts = np.round((uv[tri] + 0.5) * s - 0.5).astype(np.int32)  # (T, 3, 2) pixel corners at scale s
-        cv2.fillPoly(mask, list(pts), 1)
+        cv2.fillPoly(mask, list(np.round(uv[tri] - 0.5).astype(np.int32)), 1)  # (T, 3, 2) pixel corners
     return mask > 0
 
 
@@ -69,17 +75,13 @@ def ground_truth_volume(
     inside = np.ones(len(centres), dtype=bool)
     s = SILHOUETTE_SCALE
     for T_world_cam in viewpoints:
-        T_cam_world = np.linalg.inv(np.asarray(T_world_cam, dtype=np.float64))
-        pc = centres @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
-        z = np.where(pc[:, 2] > 1e-3, pc[:, 2], np.nan)
-        u = np.floor((camera.fx * pc[:, 0] / z + camera.cx + 0.5) * s)
-        v = np.floor((camera.fy * pc[:, 1] / z + camera.cy + 0.5) * s)
-        ok = np.isfinite(u) & np.isfinite(v) & (u >= 0) & (u < camera.width * s) & (v >= 0) & (v < camera.height * s)
+        uv, front = _pixels(camera, T_world_cam, centres)
+        u, v = np.floor(uv[:, 0]), np.floor(uv[:, 1])
+        ok = front & (u >= 0) & (u < camera.width * s) & (v >= 0) & (v < camera.height * s)
         seen += ok
-        mask = silhouette(camera, T_world_cam, meshes) if meshes else None
         hit = np.zeros(len(centres), dtype=bool)
-        if mask is not None:
-            hit[ok] = mask[v[ok].astype(np.int64), u[ok].astype(np.int64)]
+        if meshes:
+            hit[ok] = silhouette(camera, T_world_cam, meshes)[v[ok].astype(np.int64), u[ok].astype(np.int64)]
         inside &= hit
     vol = np.where(inside, GLASS_VALUE, FREE_VALUE).astype(np.float32)
     vol[seen < min_views] = 0.0
