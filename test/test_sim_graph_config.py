@@ -73,11 +73,20 @@ def test_volumes_are_built_as_the_graph_model_was_trained(graph):
         assert dlv[name] == value, name
 
 
-def test_the_graph_captures_from_the_viewpoints_the_model_was_trained_on():
+def test_the_graph_model_was_trained_on_its_capture():
+    """The launch file's model matches its camera, depths and voxel; the viewpoints too where the graph runs the
+    model (``method: lenet``). The columns method needs no model: there ``model_path`` is what ``method: lenet``
+    would load, and its training viewpoints are named capture poses a goal (or ``default_viewpoints``) can give."""
+    from glassloc_ros.arm.viewpoints import load_viewpoints
+
+    graph = load_sim_graph()
     d = deployed_perception()
-    model = graph_model(load_sim_graph())
+    model = graph_model(graph)
     trained = model.info.get("training_data", {})
-    assert d["viewpoints"] == trained["viewpoint_names"]
+    if params(graph, "grasp_detector").get("method", "lenet") == "lenet":
+        assert d["viewpoints"] == trained["viewpoint_names"]
+    else:
+        assert set(trained["viewpoint_names"]) <= set(load_viewpoints())
     assert d["camera"]["width"] == trained["camera_width_px"] and d["camera"]["grid"] == trained["camera_grid"]
     assert d["camera"]["spp"] == trained["spp"] and d["dlv"]["num_depths"] == trained["num_depths"]
     assert d["dlv"]["voxel_size_m"] == pytest.approx(trained["voxel_size_m"])

@@ -47,7 +47,7 @@ nodes:
       # high on glass, where eq. 3's volume keeps the refracted background. The grasp model is trained on it.
       cost_window_px: 3
       fusion: nofit
-      # Only where both viewpoints see: a far corner one view alone sees shows its rays through glass as columns.
+      # Only where two viewpoints see: a far corner one view alone sees shows its rays through glass as columns.
       cue_min_views: 2
       slice_heights_m: [0.02, 0.06, 0.10]
   - package: glassloc_ros
@@ -56,9 +56,10 @@ nodes:
     params:
       # Side grasps of the glass columns the cue volume shows (docs/grasp.md "Glass columns"); the cylinders it
       # perceived go to the executor on perceived_objects. method: lenet + model_path grasp_lenet_cue runs the
-      # paper's LeNet search on the same volumes.
+      # paper's LeNet search on the cue; that model was trained on cue volumes from ring_m60 + ring_p60, so set
+      # arm_executor.default_viewpoints to those two with it (docs/grasp.md).
       method: columns
-      model_path: grasp_lenet_cue  # shipped: trained on these volumes from these viewpoints
+      model_path: grasp_lenet_cue  # shipped: these volumes' options, camera and depths
       particles: 50
       iterations: 20
       min_score: 0.0
@@ -78,9 +79,10 @@ nodes:
     params_files: [../arm_executor.yaml]
     params:
       use_sim_time: true           # waits on the bridge's /clock: a slow CPU slows the simulation, not the checks
-      # What a pick goal naming no viewpoints captures from: the ring's two ends, 120 degrees apart (the cue
-      # separates glass from free space where the views' rays cross; config/viewpoints.yaml).
-      default_viewpoints: [ring_m60, ring_p60]
+      # What a pick goal naming no viewpoints captures from: the ring's two ends, 120 degrees apart, and the view
+      # nearest its middle (the cue separates glass from free space where the views' rays cross; the third view
+      # contradicts the streaks the ends' rays leave behind the glass; config/viewpoints.yaml, docs/dlv.md).
+      default_viewpoints: [ring_m60, ring_m12, ring_p60]
       # Moves between viewpoints keep the arm out of the workspace up to 20 cm above the table (the tallest test
       # glass is 19 cm): the direct path from one ring end to the other sweeps the glassware over.
       viewpoint_keepout: [-0.20, -0.17, 0.0, 0.20, 0.17, 0.20]

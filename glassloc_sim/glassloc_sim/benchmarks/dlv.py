@@ -32,7 +32,7 @@ from glassloc_ros.dlv.reference import reference_dlv
 from glassloc_ros.dlv.suppression import high_likelihood_threshold, saturated_voxel_mask
 from glassloc_ros.dlv.synthetic import Box, LambertianScene, Plane, SolidTexture, look_at, render_lambertian
 from glassloc_ros.lightfield import LightFieldCamera
-from glassloc_sim.grasp_data.viewpoints import RING, WIDE
+from glassloc_sim.grasp_data.viewpoints import RING, THREE, WIDE
 from glassloc_sim.grasp_data.viewpoints import named_viewpoints_world as viewpoint_poses_world
 
 WORKSPACE = ([-0.3, -0.3, -0.02], [0.3, 0.3, 0.28])
@@ -722,11 +722,20 @@ def run(*, quick: bool, out_dir: Path, progress: Callable[[str], None]) -> dict:
 # The fixed table-top box of config/world.yaml (world = table frame, table top z = 0; the protocol's), 2 mm voxels,
 # and the demo's DLV depth hypotheses (64, as the shipped grasp model's training volumes).
 DEPLOYED_VOXEL_M = 0.002
-# Viewpoint sets (names in config/viewpoints.yaml): the two the demo uses, two 120 deg apart, the six-view ring.
-DEPLOYED_SETS = {"two_current": ("left", "right"), "two_wide": WIDE, "six_ring": RING}
+# Viewpoint sets (names in config/viewpoints.yaml): left + right (0.16 m apart, arm_executor's default pair), the
+# ring's two ends (120 deg apart), three and four of the ring (its ends and the views nearest its middle, or its
+# ends and the next ones in), the six-view ring.
+DEPLOYED_SETS = {
+    "two_current": ("left", "right"),
+    "two_wide": WIDE,
+    "three_ring": THREE,
+    "four_ring": ("ring_m60", "ring_m12", "ring_p12", "ring_p60"),
+    "four_ends": ("ring_m60", "ring_m36", "ring_p36", "ring_p60"),
+    "six_ring": RING,
+}
 # The chosen build and viewpoint set are the simulated graph's (config/launch/sim_graph.yaml, read by
 # :func:`deployed_settings`): the "no depth fits" cue (DLVConfig.fusion "nofit") of the cost aggregated over
-# 3 x 3 px from the ring's two ends (docs/studies/dlv_cue.md).
+# 3 x 3 px from the ring's ends and ring_m12 (docs/studies/dlv_cue.md).
 # Scenes: two of the eight and one the project has never seen (the generator's seed; training uses seeds 0-15).
 DEPLOYED_SCENES = ("scene_a", "scene_h", "clutter_1001")
 # The demo's emulated camera (7 x 7 views, spp 4; lytro_emulator's field of view) at 96 px, and at 160 px.

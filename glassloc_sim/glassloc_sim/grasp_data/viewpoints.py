@@ -4,8 +4,8 @@
 set before the ring). ``ring``: the six ``ring_*`` viewpoints of config/viewpoints.yaml (base_link, the arm's
 capture poses) placed with the base pose of config/world.yaml, the viewpoints the "no depth fits" cue is measured best
 from (docs/studies/dlv_cue.md). ``wide``: the ring's two ends, ``ring_m60`` and ``ring_p60`` (120 deg apart), the
-simulated graph's capture viewpoints (config/launch/sim_graph.yaml): nearly the six-view cue at a third of the
-captures.
+capture viewpoints before ``three``. ``three``: the two ends and ``ring_m12``, the view nearest the ring's middle: the
+simulated graph's capture viewpoints (config/launch/sim_graph.yaml), the six-view cue at half the captures.
 """
 
 from __future__ import annotations
@@ -14,8 +14,9 @@ import numpy as np
 
 RING = ("ring_m60", "ring_m36", "ring_m12", "ring_p12", "ring_p36", "ring_p60")
 WIDE = ("ring_m60", "ring_p60")
+THREE = ("ring_m60", "ring_m12", "ring_p60")
 #: The sets of named viewpoints; "default" is the renderer's own pair.
-NAMED_SETS = {"ring": RING, "wide": WIDE}
+NAMED_SETS = {"ring": RING, "wide": WIDE, "three": THREE}
 VIEWPOINT_SETS = ("default", *NAMED_SETS)
 
 
