@@ -4,10 +4,10 @@ The "no depth fits" cue (``fusion: nofit``) is high where every capture viewpoin
 glass: a soft visual hull of the glassware from those viewpoints. :func:`ground_truth_volume` makes that hull
 exactly from the ground truth, on the DLV builder's grid: per viewpoint, the silhouettes of the objects still on
 the table (their true meshes projected through the centre view of the capture camera), and a voxel is at glass
-level (:data:`GLASS_VALUE`) where it projects inside a silhouette in every viewpoint, :data:`FREE_VALUE` where it
-does not, and 0 (unseen) where fewer than ``min_views`` viewpoints see it, as the builder's ``cue_min_views``
-leaves it. So it shows the glass as well as these viewpoints allow, no better (the rays of two objects still
-cross in a ghost). The volume goes through the same grasp detector and executor as the system's: ``gt-volume``
+level (:data:`GLASS_VALUE`) where it projects inside a silhouette in every viewpoint that sees it,
+:data:`FREE_VALUE` where it does not, and 0 (unseen) where fewer than ``min_views`` viewpoints see it, as the
+builder's ``cue_min_views`` leaves it. So it shows the glass as well as these viewpoints allow, no better (the
+rays of two objects still cross in a ghost). The volume goes through the same grasp detector and executor as the system's: ``gt-volume``
 measures the ceiling that the volume sets. An oracle: reported as a ceiling, never as the system.
 """
 
@@ -82,7 +82,7 @@ def ground_truth_volume(
         hit = np.zeros(len(centres), dtype=bool)
         if meshes:
             hit[ok] = silhouette(camera, T_world_cam, meshes)[v[ok].astype(np.int64), u[ok].astype(np.int64)]
-        inside &= hit
+        inside &= hit | ~ok  # a viewpoint that does not see the voxel does not contradict it
     vol = np.where(inside, GLASS_VALUE, FREE_VALUE).astype(np.float32)
     vol[seen < min_views] = 0.0
     return vol.reshape(grid.shape)
