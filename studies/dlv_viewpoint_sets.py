@@ -76,8 +76,13 @@ def spec_record(spec) -> dict:
         rec["sets"][k] = {
             "auc": round(roc_auc(res.volume[pos], res.volume[neg]), 4),
             "columns": [
-                {"xy": [round(c.xy[0], 3), round(c.xy[1], 3)], "up": c.upright, "flat": c.flat,
-                 "h": round(c.height_m, 3), "sup": round(c.support, 3)}  # fmt: skip
+                {
+                    "xy": [round(c.xy[0], 3), round(c.xy[1], 3)],
+                    "up": c.upright,
+                    "flat": c.flat,
+                    "h": round(c.height_m, 3),
+                    "sup": round(c.support, 3),
+                }
                 for c in cols
             ],
         }

@@ -37,7 +37,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument(
         "--viewpoints",
         default="default",
-        help="capture viewpoints: default (two, 20 deg apart) | ring (six ring_*) | wide (ring_m60, ring_p60) | three (ring_m60, ring_m12, ring_p60)",
+        help="capture viewpoints: default (two, 20 deg apart) | ring (six ring_*) | wide (ring_m60, ring_p60) | "
+        "three (ring_m60, ring_m12, ring_p60)",
     )
     p.add_argument("--fusion", default="sum", help="DLVConfig.fusion of the volumes: sum | mean | nofit (the cue)")
     p.add_argument("--cost-window-px", type=int, default=1, help="DLVConfig.cost_window_px of the volumes")
