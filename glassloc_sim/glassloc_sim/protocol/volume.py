@@ -8,7 +8,8 @@ level (:data:`GLASS_VALUE`) where it projects inside a silhouette in every viewp
 :data:`FREE_VALUE` where it does not, and 0 (unseen) where fewer than ``min_views`` viewpoints see it, as the
 builder's ``cue_min_views`` leaves it. So it shows the glass as well as these viewpoints allow, no better (the
 rays of two objects still cross in a ghost). The volume goes through the same grasp detector and executor as the
-system's: ``gt-volume`` measures the ceiling that the volume sets. An oracle: reported as a ceiling, never as the system.
+system's: ``gt-volume`` measures the ceiling that the volume sets. An oracle: reported as a ceiling, never as
+the system.
 """
 
 from __future__ import annotations
