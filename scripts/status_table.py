@@ -108,7 +108,7 @@ ROWS = (
         ),
     ),
     Row(
-        "DLV glass cue (`fusion: nofit`, ring_m60 + ring_p60: the simulated graph's)",
+        "DLV glass cue (`fusion: nofit`, the simulated graph's three ring views)",
         "dlv_deployed",
         (
             F("deployed_voxel_auc", lambda v: f"glass voxel AUC {v:.2f}"),
