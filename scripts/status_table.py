@@ -108,7 +108,7 @@ ROWS = (
         ),
     ),
     Row(
-        "DLV glass cue (`fusion: nofit`, the simulated graph's three ring views)",
+        "DLV glass cue (`fusion: nofit`, the graph's three views)",
         "dlv_deployed",
         (
             F("deployed_voxel_auc", lambda v: f"glass voxel AUC {v:.2f}"),
