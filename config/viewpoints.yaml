@@ -3,7 +3,8 @@
 # (0.80, 0, 0.74) from about 0.5 m (the camera's focal plane), 0.16 m apart (about 18 degrees).
 # ring_*: a wider ring for the "no depth fits" cue (docs/studies/dlv_cue.md): 0.5 m from the table centre 3 cm above
 # the top (0.72, 0, 0.76), 45 degrees down, at azimuths -60 .. +60 degrees (0 = from the robot's side, + = towards
-# base_link +y). ring_m60 + ring_p60 are two viewpoints 120 degrees apart; all six are the six-view ring.
+# base_link +y). ring_m60 + ring_p60 are two viewpoints 120 degrees apart; all six are the six-view ring; the
+# simulated graph captures from ring_m60, ring_m12, ring_p60 (config/launch/sim_graph.yaml).
 /**:
   ros__parameters:
     viewpoints:
