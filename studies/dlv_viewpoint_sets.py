@@ -38,22 +38,19 @@ MATCH_M = 0.05
 
 def spec_record(spec) -> dict:
     """AUC and columns of every viewpoint set for one scene spec (see the module's docstring)."""
-    from glassloc_ros.dlv import WorkspaceGrid, build_dlv, fuse_cost_volumes
+    from glassloc_ros.dlv import build_dlv, fuse_cost_volumes
     from glassloc_ros.dlv.evaluation import roc_auc
     from glassloc_ros.grasp import LikelihoodVolume
     from glassloc_ros.grasp.columns import find_columns
-    from glassloc_ros.lightfield import LightFieldCamera
     from glassloc_sim.benchmarks.dlv import DEPLOYED_SETS, glass_auc_labels
     from glassloc_sim.grasp_data.viewpoints import named_viewpoints_world
     from glassloc_sim.protocol.graph import deployed_perception, dlv_config
-    from glassloc_sim.protocol.offline import deployed_detector_config
+    from glassloc_sim.protocol.offline import deployed_camera_and_grid, deployed_detector_config
     from glassloc_sim.render import render_lightfield
 
     d = deployed_perception()
-    cam = LightFieldCamera.scaled(d["camera"]["width"], d["camera"]["grid"])
-    p = d["dlv"]
-    grid = WorkspaceGrid.from_box(tuple(p["workspace_min"]), tuple(p["workspace_max"]), float(p["voxel_size_m"]))
-    cfg, columns = dlv_config(p), deployed_detector_config().columns
+    cam, grid = deployed_camera_and_grid(d)
+    cfg, columns = dlv_config(d["dlv"]), deployed_detector_config().columns
     sets = {k: v for k, v in DEPLOYED_SETS.items() if k != "two_current"}
     names = list(dict.fromkeys(n for s in sets.values() for n in s))
     poses = named_viewpoints_world(names)

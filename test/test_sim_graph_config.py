@@ -73,13 +73,12 @@ def test_volumes_are_built_as_the_graph_model_was_trained(graph):
         assert dlv[name] == value, name
 
 
-def test_the_graph_model_was_trained_on_its_capture():
+def test_the_graph_model_was_trained_on_its_capture(graph):
     """The launch file's model matches its camera, depths and voxel; the viewpoints too where the graph runs the
     model (``method: lenet``). The columns method needs no model: there ``model_path`` is what ``method: lenet``
     would load, and its training viewpoints are named capture poses a goal (or ``default_viewpoints``) can give."""
     from glassloc_ros.arm.viewpoints import load_viewpoints
 
-    graph = load_sim_graph()
     d = deployed_perception()
     model = graph_model(graph)
     trained = model.info.get("training_data", {})

@@ -35,24 +35,31 @@ class OfflineTrial:
     columns: list[Any] = field(default_factory=list)
 
 
+def deployed_camera_and_grid(d: dict):
+    """(the emulator's camera, the dlv_builder's grid) of ``d``, a :func:`.graph.deployed_perception`."""
+    from glassloc_ros.dlv import WorkspaceGrid
+    from glassloc_ros.lightfield import LightFieldCamera
+
+    p = d["dlv"]
+    grid = WorkspaceGrid.from_box(tuple(p["workspace_min"]), tuple(p["workspace_max"]), float(p["voxel_size_m"]))
+    return LightFieldCamera.scaled(d["camera"]["width"], d["camera"]["grid"]), grid
+
+
 def deployed_volume(spec, *, seed: int = 0, path=None) -> LikelihoodVolume:
     """``spec`` rendered from the launch file's capture viewpoints and camera, built into its DLV."""
-    from glassloc_ros.dlv import WorkspaceGrid, build_dlv
-    from glassloc_ros.lightfield import LightFieldCamera
+    from glassloc_ros.dlv import build_dlv
     from glassloc_sim.grasp_data.viewpoints import named_viewpoints_world
     from glassloc_sim.protocol.graph import deployed_perception, dlv_config
     from glassloc_sim.render import render_lightfield
 
     d = deployed_perception(path)
-    cam = LightFieldCamera.scaled(d["camera"]["width"], d["camera"]["grid"])
+    cam, grid = deployed_camera_and_grid(d)
     poses = named_viewpoints_world(d["viewpoints"])
     lfs = [
         render_lightfield(spec, cam, T, spp=d["camera"]["spp"], seed=seed + i, ground_truth=False)[0]
         for i, T in enumerate(poses.values())
     ]
-    p = d["dlv"]
-    grid = WorkspaceGrid.from_box(tuple(p["workspace_min"]), tuple(p["workspace_max"]), float(p["voxel_size_m"]))
-    dlv = build_dlv(lfs, grid, dlv_config(p))
+    dlv = build_dlv(lfs, grid, dlv_config(d["dlv"]))
     return LikelihoodVolume(dlv.volume, grid.T_world_grid, grid.voxel_size_m, grid.frame_id)
 
 
