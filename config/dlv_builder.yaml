@@ -49,6 +49,7 @@ dlv_builder:
     # docs/studies/dlv_cue.md).
     fusion: sum
     cue_min_views: 1         # nofit: voxels fewer viewpoints see are 0 (1 = all seen voxels)
+    cue_static_edge_px: 0    # nofit: pixels this near an outline of world.yaml's table and tray count as unseen
     # Horizontal slices published as mono8 images on <volume_topic>/slice_xy_<i> (world heights, metres).
     slice_heights_m: [0.02, 0.06, 0.10, 0.14]
     light_field_topic: light_field

@@ -42,6 +42,7 @@ def spec_record(spec) -> dict:
     from glassloc_ros.dlv.evaluation import roc_auc
     from glassloc_ros.grasp import LikelihoodVolume
     from glassloc_ros.grasp.columns import find_columns
+    from glassloc_ros.world import load_world
     from glassloc_sim.benchmarks.dlv import DEPLOYED_SETS, glass_auc_labels
     from glassloc_sim.grasp_data.viewpoints import named_viewpoints_world
     from glassloc_sim.protocol.graph import deployed_perception, dlv_config
@@ -67,7 +68,9 @@ def spec_record(spec) -> dict:
         "sets": {},
     }
     for k, members in sets.items():
-        res = fuse_cost_volumes([costs[n] for n in members], [lfs[n] for n in members], grid, cfg)
+        res = fuse_cost_volumes(
+            [costs[n] for n in members], [lfs[n] for n in members], grid, cfg, static_boxes=load_world().static_boxes()
+        )
         vol = LikelihoodVolume(res.volume, grid.T_world_grid, grid.voxel_size_m, grid.frame_id)
         cols = find_columns(vol, config=columns)
         rec["sets"][k] = {

@@ -42,3 +42,15 @@ def test_nofit_volume_over_the_graph(graph):
     assert not refused.results[0].successful and "fusion must be one of" in refused.results[0].reason
     again = graph.call(BuildVolume, srv, BuildVolume.Request(light_fields=msgs), 120)
     assert again.success and again.volume.fusion == "nofit"
+    # The fixed-scene option: the node reads config/world.yaml's table and tray at start and builds with it.
+    edge = ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=2)
+    on = graph.call(SetParameters, "/dlv_builder/set_parameters",
+                    SetParameters.Request(parameters=[Parameter(name="cue_static_edge_px", value=edge)]))  # fmt: skip
+    assert on.results[0].successful, on.results[0].reason
+    masked = graph.call(BuildVolume, srv, BuildVolume.Request(light_fields=msgs), 120)
+    assert masked.success, masked.message
+    from glassloc_ros.world import load_world
+
+    want = build_dlv([lightfield_from_msg(m) for m in msgs], grid, DLVConfig(num_depths=16, fusion="nofit",
+                     cue_static_edge_px=2), static_boxes=load_world().static_boxes())  # fmt: skip
+    np.testing.assert_allclose(volume_from_msg(masked.volume)[0], want.volume, rtol=1e-6, atol=1e-7)

@@ -128,3 +128,31 @@ def test_the_demo_runs_the_launch_file_as_it_is_unless_told_otherwise():
         "dlv_normalisation": "eq3"
     }
     assert camera == {"width": 64}
+
+
+def test_world_yaml_fixed_scene_is_the_executors_tray_and_the_scene_specs():
+    """One table and tray: config/world.yaml's (perception), the executor's (planning, base_link) and the shipped
+    scene specs' (the simulator) agree."""
+    import yaml
+
+    from glassloc_ros.arm.description import config_dir
+    from glassloc_sim.scenes.spec import load_scene
+
+    w = load_world()
+    boxes = w.static_boxes()
+    assert len(boxes) == 6  # the table top slab, the tray's floor and four walls
+    ex = yaml.safe_load((config_dir() / "arm_executor.yaml").read_text())["arm_executor"]["ros__parameters"]
+    centre_world = w.T_world_base @ np.r_[ex["tray_center_xyz"], 1.0]
+    assert centre_world[:3] == pytest.approx(w.tray_center_xyz)
+    size_base = ex["tray_size_xyz"]  # base_link x is the world's y (yaw 90 degrees)
+    assert [size_base[1], size_base[0], size_base[2]] == pytest.approx(w.tray_size_xyz)
+    assert ex["tray_wall_m"] == pytest.approx(w.tray_wall_m)
+    for f in sorted((config_dir() / "scenes").glob("*.yaml")):
+        spec = load_scene(f)
+        assert spec.table.size_xy == pytest.approx(w.table_size_xy), f.name
+        assert spec.tray.enabled and spec.tray.size == pytest.approx(w.tray_size_xyz), f.name
+        assert spec.tray.pose.position == pytest.approx(w.tray_center_xyz), f.name
+        assert spec.tray.pose.quaternion_xyzw == pytest.approx((0.0, 0.0, 0.0, 1.0)), f.name
+    with pytest.raises(WorldConfigError, match="tray"):
+        World((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (1.0, 1.0, 1.0), tray_center_xyz=(0.0, 0.3, 0.0))
+    assert World((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (1.0, 1.0, 1.0)).static_boxes() == []

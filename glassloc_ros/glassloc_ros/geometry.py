@@ -84,3 +84,18 @@ def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     return make_transform(np.stack([x, y, z], axis=1), eye)
+
+
+def tray_parts(size: tuple[float, float, float], wall_m: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """An open tray's floor and four walls as boxes: (size (3,), centre (3,)) in the tray frame, whose origin is
+    the centre of the bottom face (z up). ``size`` is the outer (x, y, wall height), ``wall_m`` the floor and
+    wall thickness (metres)."""
+    sx, sy, sz = (float(v) for v in size)
+    w = float(wall_m)
+    return [
+        (np.array([sx, sy, w]), np.array([0.0, 0.0, w / 2])),
+        (np.array([w, sy, sz]), np.array([sx / 2 - w / 2, 0.0, sz / 2])),
+        (np.array([w, sy, sz]), np.array([-sx / 2 + w / 2, 0.0, sz / 2])),
+        (np.array([sx - 2 * w, w, sz]), np.array([0.0, sy / 2 - w / 2, sz / 2])),
+        (np.array([sx - 2 * w, w, sz]), np.array([0.0, -sy / 2 + w / 2, sz / 2])),
+    ]

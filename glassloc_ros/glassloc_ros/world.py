@@ -1,4 +1,5 @@
-"""The robot's world: where ``base_link`` stands in the world (table) frame, and the fixed table-top workspace.
+"""The robot's world: where ``base_link`` stands in the world (table) frame, the fixed table-top workspace, and
+the fixed scene around the objects (the table top and the tray).
 
 One source for these constants: ``config/world.yaml`` (:func:`load_world`). The simulated Fetch, the Lytro
 emulator, the demo, the benchmarks and the shipped launch file take them from there; a real robot replaces the
@@ -22,12 +23,19 @@ class WorldConfigError(ValueError):
 @dataclass(frozen=True)
 class World:
     """``base_xyz_yaw``: base_link in the world (m, rad); ``workspace_min`` / ``workspace_max``: the table-top
-    box (world frame, m); ``frame_id``: the world frame's name."""
+    box (world frame, m); ``frame_id``: the world frame's name. The fixed scene (:meth:`static_boxes`, empty
+    when not given): ``table_size_xy`` (the top, centred on the origin at z = 0), ``tray_center_xyz`` (centre of
+    the tray's bottom face), ``tray_size_xyz`` (outer x, y, wall height), ``tray_wall_m``, ``tray_yaw``."""
 
     base_xyz_yaw: tuple[float, float, float, float]
     workspace_min: tuple[float, float, float]
     workspace_max: tuple[float, float, float]
     frame_id: str = "world"
+    table_size_xy: tuple[float, float] | None = None
+    tray_center_xyz: tuple[float, float, float] | None = None
+    tray_size_xyz: tuple[float, float, float] | None = None
+    tray_wall_m: float = 0.006
+    tray_yaw: float = 0.0
 
     def __post_init__(self) -> None:
         for name, n in (("base_xyz_yaw", 4), ("workspace_min", 3), ("workspace_max", 3)):
@@ -38,6 +46,18 @@ class World:
             raise WorldConfigError(
                 f"workspace_min {self.workspace_min} must lie below workspace_max {self.workspace_max}"
             )
+        for name, n in (("table_size_xy", 2), ("tray_center_xyz", 3), ("tray_size_xyz", 3)):
+            v = getattr(self, name)
+            if v is not None and (len(v) != n or not all(isinstance(x, (int, float)) and math.isfinite(x) for x in v)):
+                raise WorldConfigError(f"world {name} must be {n} finite numbers, got {list(v)}")
+        if (self.tray_center_xyz is None) != (self.tray_size_xyz is None):
+            raise WorldConfigError("give both tray_center_xyz and tray_size_xyz, or neither")
+        if self.table_size_xy is not None and min(self.table_size_xy) <= 0:
+            raise WorldConfigError(f"table_size_xy must be positive, got {list(self.table_size_xy)}")
+        if self.tray_size_xyz is not None and not (
+            0 < 2 * self.tray_wall_m < min(self.tray_size_xyz[:2]) and self.tray_size_xyz[2] >= self.tray_wall_m
+        ):
+            raise WorldConfigError(f"tray_size_xyz {list(self.tray_size_xyz)} must exceed twice tray_wall_m in x, y")
 
     @property
     def T_world_base(self) -> np.ndarray:  # noqa: N802 - the project's transform naming
@@ -54,6 +74,27 @@ class World:
         """The base pose as the nodes' ``T_world_base`` parameter: x y z qx qy qz qw."""
         x, y, z, yaw = self.base_xyz_yaw
         return [x, y, z, 0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]
+
+    def static_boxes(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The fixed scene as boxes (size (3,), T_world_box (4, 4) at the box centre): a 3 cm slab under the table
+        top, then the tray's floor and four walls (:func:`glassloc_ros.geometry.tray_parts`)."""
+        from glassloc_ros.geometry import tray_parts
+
+        out = []
+        if self.table_size_xy is not None:
+            T = np.eye(4)
+            T[2, 3] = -0.015
+            out.append((np.array([*self.table_size_xy, 0.03]), T))
+        if self.tray_center_xyz is not None and self.tray_size_xyz is not None:
+            c, s = math.cos(self.tray_yaw), math.sin(self.tray_yaw)
+            T_tray = np.eye(4)
+            T_tray[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+            T_tray[:3, 3] = self.tray_center_xyz
+            for size, centre in tray_parts(self.tray_size_xyz, self.tray_wall_m):
+                T = T_tray.copy()
+                T[:3, 3] = (T_tray @ np.r_[centre, 1.0])[:3]
+                out.append((size, T))
+        return out
 
 
 def world_file() -> Path:
@@ -79,8 +120,17 @@ def load_world(path: str | os.PathLike | None = None) -> World:
             workspace_min=tuple(float(v) for v in w["workspace_min"]),
             workspace_max=tuple(float(v) for v in w["workspace_max"]),
             frame_id=str(w.get("frame_id", "world")),
+            table_size_xy=_floats(w.get("table_size_xy")),
+            tray_center_xyz=_floats(w.get("tray_center_xyz")),
+            tray_size_xyz=_floats(w.get("tray_size_xyz")),
+            tray_wall_m=float(w.get("tray_wall_m", World.tray_wall_m)),
+            tray_yaw=float(w.get("tray_yaw", World.tray_yaw)),
         )
     except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as err:
         if isinstance(err, WorldConfigError):
             raise
         raise WorldConfigError(f"{path}: {err!r}") from err
+
+
+def _floats(v) -> tuple[float, ...] | None:
+    return None if v is None else tuple(float(x) for x in v)

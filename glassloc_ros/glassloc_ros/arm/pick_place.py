@@ -25,6 +25,7 @@ import numpy as np
 from glassloc_ros.arm.grasp_plan import GraspPlan, GraspPlanner, GraspPlanStatus
 from glassloc_ros.arm.kinematics import ArmInputError, Obstacle, check_pose
 from glassloc_ros.arm.place import PLACE_YAWS_DEG, release_yaws, tray_place_candidates
+from glassloc_ros.geometry import tray_parts
 
 #: Objects whose bounding shape is lower than this (m) are flat (the spoon): held from above, released tilted if
 #: needed, with a lower gripper force.
@@ -77,20 +78,12 @@ class TrayModel:
 
     def boxes(self) -> list[Obstacle]:
         """The floor and the four walls as boxes ``tray_0`` .. ``tray_4`` (base_link)."""
-        sx, sy, sz = (float(v) for v in self.size)
-        w = float(self.wall_m)
-        parts = [
-            ((sx, sy, w), (0.0, 0.0, w / 2)),
-            ((w, sy, sz), (sx / 2 - w / 2, 0.0, sz / 2)),
-            ((w, sy, sz), (-sx / 2 + w / 2, 0.0, sz / 2)),
-            ((sx - 2 * w, w, sz), (0.0, sy / 2 - w / 2, sz / 2)),
-            ((sx - 2 * w, w, sz), (0.0, -sy / 2 + w / 2, sz / 2)),
-        ]
+        parts = tray_parts(self.size, self.wall_m)
         out = []
         for k, (size, centre) in enumerate(parts):
             T = np.asarray(self.T_base_tray, dtype=np.float64).copy()
             T[:3, 3] = (T @ np.array([*centre, 1.0]))[:3]
-            out.append(Obstacle(f"tray_{k}", "box", size, T))
+            out.append(Obstacle(f"tray_{k}", "box", tuple(float(v) for v in size), T))
         return out
 
     def contains(self, p_base: np.ndarray, *, above_floor_m: float = 0.03) -> bool:

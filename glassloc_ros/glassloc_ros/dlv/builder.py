@@ -23,6 +23,7 @@ from glassloc_ros.dlv.errors import DLVInputError, VolumeTooLargeError
 from glassloc_ros.dlv.fusion import FUSIONS, ViewProjection, fuse
 from glassloc_ros.dlv.grid import SPACINGS, DepthHypotheses, WorkspaceGrid
 from glassloc_ros.dlv.ray_range import RANGE_MARGIN_PX, RAY_RANGES, workspace_ray_ranges
+from glassloc_ros.dlv.static_edges import static_edge_mask
 from glassloc_ros.dlv.suppression import SuppressionResult, squares_masks, suppress_reflections
 from glassloc_ros.lightfield import LightField
 
@@ -50,6 +51,9 @@ class DLVConfig:
     that see each voxel (:mod:`glassloc_ros.dlv.cue`; no eq. 3 and no reflection suppression on it);
     ``cue_min_views`` (nofit only; 1 = every seen voxel) sets to 0 the voxels fewer viewpoints see: where one view
     alone sees the table, a ray through glass marks every voxel along it and no second view contradicts it.
+    ``cue_static_edge_px`` (nofit only; 0 = off) leaves out of each view's cue the pixels within that many pixels
+    of an outline of the fixed scene (``static_boxes`` of the build: the table top and the tray,
+    :mod:`glassloc_ros.dlv.static_edges`): the occlusion edges of the tray's rim are as "unfit" as glass.
     ``normalisation``: "eq3" is eq. 3 as printed (default); "ray_distribution" makes each ray's likelihoods sum
     to 1 (an option; see :func:`glassloc_ros.dlv.cost.normalise`).
     ``cost_window_px`` (odd; 1 = none, the paper) averages each depth slice of the per-pixel cost over that square
@@ -87,6 +91,7 @@ class DLVConfig:
     kernel: str = "auto"
     ray_range: str = "viewpoint"
     cue_min_views: int = 1
+    cue_static_edge_px: int = 0
 
     def validate(self) -> None:
         """Raise :class:`DLVInputError` on an unusable configuration."""
@@ -110,6 +115,9 @@ class DLVConfig:
             raise DLVInputError(f"fusion must be one of {BUILD_FUSIONS}, got {self.fusion!r}")
         if isinstance(self.cue_min_views, bool) or not isinstance(self.cue_min_views, int) or self.cue_min_views < 1:
             raise DLVInputError(f"cue_min_views must be an integer >= 1, got {self.cue_min_views!r}")
+        edge = self.cue_static_edge_px
+        if isinstance(edge, bool) or not isinstance(edge, int) or edge < 0:
+            raise DLVInputError(f"cue_static_edge_px must be an integer >= 0, got {edge!r}")
         if self.shift_method not in SHIFT_METHODS:
             raise DLVInputError(f"shift_method must be one of {SHIFT_METHODS}, got {self.shift_method!r}")
         if not (np.isfinite(self.shift_tolerance) and self.shift_tolerance > 0):
@@ -249,6 +257,7 @@ def build_dlv(
     config: DLVConfig | None = None,
     *,
     keep_cost_volumes: bool = False,
+    static_boxes: Sequence[tuple[np.ndarray, np.ndarray]] | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> DLVResult:
     """Fuse light fields into a Depth Likelihood Volume over ``grid``.
@@ -261,6 +270,9 @@ def build_dlv(
     config : DLVConfig, optional
     keep_cost_volumes : bool
         Return the per-viewpoint cost volumes too (for analysis; they are large).
+    static_boxes : sequence of (size (3,), T_world_box (4, 4)), optional
+        The fixed scene (:meth:`glassloc_ros.world.World.static_boxes`), in the grid's frame; read only by
+        ``config.cue_static_edge_px``.
     progress : callable, optional
         Receives progress lines.
 
@@ -307,7 +319,7 @@ def build_dlv(
             cv.ray_range_grid = grid
         costs.append(cv)
     timings["cost_volumes"] = time.perf_counter() - t0
-    result = fuse_cost_volumes(costs, light_fields, grid, config, progress=say)
+    result = fuse_cost_volumes(costs, light_fields, grid, config, static_boxes=static_boxes, progress=say)
     result.timings_s = {**timings, **result.timings_s}
     result.timings_s["total"] = time.perf_counter() - t0
     if keep_cost_volumes:
@@ -321,6 +333,7 @@ def fuse_cost_volumes(
     grid: WorkspaceGrid,
     config: DLVConfig | None = None,
     *,
+    static_boxes: Sequence[tuple[np.ndarray, np.ndarray]] | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> DLVResult:
     """Eqs. 1 and 3-6 from per-viewpoint cost volumes already computed (``build_dlv(..., keep_cost_volumes=True)``).
@@ -334,6 +347,8 @@ def fuse_cost_volumes(
     if len(costs) != len(light_fields) or not costs:
         raise DLVInputError("need one cost volume per light field, at least one")
     cue = config.fusion in CUE_FUSIONS
+    if cue and config.cue_static_edge_px > 0 and not static_boxes:
+        raise DLVInputError("cue_static_edge_px needs the fixed scene's boxes (static_boxes; world.yaml's table, tray)")
     if config.suppress_reflections and not cue and any(cv.Q is None for cv in costs):
         raise DLVInputError("reflection suppression needs cost volumes with Q (keep_squares=True)")
     for i, cv in enumerate(costs):
@@ -368,7 +383,15 @@ def fuse_cost_volumes(
         )
 
     if cue:  # the "no depth fits" cue instead of eqs. 1 and 3-6 (docs/studies/dlv_cue.md)
-        volume, seen = cue_volume(costs, views, grid, window_px=config.cost_window_px, kernel=config.kernel)
+        masks = None
+        if config.cue_static_edge_px > 0:
+            masks = [
+                static_edge_mask(lf.camera, lf.T_world_cam, static_boxes, config.cue_static_edge_px)
+                for lf in light_fields
+            ]
+        volume, seen = cue_volume(
+            costs, views, grid, window_px=config.cost_window_px, masks=masks, kernel=config.kernel
+        )
         if config.cue_min_views > 1:  # a voxel one viewpoint alone sees carries that view's ray, not an object
             volume[seen < config.cue_min_views] = 0.0
         say(f"no-fit cue over {len(costs)} viewpoint(s)")

@@ -32,6 +32,7 @@ from glassloc_msgs.srv import BuildVolume
 from glassloc_ros.dlv import DLVConfig, DLVInputError, WorkspaceGrid, build_dlv
 from glassloc_ros.dlv.builder import BUILD_FUSIONS as FUSIONS
 from glassloc_ros.dlv.cost import KERNELS, NORMALISATIONS, SHIFT_METHODS, is_cost_window
+from glassloc_ros.dlv.cue import CUE_FUSIONS
 from glassloc_ros.dlv.grid import SPACINGS
 from glassloc_ros.dlv.pictures import height_slices, projections
 from glassloc_ros.dlv.ray_range import RAY_RANGES
@@ -40,6 +41,7 @@ from glassloc_ros.lightfield.lightfield import LightFieldFormatError
 from glassloc_ros.nodes import run_node
 from glassloc_ros.nodes.conversions import checked_pose_to_matrix, lightfield_from_msg, ns_to_stamp, volume_to_msg
 from glassloc_ros.nodes.qos import LIGHT_FIELD_QOS, VOLUME_QOS
+from glassloc_ros.world import WorldConfigError, load_world
 
 
 def mono8(img: np.ndarray, header: Header) -> Image:
@@ -84,12 +86,19 @@ class DLVBuilder(Node):
         self.declare_parameter("slice_heights_m", [0.02, 0.06, 0.10, 0.14])
         self.declare_parameter("fusion", defaults.fusion)
         self.declare_parameter("cue_min_views", defaults.cue_min_views)
+        self.declare_parameter("cue_static_edge_px", defaults.cue_static_edge_px)
         self.declare_parameter("normalisation", defaults.normalisation)
         self.declare_parameter("cost_window_px", defaults.cost_window_px)
         self.declare_parameter("shift_method", defaults.shift_method)
         self.declare_parameter("shift_tolerance", defaults.shift_tolerance)
         self.declare_parameter("kernel", defaults.kernel)
         self.declare_parameter("ray_range", defaults.ray_range)
+        # The fixed table and tray (config/world.yaml, in the world frame), for cue_static_edge_px.
+        try:
+            self._static_boxes = load_world().static_boxes()
+            self._static_note = f"{len(self._static_boxes)} boxes"
+        except WorldConfigError as err:
+            self._static_boxes, self._static_note = [], f"not read: {err}"
         self.add_on_set_parameters_callback(self._validate_parameters)
 
         self._lock = threading.Lock()
@@ -146,7 +155,10 @@ class DLVBuilder(Node):
         # The rest of what a build checks, on the configuration and grid the next build would use.
         changed = {p.name: p.value for p in params}
         try:
-            self._config(changed).validate()
+            config = self._config(changed)
+            config.validate()
+            if config.fusion in CUE_FUSIONS and config.cue_static_edge_px > 0 and not self._static_boxes:
+                raise DLVInputError(f"cue_static_edge_px needs the fixed scene of world.yaml ({self._static_note})")
             self._grid(changed)
         except (DLVInputError, ValueError) as err:
             return SetParametersResult(successful=False, reason=f"{', '.join(changed)}: {err}")
@@ -180,6 +192,7 @@ class DLVBuilder(Node):
             kernel=str(g("kernel").value),
             ray_range=str(g("ray_range").value),
             cue_min_views=int(g("cue_min_views").value),
+            cue_static_edge_px=int(g("cue_static_edge_px").value),
         )
 
     def _grid(self, changed: dict | None = None) -> WorkspaceGrid:
@@ -260,7 +273,9 @@ class DLVBuilder(Node):
         self.get_logger().info(f"building DLV from {len(fields)} light field(s) ({source}) over grid {grid.shape}")
         try:
             with self._build_lock:
-                result = build_dlv(fields, grid, config, progress=lambda m: self.get_logger().info(m))
+                result = build_dlv(
+                    fields, grid, config, static_boxes=self._static_boxes, progress=lambda m: self.get_logger().info(m)
+                )
         except DLVInputError as err:
             return self._fail(response, str(err))
         except (MemoryError, RuntimeError) as err:  # torch allocation failures surface as RuntimeError

@@ -872,7 +872,7 @@ def _deployed(quick: bool, out_dir: Path, progress) -> tuple[dict, dict]:
                 cvs, views = [costs[n] for n in members], [lfs[n] for n in members]
                 for build, cfg in builds.items():
                     t = time.perf_counter()
-                    res = fuse_cost_volumes(cvs, views, grid, cfg)
+                    res = fuse_cost_volumes(cvs, views, grid, cfg, static_boxes=world.static_boxes())
                     seen = res.seen > 0
                     row = {
                         "voxel_auc": round(roc_auc(res.volume[pos], res.volume[neg]), 4),
@@ -936,7 +936,7 @@ def _deployed(quick: bool, out_dir: Path, progress) -> tuple[dict, dict]:
 
 
 #: The DLVConfig fields a deployed build is told apart by (recorded in the JSON).
-BUILD_KEYS = ("normalisation", "fusion", "cost_window_px", "ray_range", "cue_min_views")
+BUILD_KEYS = ("normalisation", "fusion", "cost_window_px", "ray_range", "cue_min_views", "cue_static_edge_px")
 DEPLOYED_ORDER = ("deployed_voxel_auc", "deployed_voxel_auc_min_scene", "deployed_voxel_auc_node_default")
 
 

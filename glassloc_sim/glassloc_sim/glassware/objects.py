@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from glassloc_ros.fileio import atomic_write
+from glassloc_ros.geometry import tray_parts
 from glassloc_sim.glassware.meshes import MeshError, box, mass_properties, revolve, sweep_sections
 
 GLASS_DENSITY = 2500.0  # kg/m^3 soda-lime glass
@@ -364,16 +365,8 @@ class Tray:
     wall: float = 0.006
 
     def boxes(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """(size (3,), centre (3,)) of the five boxes."""
-        sx, sy, sz = self.size
-        w = self.wall
-        return [
-            (np.array([sx, sy, w]), np.array([0, 0, w / 2])),
-            (np.array([w, sy, sz]), np.array([sx / 2 - w / 2, 0, sz / 2])),
-            (np.array([w, sy, sz]), np.array([-sx / 2 + w / 2, 0, sz / 2])),
-            (np.array([sx - 2 * w, w, sz]), np.array([0, sy / 2 - w / 2, sz / 2])),
-            (np.array([sx - 2 * w, w, sz]), np.array([0, -sy / 2 + w / 2, sz / 2])),
-        ]
+        """(size (3,), centre (3,)) of the five boxes (:func:`glassloc_ros.geometry.tray_parts`)."""
+        return tray_parts(self.size, self.wall)
 
     def meshes(self) -> list[tuple[np.ndarray, np.ndarray]]:
         return [box(s, c) for s, c in self.boxes()]

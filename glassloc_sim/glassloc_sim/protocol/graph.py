@@ -84,6 +84,7 @@ def dlv_config(params: Mapping[str, Any]):
         cost_window_px=int(params["cost_window_px"]),
         fusion=params["fusion"],
         cue_min_views=int(params.get("cue_min_views", 1)),
+        cue_static_edge_px=int(params.get("cue_static_edge_px", 0)),
     )
 
 

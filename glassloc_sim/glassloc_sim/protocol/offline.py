@@ -59,7 +59,7 @@ def deployed_volume(spec, *, seed: int = 0, path=None) -> LikelihoodVolume:
         render_lightfield(spec, cam, T, spp=d["camera"]["spp"], seed=seed + i, ground_truth=False)[0]
         for i, T in enumerate(poses.values())
     ]
-    dlv = build_dlv(lfs, grid, dlv_config(d["dlv"]))
+    dlv = build_dlv(lfs, grid, dlv_config(d["dlv"]), static_boxes=load_world().static_boxes())
     return LikelihoodVolume(dlv.volume, grid.T_world_grid, grid.voxel_size_m, grid.frame_id)
 
 
