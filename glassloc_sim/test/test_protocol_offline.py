@@ -8,6 +8,8 @@ pybullet. The check fails when perception, grasp shaping or planning regresses: 
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -32,3 +34,22 @@ def test_scene_d_first_trial_puts_a_glass_on_the_tray():
         assert d < 0.015, (o.name, [c.xy for c in upright])
     assert trial.executed and trial.success, trial
     assert trial.object in {o.name for o in spec.objects}
+
+
+def test_through_lenslet_keeps_the_pose_and_resamples_the_views_as_a_capture_does():
+    from glassloc_ros.lightfield import LightFieldCamera
+    from glassloc_ros.lytro.quality import psnr_db
+    from glassloc_ros.lytro.synthetic import plane_lightfield
+    from glassloc_sim.protocol.offline import through_lenslet
+
+    cam = LightFieldCamera(width=32, height=32, fx=100.0, fy=100.0, cx=15.5, cy=15.5, baseline_m=2e-3)
+    lf = plane_lightfield(cam, depth_m=0.3)
+    lf = dataclasses.replace(lf, T_world_cam=np.eye(4), stamp_ns=123, capture_id="c-1")
+    lf.T_world_cam[:3, 3] = (0.1, -0.2, 0.5)
+    out = through_lenslet(lf)
+    assert out.views.shape == lf.views.shape and out.camera == lf.camera
+    np.testing.assert_array_equal(out.T_world_cam, lf.T_world_cam)
+    assert (out.stamp_ns, out.capture_id) == (123, "c-1")
+    psnr = [psnr_db(out.views[s, t], lf.views[s, t]) for s in range(cam.grid) for t in range(cam.grid)]
+    assert np.median(psnr) > 35, np.median(psnr)
+    assert not np.array_equal(out.views, lf.views)  # it went through the lenslet model

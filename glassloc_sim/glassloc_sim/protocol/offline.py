@@ -8,8 +8,9 @@ pybullet, and the table scored as the protocol scores it (:func:`glassloc_sim.pr
 No ground truth reaches perception or planning; it scores the outcome.
 
 Differences from the graph (so the protocol stays the measurement): the light fields are rendered directly
-(the graph decodes the emulator's Lytro raw images), the camera sits exactly at the named viewpoints, and the arm
-starts at the last viewpoint, placed there directly (the graph moves it there past ``viewpoint_keepout``).
+(the graph decodes the emulator's Lytro raw images; :func:`through_lenslet` does the same offline), the camera
+sits exactly at the named viewpoints, and the arm starts at the last viewpoint, placed there directly (the graph
+moves it there past ``viewpoint_keepout``).
 """
 
 from __future__ import annotations
@@ -45,20 +46,47 @@ def deployed_camera_and_grid(d: dict):
     return LightFieldCamera.scaled(d["camera"]["width"], d["camera"]["grid"]), grid
 
 
-def deployed_volume(spec, *, seed: int = 0, path=None) -> LikelihoodVolume:
-    """``spec`` rendered from the launch file's capture viewpoints and camera, built into its DLV."""
-    from glassloc_ros.dlv import build_dlv
+def through_lenslet(lf, *, seed: int = 0):
+    """``lf`` as the graph's driver publishes it: encoded into the emulator's lenslet raw image (its calibration,
+    no added noise) and decoded again, pose and stamp kept. The decoded views differ from the render by the
+    lenslet model's resampling, most near occlusion edges and the image border (docs/lytro.md)."""
+    import dataclasses
+
+    from glassloc_ros.lytro.capture import LytroCalibration, encode_calibration, encode_capture
+    from glassloc_ros.lytro.lenslet import LensletGeometry, white_image
+
+    geom = LensletGeometry.for_camera(lf.camera)
+    white = white_image(geom)
+    data = encode_capture(lf, geom, noise_std=0.0, rng=np.random.default_rng(seed), white=white)
+    decoded, _ = LytroCalibration(encode_calibration(geom, white=white)).decode(data, camera=lf.camera)
+    return dataclasses.replace(decoded, T_world_cam=lf.T_world_cam, stamp_ns=lf.stamp_ns, capture_id=lf.capture_id)
+
+
+def deployed_light_fields(spec, *, seed: int = 0, lenslet: bool = False, path=None) -> list:
+    """``spec`` rendered from the launch file's capture viewpoints with its camera; ``lenslet``: each passed
+    :func:`through_lenslet`, as the graph's captures are."""
     from glassloc_sim.grasp_data.viewpoints import named_viewpoints_world
-    from glassloc_sim.protocol.graph import deployed_perception, dlv_config
+    from glassloc_sim.protocol.graph import deployed_perception
     from glassloc_sim.render import render_lightfield
 
     d = deployed_perception(path)
-    cam, grid = deployed_camera_and_grid(d)
-    poses = named_viewpoints_world(d["viewpoints"])
+    cam, _ = deployed_camera_and_grid(d)
     lfs = [
         render_lightfield(spec, cam, T, spp=d["camera"]["spp"], seed=seed + i, ground_truth=False)[0]
-        for i, T in enumerate(poses.values())
+        for i, T in enumerate(named_viewpoints_world(d["viewpoints"]).values())
     ]
+    return [through_lenslet(lf, seed=seed + i) for i, lf in enumerate(lfs)] if lenslet else lfs
+
+
+def deployed_volume(spec, *, seed: int = 0, lenslet: bool = False, path=None) -> LikelihoodVolume:
+    """``spec`` rendered from the launch file's capture viewpoints and camera (``lenslet``: through the capture
+    path, :func:`through_lenslet`), built into its DLV."""
+    from glassloc_ros.dlv import build_dlv
+    from glassloc_sim.protocol.graph import deployed_perception, dlv_config
+
+    d = deployed_perception(path)
+    _, grid = deployed_camera_and_grid(d)
+    lfs = deployed_light_fields(spec, seed=seed, lenslet=lenslet, path=path)
     dlv = build_dlv(lfs, grid, dlv_config(d["dlv"]), static_boxes=load_world().static_boxes())
     return LikelihoodVolume(dlv.volume, grid.T_world_grid, grid.voxel_size_m, grid.frame_id)
 
