@@ -11,14 +11,11 @@ arm_executor:
     acceleration_limits: [0.3, 1.5, 1.5, 1.5, 1.5, 1.5, 1.5, 1.5]
     jerk_limits: [3.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0]
     viewpoints_file: ""          # "" = config/viewpoints.yaml
-    # Collision scene: the table top slab and the tray (floor + 4 walls); matches the simulator's default scene as
-    # placed by config/fetch_bridge.yaml: table top at z = 0.73, 0.72 m ahead; tray 1.04 m ahead.
-    table_center_xyz: [0.72, 0.0, 0.715]
-    table_size_xyz: [0.8, 1.2, 0.03]
-    tray_center_xyz: [1.04, 0.0, 0.73]   # centre of the tray's bottom face
-    tray_size_xyz: [0.25, 0.35, 0.04]    # outer size: x, y (base_link before tray_yaw), wall height
-    tray_wall_m: 0.006                   # floor and wall thickness
-    tray_yaw: 0.0                        # rad about base_link z
+    # Collision scene: the table top slab and the tray (floor + 4 walls). Defaults: config/world.yaml's table and
+    # tray in base_link through its base_xyz_yaw (table_center_xyz [0.72, 0, 0.715], table_size_xyz [0.8, 1.2,
+    # 0.03], tray_center_xyz [1.04, 0, 0.73] = centre of its bottom face, tray_size_xyz [0.25, 0.35, 0.04] = outer
+    # x, y, wall height, tray_wall_m 0.006, tray_yaw 0 rad about z). Set them here only for a scene that
+    # world.yaml does not describe.
     place_drop_m: 0.01                   # held object's lowest point this far above the tray floor at release
     place_order: pack                    # tray release positions: pack (far + lateral first) | centre
     # Simulation only: the bridge's ground-truth object shapes (other objects become obstacles, the grasped one is

@@ -3,6 +3,8 @@ grasp model, and carries no ground truth into perception or planning."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -136,17 +138,29 @@ def test_world_yaml_fixed_scene_is_the_executors_tray_and_the_scene_specs():
     import yaml
 
     from glassloc_ros.arm.description import config_dir
+    from glassloc_ros.arm.pick_place import fixed_scene
     from glassloc_sim.scenes.spec import load_scene
 
     w = load_world()
     boxes = w.static_boxes()
     assert len(boxes) == 6  # the table top slab, the tray's floor and four walls
-    ex = yaml.safe_load((config_dir() / "arm_executor.yaml").read_text())["arm_executor"]["ros__parameters"]
-    centre_world = w.T_world_base @ np.r_[ex["tray_center_xyz"], 1.0]
-    assert centre_world[:3] == pytest.approx(w.tray_center_xyz)
-    size_base = ex["tray_size_xyz"]  # base_link x is the world's y (yaw 90 degrees)
-    assert [size_base[1], size_base[0], size_base[2]] == pytest.approx(w.tray_size_xyz)
-    assert ex["tray_wall_m"] == pytest.approx(w.tray_wall_m)
+    ex = {**load_world().executor_scene(), **yaml.safe_load((config_dir() / "arm_executor.yaml").read_text())[
+        "arm_executor"]["ros__parameters"]}  # fmt: skip
+    table, tray, table_top_z = fixed_scene(ex)  # the executor's collision scene, base_link
+    assert table_top_z == pytest.approx(-w.base_xyz_yaw[2])  # world z = 0
+    executor = [(np.asarray(ob.size), w.T_world_base @ ob.T_base_obj) for ob in [table, *tray.boxes()]]
+    assert len(executor) == len(boxes)
+
+    def inside(pts, solid):  # pts (n, 3) world; whether each lies in any of the (size, T_world_box) boxes
+        hit = np.zeros(len(pts), bool)
+        for size, T in solid:
+            local = (pts - T[:3, 3]) @ T[:3, :3]
+            hit |= np.all(np.abs(local) <= np.asarray(size) / 2 + 1e-9, axis=1)
+        return hit
+
+    g = np.stack(np.meshgrid(np.linspace(-0.7, 0.7, 141), np.linspace(-0.5, 0.5, 101), np.linspace(-0.04, 0.05, 19),
+                             indexing="ij"), -1).reshape(-1, 3) + 1e-4  # fmt: skip
+    assert inside(g, executor).sum() > 0 and (inside(g, executor) == inside(g, boxes)).all()  # the same solid
     for f in sorted((config_dir() / "scenes").glob("*.yaml")):
         spec = load_scene(f)
         assert spec.table.size_xy == pytest.approx(w.table_size_xy), f.name
@@ -156,3 +170,7 @@ def test_world_yaml_fixed_scene_is_the_executors_tray_and_the_scene_specs():
     with pytest.raises(WorldConfigError, match="tray"):
         World((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (1.0, 1.0, 1.0), tray_center_xyz=(0.0, 0.3, 0.0))
     assert World((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (1.0, 1.0, 1.0)).static_boxes() == []
+    with pytest.raises(WorldConfigError, match="quarter turn"):
+        dataclasses.replace(w, base_xyz_yaw=(0.0, -0.72, -0.73, 0.3)).executor_scene()
+    turned = dataclasses.replace(w, tray_yaw=0.2).executor_scene()
+    assert turned["tray_size_xyz"] == ex["tray_size_xyz"] and turned["tray_yaw"] == pytest.approx(0.2)

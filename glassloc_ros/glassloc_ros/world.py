@@ -15,6 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
+#: The table top's thickness: the fixed scene's table is a slab this thick under z = 0 (world frame).
+TABLE_SLAB_M = 0.03
+
 
 class WorldConfigError(ValueError):
     """``config/world.yaml`` is missing or malformed."""
@@ -75,16 +78,49 @@ class World:
         x, y, z, yaw = self.base_xyz_yaw
         return [x, y, z, 0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]
 
+    def executor_scene(self) -> dict[str, list[float] | float]:
+        """The table top and the tray in ``base_link`` (through ``base_xyz_yaw``), as the arm executor's
+        parameters ``table_center_xyz``, ``table_size_xyz``, ``tray_center_xyz``, ``tray_size_xyz``,
+        ``tray_wall_m``, ``tray_yaw``. The executor's table box has no yaw: the base must stand at a quarter turn
+        to the table; a quarter turn of the tray swaps its x and y sizes and leaves the rest in ``tray_yaw``."""
+        if self.table_size_xy is None or self.tray_center_xyz is None or self.tray_size_xyz is None:
+            raise WorldConfigError("world.yaml gives no table_size_xy, tray_center_xyz and tray_size_xyz")
+        x, y, z, yaw = self.base_xyz_yaw
+        c, s = math.cos(yaw), math.sin(yaw)
+
+        def in_base(p) -> list[float]:
+            dx, dy = p[0] - x, p[1] - y
+            return [round(c * dx + s * dy, 9), round(-s * dx + c * dy, 9), round(p[2] - z, 9)]
+
+        def quarter_turns(angle: float) -> tuple[bool, float]:
+            k = round(angle / (math.pi / 2))
+            return k % 2 == 1, angle - k * math.pi / 2
+
+        swap, rest = quarter_turns(-yaw)
+        if abs(rest) > 1e-9:
+            raise WorldConfigError(f"base yaw {yaw} rad is not a quarter turn to the table")
+        tx, ty = self.table_size_xy[::-1] if swap else self.table_size_xy
+        swap, tray_yaw = quarter_turns(self.tray_yaw - yaw)
+        sx, sy, sz = self.tray_size_xyz
+        return {
+            "table_center_xyz": in_base((0.0, 0.0, -TABLE_SLAB_M / 2)),
+            "table_size_xyz": [float(tx), float(ty), TABLE_SLAB_M],
+            "tray_center_xyz": in_base(self.tray_center_xyz),
+            "tray_size_xyz": [float(sy), float(sx), float(sz)] if swap else [float(sx), float(sy), float(sz)],
+            "tray_wall_m": float(self.tray_wall_m),
+            "tray_yaw": round(tray_yaw, 12),
+        }
+
     def static_boxes(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """The fixed scene as boxes (size (3,), T_world_box (4, 4) at the box centre): a 3 cm slab under the table
-        top, then the tray's floor and four walls (:func:`glassloc_ros.geometry.tray_parts`)."""
+        """The fixed scene as boxes (size (3,), T_world_box (4, 4) at the box centre): a ``TABLE_SLAB_M`` slab under
+        the table top, then the tray's floor and four walls (:func:`glassloc_ros.geometry.tray_parts`)."""
         from glassloc_ros.geometry import tray_parts
 
         out = []
         if self.table_size_xy is not None:
             T = np.eye(4)
-            T[2, 3] = -0.015
-            out.append((np.array([*self.table_size_xy, 0.03]), T))
+            T[2, 3] = -TABLE_SLAB_M / 2
+            out.append((np.array([*self.table_size_xy, TABLE_SLAB_M]), T))
         if self.tray_center_xyz is not None and self.tray_size_xyz is not None:
             c, s = math.cos(self.tray_yaw), math.sin(self.tray_yaw)
             T_tray = np.eye(4)

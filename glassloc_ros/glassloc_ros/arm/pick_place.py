@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -90,6 +92,21 @@ class TrayModel:
         """Whether point ``p_base`` (3,) lies inside the tray's footprint, at most ``above_floor_m`` above it."""
         p = np.linalg.inv(self.T_base_tray) @ np.append(np.asarray(p_base, dtype=np.float64)[:3], 1.0)
         return bool(abs(p[0]) < self.size[0] / 2 and abs(p[1]) < self.size[1] / 2 and -0.01 < p[2] < above_floor_m)
+
+
+def fixed_scene(params: Mapping[str, Any]) -> tuple[Obstacle, TrayModel, float]:
+    """The table box, the tray and the table top's height (base_link) from the arm executor's parameters
+    ``table_center_xyz``, ``table_size_xyz``, ``tray_center_xyz``, ``tray_size_xyz``, ``tray_wall_m``,
+    ``tray_yaw`` (defaults: :meth:`glassloc_ros.world.World.executor_scene`)."""
+    T_table = np.eye(4)
+    T_table[:3, 3] = [float(v) for v in params["table_center_xyz"]]
+    size = tuple(float(v) for v in params["table_size_xyz"])
+    c, s = math.cos(float(params["tray_yaw"])), math.sin(float(params["tray_yaw"]))
+    T_tray = np.eye(4)
+    T_tray[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    T_tray[:3, 3] = [float(v) for v in params["tray_center_xyz"]]
+    tray = TrayModel(T_tray, tuple(float(v) for v in params["tray_size_xyz"]), float(params["tray_wall_m"]))
+    return Obstacle("table", "box", size, T_table), tray, float(T_table[2, 3] + size[2] / 2)
 
 
 @dataclass

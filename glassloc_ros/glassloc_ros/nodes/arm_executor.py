@@ -9,14 +9,15 @@ converts (:mod:`glassloc_ros.nodes.arm_conversions`) and waits.
 
 Grasps are planned by :func:`glassloc_ros.arm.pick_place.plan_tray_pick`, the code path of the simulator's pick
 core: the carried object is attached to the collision model from the lift to the release, release poses are
-reachable tray candidates, free moves use the via-point fallbacks. The collision scene is the table and tray
-from parameters plus, when ``object_poses_topic`` is set, every object's bounding shape from it (the detector's
-``perceived_objects``, or the bridge's ground truth ``sim/object_poses`` for an oracle): the other objects are
-obstacles and the grasped one is carried. Viewpoint moves also avoid ``viewpoint_keepout`` (world box). A new
-request, ``~/stop`` or a pick's cancel stops the running motion (an empty trajectory: the controller's stop,
-:meth:`~glassloc_ros.nodes.arm_robot.RosRobot.stop`; ABORTED once the joint states show the arm still) or ends a
-planning at its next check. All waits use the node clock (``use_sim_time:=true`` works). World-frame poses go to
-base_link with ``T_world_base``, or the bridge's ``base_link`` marker (``base_pose_source: object_poses``).
+reachable tray candidates, free moves use the via-point fallbacks. The collision scene is the table and tray from
+parameters (defaults: config/world.yaml's, in base_link) plus, when ``object_poses_topic`` is set, every object's
+bounding shape from it (the detector's ``perceived_objects``, or the bridge's ground truth ``sim/object_poses`` for
+an oracle): the other objects are obstacles and the grasped one is carried. Viewpoint moves also avoid
+``viewpoint_keepout`` (world box). A new request, ``~/stop`` or a pick's cancel stops the running motion (an empty
+trajectory: the controller's stop, :meth:`~glassloc_ros.nodes.arm_robot.RosRobot.stop`; ABORTED once the joint
+states show the arm still) or ends a planning at its next check. All waits use the node clock
+(``use_sim_time:=true`` works). World-frame poses go to base_link with ``T_world_base``, or the bridge's
+``base_link`` marker (``base_pose_source: object_poses``).
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ from glassloc_ros.arm.description import FINGER_MAX_M
 from glassloc_ros.arm.execution import ExecStatus, execute_plan
 from glassloc_ros.arm.grasp_plan import GraspPlan, GraspPlanConfig, GraspPlanner, GraspPlanStatus
 from glassloc_ros.arm.kinematics import PlanningCanceledError
-from glassloc_ros.arm.pick_place import PickScene, PlaceOrder, TrayModel, plan_tray_pick
+from glassloc_ros.arm.pick_place import PickScene, PlaceOrder, fixed_scene, plan_tray_pick
 from glassloc_ros.arm.trajectory import TrajectoryLimits
 from glassloc_ros.arm.viewpoints import load_viewpoints
 from glassloc_ros.geometry import transform_from_pose_list
@@ -50,6 +51,7 @@ from glassloc_ros.nodes.arm_pick import PickAction
 from glassloc_ros.nodes.arm_robot import ClockStalledError, ObjectPoses, RosRobot
 from glassloc_ros.nodes.conversions import matrix_to_pose
 from glassloc_ros.nodes.qos import STREAM_QOS
+from glassloc_ros.world import load_world
 
 # A camera move whose target is this close to the camera's pose is not made (the planner cannot time a move of
 # zero length): a request for the viewpoint the arm is at succeeds at once.
@@ -67,12 +69,6 @@ PARAMETERS: dict[str, Any] = {
     "acceleration_limits": [0.3, 1.5, 1.5, 1.5, 1.5, 1.5, 1.5, 1.5],
     "jerk_limits": [3.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0],
     "viewpoints_file": "",
-    "table_center_xyz": [0.72, 0.0, 0.715],
-    "table_size_xyz": [0.8, 1.2, 0.03],
-    "tray_center_xyz": [1.04, 0.0, 0.73],  # centre of the tray's bottom face
-    "tray_size_xyz": [0.25, 0.35, 0.04],  # outer size: x, y, wall height
-    "tray_wall_m": 0.006,
-    "tray_yaw": 0.0,
     "place_drop_m": 0.01,
     "place_order": "pack",
     "object_poses_topic": "",
@@ -100,7 +96,8 @@ def refuse_runtime_changes(params: Sequence[Any]) -> SetParametersResult:
 class ArmExecutor(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("arm_executor", **kwargs)
-        for name, default in PARAMETERS.items():
+        scene = load_world().executor_scene()  # the table and tray parameters' defaults, in base_link
+        for name, default in {**PARAMETERS, **scene}.items():
             self.declare_parameter(name, default)
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         self.base_frame = g("base_frame")
@@ -113,14 +110,7 @@ class ArmExecutor(Node):
         self.place_order = PlaceOrder(g("place_order"))
         self.unknown_above = float(g("unknown_object_above_m"))
         self.kin = FetchKinematics()
-        T_table = np.eye(4)
-        T_table[:3, 3] = g("table_center_xyz")
-        table = Obstacle("table", "box", tuple(g("table_size_xyz")), T_table)
-        self.table_top_z = float(g("table_center_xyz")[2] + g("table_size_xyz")[2] / 2)
-        T_tray = np.eye(4)
-        T_tray[:3, :3] = Rotation.from_euler("z", float(g("tray_yaw"))).as_matrix()
-        T_tray[:3, 3] = g("tray_center_xyz")
-        self.tray = TrayModel(T_tray, tuple(float(v) for v in g("tray_size_xyz")), float(g("tray_wall_m")))
+        table, self.tray, self.table_top_z = fixed_scene({n: g(n) for n in scene})
         self.static_obstacles, self.placed = [table], []
         self.T_world_base = transform_from_pose_list(list(g("T_world_base")), "T_world_base")
         keepout = box_obstacle("viewpoint_keepout", list(g("viewpoint_keepout")), self.T_world_base)

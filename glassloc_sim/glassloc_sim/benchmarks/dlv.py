@@ -781,30 +781,25 @@ def glass_auc_labels(grid: WorkspaceGrid, spec) -> tuple[np.ndarray, np.ndarray]
 def viewpoint_moves(sets: dict[str, tuple[str, ...]]) -> dict:
     """Collision-free moves of the wrist camera through each viewpoint set, planned as arm_executor's
     move_to_viewpoint plans them (GraspPlanner.move_to of lf_camera_optical, the table and tray of
-    config/arm_executor.yaml), from the bridge's initial arm state: per viewpoint the trajectory seconds or why
-    not, and each set's total."""
+    config/world.yaml unless config/arm_executor.yaml sets them), from the bridge's initial arm state: per
+    viewpoint the trajectory seconds or why not, and each set's total."""
     import yaml
-    from scipy.spatial.transform import Rotation
 
     from glassloc_ros.arm.description import config_dir
     from glassloc_ros.arm.grasp_plan import GraspPlanner
-    from glassloc_ros.arm.kinematics import FetchKinematics, Obstacle
-    from glassloc_ros.arm.pick_place import TrayModel
+    from glassloc_ros.arm.kinematics import FetchKinematics
+    from glassloc_ros.arm.pick_place import fixed_scene
     from glassloc_ros.arm.trajectory import TrajectoryLimits
     from glassloc_ros.arm.viewpoints import load_viewpoints
+    from glassloc_ros.world import load_world
 
     cfg_dir = config_dir()
     p = yaml.safe_load((cfg_dir / "arm_executor.yaml").read_text())["arm_executor"]["ros__parameters"]
     q0 = yaml.safe_load((cfg_dir / "fetch_bridge.yaml").read_text())["fetch_bridge"]["ros__parameters"]
     q0 = np.asarray(q0["initial_positions"], dtype=np.float64)
     kin = FetchKinematics()
-    T = np.eye(4)
-    T[:3, 3] = p["table_center_xyz"]
-    T_tray = np.eye(4)
-    T_tray[:3, :3] = Rotation.from_euler("z", float(p["tray_yaw"])).as_matrix()
-    T_tray[:3, 3] = p["tray_center_xyz"]
-    tray = TrayModel(T_tray, tuple(float(v) for v in p["tray_size_xyz"]), float(p["tray_wall_m"]))
-    kin.set_obstacles([Obstacle("table", "box", tuple(p["table_size_xyz"]), T), *tray.boxes()])
+    table, tray, _ = fixed_scene({**load_world().executor_scene(), **p})
+    kin.set_obstacles([table, *tray.boxes()])
     limits = TrajectoryLimits.fetch(velocity_scale=float(p["velocity_scale"]), acceleration=p["acceleration_limits"],
                                     jerk=p["jerk_limits"])  # fmt: skip
     planner = GraspPlanner(kin, limits)

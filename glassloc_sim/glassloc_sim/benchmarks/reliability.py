@@ -64,6 +64,7 @@ from glassloc_ros.arm import ARM_JOINTS
 from glassloc_ros.arm.trajectory import TrajectoryLimits
 from glassloc_ros.nodes.qos import FEEDBACK_QOS
 from glassloc_ros.testing.graph import GraphHarness
+from glassloc_ros.world import load_world
 
 Progress = Callable[[str], None]
 
@@ -73,7 +74,6 @@ BUILD, DETECT = "/dlv_builder/build_volume", "/grasp_detector/detect_grasps"
 PLAYER_CAPTURE, DRIVER_CAPTURE = "/lightfield_player/capture", "/lytro_driver/capture"
 PICK = "pick"
 VIEWPOINTS = ("left", "right", "centre")  # config/viewpoints.yaml
-BASE_XYZ_YAW = (0.0, -0.72, -0.73, math.pi / 2)  # config/fetch_bridge.yaml: base_link in the scene frame
 #: The executor's wait for a stage's service in the benchmark's graph: long enough for a restarted node to be
 #: discovered on a loaded 2-core machine (2 s was not, once), short enough that a dead one fails the goal quickly.
 SERVICE_WAIT_S = 5.0
@@ -321,7 +321,6 @@ def start_light_graph(graph: Graph, work: Path) -> PickClient:
     tiny = FeatureConfig(size_m=(0.10, 0.06, 0.10), points=(16, 10, 16), image_size=24)
     write_light_fields(work / "lf")
     model = GraspClassifier(tiny).save(work / "tiny")
-    x, y, z, yaw = BASE_XYZ_YAW
     graph.start("fetch_bridge", "glassloc_sim", "fetch_bridge", params={"real_time_factor": 3.0})
     graph.start("lightfield_player", "glassloc_ros", "lightfield_player",
                 params={"directory": str(work / "lf"), "encoding": "32FC3"})  # fmt: skip
@@ -337,7 +336,7 @@ def start_light_graph(graph: Graph, work: Path) -> PickClient:
     graph.start("arm_executor", "glassloc_ros", "arm_executor", params={
         "velocity_scale": 1.0, "object_poses_topic": "sim/object_poses",
         "capture_service": PLAYER_CAPTURE, "service_wait_s": SERVICE_WAIT_S, "base_pose_source": "parameter",
-        "T_world_base": [x, y, z, 0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)],
+        "T_world_base": load_world().T_world_base_list,
         "capture_timeout_s": 30.0, "build_timeout_s": 120.0, "detect_timeout_s": 120.0,
     })  # fmt: skip
     return _wait_up(graph, [(BUILD, BuildVolume), (DETECT, DetectGrasps), (MOVE, MoveToViewpoint),
@@ -366,7 +365,6 @@ def start_camera_graph(graph: Graph, work: Path, root: Path) -> tuple[PickClient
     scene = root / "config/scenes/scene_a.yaml"
     model = GraspClassifier.load(default_model_path())
     ws_min, ws_max = [-0.207, -0.121, -0.01], [0.099, 0.184, 0.16]  # scene_a's objects + 7 cm (scripts/demo_sim)
-    x, y, z, yaw = BASE_XYZ_YAW
     graph.start("fetch_bridge", "glassloc_sim", "fetch_bridge", params_files=[root / "config/fetch_bridge.yaml"],
                 params={"scene_file": str(scene), "real_time_factor": 2.0})  # fmt: skip
     port = start_emulator(graph, scene)
@@ -378,7 +376,7 @@ def start_camera_graph(graph: Graph, work: Path, root: Path) -> tuple[PickClient
                 # The arm is still at a viewpoint; on the shared 2-core machine the bridge's 100 Hz joint states
                 # were measured with gaps of 0.37 s, over the 0.2 s default.
                 "max_joint_gap_s": 0.5,
-                "T_world_base": [x, y, z, 0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]},
+                "T_world_base": load_world().T_world_base_list},
     )  # fmt: skip
     graph.start(
         "dlv_builder", "glassloc_ros", "dlv_builder", params_files=[root / "config/dlv_builder.yaml"],
@@ -389,7 +387,7 @@ def start_camera_graph(graph: Graph, work: Path, root: Path) -> tuple[PickClient
         "grasp_detector", "glassloc_ros", "grasp_detector", params_files=[root / "config/grasp_detector.yaml"],
         params={"particles": 20, "iterations": 5, "min_score": 0.0, "max_grasps": 2, "torch_threads": 1,
                 "workspace_min": [ws_min[0], ws_min[1], 0.0], "workspace_max": ws_max, "table_height_m": 0.0,
-                "approach_origin_xy": [float(x), float(y)], "max_approach_azimuth_rad": 1.0,
+                "approach_origin_xy": list(load_world().base_xyz_yaw[:2]), "max_approach_azimuth_rad": 1.0,
                 "dlv_normalisation": model.dlv_normalisation},
     )  # fmt: skip
     graph.start(
@@ -1496,7 +1494,8 @@ def soak_goal(k: int) -> Pick.Goal:
     centre (the gripper's approach axis down), so a grasp that plans is not tried against every tray release."""
     goal = Pick.Goal(viewpoint_names=[VIEWPOINTS[k % 2]], max_attempts=1)
     goal.place_pose.header.frame_id = "base_link"
-    goal.place_pose.pose.position.x, goal.place_pose.pose.position.z = 1.04, 0.86  # arm_executor's tray_center_xyz
+    x, _, z = load_world().executor_scene()["tray_center_xyz"]  # the executor's tray, base_link
+    goal.place_pose.pose.position.x, goal.place_pose.pose.position.z = x, z + 0.13
     goal.place_pose.pose.orientation.y = goal.place_pose.pose.orientation.w = math.sqrt(0.5)
     return goal
 
