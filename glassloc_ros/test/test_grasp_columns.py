@@ -168,6 +168,20 @@ def test_the_columns_method_returns_grasps_on_the_objects_strongest_first():
         assert min(d) < 0.03
 
 
+def test_a_column_at_the_workspaces_side_is_an_obstacle_but_no_target_with_an_edge_margin():
+    objects = [(0.05, -0.02, 0.035, 0.12), (-0.09, 0.125, 0.035, 0.12)]  # the second 3.1 cm from the box's far side
+    vol = cue_volume(objects)
+
+    def targets(det):
+        return {int(np.argmin([np.hypot(*(G[:2, 3] - np.array(o[:2]))) for o in objects])) for G in det.poses}
+
+    assert targets(detector().detect(vol, max_grasps=20)) == {0, 1}
+    det = detector(column_edge_margin_m=0.04).detect(vol, max_grasps=20)
+    assert det.status is DetectionStatus.OK and len(det.objects) == 2 and targets(det) == {0}
+    with pytest.raises(GraspInputError, match="column_edge_margin_m"):
+        detector(column_edge_margin_m=-0.01)
+
+
 def test_the_columns_method_on_an_empty_table_says_so():
     det = detector().detect(cue_volume([]))
     assert det.status is DetectionStatus.NO_CANDIDATES and "no glass column" in det.reason

@@ -37,6 +37,7 @@ BAD = [
     ("max_approach_azimuth_rad", math.nan, "pi"),
     ("approach_clearance_m", -0.1, ">= 0"),
     ("approach_clearance_m", math.inf, ">= 0"),
+    ("column_edge_margin_m", -0.01, ">= 0"),
     ("converge_patience", -1, ">= 0"),
     ("converge_eps", math.nan, ">= 0"),
 ]

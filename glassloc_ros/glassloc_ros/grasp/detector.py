@@ -35,7 +35,8 @@ class DetectorConfig:
     (half each). ``feature_backend``: ``FeatureExtractor``'s (``features.BACKENDS``; "auto" = the fused numba
     kernel on CPU, grid_sample on other devices). ``method``: "lenet" (the paper's search, needs a classifier) or
     "columns" (``columns`` finds the objects, ``column_grasps`` shapes their grasps; needs ``approach_origin_xy``
-    and the table)."""
+    and the table). ``column_edge_margin_m`` (columns; 0 = off): a column whose centre lies nearer than this to a
+    side of the workspace (xy) gets no grasps; it stays among the perceived objects (an obstacle)."""
 
     method: str = "lenet"
     columns: ColumnConfig = field(default_factory=ColumnConfig)
@@ -49,6 +50,7 @@ class DetectorConfig:
     approach_origin_xy: tuple[float, float] | None = None
     max_approach_azimuth_rad: float | None = None
     approach_clearance_m: float = 0.0
+    column_edge_margin_m: float = 0.0
     sampler: str = "mixed"
     seed: int = 1234
     chunk: int = 16
@@ -59,6 +61,8 @@ class DetectorConfig:
             raise GraspInputError(f"method must be one of {METHODS}, got {self.method!r}")
         if self.method == "columns" and (self.approach_origin_xy is None or self.table_height_m is None):
             raise GraspInputError("the columns method needs approach_origin_xy (the robot's base) and table_height_m")
+        if not (np.isfinite(self.column_edge_margin_m) and self.column_edge_margin_m >= 0.0):
+            raise GraspInputError(f"column_edge_margin_m must be >= 0, got {self.column_edge_margin_m}")
         if self.sampler not in SAMPLERS:
             raise GraspInputError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
         if self.feature_backend not in BACKENDS:
@@ -207,6 +211,10 @@ class GraspDetector:
         if len(poses):  # a flat column's grasp comes from above, down to the table by design: only its centre
             valid[~flat] = workspace.valid(poses[~flat], cfg.gripper)  # is checked, not the approach limits
             valid[flat] = workspace.contains(poses[flat, :3, 3])
+        if cfg.column_edge_margin_m > 0 and len(poses):  # a footprint the box's side cuts is no object to grasp
+            lo, hi = np.asarray(workspace.box_min[:2]), np.asarray(workspace.box_max[:2])
+            xy = np.array([columns[i].xy for i in owner])
+            valid &= np.all((xy - lo >= cfg.column_edge_margin_m) & (hi - xy >= cfg.column_edge_margin_m), axis=1)
         scores = np.array([columns[i].support for i in owner]) if len(owner) else np.zeros(0)
         ok = valid & (scores >= cfg.search.min_score)
         flat_keep = np.flatnonzero(ok & flat)[:max_grasps]  # after the upright ones, but always in the list

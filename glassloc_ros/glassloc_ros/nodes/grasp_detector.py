@@ -99,6 +99,7 @@ class GraspDetectorNode(Node):
         p("approach_origin_xy", [], ParameterDescriptor(dynamic_typing=True))
         p("max_approach_azimuth_rad", 0.0)  # <= 0: off; else the approach heading's bound about origin -> grasp
         p("approach_clearance_m", 0.0)  # 0: off; else the gripper also clears the table this far back (pre-grasp)
+        p("column_edge_margin_m", 0.0)  # columns: 0 = off; else no grasps on a column this near the workspace's side
         p("seed", 1234)
         p("max_grasps", 10)
         p("min_score", 0.5)
@@ -239,6 +240,7 @@ class GraspDetectorNode(Node):
             approach_origin_xy=origin,
             max_approach_azimuth_rad=azimuth,
             approach_clearance_m=self._param("approach_clearance_m"),
+            column_edge_margin_m=self._param("column_edge_margin_m"),
             sampler=self._param("sampler"),
             seed=self._param("seed"),
             chunk=self._param("chunk"),
@@ -418,7 +420,7 @@ def _invalid_reason(name: str, value) -> str:
         return f"must be finite and >= 0, got {value}"
     if name == "min_score" and not 0.0 <= value <= 1.0:
         return f"must be in [0, 1], got {value}"
-    if name == "approach_clearance_m" and not (math.isfinite(value) and value >= 0.0):
+    if name in ("approach_clearance_m", "column_edge_margin_m") and not (math.isfinite(value) and value >= 0.0):
         return f"must be finite and >= 0 (0 = off), got {value}"
     if name == "table_height_m" and math.isinf(value):
         return "must be finite (or NaN for no table check)"
