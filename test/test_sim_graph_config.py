@@ -144,7 +144,7 @@ def test_world_yaml_fixed_scene_is_the_executors_tray_and_the_scene_specs():
     w = load_world()
     boxes = w.static_boxes()
     assert len(boxes) == 6  # the table top slab, the tray's floor and four walls
-    ex = {**load_world().executor_scene(), **yaml.safe_load((config_dir() / "arm_executor.yaml").read_text())[
+    ex = {**w.executor_scene(), **yaml.safe_load((config_dir() / "arm_executor.yaml").read_text())[
         "arm_executor"]["ros__parameters"]}  # fmt: skip
     table, tray, table_top_z = fixed_scene(ex)  # the executor's collision scene, base_link
     assert table_top_z == pytest.approx(-w.base_xyz_yaw[2])  # world z = 0

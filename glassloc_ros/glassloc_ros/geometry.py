@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -49,6 +51,12 @@ def make_transform(R: np.ndarray | None = None, t: np.ndarray | None = None) -> 
     if t is not None:
         T[:3, 3] = t
     return T
+
+
+def yaw_transform(yaw: float, t=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """(4, 4) turn of ``yaw`` radians about z, then translation ``t`` (a base on the floor, a tray on a table)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return make_transform(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), t)
 
 
 def transform_from_pose_list(values, what: str = "pose") -> np.ndarray:

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from glassloc_ros.geometry import invert_transform, tray_parts, yaw_transform
+
 #: The table top's thickness: the fixed scene's table is a slab this thick under z = 0 (world frame).
 TABLE_SLAB_M = 0.03
 
@@ -65,12 +67,7 @@ class World:
     @property
     def T_world_base(self) -> np.ndarray:  # noqa: N802 - the project's transform naming
         """(4, 4) base_link in the world: a base on the floor, turned about z only."""
-        x, y, z, yaw = self.base_xyz_yaw
-        c, s = math.cos(yaw), math.sin(yaw)
-        T = np.eye(4)
-        T[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
-        T[:3, 3] = [x, y, z]
-        return T
+        return yaw_transform(self.base_xyz_yaw[3], self.base_xyz_yaw[:3])
 
     @property
     def T_world_base_list(self) -> list[float]:  # noqa: N802
@@ -85,12 +82,11 @@ class World:
         to the table; a quarter turn of the tray swaps its x and y sizes and leaves the rest in ``tray_yaw``."""
         if self.table_size_xy is None or self.tray_center_xyz is None or self.tray_size_xyz is None:
             raise WorldConfigError("world.yaml gives no table_size_xy, tray_center_xyz and tray_size_xyz")
-        x, y, z, yaw = self.base_xyz_yaw
-        c, s = math.cos(yaw), math.sin(yaw)
+        yaw = self.base_xyz_yaw[3]
+        T_base_world = invert_transform(self.T_world_base)
 
         def in_base(p) -> list[float]:
-            dx, dy = p[0] - x, p[1] - y
-            return [round(c * dx + s * dy, 9), round(-s * dx + c * dy, 9), round(p[2] - z, 9)]
+            return [round(float(v), 9) for v in (T_base_world @ np.r_[p, 1.0])[:3]]
 
         def quarter_turns(angle: float) -> tuple[bool, float]:
             k = round(angle / (math.pi / 2))
@@ -114,18 +110,13 @@ class World:
     def static_boxes(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """The fixed scene as boxes (size (3,), T_world_box (4, 4) at the box centre): a ``TABLE_SLAB_M`` slab under
         the table top, then the tray's floor and four walls (:func:`glassloc_ros.geometry.tray_parts`)."""
-        from glassloc_ros.geometry import tray_parts
-
         out = []
         if self.table_size_xy is not None:
             T = np.eye(4)
             T[2, 3] = -TABLE_SLAB_M / 2
             out.append((np.array([*self.table_size_xy, TABLE_SLAB_M]), T))
         if self.tray_center_xyz is not None and self.tray_size_xyz is not None:
-            c, s = math.cos(self.tray_yaw), math.sin(self.tray_yaw)
-            T_tray = np.eye(4)
-            T_tray[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
-            T_tray[:3, 3] = self.tray_center_xyz
+            T_tray = yaw_transform(self.tray_yaw, self.tray_center_xyz)
             for size, centre in tray_parts(self.tray_size_xyz, self.tray_wall_m):
                 T = T_tray.copy()
                 T[:3, 3] = (T_tray @ np.r_[centre, 1.0])[:3]

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -27,7 +26,7 @@ import numpy as np
 from glassloc_ros.arm.grasp_plan import GraspPlan, GraspPlanner, GraspPlanStatus
 from glassloc_ros.arm.kinematics import ArmInputError, Obstacle, check_pose
 from glassloc_ros.arm.place import PLACE_YAWS_DEG, release_yaws, tray_place_candidates
-from glassloc_ros.geometry import tray_parts
+from glassloc_ros.geometry import tray_parts, yaw_transform
 
 #: Objects whose bounding shape is lower than this (m) are flat (the spoon): held from above, released tilted if
 #: needed, with a lower gripper force.
@@ -101,10 +100,7 @@ def fixed_scene(params: Mapping[str, Any]) -> tuple[Obstacle, TrayModel, float]:
     T_table = np.eye(4)
     T_table[:3, 3] = [float(v) for v in params["table_center_xyz"]]
     size = tuple(float(v) for v in params["table_size_xyz"])
-    c, s = math.cos(float(params["tray_yaw"])), math.sin(float(params["tray_yaw"]))
-    T_tray = np.eye(4)
-    T_tray[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
-    T_tray[:3, 3] = [float(v) for v in params["tray_center_xyz"]]
+    T_tray = yaw_transform(float(params["tray_yaw"]), [float(v) for v in params["tray_center_xyz"]])
     tray = TrayModel(T_tray, tuple(float(v) for v in params["tray_size_xyz"]), float(params["tray_wall_m"]))
     return Obstacle("table", "box", size, T_table), tray, float(T_table[2, 3] + size[2] / 2)
 

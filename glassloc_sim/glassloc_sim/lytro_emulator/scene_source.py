@@ -11,11 +11,11 @@ stamps with), and renders the scene there with :func:`glassloc_sim.render.render
 from __future__ import annotations
 
 import logging
-import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from glassloc_ros.geometry import yaw_transform
 from glassloc_ros.lightfield import LightField, LightFieldCamera
 from glassloc_ros.lytro.lenslet import extended_camera
 from glassloc_ros.lytro.pose import JointStateBuffer, PoseStamper
@@ -37,11 +37,7 @@ def base_pose(xyz_yaw: Sequence[float]) -> np.ndarray:
     v = np.asarray(xyz_yaw, np.float64)
     if v.shape != (4,) or not np.all(np.isfinite(v)):
         raise SourceError(f"base pose must be 4 finite numbers [x, y, z, yaw], got {list(xyz_yaw)}")
-    c, s = math.cos(v[3]), math.sin(v[3])
-    T = np.eye(4)
-    T[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
-    T[:3, 3] = v[:3]
-    return T
+    return yaw_transform(float(v[3]), v[:3])
 
 
 class JointStatePose:
