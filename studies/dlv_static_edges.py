@@ -15,10 +15,11 @@ from config/world.yaml. Per state and setting:
 * on the shipped build's columns, the same counts for the columns the detector keeps as targets with
   ``column_edge_margin_m`` = each of MARGINS (centre at least that far inside the detector's workspace).
 
-Each spec's record goes to ``CACHE/<spec>.json`` (a rerun skips specs already there), the summary to
-``OUT/dlv_static_edges.json`` and ``.md``, and a picture of the first spec's masks to
-``OUT/dlv_static_edges_masks.png``. About 1 min per spec on 2 idle cores. ``.venv/bin/python
-studies/dlv_static_edges.py SPEC.yaml ... [--out docs/studies/results] [--cache out/dlv_static_edges]``.
+Each spec's record goes to ``CACHE/lenslet/<spec>.json`` (``--direct``: ``CACHE/direct/``; a rerun skips specs
+already there), the summary to ``OUT/dlv_static_edges.json`` and ``.md``, and a picture of the first spec's masks
+to ``OUT/dlv_static_edges_masks.png``. About 4-5 min per spec at nice 19 beside two protocol graphs on 2 cores.
+``.venv/bin/python studies/dlv_static_edges.py SPEC.yaml ... [--out docs/studies/results] [--cache
+out/dlv_static_edges]``.
 """
 
 from __future__ import annotations
@@ -103,18 +104,15 @@ def _picture(lfs, boxes, px: int, path: Path) -> None:
     cv2.imwrite(str(path), np.concatenate(tiles, axis=1))
 
 
-def score(state: dict, px: str, margin: float = 0.0) -> dict:
+def score(state: dict, px: str, margin: float = 0.0, box=None) -> dict:
     """Found / missed / ghost counts of one setting's columns against the state's objects; ``margin`` > 0: only
-    the columns the detector's ``column_edge_margin_m`` keeps as targets (centre that far inside its workspace)."""
-    cols = state["edges"][px]["columns"]
-    if margin > 0:
-        from glassloc_sim.protocol.offline import deployed_detector_config
+    the columns the detector's ``column_edge_margin_m`` keeps as targets (centre that far inside ``box``, the
+    detector's workspace (min, max))."""
+    from glassloc_ros.grasp.columns import inside_margin
 
-        det = deployed_detector_config()
-        lo, hi = np.asarray(det.workspace_min[:2]), np.asarray(det.workspace_max[:2])
-        cols = [
-            c for c in cols if np.all(np.asarray(c[:2]) - lo >= margin) and np.all(hi - np.asarray(c[:2]) >= margin)
-        ]
+    cols = state["edges"][px]["columns"]
+    if margin > 0 and cols:
+        cols = [c for c, keep in zip(cols, inside_margin([c[:2] for c in cols], *box, margin), strict=True) if keep]
     used, missed = set(), []
     for name, xy in state["objects"]:
         dist = [np.hypot(c[0] - xy[0], c[1] - xy[1]) for c in cols]
@@ -128,6 +126,7 @@ def score(state: dict, px: str, margin: float = 0.0) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from glassloc_sim.protocol.offline import deployed_detector_config
     from glassloc_sim.scenes.spec import load_scene
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -136,10 +135,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cache", type=Path, default=ROOT / "out" / "dlv_static_edges")
     ap.add_argument("--direct", action="store_true", help="the renders, not passed through the lenslet capture path")
     a = ap.parse_args(argv)
-    a.cache.mkdir(parents=True, exist_ok=True)
+    cache = a.cache / ("direct" if a.direct else "lenslet")  # one cache per capture path
+    cache.mkdir(parents=True, exist_ok=True)
     records = {}
     for i, f in enumerate(a.specs):
-        path = a.cache / f"{f.stem}.json"
+        path = cache / f"{f.stem}.json"
         if not path.exists():
             print(f"{f.stem}: rendering and fusing", file=sys.stderr, flush=True)
             pic = a.out / "dlv_static_edges_masks.png" if i == 0 else None
@@ -158,9 +158,11 @@ def main(argv: list[str] | None = None) -> int:
             "ghosts": sum(len(v[px]["ghosts"]) for v in per_state.values()),
             "auc_mean": round(float(np.mean(aucs)), 3),
         }
+    det = deployed_detector_config()
+    box = (det.workspace_min, det.workspace_max)
     margins = {}
     for m in MARGINS:
-        scored = [score(r["states"][st], "0", m) for r in records.values() for st in r["states"]]
+        scored = [score(r["states"][st], "0", m, box) for r in records.values() for st in r["states"]]
         margins[str(m)] = {"found": sum(v["found"] for v in scored), "ghosts": sum(len(v["ghosts"]) for v in scored),
                            "missed": [n for v in scored for n in v["missed"]]}  # fmt: skip
     a.out.mkdir(parents=True, exist_ok=True)

@@ -416,6 +416,13 @@ def column_grasps(
     return np.array(poses), np.array(owner, dtype=np.int64), np.array(widths)
 
 
+def inside_margin(xy, box_min_xy, box_max_xy, margin_m: float) -> np.ndarray:
+    """(N,) whether each point of ``xy`` (N, 2) lies at least ``margin_m`` inside the box's sides (world xy)."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    lo, hi = np.asarray(box_min_xy, dtype=np.float64)[:2], np.asarray(box_max_xy, dtype=np.float64)[:2]
+    return np.all((xy - lo >= margin_m) & (hi - xy >= margin_m), axis=1)
+
+
 def flat_grasp(col: GlassColumn, table_height_m: float, config: ColumnGraspConfig) -> np.ndarray:
     """(4, 4) world grasp of a flat column from above: approach straight down (x), fingers closing (z) across
     the footprint's long axis, the grasp point ``palm_setback_m`` + ``flat_tip_clearance_m`` above the table."""

@@ -13,7 +13,14 @@ import numpy as np
 import torch
 
 from glassloc_ros.grasp.classifier import GraspClassifier
-from glassloc_ros.grasp.columns import ColumnConfig, ColumnGraspConfig, GlassColumn, column_grasps, find_columns
+from glassloc_ros.grasp.columns import (
+    ColumnConfig,
+    ColumnGraspConfig,
+    GlassColumn,
+    column_grasps,
+    find_columns,
+    inside_margin,
+)
 from glassloc_ros.grasp.errors import GraspInputError
 from glassloc_ros.grasp.features import BACKENDS, FeatureExtractor
 from glassloc_ros.grasp.gripper import GripperGeometry
@@ -212,9 +219,8 @@ class GraspDetector:
             valid[~flat] = workspace.valid(poses[~flat], cfg.gripper)  # is checked, not the approach limits
             valid[flat] = workspace.contains(poses[flat, :3, 3])
         if cfg.column_edge_margin_m > 0 and len(poses):  # a footprint the box's side cuts is no object to grasp
-            lo, hi = np.asarray(workspace.box_min[:2]), np.asarray(workspace.box_max[:2])
-            xy = np.array([columns[i].xy for i in owner])
-            valid &= np.all((xy - lo >= cfg.column_edge_margin_m) & (hi - xy >= cfg.column_edge_margin_m), axis=1)
+            xy = [columns[i].xy for i in owner]
+            valid &= inside_margin(xy, workspace.box_min, workspace.box_max, cfg.column_edge_margin_m)
         scores = np.array([columns[i].support for i in owner]) if len(owner) else np.zeros(0)
         ok = valid & (scores >= cfg.search.min_score)
         flat_keep = np.flatnonzero(ok & flat)[:max_grasps]  # after the upright ones, but always in the list
