@@ -143,3 +143,13 @@ def test_execute_grasp_picks_a_cup_into_the_tray(graph, tmp_path):
     p = T_end["short_cup_1"][:3, 3] - np.array([1.04, 0.0, 0.73])  # the scene's tray: bottom centre in base_link
     assert abs(p[0]) < 0.125 and abs(p[1]) < 0.175 and -0.01 < p[2] < 0.03, p  # inside, on its floor
     assert T_end["short_cup_1"][2, 2] > np.cos(np.radians(10))  # upright
+
+
+def test_the_harness_fails_a_graph_whose_node_left_a_traceback(tmp_path):
+    """Every graph test checks at its end that no node's log holds a traceback; here one does (a node that
+    raised at start-up), and the harness names it."""
+    from glassloc_ros.testing.graph import GraphError, GraphHarness
+
+    with pytest.raises(GraphError, match="traceback in the log of fetch_bridge"), GraphHarness(tmp_path / "l") as g:
+        proc = g.start("glassloc_sim", "fetch_bridge", params={"real_time_factor": -1.0})
+        assert proc.process.wait(timeout=60) != 0

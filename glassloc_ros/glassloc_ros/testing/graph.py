@@ -27,6 +27,7 @@ from glassloc_ros.launcher import NodeProcess, loopback_env
 _LOCK_DIR = Path(tempfile.gettempdir()) / "glassloc-ros-domains"
 # Domain ids 1..100 map to DDS ports well inside the valid range; 0 (the default) is left to users.
 _DOMAIN_RANGE = range(1, 101)
+TRACEBACK = "Traceback (most recent call last)"
 
 
 class GraphError(RuntimeError):
@@ -79,10 +80,12 @@ class GraphHarness:
         self.executor.add_node(self.node)
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type, *exc: object) -> None:
         try:
             for proc in reversed(self.processes):
                 proc.stop()
+            if exc_type is None:
+                self.check_clean_shutdown()
         finally:
             self.executor.shutdown()
             self.node.destroy_node()
@@ -126,6 +129,15 @@ class GraphHarness:
         proc.oneshot = oneshot
         self.processes.append(proc)
         return proc
+
+    def check_clean_shutdown(self) -> None:
+        """GraphError naming every stopped node whose log holds a Python traceback: a node must stop on SIGINT
+        without one (a thread that publishes after the context is shut down, say). Run at the harness's exit."""
+        bad = [p for p in self.processes if not p.alive() and TRACEBACK in p.log_path.read_text(errors="replace")]
+        if bad:
+            names = ", ".join(p.name for p in bad)
+            logs = "\n".join(f"----- {p.name} -----\n{p.log_path.read_text(errors='replace')[-4000:]}" for p in bad)
+            raise GraphError(f"traceback in the log of {names}\n{logs}")
 
     def logs(self, tail: int = 4000) -> str:
         """The last ``tail`` characters of every node's log, for failure messages."""

@@ -20,6 +20,7 @@ import time
 import numpy as np
 import rclpy
 from geometry_msgs.msg import Point, Pose, Quaternion
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock
@@ -29,11 +30,14 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from glassloc_ros.arm.description import FINGER_JOINTS
+from glassloc_ros.geometry import yaw_transform
 from glassloc_ros.nodes import run_node
 from glassloc_ros.nodes.qos import STREAM_QOS
 from glassloc_ros.world import load_world
 from glassloc_sim.bridge.pick import object_name, object_obstacle
 from glassloc_sim.bridge.sim import FetchSim, SimInputError
+
+RCLError = _rclpy.RCLError  # what a publish raises once the context is shut down
 
 
 def _pose(T: np.ndarray) -> Pose:
@@ -45,8 +49,9 @@ def _pose(T: np.ndarray) -> Pose:
 
 
 class FetchBridge(Node):
-    def __init__(self) -> None:
-        super().__init__("fetch_bridge")
+    def __init__(self, **node_kwargs) -> None:
+        """``node_kwargs`` go to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``) for in-process use."""
+        super().__init__("fetch_bridge", **node_kwargs)
         self.declare_parameter("scene_file", "")
         self.declare_parameter("physics_hz", 240.0)
         self.declare_parameter("real_time_factor", 1.0)
@@ -69,10 +74,8 @@ class FetchBridge(Node):
 
             scene = load_scene(p("scene_file"))
         x, y, z, yaw = (float(v) for v in p("base_xyz_yaw"))
-        T = np.eye(4)
-        T[:3, :3] = Rotation.from_euler("z", yaw).as_matrix()
-        T[:3, 3] = [x, y, z]
-        self.sim = FetchSim(scene, T_world_base=T, physics_hz=float(p("physics_hz")), gui=bool(p("gui")))
+        T_world_base = yaw_transform(yaw, [x, y, z])
+        self.sim = FetchSim(scene, T_world_base=T_world_base, physics_hz=float(p("physics_hz")), gui=bool(p("gui")))
         self.sim.set_arm_positions(np.asarray(p("initial_positions"), dtype=np.float64))
         self.rtf = rtf
         self.world_frame = p("world_frame")
@@ -135,21 +138,31 @@ class FetchBridge(Node):
                 self._apply(kind, msg)
             self.sim.step()
             n += 1
-            if self.clock_pub is not None and n % self._clock_every == 0:
-                self.clock_pub.publish(Clock(clock=self._sim_now().to_msg()))
-            if n % self._js_every == 0:
-                names, pos, vel, eff = self.sim.joint_state()
-                js = JointState(name=names, position=pos.tolist(), velocity=vel.tolist(), effort=eff.tolist())
-                js.header.stamp = self._stamp()
-                self.js_pub.publish(js)
-            if n % self._obj_every == 0:
-                self.obj_pub.publish(self._object_markers())
+            try:
+                self._publish(n)
+            except RCLError:
+                # Ctrl-C / SIGTERM shut the context down between the loop's check and a publish: a clean stop.
+                if rclpy.ok(context=self.context):
+                    raise
+                break
             next_t += period
             delay = next_t - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
             elif delay < -0.5:  # far behind (slow machine): do not try to catch up in a burst
                 next_t = time.monotonic()
+
+    def _publish(self, n: int) -> None:
+        """What physics step ``n`` publishes: /clock, /joint_states and the object markers, each at its rate."""
+        if self.clock_pub is not None and n % self._clock_every == 0:
+            self.clock_pub.publish(Clock(clock=self._sim_now().to_msg()))
+        if n % self._js_every == 0:
+            names, pos, vel, eff = self.sim.joint_state()
+            js = JointState(name=names, position=pos.tolist(), velocity=vel.tolist(), effort=eff.tolist())
+            js.header.stamp = self._stamp()
+            self.js_pub.publish(js)
+        if n % self._obj_every == 0:
+            self.obj_pub.publish(self._object_markers())
 
     def _sim_now(self) -> Time:
         return Time(nanoseconds=round(self.sim.time_s * 1e9))
