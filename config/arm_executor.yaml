@@ -18,6 +18,7 @@ arm_executor:
     # world.yaml does not describe.
     place_drop_m: 0.01                   # held object's lowest point this far above the tray floor at release
     place_order: pack                    # tray release positions: pack (far + lateral first) | centre
+    place_step_m: 0.04                   # spacing of the tray release positions, along and across
     # Simulation only: the bridge's ground-truth object shapes (other objects become obstacles, the grasped one is
     # carried). "" = parameter boxes only (a real robot). Objects older than object_poses_max_age_s: request fails.
     object_poses_topic: ""               # e.g. sim/object_poses

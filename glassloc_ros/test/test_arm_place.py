@@ -67,6 +67,18 @@ def test_place_candidates_fit_the_tray_and_sit_on_its_floor():
     assert tray_place_candidates(G, tray, (0.25, 0.35, 0.04), ring_points(0.3, 0.05) @ G[:3, :3]) == []
 
 
+def test_a_finer_place_step_adds_release_positions_and_keeps_the_coarse_ones():
+    tray = np.eye(4)
+    tray[:3, 3] = [1.04, 0.0, 0.73]
+    G = _side_grasp(0.7, 0.0, 0.80)
+    pts = ring_points(0.04, 0.07) @ G[:3, :3]
+    coarse = {tuple(np.round(P[:2, 3], 4)) for P in tray_place_candidates(G, tray, (0.25, 0.35, 0.04), pts)}
+    fine = {tuple(np.round(P[:2, 3], 4)) for P in tray_place_candidates(G, tray, (0.25, 0.35, 0.04), pts, step_m=0.02)}
+    assert len(coarse) >= 4 and coarse < fine and len(fine) >= 2 * len(coarse)
+    with pytest.raises(ArmInputError):
+        tray_place_candidates(G, tray, (0.25, 0.35, 0.04), pts, step_m=0.0)
+
+
 def _rz(deg):
     c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])

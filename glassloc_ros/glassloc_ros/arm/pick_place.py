@@ -25,7 +25,7 @@ import numpy as np
 
 from glassloc_ros.arm.grasp_plan import GraspPlan, GraspPlanner, GraspPlanStatus
 from glassloc_ros.arm.kinematics import ArmInputError, Obstacle, check_pose
-from glassloc_ros.arm.place import PLACE_YAWS_DEG, release_yaws, tray_place_candidates
+from glassloc_ros.arm.place import PLACE_STEP_M, PLACE_YAWS_DEG, release_yaws, tray_place_candidates
 from glassloc_ros.geometry import tray_parts, yaw_transform
 
 #: Objects whose bounding shape is lower than this (m) are flat (the spoon): held from above, released tilted if
@@ -221,6 +221,7 @@ def plan_tray_pick(
     rng: np.random.Generator | None = None,
     unknown_above_m: float = 0.02,
     place_yaws_deg: Sequence[float] | None = None,
+    place_step_m: float = PLACE_STEP_M,
     should_stop: Callable[[], bool] | None = None,
 ) -> PickPlan:
     """Plan picking the object at ``T_base_grasp`` (grasp_link, base_link) and releasing it in the tray.
@@ -241,6 +242,9 @@ def plan_tray_pick(
         (:func:`~glassloc_ros.arm.place.release_yaws` orders them and drops those pointing the hand back at the
         robot); None: :func:`place_yaws` (the default sets for upright and flat objects); ``(0.0,)``: keep the
         grasp's heading.
+    place_step_m
+        Spacing of the tray release positions (``step_m`` of
+        :func:`~glassloc_ros.arm.place.tray_place_candidates`).
     should_stop
         Called throughout the planning (before every IK attempt, place candidate, line point and collision
         sample); when it returns True the planning ends with
@@ -283,7 +287,7 @@ def plan_tray_pick(
         places = tray_place_candidates(
             T_base_grasp, tray.T_base_tray, tray.size, pts, wall_m=tray.wall_m, drop_m=drop_m,
             tilts_deg=FLAT_PLACE_TILTS_DEG if flat else (0.0,), pack=order is PlaceOrder.PACK,
-            yaws_deg=yaws,
+            yaws_deg=yaws, step_m=place_step_m,
         )  # fmt: skip
     if not places:
         why = "the object does not fit in the tray"

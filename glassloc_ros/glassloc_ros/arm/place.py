@@ -34,6 +34,9 @@ def ring_points(radius_m: float, below_m: float, *, n: int = 16) -> np.ndarray:
     return np.concatenate([ring - [0.0, 0.0, below_m], ring])
 
 
+#: Spacing (m) of the tray's release positions, along and across.
+PLACE_STEP_M = 0.04
+
 #: Turns (degrees) about the vertical tried for tray releases, after the grasp's own heading (0): the 45-degree grid
 #: puts one of them within 22.5 degrees of any heading; the Fetch reaches the tray centre 1.04 m out with the
 #: approach within about 30 degrees of the robot-to-tray direction (45 degrees 8 cm nearer the robot).
@@ -100,7 +103,7 @@ def tray_place_candidates(
     wall_m: float = 0.006,
     drop_m: float = 0.01,
     margin_m: float = 0.02,
-    step_m: float = 0.04,
+    step_m: float = PLACE_STEP_M,
     tilts_deg: Sequence[float] = (0.0,),
     tilted_drop_m: float = 0.05,
     pack: bool = False,

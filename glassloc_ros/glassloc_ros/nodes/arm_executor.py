@@ -42,6 +42,7 @@ from glassloc_ros.arm.execution import ExecStatus, execute_plan
 from glassloc_ros.arm.grasp_plan import GraspPlan, GraspPlanConfig, GraspPlanner, GraspPlanStatus
 from glassloc_ros.arm.kinematics import PlanningCanceledError
 from glassloc_ros.arm.pick_place import PickScene, PlaceOrder, fixed_scene, plan_tray_pick
+from glassloc_ros.arm.place import PLACE_STEP_M
 from glassloc_ros.arm.trajectory import TrajectoryLimits
 from glassloc_ros.arm.viewpoints import load_viewpoints
 from glassloc_ros.geometry import transform_from_pose_list
@@ -71,6 +72,7 @@ PARAMETERS: dict[str, Any] = {
     "viewpoints_file": "",
     "place_drop_m": 0.01,
     "place_order": "pack",
+    "place_step_m": PLACE_STEP_M,
     "object_poses_topic": "",
     "object_poses_max_age_s": 2.0,
     "object_poses_required": True,
@@ -108,6 +110,9 @@ class ArmExecutor(Node):
         self.timeout_margin = float(g("timeout_margin_s"))
         self.place_drop = float(g("place_drop_m"))
         self.place_order = PlaceOrder(g("place_order"))
+        self.place_step = float(g("place_step_m"))
+        if not self.place_step > 0:
+            raise ValueError(f"place_step_m must be positive, got {self.place_step}")
         self.unknown_above = float(g("unknown_object_above_m"))
         self.kin = FetchKinematics()
         table, self.tray, self.table_top_z = fixed_scene({n: g(n) for n in scene})
@@ -315,7 +320,8 @@ class ArmExecutor(Node):
         try:
             pp = plan_tray_pick(
                 self.planner, self.robot.arm_positions(), T_grasp, width, scene, place=T_place,
-                order=self.place_order, drop_m=self.place_drop, unknown_above_m=self.unknown_above,
+                order=self.place_order, drop_m=self.place_drop, place_step_m=self.place_step,
+                unknown_above_m=self.unknown_above,
                 should_stop=self.robot.cancel.is_set,
             )  # fmt: skip
         except PlanningCanceledError as err:  # a cancel, ~/stop or a newer request: the arm has not moved
