@@ -110,6 +110,8 @@ def test_executor_refuses_parameter_changes_it_would_ignore(ros_context):
         assert node.get_parameter("service_wait_s").value == 5.0
     finally:
         node.destroy_node()
+    with pytest.raises(ValueError, match="place_step_m must be positive"):
+        ArmExecutor(context=ros_context, parameter_overrides=[Parameter("place_step_m", value=0.0)])
 
 
 @pytest.mark.parametrize(
