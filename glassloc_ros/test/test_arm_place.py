@@ -38,6 +38,14 @@ def test_attached_object_collides_with_table_and_detaches(kin):
     assert ("attached:cup", "obstacle:table") in hits or ("obstacle:table", "attached:cup") in hits
     kin.attach(None)
     assert not kin.collisions(q)
+    # names end as given: the executor leaves a shape it starts in by name ("placed_0", "column_0" once came
+    # back as "placed", "column": the suffix Pinocchio puts on the robot's link geometries was cut from all)
+    kin.set_obstacles([Obstacle("column_0", "box", (0.6, 1.0, 0.08), table)])
+    kin.attach(Obstacle("carried_column_0", "cylinder", (0.03, 0.14), cup))
+    hits = {name for pair in kin.collisions(q) for name in pair}
+    assert {"obstacle:column_0", "attached:carried_column_0"} <= hits, hits
+    assert not {h for h in hits if h.endswith("_0") and not h.startswith(("obstacle:", "attached:"))}, hits
+    kin.attach(None)
     kin.set_obstacles([])
 
 

@@ -127,6 +127,13 @@ def wrap_near(q: np.ndarray, reference: np.ndarray, continuous: np.ndarray) -> n
     return q
 
 
+def _geometry_name(name: str) -> str:
+    """A collision geometry's name as reported: a robot link's without the ``_0`` that Pinocchio appends to the
+    URDF's link geometries; an obstacle's (``obstacle:``) or carried object's (``attached:``) as given, so that
+    ``placed_0`` or ``column_0`` stays itself."""
+    return name if name.startswith(("obstacle:", "attached:")) else name.removesuffix("_0")
+
+
 class FetchKinematics:
     """A fixed Pinocchio model + data buffer of the Fetch, with a scene of obstacles for collision checks.
 
@@ -293,7 +300,7 @@ class FetchKinematics:
                 p = self.geom_model.collisionPairs[k]
                 a = self.geom_model.geometryObjects[p.first].name
                 b = self.geom_model.geometryObjects[p.second].name
-                hits.append((a.removesuffix("_0"), b.removesuffix("_0")))
+                hits.append((_geometry_name(a), _geometry_name(b)))
         return hits
 
     def in_collision(self, q_arm: np.ndarray, *, finger: float = 0.05) -> bool:
