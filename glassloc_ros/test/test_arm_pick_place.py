@@ -16,6 +16,7 @@ from glassloc_ros.arm.pick_place import (
     find_target,
     place_yaws,
     plan_tray_pick,
+    releases_clear_of,
     shape_points,
     unknown_object,
     vertical_extent,
@@ -112,6 +113,26 @@ def test_plan_tray_pick_carries_the_target_and_avoids_the_others(planner):
     (second,) = again.released(planner.kin, G, "placed_1")
     gap = np.linalg.norm(second.T_base_obj[:2, 3] - placed.T_base_obj[:2, 3])
     assert gap >= 2 * cup.size[0] - 1e-6, gap  # not onto the first
+    # the releases left out before planning overlap the first cup: each one, planned on its own, collides there
+    tray = _scene().tray
+    pts_g = (shape_points(cup) - G[:3, 3]) @ G[:3, :3]
+    every = tray_place_candidates(G, tray.T_base_tray, tray.size, pts_g, wall_m=tray.wall_m, pack=True)
+    kept = releases_clear_of(every, G, cup, [placed])
+    dropped = [P for P in every if not any(P is K for K in kept)]
+    assert kept and dropped and len(kept) + len(dropped) == len(every)
+    assert releases_clear_of(every, G, cup, []) == every
+    for P in dropped[:: max(1, len(dropped) // 4)]:
+        alone = plan_tray_pick(planner, q0, G, 0.07, _scene({"cup": cup, "placed_0": placed}), place=P)
+        assert not alone.success and "attached:carried_cup-obstacle:placed" in alone.plan.reason, alone.plan.reason
+    full = {
+        "cup": cup,
+        **{
+            f"p{i}": _cylinder(f"p{i}", x, y, 0.06, 0.1)
+            for i, (x, y) in enumerate([(0.99, -0.09), (0.99, 0.09), (1.09, -0.09), (1.09, 0.09), (1.04, 0.0)])
+        },
+    }
+    none = plan_tray_pick(planner, q0, G, 0.07, _scene(full))  # a tray already full: refused before any IK
+    assert not none.success and "overlap an object already there" in none.plan.reason, none.plan.reason
     # a shelf 6 cm above the grasp, over the whole reach: no lift can clear it, and the failure names it
     shelf_T = np.eye(4)
     shelf_T[:3, 3] = [0.72, 0.0, TABLE_TOP + 0.13]

@@ -32,6 +32,9 @@ from glassloc_ros.geometry import tray_parts, yaw_transform
 #: needed, with a lower gripper force.
 FLAT_HEIGHT_M = 0.03
 
+#: A shape counts as upright (the prism of its footprint) when its own z axis is within 1 degree of vertical.
+UPRIGHT_COS = float(np.cos(np.radians(1.0)))
+
 #: Gripper force (N per finger) for flat thin-walled objects: pybullet's convex pieces of the 2.5 mm spoon are
 #: squeezed through by 40 N (the default); 15 N holds the 6 g spoon.
 FLAT_GRIPPER_FORCE_N = 15.0
@@ -168,6 +171,51 @@ def vertical_extent(ob: Obstacle) -> tuple[float, float]:
     return float(z.min()), float(z.max())
 
 
+def _prism(points: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """(convex hull of the x-y footprint in mm, float32; lowest z; highest z) of shape points (base_link)."""
+    import cv2
+
+    hull = cv2.convexHull(np.ascontiguousarray(points[:, :2] * 1000.0, dtype=np.float32))
+    return hull, float(points[:, 2].min()), float(points[:, 2].max())
+
+
+def _upright(T: np.ndarray) -> bool:
+    """Whether a shape's own z axis is vertical: then it is the prism of its footprint and height."""
+    return abs(float(np.asarray(T)[2, 2])) > UPRIGHT_COS
+
+
+def releases_clear_of(
+    places: Sequence[np.ndarray], T_base_grasp: np.ndarray, target: Obstacle, others: Sequence[Obstacle]
+) -> list[np.ndarray]:
+    """The release poses at which the held ``target`` (grasped at ``T_base_grasp``) overlaps none of ``others``.
+
+    Only certain overlaps are dropped: both shapes upright (their own z vertical, so each is the prism of its
+    footprint over its height; a cylinder's footprint is the polygon inscribed in it), with footprints sharing
+    more than 1 mm^2 and heights more than 0.1 mm. Such a release collides in the ``place`` stage whatever the
+    arm does, so planning it only spends time; the order of the rest is kept. Tilted shapes are always kept.
+    """
+    import cv2
+
+    solid = [_prism(shape_points(ob)) for ob in others if _upright(ob.T_base_obj)]
+    if not solid:
+        return list(places)
+    G_inv = np.linalg.inv(T_base_grasp)
+    local = shape_points(target) @ G_inv[:3, :3].T + G_inv[:3, 3]  # the held shape's points, grasp_link
+    T_obj_grasp = G_inv @ np.asarray(target.T_base_obj)
+    keep = []
+    for P in places:
+        if not _upright(P @ T_obj_grasp):
+            keep.append(P)
+            continue
+        hull, lo, hi = _prism(local @ P[:3, :3].T + P[:3, 3])
+        if not any(
+            min(hi, o_hi) - max(lo, o_lo) > 1e-4 and cv2.intersectConvexConvex(hull, o_hull)[0] > 1.0
+            for o_hull, o_lo, o_hi in solid
+        ):
+            keep.append(P)
+    return keep
+
+
 def find_target(objects: Mapping[str, Obstacle], T_base_grasp: np.ndarray, *, max_gap_m: float = 0.03) -> str | None:
     """Key of the object a grasp is on: the one whose shape is nearest the grasp point (pad centre) within
     ``max_gap_m`` (the pads span the object, so the point is inside or just outside it), else None."""
@@ -289,6 +337,12 @@ def plan_tray_pick(
             tilts_deg=FLAT_PLACE_TILTS_DEG if flat else (0.0,), pack=order is PlaceOrder.PACK,
             yaws_deg=yaws, step_m=place_step_m,
         )  # fmt: skip
+        n_fit = len(places)
+        places = releases_clear_of(places, T_base_grasp, target, others)
+        if n_fit and not places:
+            why = f"all {n_fit} release positions overlap an object already there"
+            fail = GraspPlan(GraspPlanStatus.COLLISION, reason=why, failed_stage="place")
+            return PickPlan(fail, target_key, target, flat, 0)
     if not places:
         why = "the object does not fit in the tray"
         fail = GraspPlan(GraspPlanStatus.UNREACHABLE, reason=why, failed_stage="place")
