@@ -241,7 +241,7 @@ def launch_main(argv: Sequence[str] | None = None) -> int:
         return 2
     domain_id = int(domain)
     procs = []
-    _stop_on_signals()
+    stop_on_signals()
     try:
         for entry in entries:
             proc = NodeProcess(
@@ -279,8 +279,9 @@ def _interrupt(signum: int, _frame: object) -> None:
     raise KeyboardInterrupt(f"signal {signum}")
 
 
-def _stop_on_signals() -> None:
-    """SIGINT and SIGTERM both stop the launched nodes.
+def stop_on_signals() -> None:
+    """SIGINT and SIGTERM both raise KeyboardInterrupt, so that the launched nodes are stopped (the launcher's
+    ``finally``, a :class:`~glassloc_ros.testing.graph.GraphHarness` left by the exception; ``glassloc-bench``).
 
     Why both, and why set SIGINT explicitly: a process started in the background of a non-interactive shell
     (``cmd &`` in a CI script) inherits SIGINT ignored, and Python then installs no KeyboardInterrupt handler. The

@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 import glassloc_sim.benchmarks as benchmarks_pkg
+from glassloc_ros.launcher import stop_on_signals
 
 
 def available() -> list[str]:
@@ -99,7 +100,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[{time.monotonic() - start:7.1f} s] {args.name}: {message}", file=sys.stderr, flush=True)
 
     kwargs = {"options": args} if own_options else {}
-    result = module.run(quick=args.quick, out_dir=out_dir, progress=progress, **kwargs)
+    stop_on_signals()  # SIGTERM too: a benchmark that runs a node graph stops it on the way out
+    try:
+        result = module.run(quick=args.quick, out_dir=out_dir, progress=progress, **kwargs)
+    except KeyboardInterrupt as err:
+        progress(f"stopped ({err or 'interrupted'}); nothing written to {args.out} (finished runs keep their records)")
+        return 130
     metrics = result["metrics"]
     bad = {k: v for k, v in metrics.items() if not isinstance(v, int | float) or isinstance(v, bool)}
     if bad:
