@@ -24,7 +24,6 @@ out/arm_tray_capacity]``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -34,6 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT / "glassloc_ros"), str(ROOT / "glassloc_sim")]
 
 import numpy as np  # noqa: E402
+import spec_records  # noqa: E402  (studies/spec_records.py: the shared command line and cache)
 
 STEPS_M = (0.04, 0.03, 0.02)  # the first is the shipped PLACE_STEP_M
 MAX_TRIES = 20  # grasps tried per pick: the pick action's max_attempts
@@ -201,22 +201,13 @@ def markdown(summary: dict, records: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     from glassloc_sim.scenes.spec import load_scene
 
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("specs", nargs="+", type=Path)
-    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "studies" / "results")
-    ap.add_argument("--cache", type=Path, default=ROOT / "out" / "arm_tray_capacity")
-    args = ap.parse_args(argv)
+    args = spec_records.parser(__doc__, "arm_tray_capacity").parse_args(argv)
     args.cache.mkdir(parents=True, exist_ok=True)
     setup = _setup()
     records = {}
     for path in args.specs:
-        f = args.cache / f"{path.stem}.json"
-        if f.exists():
-            records[path.stem] = json.loads(f.read_text())
-            continue
-        print(f"{path.stem}:", flush=True)
-        records[path.stem] = spec_record(load_scene(path), setup, progress=lambda m: print(m, flush=True))
-        f.write_text(json.dumps(records[path.stem], indent=1))
+        make = lambda path=path: spec_record(load_scene(path), setup, progress=lambda m: print(m, flush=True))  # noqa: E731
+        records[path.stem] = spec_records.cached(args.cache / f"{path.stem}.json", make, f"{path.stem}:")
     summary = summarise(records)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "arm_tray_capacity.json").write_text(json.dumps({"summary": summary, "specs": records}, indent=1))

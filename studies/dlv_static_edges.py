@@ -24,7 +24,6 @@ out/dlv_static_edges]``.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import sys
@@ -34,6 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT / "glassloc_ros"), str(ROOT / "glassloc_sim")]
 
 import numpy as np  # noqa: E402
+import spec_records  # noqa: E402  (studies/spec_records.py: the shared command line and cache)
 
 import glassloc_ros  # noqa: E402, F401  (OMP policy before torch's threads start)
 
@@ -129,22 +129,16 @@ def main(argv: list[str] | None = None) -> int:
     from glassloc_sim.protocol.offline import deployed_detector_config
     from glassloc_sim.scenes.spec import load_scene
 
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("specs", nargs="+", type=Path)
-    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "studies" / "results")
-    ap.add_argument("--cache", type=Path, default=ROOT / "out" / "dlv_static_edges")
+    ap = spec_records.parser(__doc__, "dlv_static_edges")
     ap.add_argument("--direct", action="store_true", help="the renders, not passed through the lenslet capture path")
     a = ap.parse_args(argv)
     cache = a.cache / ("direct" if a.direct else "lenslet")  # one cache per capture path
     cache.mkdir(parents=True, exist_ok=True)
     records = {}
     for i, f in enumerate(a.specs):
-        path = cache / f"{f.stem}.json"
-        if not path.exists():
-            print(f"{f.stem}: rendering and fusing", file=sys.stderr, flush=True)
-            pic = a.out / "dlv_static_edges_masks.png" if i == 0 else None
-            path.write_text(json.dumps(spec_record(load_scene(f), pic, lenslet=not a.direct)))
-        records[f.stem] = json.loads(path.read_text())
+        pic = a.out / "dlv_static_edges_masks.png" if i == 0 else None
+        make = lambda f=f, pic=pic: spec_record(load_scene(f), pic, lenslet=not a.direct)  # noqa: E731
+        records[f.stem] = spec_records.cached(cache / f"{f.stem}.json", make, f"{f.stem}: rendering and fusing")
     per_state = {f"{s}/{st}": {px: score(r["states"][st], px) for px in map(str, EDGES)} for s, r in records.items()
                  for st in r["states"]}  # fmt: skip
     summary = {}

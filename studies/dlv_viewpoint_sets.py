@@ -20,7 +20,6 @@ graphs). ``.venv/bin/python studies/dlv_viewpoint_sets.py SPEC.yaml ... [--out d
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -30,6 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT / "glassloc_ros"), str(ROOT / "glassloc_sim")]
 
 import numpy as np  # noqa: E402
+import spec_records  # noqa: E402  (studies/spec_records.py: the shared command line and cache)
 
 import glassloc_ros  # noqa: E402, F401  (OMP policy before torch's threads start)
 
@@ -109,19 +109,12 @@ def score(rec: dict, set_name: str) -> dict:
 def main(argv: list[str] | None = None) -> int:
     from glassloc_sim.scenes.spec import load_scene
 
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("specs", nargs="+", type=Path)
-    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "studies" / "results")
-    ap.add_argument("--cache", type=Path, default=ROOT / "out" / "dlv_viewpoint_sets")
-    a = ap.parse_args(argv)
+    a = spec_records.parser(__doc__, "dlv_viewpoint_sets").parse_args(argv)
     a.cache.mkdir(parents=True, exist_ok=True)
     records = {}
     for f in a.specs:
-        path = a.cache / f"{f.stem}.json"
-        if not path.exists():
-            print(f"{f.stem}: rendering and fusing", file=sys.stderr, flush=True)
-            path.write_text(json.dumps(spec_record(load_scene(f))))
-        records[f.stem] = json.loads(path.read_text())
+        make = lambda f=f: spec_record(load_scene(f))  # noqa: E731
+        records[f.stem] = spec_records.cached(a.cache / f"{f.stem}.json", make, f"{f.stem}: rendering and fusing")
     set_names = list(next(iter(records.values()))["sets"])
     per_spec = {s: {k: {"auc": r["sets"][k]["auc"], **score(r, k)} for k in set_names} for s, r in records.items()}
     summary = {}
